@@ -1,0 +1,606 @@
+"""Hybrid simulator: a closed loop at the control rate with zero-order-hold actuation.
+
+Integration method
+------------------
+The continuous state is y = (x, xdot) in R^6; the toes of stance legs are parameters of the
+mode (pinned), so the contact constraint (1) holds exactly by construction: joint angles are
+recomputed from inverse kinematics, there is no constraint drift to stabilize. Between control
+instants the actuation is held (ZOH), so the vector field is smooth on each control period and
+classical fourth-order Runge-Kutta with h = control_period / substeps has global error O(h^4)
+(``tests/test_simulator.py`` measures the order). Flight is ballistic, a quadratic in t that
+RK4 integrates exactly.
+
+Events
+------
+After every RK4 step each active guard's witness (``plants.contact``) is compared with its
+value at the step's start; a crossing in the guard's direction is located by Brent's method
+on tau -> witness(RK4(y_start, tau)) to ``event_tol`` (default 1e-9 s, well inside the
+required 1e-6 s), the reset map is applied, and the rest of the step is integrated in the new
+mode with the same held actuation. A witness that jumps across zero at a control instant
+(because the actuation jumped) fires at that instant.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Collection, Mapping
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from plants.contact import ContactModel, Event, Guard, mode_name
+from plants.errors import ParameterError, PlantError, check_array, check_range
+from plants.model import FloatingTorsoModel, rotation
+from plants.trajectory import Trajectory
+
+__all__ = [
+    "Actuation",
+    "Controller",
+    "HybridState",
+    "SimulationOptions",
+    "hold_pose",
+    "initial_state",
+    "simulate",
+]
+
+
+@dataclass(frozen=True)
+class HybridState:
+    """The full hybrid state the simulator carries and hands to controllers.
+
+    Attributes
+    ----------
+    t : float
+        Time [s].
+    x, xdot : ndarray, shape (3,)
+        Body configuration (p_x, p_z, phi) and velocity.
+    contact : tuple of bool
+        Per leg, whether its toe is pinned to the ground.
+    toes : ndarray, shape (k, 2)
+        World toe positions [m]: pinned for stance legs, from the commanded pose in flight.
+    flight_joints : ndarray, shape (k, 2)
+        Commanded joint coordinates of each leg while it is in flight.
+    """
+
+    t: float
+    x: np.ndarray
+    xdot: np.ndarray
+    contact: tuple[bool, ...]
+    toes: np.ndarray
+    flight_joints: np.ndarray
+
+    @property
+    def stance_legs(self) -> tuple[int, ...]:
+        """Indices of legs in contact."""
+        return tuple(j for j, c in enumerate(self.contact) if c)
+
+
+@dataclass(frozen=True)
+class Actuation:
+    """What a controller returns each control step.
+
+    Attributes
+    ----------
+    tau : ndarray, shape (m,)
+        Actuator efforts [N or N m], held for one control period; entries of legs in flight
+        are ignored (massless legs).
+    flight_joints : ndarray, shape (k, 2), optional
+        Joint coordinates to place legs that are in flight; None keeps the previous pose.
+    release : tuple of bool, optional
+        Per leg, request liftoff now (a commanded ``liftoff`` event).
+    diagnostics : mapping of str to float
+        Scalars to log in the trajectory (e.g. ``u_phi``, solve times).
+    """
+
+    tau: np.ndarray
+    flight_joints: np.ndarray | None = None
+    release: tuple[bool, ...] | None = None
+    diagnostics: Mapping[str, float] = field(default_factory=dict)
+
+
+class Controller(Protocol):
+    """Anything called once per control step with the (measured) hybrid state."""
+
+    def __call__(self, state: HybridState) -> Actuation: ...
+
+
+def hold_pose(model: FloatingTorsoModel) -> Callable[[HybridState], Actuation]:
+    """A trivial controller: zero effort in stance, legs held at their pose in flight."""
+    zero = np.zeros(model.m)
+
+    def controller(state: HybridState) -> Actuation:
+        return Actuation(tau=zero)
+
+    return controller
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """Simulator settings (all SI).
+
+    Attributes
+    ----------
+    t_final : float
+        Simulated duration [s], > 0.
+    control_rate : float
+        Control (ZOH) rate [Hz], > 0; 1 kHz by default as in the paper.
+    substeps : int
+        RK4 steps per control period, >= 1.
+    contact_model : {"pinned", "unilateral"}
+        Bilateral sticking toes with violations recorded, or unilateral contact where a
+        violation ends the stance (liftoff) or the trial (slip).
+    ground_height : float
+        Height of the flat ground [m].
+    fall_height : float
+        The trial ends if the CoM height p_z drops below this [m].
+    fall_pitch : float
+        The trial ends if |phi| exceeds this [rad].
+    stop_on : collection of str
+        Event names that end the simulation when they occur (e.g. ``{"liftoff"}``).
+    event_tol : float
+        Time tolerance of event location [s].
+    """
+
+    t_final: float = 1.0
+    control_rate: float = 1000.0
+    substeps: int = 1
+    contact_model: ContactModel | str = ContactModel.PINNED
+    ground_height: float = 0.0
+    fall_height: float = 0.05
+    fall_pitch: float = math.pi / 2
+    stop_on: Collection[str] = ()
+    event_tol: float = 1e-9
+
+    def __post_init__(self) -> None:
+        check_range("t_final", self.t_final, low=0.0, unit="s")
+        check_range("control_rate", self.control_rate, low=0.0, unit="Hz")
+        if not isinstance(self.substeps, int) or self.substeps < 1:
+            raise ParameterError(f"substeps = {self.substeps!r}; allowed: an integer >= 1")
+        try:
+            object.__setattr__(self, "contact_model", ContactModel(self.contact_model))
+        except ValueError:
+            allowed = ", ".join(m.value for m in ContactModel)
+            raise ParameterError(
+                f"contact_model = {self.contact_model!r}; allowed: {allowed}"
+            ) from None
+        check_range("ground_height", self.ground_height, unit="m")
+        check_range("fall_height", self.fall_height, unit="m")
+        check_range("fall_pitch", self.fall_pitch, low=0.0, unit="rad")
+        check_range("event_tol", self.event_tol, low=0.0, high=1e-6, unit="s")
+
+
+class _Mode:
+    """The vector field, guards and helpers of one contact mode (a frozen contact set)."""
+
+    def __init__(
+        self,
+        model: FloatingTorsoModel,
+        options: SimulationOptions,
+        contact: tuple[bool, ...],
+        toes: np.ndarray,
+        flight_joints: np.ndarray,
+        tau: np.ndarray,
+    ) -> None:
+        self.model = model
+        self.contact = contact
+        self.legs = tuple(j for j, c in enumerate(contact) if c)
+        self.flight = tuple(j for j, c in enumerate(contact) if not c)
+        self.toes = toes
+        self.flight_joints = flight_joints
+        self.ground = options.ground_height
+        self.sub = model.restrict(self.legs) if self.legs else None
+        self.sub_toes = toes[list(self.legs)] if self.legs else None
+        self.sub_tau = tau[model.actuator_slice(self.legs)] if self.legs else None
+        self.mu = model.friction
+        # toe positions of flight legs in the body frame (hip offset + commanded pose)
+        self.flight_body = {
+            j: np.asarray(model.legs[j].hip_offset)
+            + model.legs[j].kinematics.forward(flight_joints[j])
+            for j in self.flight
+        }
+        unilateral = options.contact_model is ContactModel.UNILATERAL
+        guards = [Guard("touchdown", j, "falling", False, "toe_height") for j in self.flight]
+        for j in self.legs:
+            guards.append(
+                Guard(
+                    "liftoff" if unilateral else "unilateral_violation",
+                    j,
+                    "falling",
+                    False,
+                    "normal_force",
+                )
+            )
+            guards.append(
+                Guard(
+                    "slip" if unilateral else "cone_violation",
+                    j,
+                    "falling",
+                    unilateral,
+                    "friction_margin",
+                )
+            )
+        guards.append(Guard("fall", None, "falling", True, "height"))
+        guards.append(Guard("fall", None, "rising", True, "pitch"))
+        self.guards = guards
+        self.fall_height = options.fall_height
+        self.fall_pitch = options.fall_pitch
+
+    def solve(self, y: np.ndarray):
+        """(xddot, toe forces of stance legs (len(legs), 2) or None)."""
+        if self.sub is None:
+            return self.model.flight_acceleration(), None
+        sol = self.sub.solve_stance(y[:3], y[3:], self.sub_toes, self.sub_tau, checked=True)
+        return sol.xddot, sol.toe_forces
+
+    def rhs(self, y: np.ndarray) -> np.ndarray:
+        return np.concatenate((y[3:], self.solve(y)[0]))
+
+    def rk4(self, y: np.ndarray, h: float) -> np.ndarray:
+        k1 = self.rhs(y)
+        k2 = self.rhs(y + 0.5 * h * k1)
+        k3 = self.rhs(y + 0.5 * h * k2)
+        k4 = self.rhs(y + h * k3)
+        return y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+    def flight_toe(self, y: np.ndarray, j: int) -> np.ndarray:
+        return y[:2] + rotation(y[2]) @ self.flight_body[j]
+
+    def witnesses(self, y: np.ndarray) -> list[float]:
+        """Witness value of every guard, in ``self.guards`` order."""
+        forces = self.solve(y)[1] if self.legs else None
+        out = []
+        for g in self.guards:
+            if g.witness == "toe_height":
+                out.append(float(self.flight_toe(y, g.leg)[1]) - self.ground)
+            elif g.witness == "normal_force":
+                out.append(float(forces[self.legs.index(g.leg), 1]))
+            elif g.witness == "friction_margin":
+                fx, fz = forces[self.legs.index(g.leg)]
+                out.append(float(self.mu * fz - abs(fx)))
+            elif g.witness == "height":
+                out.append(float(y[1]) - self.fall_height)
+            else:
+                out.append(abs(float(y[2])) - self.fall_pitch)
+        return out
+
+
+def _validated_actuation(act: object, model: FloatingTorsoModel) -> Actuation:
+    if not isinstance(act, Actuation):
+        raise ParameterError(f"controller returned {type(act).__name__}; expected Actuation")
+    check_array("tau", act.tau, (model.m,))
+    if act.flight_joints is not None:
+        check_array("flight_joints", act.flight_joints, (model.k, 2))
+    if act.release is not None and len(act.release) != model.k:
+        raise ParameterError(f"release has {len(act.release)} entries; expected {model.k}")
+    return act
+
+
+def initial_state(
+    model: FloatingTorsoModel,
+    x: np.ndarray,
+    xdot: np.ndarray,
+    *,
+    toes: np.ndarray | None = None,
+    flight_joints: np.ndarray | None = None,
+    contact: tuple[bool, ...] | None = None,
+    t: float = 0.0,
+) -> HybridState:
+    """Build a :class:`HybridState`, filling in what follows from kinematics.
+
+    Parameters
+    ----------
+    model : FloatingTorsoModel
+        The simulated robot.
+    x, xdot : array_like, shape (3,)
+        Body configuration and velocity.
+    toes : array_like, shape (k, 2), optional
+        Toe positions of stance legs (needed for legs in ``contact``).
+    flight_joints : array_like, shape (k, 2), optional
+        Pose of legs in flight; defaults to the rest length, leg angle 0.
+    contact : tuple of bool, optional
+        Legs in contact; defaults to all when ``toes`` is given, none otherwise.
+    """
+    x = check_array("x", x, (3,))
+    xdot = check_array("xdot", xdot, (3,))
+    if contact is None:
+        contact = (toes is not None,) * model.k
+    if len(contact) != model.k:
+        raise ParameterError(f"contact has {len(contact)} entries; expected {model.k}")
+    contact = tuple(bool(c) for c in contact)
+    if flight_joints is None:
+        flight_joints = np.array([[leg.rest_length, 0.0] for leg in model.legs])
+    flight_joints = check_array("flight_joints", flight_joints, (model.k, 2)).copy()
+    world = model.toe_positions(x, flight_joints.ravel())
+    if any(contact):
+        if toes is None:
+            raise ParameterError("toes is required for legs in contact")
+        toes = check_array("toes", toes, (model.k, 2))
+        world[list(np.flatnonzero(contact))] = toes[list(np.flatnonzero(contact))]
+        stance = model.restrict([j for j, c in enumerate(contact) if c])
+        stance.joint_angles(x, world[list(np.flatnonzero(contact))])  # raises if singular
+    return HybridState(t, x.copy(), xdot.copy(), contact, world, flight_joints)
+
+
+def _locate(
+    f: Callable[[float], float], guard: Guard, f_lo: float, f_hi: float, hi: float, tol: float
+) -> float:
+    """Smallest s in (0, hi] (to ``tol``) where ``guard`` has crossed, by Illinois regula falsi.
+
+    Returns the upper end of the final bracket, a point where the crossing has happened, so
+    the reset map is applied on the far side of the guard.
+    """
+    lo = 0.0
+    side = 0
+    for _ in range(200):
+        if hi - lo <= tol:
+            break
+        s = hi - f_hi * (hi - lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
+        # keep the trial strictly inside; fall back to bisection near the ends
+        if not lo + 0.1 * tol < s < hi - 0.1 * tol:
+            s = 0.5 * (lo + hi)
+        fs = f(s)
+        if guard.crossed(f_lo, fs):
+            hi, f_hi = s, fs
+            if side == -1:
+                f_lo *= 0.5
+            side = -1
+        else:
+            lo, f_lo = s, fs
+            if side == 1:
+                f_hi *= 0.5
+            side = 1
+    return hi
+
+
+def simulate(
+    model: FloatingTorsoModel,
+    state: HybridState,
+    controller: Controller,
+    options: SimulationOptions | None = None,
+    *,
+    observe: Callable[[HybridState], HybridState] | None = None,
+) -> Trajectory:
+    """Run the closed loop from ``state`` and return the :class:`Trajectory`.
+
+    Parameters
+    ----------
+    model : FloatingTorsoModel
+        The *true* plant. Controllers must carry their own model.
+    state : HybridState
+        Initial hybrid state (see :func:`initial_state`).
+    controller : Controller
+        Called once per control period with the observed state.
+    options : SimulationOptions
+        Rates, contact model, guards.
+    observe : callable, optional
+        Maps the true state to what the controller sees (noise, delay); identity by default.
+
+    Notes
+    -----
+    A singular configuration (:class:`~plants.errors.SingularConfiguration`), invalid
+    actuation or a non-finite state ends the trial with a terminal event that records the
+    reason; the exception is not propagated. Other exceptions (programming errors) are.
+    """
+    return _Loop(model, state, controller, options or SimulationOptions(), observe).run()
+
+
+class _Stop(Exception):
+    """Internal: the trial ended (terminal event or ``stop_on``)."""
+
+
+class _Loop:
+    """One simulation run; holds the mutable hybrid state and the log."""
+
+    def __init__(self, model, state, controller, options, observe) -> None:
+        self.model, self.controller, self.opt, self.observe = model, controller, options, observe
+        self.y = np.concatenate((state.x, state.xdot))
+        self.contact = tuple(state.contact)
+        self.toes = state.toes.copy()
+        self.flight_joints = state.flight_joints.copy()
+        self.t = float(state.t)
+        self.t0 = float(state.t)
+        self.events: list[Event] = []
+        self.termination = "t_final"
+        self.last_w: dict[tuple[str, int | None], float] = {}
+        self.rows: dict[str, list] = {
+            k: [] for k in ("t", "y", "theta", "tau", "f", "toes", "c", "mode")
+        }
+        self.diag: dict[str, list[float]] = {}
+
+    # -------------------------------------------------------------- events and resets
+    def event(self, name: str, leg: int | None, cause: str, terminal: bool = False) -> None:
+        self.events.append(
+            Event(
+                name,
+                self.t,
+                leg,
+                cause,
+                terminal,
+                tuple(self.y[:3].tolist()),
+                tuple(self.y[3:].tolist()),
+            )
+        )
+        if terminal or name in self.opt.stop_on:
+            self.termination = name
+            raise _Stop
+
+    def new_mode(self, tau: np.ndarray) -> _Mode:
+        return _Mode(self.model, self.opt, self.contact, self.toes, self.flight_joints, tau)
+
+    def reset(self, g: Guard, mode: _Mode, tau: np.ndarray) -> _Mode:
+        """Apply guard ``g``'s reset map at the current (t, y); return the new mode."""
+        if g.name == "touchdown":
+            self.toes[g.leg] = mode.flight_toe(self.y, g.leg)
+            self.toes[g.leg, 1] = self.opt.ground_height
+            self.contact = tuple(c or j == g.leg for j, c in enumerate(self.contact))
+            self.event("touchdown", g.leg, "toe reached the ground")
+        elif g.name == "liftoff":
+            sub = self.model.restrict([g.leg])
+            self.flight_joints[g.leg] = sub.joint_angles(self.y[:3], self.toes[[g.leg]])
+            self.contact = tuple(c and j != g.leg for j, c in enumerate(self.contact))
+            self.event("liftoff", g.leg, "normal force crossed zero")
+        elif g.witness == "normal_force":
+            self.event(g.name, g.leg, "normal force crossed zero")
+        elif g.witness == "friction_margin":
+            self.event(g.name, g.leg, "tangential force left the friction cone", g.terminal)
+        elif g.witness == "height":
+            self.event("fall", None, f"CoM height fell below {self.opt.fall_height:g} m", True)
+        else:
+            self.event("fall", None, f"|pitch| exceeded {self.opt.fall_pitch:g} rad", True)
+        if g.name in ("touchdown", "liftoff"):
+            mode = self.new_mode(tau)
+        return mode
+
+    def remember(self, mode: _Mode, w: list[float]) -> None:
+        """Store witness values, keyed so they carry over control instants."""
+        self.last_w = {(g.witness, g.leg): wi for g, wi in zip(mode.guards, w)}
+
+    # -------------------------------------------------------------- one control period
+    def log(self, mode: _Mode, tau: np.ndarray, forces, act: Actuation, elapsed: float) -> None:
+        k = self.model.k
+        theta = self.flight_joints.copy()
+        f_all = np.zeros((k, 2))
+        if mode.legs:
+            sol_theta = mode.sub._joint_angles(self.y[:3], mode.sub_toes)
+            for i, j in enumerate(mode.legs):
+                theta[j] = sol_theta[2 * i : 2 * i + 2]
+                f_all[j] = forces[i]
+        for j in mode.flight:
+            self.toes[j] = mode.flight_toe(self.y, j)
+        r = self.rows
+        r["t"].append(self.t)
+        r["y"].append(self.y.copy())
+        r["theta"].append(theta.ravel())
+        r["tau"].append(tau.copy())
+        r["f"].append(f_all)
+        r["toes"].append(self.toes.copy())
+        r["c"].append(self.contact)
+        r["mode"].append(mode_name(self.contact))
+        n = len(r["t"])
+        values = dict(act.diagnostics)
+        values["controller_time_s"] = elapsed
+        for key in self.diag.keys() | values.keys():
+            column = self.diag.setdefault(key, [math.nan] * (n - 1))
+            column.append(float(values.get(key, math.nan)))
+
+    def period(self, step: int) -> None:
+        model, opt = self.model, self.opt
+        hs = HybridState(
+            self.t,
+            self.y[:3].copy(),
+            self.y[3:].copy(),
+            self.contact,
+            self.toes.copy(),
+            self.flight_joints.copy(),
+        )
+        try:
+            start = time.perf_counter()
+            act = self.controller(self.observe(hs) if self.observe else hs)
+            elapsed = time.perf_counter() - start
+            act = _validated_actuation(act, model)
+        except PlantError as err:
+            self.event("invalid_input", None, f"controller: {err}", True)
+        tau = np.array(act.tau, dtype=float)
+        if act.flight_joints is not None:
+            for j in range(model.k):
+                if not self.contact[j]:
+                    self.flight_joints[j] = act.flight_joints[j]
+        if act.release is not None:
+            for j in range(model.k):
+                if act.release[j] and self.contact[j]:
+                    self.contact = tuple(c and i != j for i, c in enumerate(self.contact))
+                    self.event("liftoff", j, "commanded")
+        mode = self.new_mode(tau)
+        w = mode.witnesses(self.y)
+        # witnesses that jumped across zero at this control instant (the actuation jumped)
+        for g, wi in zip(mode.guards, w):
+            before = self.last_w.get((g.witness, g.leg))
+            if before is not None and g.crossed(before, wi):
+                mode = self.reset(g, mode, tau)
+                w = mode.witnesses(self.y)
+                break
+        self.log(mode, tau, mode.solve(self.y)[1], act, elapsed)
+
+        t_end = self.t0 + (step + 1) / opt.control_rate
+        h = 1.0 / (opt.control_rate * opt.substeps)
+        while t_end - self.t > 1e-12:
+            dt = min(h, t_end - self.t)
+            y1 = mode.rk4(self.y, dt)
+            if not all(map(math.isfinite, y1.tolist())):
+                self.event("invalid_input", None, "the state became non-finite", True)
+            w1 = mode.witnesses(y1)
+            crossed = [i for i, g in enumerate(mode.guards) if g.crossed(w[i], w1[i])]
+            if not crossed:
+                self.y, self.t, w = y1, self.t + dt, w1
+                continue
+            y0 = self.y
+            best, best_i = math.inf, crossed[0]
+            for i in crossed:
+
+                def f(s: float, i: int = i, mode: _Mode = mode, y0: np.ndarray = y0) -> float:
+                    return mode.witnesses(mode.rk4(y0, s))[i]
+
+                s_i = _locate(f, mode.guards[i], w[i], w1[i], dt, opt.event_tol)
+                if s_i < best:
+                    best, best_i = s_i, i
+            self.y = mode.rk4(y0, best)
+            self.t += best
+            mode = self.reset(mode.guards[best_i], mode, tau)
+            w = mode.witnesses(self.y)
+        self.t = t_end
+        self.remember(mode, w)
+
+    def run(self) -> Trajectory:
+        n_steps = round(self.opt.t_final * self.opt.control_rate)
+        try:
+            for step in range(n_steps):
+                self.period(step)
+        except _Stop:
+            pass
+        except PlantError as err:  # a singular configuration reached mid-trial
+            self.events.append(
+                Event(
+                    "singular",
+                    self.t,
+                    None,
+                    str(err),
+                    True,
+                    tuple(self.y[:3].tolist()),
+                    tuple(self.y[3:].tolist()),
+                )
+            )
+            self.termination = "singular"
+        return self.trajectory()
+
+    def trajectory(self) -> Trajectory:
+        model, r = self.model, self.rows
+        n, k = len(r["t"]), model.k
+        ys = np.array(r["y"]).reshape(n, 6)
+        names = [
+            f"theta{j}_{q}" for j, leg in enumerate(model.legs) for q in leg.kinematics.joint_names
+        ]
+        return Trajectory(
+            t=np.array(r["t"]),
+            x=ys[:, :3],
+            xdot=ys[:, 3:],
+            theta=np.array(r["theta"]).reshape(n, model.n),
+            tau=np.array(r["tau"]).reshape(n, model.m),
+            toe_forces=np.array(r["f"]).reshape(n, k, 2),
+            toes=np.array(r["toes"]).reshape(n, k, 2),
+            contact=np.array(r["c"], dtype=bool).reshape(n, k),
+            mode=r["mode"],
+            events=self.events,
+            diagnostics={key: np.array(v) for key, v in self.diag.items()},
+            joint_names=names,
+            termination=self.termination,
+            final_state=HybridState(
+                self.t,
+                self.y[:3].copy(),
+                self.y[3:].copy(),
+                self.contact,
+                self.toes.copy(),
+                self.flight_joints.copy(),
+            ),
+        )
