@@ -32,7 +32,7 @@ import numpy as np
 
 from plants.contact import ContactModel, Event, Guard, mode_name
 from plants.errors import ParameterError, PlantError, check_array, check_range
-from plants.model import FloatingTorsoModel, rotation
+from plants.model import FloatingTorsoModel, StanceSolution, rotation
 from plants.trajectory import Trajectory
 
 __all__ = [
@@ -171,71 +171,84 @@ class SimulationOptions:
         check_range("event_tol", self.event_tol, low=0.0, high=1e-6, unit="s")
 
 
+@dataclass(frozen=True)
+class _ModeSpec:
+    """What depends only on the contact set: stance sub-model, actuator slice, guards."""
+
+    contact: tuple[bool, ...]
+    legs: tuple[int, ...]
+    flight: tuple[int, ...]
+    sub: FloatingTorsoModel | None
+    actuators: np.ndarray | None
+    guards: tuple[Guard, ...]
+
+    @classmethod
+    def build(
+        cls, model: FloatingTorsoModel, contact: tuple[bool, ...], unilateral: bool
+    ) -> _ModeSpec:
+        legs = tuple(j for j, c in enumerate(contact) if c)
+        flight = tuple(j for j, c in enumerate(contact) if not c)
+        guards = [Guard("touchdown", j, "falling", False, "toe_height") for j in flight]
+        for j in legs:
+            lift = "liftoff" if unilateral else "unilateral_violation"
+            slip = "slip" if unilateral else "cone_violation"
+            guards.append(Guard(lift, j, "falling", False, "normal_force"))
+            guards.append(Guard(slip, j, "falling", unilateral, "friction_margin"))
+        guards.append(Guard("fall", None, "falling", True, "height"))
+        guards.append(Guard("fall", None, "rising", True, "pitch"))
+        return cls(
+            contact,
+            legs,
+            flight,
+            model.restrict(legs) if legs else None,
+            model.actuator_slice(legs) if legs else None,
+            tuple(guards),
+        )
+
+
 class _Mode:
-    """The vector field, guards and helpers of one contact mode (a frozen contact set)."""
+    """The vector field and witnesses of one contact mode under one held actuation."""
 
     def __init__(
         self,
+        spec: _ModeSpec,
         model: FloatingTorsoModel,
         options: SimulationOptions,
-        contact: tuple[bool, ...],
         toes: np.ndarray,
         flight_joints: np.ndarray,
         tau: np.ndarray,
     ) -> None:
-        self.model = model
-        self.contact = contact
-        self.legs = tuple(j for j, c in enumerate(contact) if c)
-        self.flight = tuple(j for j, c in enumerate(contact) if not c)
-        self.toes = toes
-        self.flight_joints = flight_joints
-        self.ground = options.ground_height
-        self.sub = model.restrict(self.legs) if self.legs else None
+        self.spec, self.model = spec, model
+        self.legs, self.flight = spec.legs, spec.flight
+        self.guards, self.sub = spec.guards, spec.sub
         self.sub_toes = toes[list(self.legs)] if self.legs else None
-        self.sub_tau = tau[model.actuator_slice(self.legs)] if self.legs else None
+        self.sub_tau = tau[spec.actuators] if self.legs else None
+        self.ground = options.ground_height
         self.mu = model.friction
+        self.fall_height = options.fall_height
+        self.fall_pitch = options.fall_pitch
+        self.gravity = model.gravity
         # toe positions of flight legs in the body frame (hip offset + commanded pose)
         self.flight_body = {
             j: np.asarray(model.legs[j].hip_offset)
             + model.legs[j].kinematics.forward(flight_joints[j])
             for j in self.flight
         }
-        unilateral = options.contact_model is ContactModel.UNILATERAL
-        guards = [Guard("touchdown", j, "falling", False, "toe_height") for j in self.flight]
-        for j in self.legs:
-            guards.append(
-                Guard(
-                    "liftoff" if unilateral else "unilateral_violation",
-                    j,
-                    "falling",
-                    False,
-                    "normal_force",
-                )
-            )
-            guards.append(
-                Guard(
-                    "slip" if unilateral else "cone_violation",
-                    j,
-                    "falling",
-                    unilateral,
-                    "friction_margin",
-                )
-            )
-        guards.append(Guard("fall", None, "falling", True, "height"))
-        guards.append(Guard("fall", None, "rising", True, "pitch"))
-        self.guards = guards
-        self.fall_height = options.fall_height
-        self.fall_pitch = options.fall_pitch
 
-    def solve(self, y: np.ndarray):
-        """(xddot, toe forces of stance legs (len(legs), 2) or None)."""
+    def solve(self, y: np.ndarray) -> StanceSolution | None:
+        """The stance solution of (5)/(11) at ``y``; None in flight."""
         if self.sub is None:
-            return self.model.flight_acceleration(), None
-        sol = self.sub.solve_stance(y[:3], y[3:], self.sub_toes, self.sub_tau, checked=True)
-        return sol.xddot, sol.toe_forces
+            return None
+        return self.sub.solve_stance(y[:3], y[3:], self.sub_toes, self.sub_tau, checked=True)
 
     def rhs(self, y: np.ndarray) -> np.ndarray:
-        return np.concatenate((y[3:], self.solve(y)[0]))
+        out = np.empty(6)
+        out[:3] = y[3:]
+        if self.sub is None:
+            out[3:] = (0.0, -self.gravity, 0.0)
+        else:
+            out[3:] = self.solve(y).xddot
+        return out
 
     def rk4(self, y: np.ndarray, h: float) -> np.ndarray:
         k1 = self.rhs(y)
@@ -247,18 +260,20 @@ class _Mode:
     def flight_toe(self, y: np.ndarray, j: int) -> np.ndarray:
         return y[:2] + rotation(y[2]) @ self.flight_body[j]
 
-    def witnesses(self, y: np.ndarray) -> list[float]:
-        """Witness value of every guard, in ``self.guards`` order."""
-        forces = self.solve(y)[1] if self.legs else None
+    def witnesses(self, y: np.ndarray, sol: StanceSolution | None = None) -> list[float]:
+        """Witness value of every guard, in ``self.guards`` order (``sol``: solve(y) if known)."""
+        forces = None
+        if self.legs:
+            forces = (sol or self.solve(y)).toe_forces.tolist()
         out = []
         for g in self.guards:
             if g.witness == "toe_height":
                 out.append(float(self.flight_toe(y, g.leg)[1]) - self.ground)
             elif g.witness == "normal_force":
-                out.append(float(forces[self.legs.index(g.leg), 1]))
+                out.append(forces[self.legs.index(g.leg)][1])
             elif g.witness == "friction_margin":
                 fx, fz = forces[self.legs.index(g.leg)]
-                out.append(float(self.mu * fz - abs(fx)))
+                out.append(self.mu * fz - abs(fx))
             elif g.witness == "height":
                 out.append(float(y[1]) - self.fall_height)
             else:
@@ -408,6 +423,7 @@ class _Loop:
             k: [] for k in ("t", "y", "theta", "tau", "f", "toes", "c", "mode")
         }
         self.diag: dict[str, list[float]] = {}
+        self.specs: dict[tuple[bool, ...], _ModeSpec] = {}
 
     # -------------------------------------------------------------- events and resets
     def event(self, name: str, leg: int | None, cause: str, terminal: bool = False) -> None:
@@ -427,7 +443,11 @@ class _Loop:
             raise _Stop
 
     def new_mode(self, tau: np.ndarray) -> _Mode:
-        return _Mode(self.model, self.opt, self.contact, self.toes, self.flight_joints, tau)
+        spec = self.specs.get(self.contact)
+        if spec is None:
+            unilateral = self.opt.contact_model is ContactModel.UNILATERAL
+            spec = self.specs[self.contact] = _ModeSpec.build(self.model, self.contact, unilateral)
+        return _Mode(spec, self.model, self.opt, self.toes, self.flight_joints, tau)
 
     def reset(self, g: Guard, mode: _Mode, tau: np.ndarray) -> _Mode:
         """Apply guard ``g``'s reset map at the current (t, y); return the new mode."""
@@ -458,15 +478,21 @@ class _Loop:
         self.last_w = {(g.witness, g.leg): wi for g, wi in zip(mode.guards, w)}
 
     # -------------------------------------------------------------- one control period
-    def log(self, mode: _Mode, tau: np.ndarray, forces, act: Actuation, elapsed: float) -> None:
+    def log(
+        self,
+        mode: _Mode,
+        tau: np.ndarray,
+        sol: StanceSolution | None,
+        act: Actuation,
+        elapsed: float,
+    ) -> None:
         k = self.model.k
         theta = self.flight_joints.copy()
         f_all = np.zeros((k, 2))
-        if mode.legs:
-            sol_theta = mode.sub._joint_angles(self.y[:3], mode.sub_toes)
+        if sol is not None:
             for i, j in enumerate(mode.legs):
-                theta[j] = sol_theta[2 * i : 2 * i + 2]
-                f_all[j] = forces[i]
+                theta[j] = sol.theta[2 * i : 2 * i + 2]
+                f_all[j] = sol.toe_forces[i]
         for j in mode.flight:
             self.toes[j] = mode.flight_toe(self.y, j)
         r = self.rows
@@ -513,15 +539,17 @@ class _Loop:
                     self.contact = tuple(c and i != j for i, c in enumerate(self.contact))
                     self.event("liftoff", j, "commanded")
         mode = self.new_mode(tau)
-        w = mode.witnesses(self.y)
+        sol = mode.solve(self.y)
+        w = mode.witnesses(self.y, sol)
         # witnesses that jumped across zero at this control instant (the actuation jumped)
         for g, wi in zip(mode.guards, w):
             before = self.last_w.get((g.witness, g.leg))
             if before is not None and g.crossed(before, wi):
                 mode = self.reset(g, mode, tau)
-                w = mode.witnesses(self.y)
+                sol = mode.solve(self.y)
+                w = mode.witnesses(self.y, sol)
                 break
-        self.log(mode, tau, mode.solve(self.y)[1], act, elapsed)
+        self.log(mode, tau, sol, act, elapsed)
 
         t_end = self.t0 + (step + 1) / opt.control_rate
         h = 1.0 / (opt.control_rate * opt.substeps)

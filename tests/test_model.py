@@ -200,5 +200,5 @@ def test_bad_arrays(args, match):
 
 
 def test_leg_rejects_non_kinematics():
-    with pytest.raises(ParameterError, match="not a plants.LegKinematics"):
+    with pytest.raises(ParameterError, match=r"not a plants\.LegKinematics"):
         plants.Leg(kinematics="rp")  # type: ignore[arg-type]
