@@ -27,12 +27,15 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Literal
 
-__all__ = ["HYSTERESIS", "ContactModel", "Event", "Guard", "mode_name"]
+__all__ = ["ARMING_BAND", "ContactModel", "Event", "Guard", "mode_name"]
 
-#: A guard is armed only once its witness is this far on the pre-crossing side (witness
-#: units: m or N). It keeps a guard that sits exactly at zero after a reset (a toe that just
-#: lifted off is at ground height) from firing again at once.
-HYSTERESIS = 1e-12
+#: Default arming band (witness units: m or rad; force guards use 1e-6 m_b g, see below).
+#: A guard that starts (after a reset or at t = 0) with its witness within its band of zero
+#: is disarmed until the witness leaves the band on the pre-crossing side. It keeps a toe that
+#: just lifted off (at ground height) from touching down again at once, and a leg that lands
+#: at exactly zero force from lifting off at once; a witness that starts beyond the band on
+#: the far side fires at once (e.g. a toe force that is already negative at t = 0).
+ARMING_BAND = 1e-9
 
 
 class ContactModel(StrEnum):
@@ -59,6 +62,8 @@ class Guard:
     witness : str
         Which witness function: ``toe_height``, ``normal_force``, ``friction_margin``,
         ``height``, ``pitch``.
+    band : float
+        Arming band of the witness (see :data:`ARMING_BAND`).
     """
 
     name: str
@@ -66,12 +71,19 @@ class Guard:
     direction: Literal["falling", "rising"]
     terminal: bool
     witness: str
+    band: float = ARMING_BAND
 
     def crossed(self, before: float, after: float) -> bool:
         """True if the witness crossed zero in this guard's direction between two values."""
-        if self.direction == "falling":
-            return before > HYSTERESIS and after <= 0.0
-        return before < -HYSTERESIS and after >= 0.0
+        return self.past(after) and not self.past(before)
+
+    def past(self, value: float) -> bool:
+        """True if a witness value is on the far side of zero (the event has happened)."""
+        return value <= 0.0 if self.direction == "falling" else value >= 0.0
+
+    def clear_of_band(self, value: float) -> bool:
+        """True if a witness value is on the pre-crossing side, beyond the arming band."""
+        return value > self.band if self.direction == "falling" else value < -self.band
 
 
 @dataclass(frozen=True)

@@ -109,12 +109,15 @@ class StanceSolution:
         Force the ground exerts on the robot at each toe [N] (= -lambda_j).
     xddot : ndarray, shape (3,)
         Body acceleration (11) [m/s^2, m/s^2, rad/s^2].
+    leg_jacobians : ndarray, shape (k, 2, 2)
+        World-frame leg Jacobians R(phi) D g_j, the diagonal blocks of A_theta (3).
     """
 
     theta: np.ndarray
     theta_dot: np.ndarray
     toe_forces: np.ndarray
     xddot: np.ndarray
+    leg_jacobians: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -396,6 +399,7 @@ class FloatingTorsoModel:
         theta: list[float] = []
         theta_dot: list[float] = []
         forces: list[list[float]] = []
+        jacobians: list[list[list[float]]] = []
         fx_sum = fz_sum = moment = 0.0
         for j, (leg, (a0, a1)) in enumerate(zip(self.legs, self._actuator_of_joint)):
             kin = leg.kinematics
@@ -427,13 +431,18 @@ class FloatingTorsoModel:
             theta += (t0, t1)
             theta_dot += (td0, td1)
             forces.append([fx, fz])
+            jacobians.append(
+                [[c * d00 - s * d10, c * d01 - s * d11], [s * d00 + c * d10, s * d01 + c * d11]]
+            )
             fx_sum += fx
             fz_sum += fz
             moment += rx * fz - rz * fx  # c_j . f_j, the pitch moment about the CoM (11)
         xddot = np.array(
             [fx_sum / self.mass, fz_sum / self.mass - self.gravity, moment / self.inertia]
         )
-        return StanceSolution(np.array(theta), np.array(theta_dot), np.array(forces), xddot)
+        return StanceSolution(
+            np.array(theta), np.array(theta_dot), np.array(forces), xddot, np.array(jacobians)
+        )
 
     def stance_acceleration(
         self, x: np.ndarray, xdot: np.ndarray, toes: np.ndarray, tau: np.ndarray

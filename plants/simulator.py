@@ -31,7 +31,14 @@ from typing import Protocol
 import numpy as np
 
 from plants.contact import ContactModel, Event, Guard, mode_name
-from plants.errors import ParameterError, PlantError, check_array, check_range
+from plants.errors import (
+    ParameterError,
+    PlantError,
+    SingularConfiguration,
+    StudyError,
+    check_array,
+    check_range,
+)
 from plants.model import FloatingTorsoModel, StanceSolution, rotation
 from plants.trajectory import Trajectory
 
@@ -189,11 +196,12 @@ class _ModeSpec:
         legs = tuple(j for j, c in enumerate(contact) if c)
         flight = tuple(j for j, c in enumerate(contact) if not c)
         guards = [Guard("touchdown", j, "falling", False, "toe_height") for j in flight]
+        force_band = 1e-6 * max(model.mass * model.gravity, 1.0)  # [N]
         for j in legs:
             lift = "liftoff" if unilateral else "unilateral_violation"
             slip = "slip" if unilateral else "cone_violation"
-            guards.append(Guard(lift, j, "falling", False, "normal_force"))
-            guards.append(Guard(slip, j, "falling", unilateral, "friction_margin"))
+            guards.append(Guard(lift, j, "falling", False, "normal_force", force_band))
+            guards.append(Guard(slip, j, "falling", unilateral, "friction_margin", force_band))
         guards.append(Guard("fall", None, "falling", True, "height"))
         guards.append(Guard("fall", None, "rising", True, "pitch"))
         return cls(
@@ -259,6 +267,27 @@ class _Mode:
 
     def flight_toe(self, y: np.ndarray, j: int) -> np.ndarray:
         return y[:2] + rotation(y[2]) @ self.flight_body[j]
+
+    def check_branch(self, before: StanceSolution | None, after: StanceSolution | None) -> None:
+        """Raise if a stance leg's inverse kinematics jumped branch between two samples.
+
+        A leg that passes through its kinematic singularity between two RK4 samples (e.g. an
+        RP shank length through 0) shows up as a jump of a revolute coordinate by ~pi.
+        """
+        if before is None or after is None:
+            return
+        for i, j in enumerate(self.legs):
+            kin = self.model.legs[j].kinematics
+            for q, unit in enumerate(kin.joint_units):
+                if unit != "rad":
+                    continue
+                jump = after.theta[2 * i + q] - before.theta[2 * i + q]
+                jump = (jump + math.pi) % (2 * math.pi) - math.pi
+                if abs(jump) > 0.5 * math.pi:
+                    raise SingularConfiguration(
+                        f"leg {j}: passed through its kinematic singularity within one step "
+                        f"({kin.joint_names[q]} angle jumped by {jump:.3g} rad; Assumption 1.2)"
+                    )
 
     def witnesses(self, y: np.ndarray, sol: StanceSolution | None = None) -> list[float]:
         """Witness value of every guard, in ``self.guards`` order (``sol``: solve(y) if known)."""
@@ -343,8 +372,9 @@ def _locate(
 ) -> float:
     """Smallest s in (0, hi] (to ``tol``) where ``guard`` has crossed, by Illinois regula falsi.
 
-    Returns the upper end of the final bracket, a point where the crossing has happened, so
-    the reset map is applied on the far side of the guard.
+    The bracket [lo, hi] keeps f(lo) before and f(hi) past the crossing; the side of a trial
+    point is decided by the sign of its witness value alone. Returns the upper end, a point
+    where the event has happened, so the reset map is applied on the far side of the guard.
     """
     lo = 0.0
     side = 0
@@ -352,11 +382,10 @@ def _locate(
         if hi - lo <= tol:
             break
         s = hi - f_hi * (hi - lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
-        # keep the trial strictly inside; fall back to bisection near the ends
         if not lo + 0.1 * tol < s < hi - 0.1 * tol:
             s = 0.5 * (lo + hi)
         fs = f(s)
-        if guard.crossed(f_lo, fs):
+        if guard.past(fs):
             hi, f_hi = s, fs
             if side == -1:
                 f_lo *= 0.5
@@ -418,7 +447,9 @@ class _Loop:
         self.t0 = float(state.t)
         self.events: list[Event] = []
         self.termination = "t_final"
+        # witness values at the end of the last interval, keyed to survive mode changes
         self.last_w: dict[tuple[str, int | None], float] = {}
+        self.disarmed: set[tuple[str, int | None]] = set()
         self.rows: dict[str, list] = {
             k: [] for k in ("t", "y", "theta", "tau", "f", "toes", "c", "mode")
         }
@@ -449,16 +480,19 @@ class _Loop:
             spec = self.specs[self.contact] = _ModeSpec.build(self.model, self.contact, unilateral)
         return _Mode(spec, self.model, self.opt, self.toes, self.flight_joints, tau)
 
-    def reset(self, g: Guard, mode: _Mode, tau: np.ndarray) -> _Mode:
-        """Apply guard ``g``'s reset map at the current (t, y); return the new mode."""
+    def stance_pose(self, leg: int) -> np.ndarray:
+        """Joint coordinates of a stance leg now (kept as its pose when it leaves the ground)."""
+        return self.model.restrict([leg]).joint_angles(self.y[:3], self.toes[[leg]])
+
+    def reset(self, g: Guard) -> None:
+        """Apply guard ``g``'s reset map (or record it) at the current (t, y)."""
         if g.name == "touchdown":
-            self.toes[g.leg] = mode.flight_toe(self.y, g.leg)
+            self.toes[g.leg] = self.mode.flight_toe(self.y, g.leg)
             self.toes[g.leg, 1] = self.opt.ground_height
             self.contact = tuple(c or j == g.leg for j, c in enumerate(self.contact))
             self.event("touchdown", g.leg, "toe reached the ground")
         elif g.name == "liftoff":
-            sub = self.model.restrict([g.leg])
-            self.flight_joints[g.leg] = sub.joint_angles(self.y[:3], self.toes[[g.leg]])
+            self.flight_joints[g.leg] = self.stance_pose(g.leg)
             self.contact = tuple(c and j != g.leg for j, c in enumerate(self.contact))
             self.event("liftoff", g.leg, "normal force crossed zero")
         elif g.witness == "normal_force":
@@ -469,24 +503,62 @@ class _Loop:
             self.event("fall", None, f"CoM height fell below {self.opt.fall_height:g} m", True)
         else:
             self.event("fall", None, f"|pitch| exceeded {self.opt.fall_pitch:g} rad", True)
-        if g.name in ("touchdown", "liftoff"):
-            mode = self.new_mode(tau)
-        return mode
 
-    def remember(self, mode: _Mode, w: list[float]) -> None:
-        """Store witness values, keyed so they carry over control instants."""
-        self.last_w = {(g.witness, g.leg): wi for g, wi in zip(mode.guards, w)}
+    def settle(self, tau: np.ndarray) -> tuple[StanceSolution | None, list[float]]:
+        """Fire every guard that is already past zero at this instant, then arm the rest.
+
+        A guard fires at an instant if its witness jumped across zero since the last
+        interval (the actuation or the contact set changed), or if it is new and starts
+        beyond the arming band on the far side. New guards inside the band are disarmed.
+        """
+        for _ in range(4 * len(self.model.legs) + 4):
+            self.mode = self.new_mode(tau)
+            sol = self.mode.solve(self.y)
+            w = self.mode.witnesses(self.y, sol)
+            fired = None
+            for g, wi in zip(self.mode.guards, w):
+                key = (g.witness, g.leg)
+                if key in self.disarmed:
+                    continue
+                before = self.last_w.get(key)
+                if before is None:
+                    if g.past(wi) and abs(wi) > g.band:
+                        fired = g
+                        break
+                elif g.crossed(before, wi):
+                    fired = g
+                    break
+            if fired is None:
+                break
+            self.last_w[(fired.witness, fired.leg)] = w[self.mode.guards.index(fired)]
+            self.reset(fired)
+        for g, wi in zip(self.mode.guards, w):
+            key = (g.witness, g.leg)
+            if key not in self.last_w and abs(wi) <= g.band:
+                self.disarmed.add(key)
+        self.remember(w)
+        return sol, w
+
+    def remember(self, w: list[float]) -> None:
+        """Store witness values of the current mode; re-arm guards that left the band."""
+        for g, wi in zip(self.mode.guards, w):
+            key = (g.witness, g.leg)
+            self.last_w[key] = wi
+            if key in self.disarmed and g.clear_of_band(wi):
+                self.disarmed.discard(key)
+        live = {(g.witness, g.leg) for g in self.mode.guards}
+        self.last_w = {k: v for k, v in self.last_w.items() if k in live}
+        self.disarmed &= live
 
     # -------------------------------------------------------------- one control period
     def log(
         self,
-        mode: _Mode,
         tau: np.ndarray,
         sol: StanceSolution | None,
         act: Actuation,
         elapsed: float,
     ) -> None:
-        k = self.model.k
+        mode, k = self.mode, self.model.k
         theta = self.flight_joints.copy()
         f_all = np.zeros((k, 2))
         if sol is not None:
@@ -511,8 +583,9 @@ class _Loop:
             column = self.diag.setdefault(key, [math.nan] * (n - 1))
             column.append(float(values.get(key, math.nan)))
 
-    def period(self, step: int) -> None:
-        model, opt = self.model, self.opt
+    def actuate(self) -> tuple[Actuation, np.ndarray, float]:
+        """Call the controller; apply its releases, then its flight poses."""
+        model = self.model
         hs = HybridState(
             self.t,
             self.y[:3].copy(),
@@ -528,60 +601,66 @@ class _Loop:
             act = _validated_actuation(act, model)
         except PlantError as err:
             self.event("invalid_input", None, f"controller: {err}", True)
-        tau = np.array(act.tau, dtype=float)
+        except StudyError as err:
+            self.event("controller_error", None, f"{type(err).__name__}: {err}", True)
+        if act.release is not None:
+            for j in range(model.k):
+                if act.release[j] and self.contact[j]:
+                    self.flight_joints[j] = self.stance_pose(j)
+                    self.contact = tuple(c and i != j for i, c in enumerate(self.contact))
+                    self.event("liftoff", j, "commanded")
         if act.flight_joints is not None:
             for j in range(model.k):
                 if not self.contact[j]:
                     self.flight_joints[j] = act.flight_joints[j]
-        if act.release is not None:
-            for j in range(model.k):
-                if act.release[j] and self.contact[j]:
-                    self.contact = tuple(c and i != j for i, c in enumerate(self.contact))
-                    self.event("liftoff", j, "commanded")
-        mode = self.new_mode(tau)
-        sol = mode.solve(self.y)
-        w = mode.witnesses(self.y, sol)
-        # witnesses that jumped across zero at this control instant (the actuation jumped)
-        for g, wi in zip(mode.guards, w):
-            before = self.last_w.get((g.witness, g.leg))
-            if before is not None and g.crossed(before, wi):
-                mode = self.reset(g, mode, tau)
-                sol = mode.solve(self.y)
-                w = mode.witnesses(self.y, sol)
-                break
-        self.log(mode, tau, sol, act, elapsed)
+        return act, np.array(act.tau, dtype=float), elapsed
 
+    def period(self, step: int) -> None:
+        opt = self.opt
+        act, tau, elapsed = self.actuate()
+        sol, w = self.settle(tau)
+        self.log(tau, sol, act, elapsed)
         t_end = self.t0 + (step + 1) / opt.control_rate
         h = 1.0 / (opt.control_rate * opt.substeps)
         while t_end - self.t > 1e-12:
+            mode = self.mode
             dt = min(h, t_end - self.t)
             y1 = mode.rk4(self.y, dt)
             if not all(map(math.isfinite, y1.tolist())):
                 self.event("invalid_input", None, "the state became non-finite", True)
-            w1 = mode.witnesses(y1)
-            crossed = [i for i, g in enumerate(mode.guards) if g.crossed(w[i], w1[i])]
+            sol1 = mode.solve(y1)
+            mode.check_branch(sol, sol1)
+            w1 = mode.witnesses(y1, sol1)
+            crossed = [
+                i
+                for i, g in enumerate(mode.guards)
+                if (g.witness, g.leg) not in self.disarmed and g.crossed(w[i], w1[i])
+            ]
             if not crossed:
-                self.y, self.t, w = y1, self.t + dt, w1
+                self.y, self.t, w, sol = y1, self.t + dt, w1, sol1
+                self.remember(w)
                 continue
             y0 = self.y
-            best, best_i = math.inf, crossed[0]
+            times = {}
             for i in crossed:
 
                 def f(s: float, i: int = i, mode: _Mode = mode, y0: np.ndarray = y0) -> float:
                     return mode.witnesses(mode.rk4(y0, s))[i]
 
-                s_i = _locate(f, mode.guards[i], w[i], w1[i], dt, opt.event_tol)
-                if s_i < best:
-                    best, best_i = s_i, i
-            self.y = mode.rk4(y0, best)
-            self.t += best
-            mode = self.reset(mode.guards[best_i], mode, tau)
-            w = mode.witnesses(self.y)
+                times[i] = _locate(f, mode.guards[i], w[i], w1[i], dt, opt.event_tol)
+            first = min(times.values())
+            # guards crossing together (a toe unloading zeroes f_z and the friction margin at
+            # once): the earliest in guard order wins, so liftoff beats slip
+            best_i = min(i for i, s in times.items() if s <= first + 2 * opt.event_tol)
+            self.y = mode.rk4(y0, times[best_i])
+            self.t += times[best_i]
+            self.last_w[(mode.guards[best_i].witness, mode.guards[best_i].leg)] = w1[best_i]
+            self.reset(mode.guards[best_i])
+            sol, w = self.settle(tau)
         self.t = t_end
-        self.remember(mode, w)
 
     def run(self) -> Trajectory:
-        n_steps = round(self.opt.t_final * self.opt.control_rate)
+        n_steps = max(1, round(self.opt.t_final * self.opt.control_rate))
         try:
             for step in range(n_steps):
                 self.period(step)

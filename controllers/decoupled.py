@@ -1,0 +1,70 @@
+"""``decoupled``: input-decoupled anchoring of Prop. 1, (14)-(15).
+
+B tau = A_theta^T (c_phi^dagger u_phi + v~) with c_phi . v~ = 0 (14) and u_phi from (15):
+the pitch obeys (17) and the virtual CoM r (12) feels -I_bar v~ = F_T and not u_phi (13).
+Needs Prop. 1's condition A_theta^T c_phi in Im B at every step; when it fails the call
+raises :class:`~controllers.errors.UnsupportedPairing` naming the condition.
+"""
+
+from __future__ import annotations
+
+import time
+
+from controllers.errors import UnsupportedPairing
+from controllers.interface import Capabilities, ControlResult, Support, TemplateCommand
+from controllers.pointwise import PointwiseBackend
+from plants import FloatingTorsoModel, HybridState
+
+__all__ = ["DecoupledBackend"]
+
+
+def structural_prop1(model: FloatingTorsoModel, legs: tuple[int, ...]) -> Support:
+    """Prop. 1 for RP-like legs without evaluating a configuration.
+
+    Fully actuated legs always satisfy it; a hip-only leg does iff its hip is at the CoM
+    (d = 0, (21)); a shank-only leg never does.
+    """
+    for j in legs:
+        leg = model.legs[j]
+        if all(leg.actuated):
+            continue
+        if leg.actuated == (False, True) and leg.hip_offset == (0.0, 0.0):
+            continue
+        return Support(
+            False,
+            f"Prop. 1 fails: leg {j} has actuated joints {list(leg.actuated)} and hip offset "
+            f"{list(leg.hip_offset)} m, so A_theta^T c_phi is not in Im B (eq. 21)",
+        )
+    return Support(True)
+
+
+class DecoupledBackend(PointwiseBackend):
+    """Prop. 1 anchoring. Options: ``kp``, ``kd`` (15), ``compliance_cancellation``."""
+
+    name = "decoupled"
+    capabilities = Capabilities(
+        templates=frozenset({"UA", "CFA", "FA"}),
+        max_contacts=4,
+        needs_prop1=True,
+        needs_prop3=False,
+        template_coordinates="virtual",
+    )
+
+    def supports(self, model: FloatingTorsoModel, legs: tuple[int, ...], template: str) -> Support:
+        base = super().supports(model, legs, template)
+        return base if not base else structural_prop1(model, legs)
+
+    def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
+        start = time.perf_counter()
+        self._check_ready()
+        geo = self.geometry(state)
+        u_phi = self.pitch_input(state, command, geo)
+        v = self.template_input(command, geo)
+        lam = geo.c * (u_phi / geo.c_sq) + v  # c_phi^dagger u_phi + v~ (14)
+        try:
+            tau = self.efforts(self.joint_forces(geo, lam), "the pitch input c_phi^dagger u_phi")
+        except UnsupportedPairing as err:
+            raise UnsupportedPairing(
+                f"{err}: Prop. 1's condition A_theta^T c_phi in Im B fails here"
+            ) from None
+        return self.result(start, geo, lam, tau, u_phi, v)

@@ -1,0 +1,76 @@
+"""``feedback_linearizing``: the classical pitch-first anchoring of Prop. 3, (42) (App. C).
+
+Construction: tau = tau_phi + tau_T with
+* tau_phi = B^T A_theta^dagger c_phi u_phi / |B^T A_theta^dagger c_phi|^2 (42), the
+  minimum-norm efforts that produce the pitch moment u_phi (15), so (17) holds exactly;
+* tau_T the efforts of the pitch-neutral toe force v~ (c_phi . v~ = 0) whose net force on
+  the CoM is the template force F_T. The template controller is fed the *physical* CoM
+  (``template_coordinates = "physical"``): the template force is applied to p, not to r.
+The CoM then also feels -I_bar A_theta^{dagger T} B tau_phi, the u_phi "defect" of App. C.
+For a leg at the CoM (d = 0) (42) coincides with Prop. 1's c_phi^dagger u_phi (Remark 6).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from controllers.errors import UnsupportedPairing
+from controllers.interface import Capabilities, ControlResult, Support, TemplateCommand
+from controllers.pointwise import PointwiseBackend
+from plants import FloatingTorsoModel, HybridState
+
+__all__ = ["FeedbackLinearizingBackend"]
+
+
+class FeedbackLinearizingBackend(PointwiseBackend):
+    """Prop. 3 anchoring. Options: ``kp``, ``kd`` (15), ``compliance_cancellation``."""
+
+    name = "feedback_linearizing"
+    capabilities = Capabilities(
+        templates=frozenset({"UA", "CFA", "FA"}),
+        max_contacts=4,
+        needs_prop1=False,
+        needs_prop3=True,
+        template_coordinates="physical",
+    )
+
+    def supports(self, model: FloatingTorsoModel, legs: tuple[int, ...], template: str) -> Support:
+        base = super().supports(model, legs, template)
+        if not base:
+            return base
+        if not any(any(model.legs[j].actuated) for j in legs):
+            return Support(False, "Prop. 3 fails: no stance leg has an actuator")
+        return Support(True)
+
+    def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
+        start = time.perf_counter()
+        self._check_ready()
+        geo = self.geometry(state)
+        u_phi = self.pitch_input(state, command, geo)
+        # A_theta^dagger c_phi, leg by leg (R Dg_j)^{-1} c_j, then B^T picks actuated joints
+        a_dag_c = np.concatenate(
+            [
+                np.linalg.solve(a, geo.c[2 * j : 2 * j + 2])
+                for j, a in enumerate(geo.sol.leg_jacobians)
+            ]
+        )
+        b_t = a_dag_c[self.actuated]
+        norm2 = float(b_t @ b_t)
+        if norm2 < 1e-12 * max(1.0, geo.c_sq):
+            raise UnsupportedPairing(
+                f"Prop. 3 fails here: |B^T A_theta^dagger c_phi|^2 = {norm2:.3g}; allowed: > 0"
+            )
+        tau_phi = b_t * (u_phi / norm2)
+        gen_phi = np.zeros(2 * len(self.legs))
+        gen_phi[self.actuated] = tau_phi
+        lam_phi = np.concatenate(
+            [
+                np.linalg.solve(a.T, gen_phi[2 * j : 2 * j + 2])
+                for j, a in enumerate(geo.sol.leg_jacobians)
+            ]
+        )
+        v = self.template_input(command, geo)
+        tau_t = self.efforts(self.joint_forces(geo, v), "the template force")
+        return self.result(start, geo, lam_phi + v, tau_phi + tau_t, u_phi, v)

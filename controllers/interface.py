@@ -1,0 +1,248 @@
+"""The one interface between template controllers and anchoring backends (DESIGN.md 2).
+
+A template controller turns the measured state into a :class:`TemplateCommand` (what the
+CoM should do and the pitch target); an :class:`AnchoringBackend` turns (state, command)
+into actuator efforts and a :class:`ControlResult` (how the body does it).
+
+Template force convention
+-------------------------
+The template force ``force`` is the leg force the template asks the ground to apply to the
+(virtual) CoM, F_T [N], world frame, gravity excluded: the template dynamics are
+m_b rddot = -m_b g e_z + F_T. For the CFA template F_T = u_c * rhat with u_c [N] positive
+pushing the CoM away from the toe (so k_v in (30) is in N s/m); the paper's v^des of (27) is
+the same vector (v^des := m_b rddot + G_p). Under Prop. 1 the anchoring realises it as
+-I_bar v~ = F_T with c_phi . v~ = 0 (13), (14).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import ClassVar, Literal
+
+import numpy as np
+
+from plants import FloatingTorsoModel, HybridState
+
+__all__ = [
+    "AnchoringBackend",
+    "Capabilities",
+    "ControlResult",
+    "ProblemSize",
+    "Status",
+    "Support",
+    "TemplateCommand",
+    "TemplateReference",
+]
+
+TemplateClass = Literal["UA", "CFA", "FA"]
+
+
+class Status(StrEnum):
+    """Outcome of one backend call, in our own vocabulary (solver codes map onto it)."""
+
+    OK = "ok"
+    INACCURATE = "inaccurate"
+    INFEASIBLE = "infeasible"
+    TIME_LIMIT = "time_limit"
+    ERROR = "error"
+
+
+@dataclass(frozen=True)
+class TemplateReference:
+    """What a horizon backend can track (App. D's y*).
+
+    Attributes
+    ----------
+    target : ndarray, shape (6,)
+        A constant target body state y* = (p_x, p_z, phi, pdot_x, pdot_z, phidot) for the
+        current mode; entries the mode does not care about carry zero weight.
+    rollout : ndarray, shape (N + 1, 6), optional
+        A template rollout over the horizon (the alternative reading of y*).
+    dt : float
+        Time step of ``rollout`` [s].
+    """
+
+    target: np.ndarray
+    rollout: np.ndarray | None = None
+    dt: float = 1e-3
+
+
+@dataclass(frozen=True)
+class TemplateCommand:
+    """Output of the template layer for one control step.
+
+    Attributes
+    ----------
+    mode : str
+        Template mode: ``flight``, ``wait``, ``push``, ``servo``, ``passive``.
+    phi_target : float
+        Pitch target phi* [rad].
+    template : {"UA", "CFA", "FA"}
+        Template class the command is written for (Prop. 2).
+    force : ndarray, shape (2,)
+        Template force F_T on the (virtual) CoM [N], world frame (module docstring).
+    u_c : float
+        Central-force magnitude [N] for CFA (NaN otherwise).
+    chi : float
+        Soft wait -> push switch chi_p of (30) in [0, 1] (NaN when not used).
+    reference : TemplateReference, optional
+        Reference for horizon backends.
+    release : bool
+        Request liftoff of every stance leg now.
+    flight_joints : ndarray, shape (k, 2), optional
+        Leg poses to hold while in flight.
+    diagnostics : mapping of str to float
+        Scalars to log (alpha, psi, rho, ...).
+    """
+
+    mode: str
+    phi_target: float
+    template: TemplateClass
+    force: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    u_c: float = math.nan
+    chi: float = math.nan
+    reference: TemplateReference | None = None
+    release: bool = False
+    flight_joints: np.ndarray | None = None
+    diagnostics: Mapping[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ProblemSize:
+    """Size of an optimization problem (NaN-free ints; nnz counts stored nonzeros).
+
+    Attributes
+    ----------
+    variables, constraints : int
+        Decision variables and constraint rows (equalities included).
+    nnz_objective : int
+        Nonzeros of the upper triangle of the Hessian.
+    nnz_constraints : int
+        Nonzeros of the constraint matrix.
+    nnz_paper : int
+        The paper's count where it defines one (Sec. IV-B2.b): for the Sec. III-B QP the
+        objective's upper triangle plus the orthogonality row (28).
+    """
+
+    variables: int
+    constraints: int
+    nnz_objective: int
+    nnz_constraints: int
+    nnz_paper: int
+
+
+@dataclass(frozen=True)
+class ControlResult:
+    """Everything one backend call produced.
+
+    Attributes
+    ----------
+    tau : ndarray, shape (m,)
+        Actuator efforts [N or N m] for the controller's model.
+    status : Status
+        Outcome; anything but OK means ``fallback`` says what was done instead.
+    build_time_s, solve_time_s, total_time_s : float
+        Time to assemble the problem, to solve it (0 without a solver) and the whole call [s].
+    u_phi : float
+        Pitch-steadying input u_phi (15) [N m] (NaN when the backend has none).
+    u_T : ndarray
+        Template input v~ = E_T u_T (stacked, 2k) [N] when defined.
+    toe_forces : ndarray, shape (k, 2)
+        Predicted force of the ground on each stance toe [N] (controller's model).
+    problem : ProblemSize, optional
+        Size of the solved problem.
+    iterations : int
+        Solver iterations (0 without a solver).
+    fallback : str
+        What was done instead when status is not OK ('' otherwise).
+    extras : mapping of str to float
+        Backend-specific scalars.
+    """
+
+    tau: np.ndarray
+    status: Status = Status.OK
+    build_time_s: float = 0.0
+    solve_time_s: float = 0.0
+    total_time_s: float = 0.0
+    u_phi: float = math.nan
+    u_T: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    toe_forces: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    problem: ProblemSize | None = None
+    iterations: int = 0
+    fallback: str = ""
+    extras: Mapping[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Capabilities:
+    """What a backend can run.
+
+    Attributes
+    ----------
+    templates : frozenset of str
+        Template classes it accepts.
+    max_contacts : int
+        Largest number of simultaneous stance legs.
+    needs_prop1 : bool
+        Requires Prop. 1's condition (input-decoupled anchoring).
+    needs_prop3 : bool
+        Requires Prop. 3's condition.
+    horizon : bool
+        Uses ``TemplateCommand.reference`` over a horizon.
+    template_coordinates : {"virtual", "physical"}
+        Which CoM the template controller must be fed: the virtual CoM r (12) for
+        input-decoupled anchoring, the physical CoM p for the classical approaches.
+    """
+
+    templates: frozenset[str]
+    max_contacts: int
+    needs_prop1: bool
+    needs_prop3: bool
+    horizon: bool = False
+    template_coordinates: Literal["virtual", "physical"] = "virtual"
+
+
+@dataclass(frozen=True)
+class Support:
+    """Answer of :meth:`AnchoringBackend.supports`: ``ok`` or the reason it is refused."""
+
+    ok: bool
+    reason: str = ""
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+
+class AnchoringBackend(ABC):
+    """Turns (state, template command) into efforts, from the controller's *own* model.
+
+    Lifecycle: construct with options, :meth:`reset` once per stance (the legs in contact),
+    :meth:`compute` each control step. Subclasses declare :attr:`capabilities`.
+    """
+
+    name: ClassVar[str]
+    capabilities: ClassVar[Capabilities]
+
+    def supports(self, model: FloatingTorsoModel, legs: tuple[int, ...], template: str) -> Support:
+        """Whether this backend can anchor ``template`` on ``model`` in contact with ``legs``."""
+        caps = self.capabilities
+        if template not in caps.templates:
+            allowed = ", ".join(sorted(caps.templates))
+            return Support(False, f"{self.name} anchors {allowed} templates, not {template}")
+        if not 1 <= len(legs) <= caps.max_contacts:
+            return Support(
+                False, f"{self.name} handles 1..{caps.max_contacts} stance legs, not {len(legs)}"
+            )
+        return Support(True)
+
+    @abstractmethod
+    def reset(self, model: FloatingTorsoModel, legs: tuple[int, ...]) -> None:
+        """Start a stance: ``model`` is the controller's model, ``legs`` the stance legs."""
+
+    @abstractmethod
+    def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
+        """Efforts for the whole model (entries of flight legs are zero) and diagnostics."""

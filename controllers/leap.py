@@ -1,0 +1,281 @@
+"""CFA leap template controller of Sec. IV-B1, (30)-(34): a paper-faithful and an improved variant.
+
+Both drive the template through ``wait`` (radial velocity servo to 0) and ``push`` (servo to
+rhodot_p) and release the leg at rho = rho_LO; the template force is F_T = u_c rhat.
+
+``variant="paper"`` (30)-(34) literally, with the choices the paper leaves open:
+* alpha (31) about the virtual toe, low-pass filtered with time constant ``alpha_filter``;
+  psi_p, rhodot_p re-evaluated every step from the filtered alpha;
+* rho_p of (33) := rho at touchdown (the wait servo holds rho there);
+* the root of (32): the psi_LO with the CoM above the ground (0 < psi < pi) that lies ahead
+  of the current psi in the direction of travel (sign alpha);
+* chi_p = 1/2 + arctan(k sign(alpha) (psi - psi_p)) / pi, so the switch also works for
+  rightward travel (the paper writes the leftward case).
+It lags the target (DESIGN.md 4.9): alpha about the virtual toe is shifted by the pitch
+transient (~ kappa phidot) and gravity changes it during the push.
+
+``variant="improved"`` plans (T_w, T_p, rhodot_p) at touchdown with the shooting planner of
+:mod:`controllers.leap_planner` on the exact reduced dynamics (total angular momentum about
+the toe, gravity, servo lag, closed-form pitch transient (17) with the anchoring's gains),
+optionally re-plans every ``replan_period`` during wait, switches on the *physical* leg angle
+psi reaching the planned psi_switch and servoes the physical radial speed, so in the nominal
+pinned case it hits the target up to the ZOH error. If the planner cannot meet the target it
+keeps the best plan and reports ``plan_converged = 0``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from controllers.errors import ControllerError
+from controllers.interface import TemplateCommand, TemplateReference
+from controllers.leap_planner import LeapPlan, paper_guess, plan_leap
+from controllers.stack import TemplateController, place_toe
+from controllers.template_state import TemplateState
+from plants import FloatingTorsoModel, HybridState
+from plants.errors import check_array, check_range
+
+__all__ = ["CFALeap", "PaperPlan", "paper_plan"]
+
+
+@dataclass(frozen=True)
+class PaperPlan:
+    """(32)-(34) evaluated: liftoff angle, switch angle, push speed, and feasibility."""
+
+    psi_lo: float
+    psi_p: float
+    rhodot_p: float
+    feasible: bool
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def paper_plan(
+    alpha: float, rho_p: float, rho_lo: float, target: np.ndarray, psi_now: float
+) -> PaperPlan:
+    """psi_LO from (32), psi_p from (33), rhodot_p from (34) (root choice: module docstring)."""
+    vx, vz = float(target[0]), float(target[1])
+    speed = math.hypot(vx, vz)
+    beta = math.atan2(-vx, vz)  # angle of J^T rdot* = (vz, -vx)
+    cos_arg = alpha / (rho_lo * speed)
+    feasible = abs(cos_arg) <= 1.0
+    delta = math.acos(max(-1.0, min(1.0, cos_arg)))
+    sigma = 1.0 if alpha >= 0 else -1.0
+    roots = [_wrap(beta + delta), _wrap(beta - delta)]
+    above = [r for r in roots if 0.0 < r < math.pi] or roots
+    ahead = [r for r in above if sigma * (r - psi_now) > 0] or above
+    psi_lo = min(ahead, key=lambda r: abs(r - psi_now))
+    c, s = math.cos(psi_lo), math.sin(psi_lo)
+    rad = (vx + (alpha / rho_lo) * s, vz - (alpha / rho_lo) * c)  # rdot* - alpha/rho J rhat
+    rhodot_p = math.hypot(*rad)
+    psi_p = psi_lo - (alpha / rhodot_p) * (1.0 / rho_p - 1.0 / rho_lo)
+    return PaperPlan(psi_lo, psi_p, rhodot_p, feasible)
+
+
+class CFALeap(TemplateController):
+    """Leap with the CFA template (Sec. IV-B1).
+
+    Parameters
+    ----------
+    target_velocity : (float, float)
+        Target liftoff CoM velocity rdot*_LO [m/s]; the paper's Fig. 4 uses (-2, 2).
+    phi_target : float
+        Pitch target phi* [rad] (Fig. 4: -1).
+    variant : {"paper", "improved"}
+        See the module docstring.
+    k_v : float
+        Radial velocity servo gain of (30) [N s/m], > 0.
+    switch_sharpness : float
+        k of chi_p (30) [1/rad], > 0 (paper variant).
+    rho_liftoff : float
+        Release leg length rho_LO [m], > 0.
+    alpha_filter : float
+        Time constant of the alpha low-pass filter [s], >= 0 (0: no filter; paper variant).
+    touchdown_angle : float
+        Angle of the CoM-to-toe vector from straight down at touchdown [rad]; negative puts
+        the toe ahead for leftward travel.
+    touchdown_length : float
+        CoM-to-toe distance commanded in flight [m].
+    pitch_gains : (float, float)
+        (k_p, k_d) of the anchoring's pitch loop (17), used by the improved planner.
+    replan_period : float
+        Re-plan every this many seconds during wait [s]; 0 plans at touchdown only.
+    """
+
+    template = "CFA"
+
+    def __init__(
+        self,
+        target_velocity=(-2.0, 2.0),
+        phi_target: float = -1.0,
+        variant: Literal["paper", "improved"] = "improved",
+        k_v: float = 300.0,
+        switch_sharpness: float = 50.0,
+        rho_liftoff: float = 0.4,
+        alpha_filter: float = 0.01,
+        touchdown_angle: float = -0.2,
+        touchdown_length: float = 0.3,
+        pitch_gains=(20.0, 1.6),
+        replan_period: float = 0.0,
+    ) -> None:
+        self.target = check_array("target_velocity", target_velocity, (2,)).copy()
+        if math.hypot(*self.target) == 0:
+            raise ControllerError("target_velocity = [0, 0] m/s; allowed: a nonzero velocity")
+        self.phi_target = check_range("phi_target", phi_target, unit="rad")
+        if variant not in ("paper", "improved"):
+            raise ControllerError(f"variant = {variant!r}; allowed: paper, improved")
+        self.variant = variant
+        self.k_v = check_range("k_v", k_v, low=0.0, unit="N s/m")
+        self.sharpness = check_range("switch_sharpness", switch_sharpness, low=0.0, unit="1/rad")
+        self.rho_lo = check_range("rho_liftoff", rho_liftoff, low=0.0, unit="m")
+        self.alpha_tau = check_range(
+            "alpha_filter", alpha_filter, low=0.0, low_inclusive=True, unit="s"
+        )
+        self.td_angle = check_range("touchdown_angle", touchdown_angle, low=-1.5, high=1.5,
+                                    unit="rad")
+        self.td_length = check_range("touchdown_length", touchdown_length, low=0.0, unit="m")
+        gains = check_array("pitch_gains", pitch_gains, (2,))
+        self.kp = check_range("kp", gains[0], low=0.0, unit="N m/rad")
+        self.kd = check_range("kd", gains[1], low=0.0, low_inclusive=True, unit="N m s/rad")
+        self.replan_period = check_range(
+            "replan_period", replan_period, low=0.0, low_inclusive=True, unit="s"
+        )
+        self.plan: LeapPlan | None = None
+
+    # ------------------------------------------------------------------ flight
+    def flight(self, model: FloatingTorsoModel, state: HybridState) -> TemplateCommand:
+        a = self.td_angle
+        toe = self.td_length * np.array([math.sin(a), -math.cos(a)])
+        joints = np.array([place_toe(model, state.x, j, toe) for j in range(model.k)])
+        return TemplateCommand("flight", self.phi_target, "CFA", flight_joints=joints)
+
+    # ------------------------------------------------------------------ stance
+    def touchdown(self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState) -> None:
+        self.t_prev = state.t
+        self.alpha_f = ts.alpha
+        self.rho_p = ts.rho
+        self.pushing = False
+        self.plan = None
+        if self.variant == "improved":
+            self._plan(model, state, None)
+
+    def _physical(self, model: FloatingTorsoModel, state: HybridState) -> np.ndarray:
+        toe = state.toes[list(state.stance_legs)].mean(axis=0)
+        d = state.x[:2] - toe
+        v = state.xdot[:2]
+        rho = math.hypot(d[0], d[1])
+        ell = float(d[0] * v[1] - d[1] * v[0]) + model.kappa * float(state.xdot[2])
+        return np.array([
+            rho,
+            float(d @ v) / rho,
+            math.atan2(d[1], d[0]),
+            ell,
+            float(state.x[2]) - self.phi_target,
+            float(state.xdot[2]),
+        ])
+
+    def _plan(self, model: FloatingTorsoModel, state: HybridState, guess) -> None:
+        s0 = self._physical(model, state)
+        const = np.array([model.gravity, model.kappa, model.mass, self.k_v, self.kp, self.kd,
+                          model.inertia])
+        if guess is None:
+            guess = paper_guess(s0[0], s0[2], s0[3], self.rho_lo, self.target)
+        self.plan = plan_leap(s0, const, self.rho_lo, self.target, np.asarray(guess))
+        self.t_plan = state.t
+
+    def stance(
+        self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState
+    ) -> TemplateCommand:
+        dt = state.t - self.t_prev
+        self.t_prev = state.t
+        if self.variant == "paper":
+            return self._paper_step(ts, dt)
+        return self._improved_step(model, state)
+
+    def _reference(self, mode: str, z_hold: float) -> TemplateReference:
+        if mode == "wait":
+            target = np.array([0.0, z_hold, self.phi_target, 0.0, 0.0, 0.0])
+        else:
+            target = np.array([0.0, 0.0, self.phi_target, self.target[0], self.target[1], 0.0])
+        return TemplateReference(target=target)
+
+    def _paper_step(self, ts: TemplateState, dt: float) -> TemplateCommand:
+        if self.alpha_tau > 0 and dt > 0:
+            self.alpha_f += (dt / (self.alpha_tau + dt)) * (ts.alpha - self.alpha_f)
+        elif self.alpha_tau == 0:
+            self.alpha_f = ts.alpha
+        plan = paper_plan(self.alpha_f, self.rho_p, self.rho_lo, self.target, ts.psi)
+        sigma = 1.0 if self.alpha_f >= 0 else -1.0
+        chi = 0.5 + math.atan(self.sharpness * sigma * (ts.psi - plan.psi_p)) / math.pi
+        u_c = (1 - chi) * self.k_v * (0.0 - ts.rho_dot) + chi * self.k_v * (
+            plan.rhodot_p - ts.rho_dot
+        )
+        mode = "push" if chi >= 0.5 else "wait"
+        release = mode == "push" and ts.rho >= self.rho_lo
+        rhat = ts.r / ts.rho
+        return TemplateCommand(
+            mode,
+            self.phi_target,
+            "CFA",
+            force=u_c * rhat,
+            u_c=u_c,
+            chi=chi,
+            reference=self._reference(mode, self.rho_p),
+            release=release,
+            diagnostics={
+                "alpha_filtered": self.alpha_f,
+                "psi_p": plan.psi_p,
+                "rhodot_p": plan.rhodot_p,
+                "psi_lo": plan.psi_lo,
+                "plan_feasible": float(plan.feasible),
+            },
+        )
+
+    def _improved_step(self, model: FloatingTorsoModel, state: HybridState) -> TemplateCommand:
+        s = self._physical(model, state)
+        rho, rhodot, psi = s[0], s[1], s[2]
+        plan = self.plan
+        assert plan is not None
+        if (
+            not self.pushing
+            and self.replan_period > 0
+            and state.t - self.t_plan >= self.replan_period - 1e-12
+        ):
+            elapsed = state.t - self.t_plan
+            self._plan(
+                model,
+                state,
+                (max(plan.wait_time - elapsed, 0.0), plan.push_time, plan.rhodot_p),
+            )
+            plan = self.plan
+        sigma = 1.0 if s[3] >= 0 else -1.0
+        if not self.pushing and sigma * (psi - plan.psi_switch) >= 0:
+            self.pushing = True
+        target_speed = plan.rhodot_p if self.pushing else 0.0
+        u_c = self.k_v * (target_speed - rhodot)
+        mode = "push" if self.pushing else "wait"
+        release = self.pushing and rho >= self.rho_lo
+        ehat = np.array([math.cos(psi), math.sin(psi)])
+        return TemplateCommand(
+            mode,
+            self.phi_target,
+            "CFA",
+            force=u_c * ehat,
+            u_c=u_c,
+            chi=1.0 if self.pushing else 0.0,
+            reference=self._reference(mode, self.rho_p),
+            release=release,
+            diagnostics={
+                "psi_p": plan.psi_switch,
+                "rhodot_p": plan.rhodot_p,
+                "plan_converged": float(plan.converged),
+                "plan_residual": plan.residual,
+                "plan_iterations": float(plan.iterations),
+            },
+        )

@@ -1,0 +1,207 @@
+"""Shared machinery of the pointwise-in-time anchoring backends (Sec. III, App. C).
+
+Sign convention (DESIGN.md 4.2): lambda is the force the robot exerts on the ground, so
+(5) reads A_theta^T lambda = B tau - G_theta; the ground pushes the robot with f = -lambda.
+A backend chooses a *commanded* lambda_cmd (stacked, 2k) and applies B tau = A_theta^T lambda_cmd;
+the compliance and damping forces of the legs then add lambda_0 = -A_theta^{dagger T}
+(G_theta + C theta_dot), i.e. the predicted toe force on the robot is f = f_0 - lambda_cmd
+with f_0 the toe force at zero effort.
+
+Pitch-steadying law (15) with grad zeta := e (DESIGN.md 4.1):
+u_phi = k_p e + k_d phidot + c_phi^T f_0, which with i_b phiddot = c_phi^T f = c_phi^T f_0 -
+c_phi^T lambda_cmd and c_phi^T lambda_cmd = u_phi gives the closed loop (17):
+i_b phiddot = -k_p e - k_d phidot. (Here c_phi^T A_theta^{dagger T} G_theta of (15) is
+c_phi^T f_0, extended by the damping force, which the paper's model has not.)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.errors import ControllerError, UnsupportedPairing
+from controllers.interface import AnchoringBackend, ControlResult, TemplateCommand
+from plants import FloatingTorsoModel, HybridState, StanceSolution
+from plants.errors import check_range
+
+__all__ = ["PitchGains", "PointwiseBackend", "StanceGeometry"]
+
+
+@dataclass(frozen=True)
+class PitchGains:
+    """Gains of (15)/(17): k_p [N m/rad], k_d [N m s/rad], both >= 0 and finite."""
+
+    kp: float = 20.0
+    kd: float = 1.6
+
+    def __post_init__(self) -> None:
+        check_range("kp", self.kp, low=0.0, low_inclusive=True, unit="N m/rad")
+        check_range("kd", self.kd, low=0.0, low_inclusive=True, unit="N m s/rad")
+
+
+@dataclass(frozen=True)
+class StanceGeometry:
+    """Per-step quantities of the stance legs, from the controller's model.
+
+    Attributes
+    ----------
+    sol : StanceSolution
+        Stance solution at zero effort (its toe forces are f_0).
+    c : ndarray, shape (2k,)
+        Pitch affordance vector c_phi (10).
+    c_sq : float
+        |c_phi|^2 [m^2].
+    radial : ndarray, shape (2,)
+        Unit vector from the toe centroid to the CoM (the CFA force direction, (22)).
+    """
+
+    sol: StanceSolution
+    c: np.ndarray
+    c_sq: float
+    radial: np.ndarray
+
+
+class PointwiseBackend(AnchoringBackend):
+    """Base of ``decoupled``, ``feedback_linearizing`` and ``traction_qp``.
+
+    Parameters
+    ----------
+    kp, kd : float
+        Pitch gains of (15) [N m/rad, N m s/rad].
+    compliance_cancellation : bool
+        Include the c_phi^T A_theta^{dagger T} G_theta term of (15).
+    """
+
+    def __init__(
+        self, kp: float = 20.0, kd: float = 1.6, compliance_cancellation: bool = True
+    ) -> None:
+        self.gains = PitchGains(kp, kd)
+        self.compliance_cancellation = bool(compliance_cancellation)
+        self.model: FloatingTorsoModel | None = None
+        self.legs: tuple[int, ...] = ()
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self, model: FloatingTorsoModel, legs: tuple[int, ...]) -> None:
+        legs = tuple(legs)
+        self.full_model = model
+        self.model = model.restrict(legs)
+        self.legs = legs
+        self.actuators = model.actuator_slice(legs)
+        self.actuated = self.model.actuator_joints
+        self.passive = np.setdiff1d(np.arange(self.model.n), self.actuated)
+        self.fully_actuated = self.passive.size == 0
+        self._zero = np.zeros(self.model.m)
+
+    # ------------------------------------------------------------------ shared pieces
+    def geometry(self, state: HybridState) -> StanceGeometry:
+        """Stance solution at zero effort and the pitch affordance, from the own model."""
+        model = self.model
+        toes = state.toes[list(self.legs)]
+        sol = model.solve_stance(state.x, state.xdot, toes, self._zero)
+        rel = toes - state.x[:2]
+        c = np.column_stack((-rel[:, 1], rel[:, 0])).ravel()  # J (a_j - p)
+        c_sq = float(c @ c)
+        if c_sq < 1e-12:
+            raise UnsupportedPairing(
+                f"|c_phi|^2 = {c_sq:.3g} m^2: toes coincide with the CoM; allowed: > 1e-12"
+            )
+        d = state.x[:2] - toes.mean(axis=0)
+        return StanceGeometry(sol, c, c_sq, d / math.hypot(d[0], d[1]))
+
+    def pitch_input(
+        self, state: HybridState, command: TemplateCommand, geo: StanceGeometry
+    ) -> float:
+        """u_phi of (15) with grad zeta := e = phi - phi*."""
+        phi_t = command.phi_target
+        if not math.isfinite(phi_t):
+            raise ControllerError(f"phi_target = {phi_t} is not finite; allowed: a finite angle")
+        e = float(state.x[2]) - phi_t
+        u = self.gains.kp * e + self.gains.kd * float(state.xdot[2])
+        if self.compliance_cancellation:
+            u += float(geo.c @ geo.sol.toe_forces.ravel())
+        return u
+
+    def template_input(self, command: TemplateCommand, geo: StanceGeometry) -> np.ndarray:
+        """v~ = E_T u_T (stacked, 2k): -I_bar v~ is the least-squares F_T with c_phi . v~ = 0.
+
+        The minimum-norm solution inside the forces the actuators can reach; the free
+        internal (squeezing) direction of two toes gets zero.
+        """
+        force = np.asarray(command.force, dtype=float)
+        k = len(self.legs)
+        if k == 1 and self.fully_actuated:
+            # CFA: the only pitch-neutral toe force is along p - a (22)
+            return -float(force @ geo.radial) * geo.radial
+        basis = self._template_basis(geo)
+        if basis.shape[1] == 0:
+            return np.zeros(2 * k)
+        i_bar = np.tile(np.eye(2), (1, k))
+        z = -np.linalg.pinv(i_bar @ basis) @ force
+        return basis @ z
+
+    def _template_basis(self, geo: StanceGeometry) -> np.ndarray:
+        """Orthonormal basis of F /\\ c_phi^perp, F = Im(A_theta^{dagger T} B) (Prop. 2)."""
+        n = 2 * len(self.legs)
+        if self.fully_actuated:
+            reach = np.eye(n)
+        else:
+            blocks = [np.linalg.inv(a).T for a in geo.sol.leg_jacobians]  # R Dg^{-T}
+            a_dag_t = np.zeros((n, n))
+            for j, b in enumerate(blocks):
+                a_dag_t[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = b
+            reach = a_dag_t[:, self.actuated]
+        c_hat = geo.c / math.sqrt(geo.c_sq)
+        proj = reach - np.outer(c_hat, c_hat @ reach)
+        u, s, _ = np.linalg.svd(proj, full_matrices=False)
+        return u[:, s > 1e-9 * max(1.0, s[0] if s.size else 1.0)]
+
+    def joint_forces(self, geo: StanceGeometry, lam: np.ndarray) -> np.ndarray:
+        """B tau = A_theta^T lambda_cmd, stacked over the stance legs' joints, shape (n,)."""
+        out = np.empty(2 * len(self.legs))
+        for j, a in enumerate(geo.sol.leg_jacobians):
+            out[2 * j : 2 * j + 2] = a.T @ lam[2 * j : 2 * j + 2]
+        return out
+
+    def efforts(self, gen: np.ndarray, why: str) -> np.ndarray:
+        """Actuator efforts from generalized joint forces; refuse what passive joints must carry."""
+        if self.passive.size:
+            bad = np.abs(gen[self.passive])
+            if bad.max() > 1e-8 * (1.0 + np.abs(gen).max()):
+                raise UnsupportedPairing(
+                    f"{self.name}: {why} needs {gen[self.passive].tolist()} on unactuated "
+                    f"joints {self.passive.tolist()} of the stance legs; allowed: 0"
+                )
+        return gen[self.actuated]
+
+    def full_tau(self, tau_stance: np.ndarray) -> np.ndarray:
+        """Efforts for the whole model: zeros on legs in flight."""
+        tau = np.zeros(self.full_model.m)
+        tau[self.actuators] = tau_stance
+        return tau
+
+    def result(
+        self,
+        start: float,
+        geo: StanceGeometry,
+        lam: np.ndarray,
+        tau_stance: np.ndarray,
+        u_phi: float,
+        v: np.ndarray,
+        **kwargs,
+    ) -> ControlResult:
+        forces = geo.sol.toe_forces - lam.reshape(-1, 2)
+        return ControlResult(
+            tau=self.full_tau(tau_stance),
+            u_phi=u_phi,
+            u_T=v,
+            toe_forces=forces,
+            total_time_s=time.perf_counter() - start,
+            **kwargs,
+        )
+
+    def _check_ready(self) -> None:
+        if self.model is None:
+            raise ControllerError(f"{self.name}: compute() called before reset()")

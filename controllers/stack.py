@@ -1,0 +1,143 @@
+"""The control stack: template controller + anchoring backend as one ``plants.Controller``.
+
+Each control step: in flight the template controller places the legs; in stance the stack
+(re)starts the backend on a change of contact set, computes the template state from the
+controller's own model (virtual CoM for input-decoupled backends, physical CoM otherwise, as
+the backend declares), asks the template controller for a :class:`TemplateCommand` and the
+backend for the efforts. Diagnostics logged every step (NaN where they do not apply):
+
+``template_mode`` (see :data:`MODE_CODES`), ``u_phi`` [N m], ``u_c`` [N], ``chi`` [-],
+``rx, rz, rvx, rvz`` (template CoM relative to the toe centroid) [m, m/s], ``rho`` [m],
+``psi`` [rad], ``alpha`` [m^2/s], ``ell`` [m^2/s], ``status`` (index in
+:class:`~controllers.interface.Status`), ``build_time_s``, ``solve_time_s``,
+``backend_time_s``, ``iterations``, plus the template controller's own diagnostics.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+import numpy as np
+
+from controllers.interface import AnchoringBackend, Status, TemplateCommand
+from controllers.template_state import TemplateState, template_state
+from plants import Actuation, FloatingTorsoModel, HybridState
+
+__all__ = ["MODE_CODES", "ControlStack", "TemplateController", "place_toe"]
+
+#: Numeric codes of template modes in trajectories.
+MODE_CODES = {"flight": 0, "wait": 1, "push": 2, "servo": 3, "passive": 4}
+_STATUS_CODES = {s: i for i, s in enumerate(Status)}
+
+
+def place_toe(
+    model: FloatingTorsoModel, x: np.ndarray, leg: int, toe_from_com: np.ndarray
+) -> np.ndarray:
+    """Joint coordinates putting leg ``leg``'s toe at ``p + toe_from_com`` (world) [m]."""
+    c, s = math.cos(x[2]), math.sin(x[2])
+    tx, tz = float(toe_from_com[0]), float(toe_from_com[1])
+    d = model.legs[leg].hip_offset
+    g = (c * tx + s * tz - d[0], -s * tx + c * tz - d[1])  # R^T (a - p) - d
+    return np.array(model.legs[leg].kinematics.inverse_xy(*g))
+
+
+class TemplateController(ABC):
+    """What the CoM should do: flight leg placement, and per stance step a command."""
+
+    #: Template class the controller is written for (Prop. 2).
+    template: ClassVar[str]
+    #: Pitch target phi* [rad].
+    phi_target: float
+
+    @abstractmethod
+    def flight(self, model: FloatingTorsoModel, state: HybridState) -> TemplateCommand:
+        """Command in flight (its ``flight_joints`` places the legs)."""
+
+    def touchdown(self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState) -> None:
+        """Called on the first step of every stance (plan here); default does nothing."""
+        return None
+
+    @abstractmethod
+    def stance(
+        self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState
+    ) -> TemplateCommand:
+        """Command for one stance step."""
+
+
+class ControlStack:
+    """``plants.Controller`` made of a template controller and an anchoring backend.
+
+    Parameters
+    ----------
+    model : FloatingTorsoModel
+        The controller's *own* model (never the simulated plant's).
+    template : TemplateController
+        The template layer.
+    backend : AnchoringBackend
+        The anchoring layer.
+    virtual_method : {"exact", "series"}
+        How the virtual CoM is computed (``controllers.virtual_com``).
+    series_order : int
+        Lemma 2 order K with ``virtual_method="series"``.
+    """
+
+    def __init__(
+        self,
+        model: FloatingTorsoModel,
+        template: TemplateController,
+        backend: AnchoringBackend,
+        virtual_method: str = "exact",
+        series_order: int = 2,
+    ) -> None:
+        self.model, self.template, self.backend = model, template, backend
+        self.virtual_method, self.series_order = virtual_method, series_order
+        self.coordinates = backend.capabilities.template_coordinates
+        self._legs: tuple[int, ...] = ()
+        self._zero = np.zeros(model.m)
+
+    def __call__(self, state: HybridState) -> Actuation:
+        legs = state.stance_legs
+        if not legs:
+            self._legs = ()
+            cmd = self.template.flight(self.model, state)
+            diag = {"template_mode": float(MODE_CODES["flight"]), **cmd.diagnostics}
+            return Actuation(tau=self._zero, flight_joints=cmd.flight_joints, diagnostics=diag)
+        ts = template_state(
+            self.model,
+            state,
+            self.template.phi_target,
+            self.coordinates,
+            self.virtual_method,
+            self.series_order,
+        )
+        if legs != self._legs:
+            self._legs = legs
+            self.backend.reset(self.model, legs)
+            self.template.touchdown(self.model, state, ts)
+        cmd = self.template.stance(self.model, state, ts)
+        res = self.backend.compute(state.t, state, cmd)
+        diag = {
+            "template_mode": float(MODE_CODES.get(cmd.mode, -1)),
+            "u_phi": res.u_phi,
+            "u_c": cmd.u_c,
+            "chi": cmd.chi,
+            "rx": float(ts.r[0]),
+            "rz": float(ts.r[1]),
+            "rvx": float(ts.rdot[0]),
+            "rvz": float(ts.rdot[1]),
+            "rho": ts.rho,
+            "psi": ts.psi,
+            "alpha": ts.alpha,
+            "ell": ts.ell,
+            "status": float(_STATUS_CODES[res.status]),
+            "build_time_s": res.build_time_s,
+            "solve_time_s": res.solve_time_s,
+            "backend_time_s": res.total_time_s,
+            "iterations": float(res.iterations),
+            **cmd.diagnostics,
+            **res.extras,
+        }
+        release = tuple(cmd.release and c for c in state.contact) if cmd.release else None
+        return Actuation(tau=res.tau, release=release, diagnostics=diag)
