@@ -137,8 +137,9 @@ class CFALeap(TemplateController):
         self.alpha_tau = check_range(
             "alpha_filter", alpha_filter, low=0.0, low_inclusive=True, unit="s"
         )
-        self.td_angle = check_range("touchdown_angle", touchdown_angle, low=-1.5, high=1.5,
-                                    unit="rad")
+        self.td_angle = check_range(
+            "touchdown_angle", touchdown_angle, low=-1.5, high=1.5, unit="rad"
+        )
         self.td_length = check_range("touchdown_length", touchdown_length, low=0.0, unit="m")
         gains = check_array("pitch_gains", pitch_gains, (2,))
         self.kp = check_range("kp", gains[0], low=0.0, unit="N m/rad")
@@ -171,19 +172,22 @@ class CFALeap(TemplateController):
         v = state.xdot[:2]
         rho = math.hypot(d[0], d[1])
         ell = float(d[0] * v[1] - d[1] * v[0]) + model.kappa * float(state.xdot[2])
-        return np.array([
-            rho,
-            float(d @ v) / rho,
-            math.atan2(d[1], d[0]),
-            ell,
-            float(state.x[2]) - self.phi_target,
-            float(state.xdot[2]),
-        ])
+        return np.array(
+            [
+                rho,
+                float(d @ v) / rho,
+                math.atan2(d[1], d[0]),
+                ell,
+                float(state.x[2]) - self.phi_target,
+                float(state.xdot[2]),
+            ]
+        )
 
     def _plan(self, model: FloatingTorsoModel, state: HybridState, guess) -> None:
         s0 = self._physical(model, state)
-        const = np.array([model.gravity, model.kappa, model.mass, self.k_v, self.kp, self.kd,
-                          model.inertia])
+        const = np.array(
+            [model.gravity, model.kappa, model.mass, self.k_v, self.kp, self.kd, model.inertia]
+        )
         if guess is None:
             guess = paper_guess(s0[0], s0[2], s0[3], self.rho_lo, self.target)
         self.plan = plan_leap(s0, const, self.rho_lo, self.target, np.asarray(guess))

@@ -200,4 +200,3 @@ def paper_guess(
     t_w = max(0.0, (plan.psi_p - psi) / psidot) if psidot != 0 else 0.0
     t_p = max(1e-3, (rho_lo - rho) / max(plan.rhodot_p, 1e-3))
     return t_w, t_p, plan.rhodot_p
-

@@ -57,9 +57,7 @@ class BackendInfo:
         missing = self.missing()
         if not missing:
             return ""
-        return (
-            f"needs {', '.join(missing)}: pip install 'anchoring-study[{self.extra}]'"
-        )
+        return f"needs {', '.join(missing)}: pip install 'anchoring-study[{self.extra}]'"
 
 
 _REGISTRY: dict[str, BackendInfo] = {}

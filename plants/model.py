@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -95,8 +96,7 @@ class Leg:
         object.__setattr__(self, "damping", (float(c[0]), float(c[1])))
 
 
-@dataclass(frozen=True)
-class StanceSolution:
+class StanceSolution(NamedTuple):
     """Everything (5)/(11) determine at one stance state, in one pass.
 
     Attributes
@@ -242,6 +242,33 @@ class FloatingTorsoModel:
     def _check_tau(self, tau: object) -> np.ndarray:
         return check_array("tau", tau, (self.m,))
 
+    def _check_stance_inputs(self, x, xdot, toes, tau):
+        """Validate (x, xdot, toes, tau); one cheap pass in the common case."""
+        f64 = np.float64
+        if (
+            type(x) is np.ndarray
+            and type(xdot) is np.ndarray
+            and type(toes) is np.ndarray
+            and type(tau) is np.ndarray
+            and x.dtype == f64
+            and xdot.dtype == f64
+            and toes.dtype == f64
+            and tau.dtype == f64
+            and x.shape == (3,)
+            and xdot.shape == (3,)
+            and toes.shape == (self.k, 2)
+            and tau.shape == (len(self._actuator_joints),)
+            and math.isfinite(sum(x.tolist()) + sum(xdot.tolist()) + sum(tau.tolist()) + toes.sum())
+        ):
+            return x, xdot, toes, tau
+        # the authoritative checks (they name the bad field)
+        return (
+            self._check_x(x),
+            check_array("xdot", xdot, (3,)),
+            self._check_toes(toes),
+            self._check_tau(tau),
+        )
+
     # ------------------------------------------------------------------ kinematics
     def hip_to_toe(self, x: np.ndarray, toes: np.ndarray) -> np.ndarray:
         """g_j = R(phi)^T (a_j - p) - d_j for every leg, body frame, shape (k, 2) [m]."""
@@ -375,6 +402,7 @@ class FloatingTorsoModel:
         tau: np.ndarray,
         *,
         checked: bool = False,
+        full: bool = True,
     ) -> StanceSolution:
         """Joint state, toe forces and body acceleration of (5)/(11) in one pass.
 
@@ -388,13 +416,15 @@ class FloatingTorsoModel:
             Actuator efforts [N or N m].
         checked : bool
             Skip input validation (callers that validated already, e.g. the simulator).
+        full : bool
+            False returns only ``xddot`` (a bare array), for integrators.
         """
         if not checked:
-            x, toes, tau = self._check_x(x), self._check_toes(toes), self._check_tau(tau)
-            xdot = check_array("xdot", xdot, (3,))
+            x, xdot, toes, tau = self._check_stance_inputs(x, xdot, toes, tau)
         px, pz, phi = x.tolist()
         vx, vz, w = xdot.tolist()
         tau_list = tau.tolist()
+        toe_list = toes.tolist()
         c, s = math.cos(phi), math.sin(phi)
         theta: list[float] = []
         theta_dot: list[float] = []
@@ -403,7 +433,7 @@ class FloatingTorsoModel:
         fx_sum = fz_sum = moment = 0.0
         for j, (leg, (a0, a1)) in enumerate(zip(self.legs, self._actuator_of_joint)):
             kin = leg.kinematics
-            rx, rz = toes[j].tolist()
+            rx, rz = toe_list[j]
             rx -= px
             rz -= pz
             # body-frame hip-to-toe vector g_j = R^T (a_j - p) - d_j, from (1)
@@ -440,6 +470,8 @@ class FloatingTorsoModel:
         xddot = np.array(
             [fx_sum / self.mass, fz_sum / self.mass - self.gravity, moment / self.inertia]
         )
+        if not full:
+            return xddot  # type: ignore[return-value]
         return StanceSolution(
             np.array(theta), np.array(theta_dot), np.array(forces), xddot, np.array(jacobians)
         )
@@ -451,7 +483,7 @@ class FloatingTorsoModel:
 
         M_x xddot + G_x = -[I_bar; c_phi^T] A_theta^{dagger T} (B tau - G_theta - C theta_dot).
         """
-        return self.solve_stance(x, xdot, toes, tau).xddot
+        return self.solve_stance(x, xdot, toes, tau, full=False)  # type: ignore[return-value]
 
     def toe_forces(
         self,

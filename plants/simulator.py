@@ -255,7 +255,9 @@ class _Mode:
         if self.sub is None:
             out[3:] = (0.0, -self.gravity, 0.0)
         else:
-            out[3:] = self.solve(y).xddot
+            out[3:] = self.sub.solve_stance(
+                y[:3], y[3:], self.sub_toes, self.sub_tau, checked=True, full=False
+            )
         return out
 
     def rk4(self, y: np.ndarray, h: float) -> np.ndarray:
