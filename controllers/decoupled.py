@@ -57,6 +57,8 @@ class DecoupledBackend(PointwiseBackend):
     def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         start = time.perf_counter()
         self._check_ready()
+        if self.fast:
+            return self._compute_single(start, state, command)
         geo = self.geometry(state)
         u_phi = self.pitch_input(state, command, geo)
         v = self.template_input(command, geo)
@@ -68,3 +70,24 @@ class DecoupledBackend(PointwiseBackend):
                 f"{err}: Prop. 1's condition A_theta^T c_phi in Im B fails here"
             ) from None
         return self.result(start, geo, lam, tau, u_phi, v)
+
+    def _compute_single(
+        self, start: float, state: HybridState, command: TemplateCommand
+    ) -> ControlResult:
+        """(14)-(15) for one leg in scalars (same formulas as the general path)."""
+        leg = self.single_leg(state)
+        u_phi = self.single_pitch_input(command, leg)
+        vx, vz = self.single_template_input(command, leg)
+        k = u_phi / leg.c_sq
+        lx, lz = -leg.rz * k + vx, leg.rx * k + vz  # c_phi^dagger u_phi + v~, c = J (a - p)
+        try:
+            tau = self.single_efforts(
+                leg.a00 * lx + leg.a10 * lz,
+                leg.a01 * lx + leg.a11 * lz,
+                "the pitch input c_phi^dagger u_phi",
+            )
+        except UnsupportedPairing as err:
+            raise UnsupportedPairing(
+                f"{err}: Prop. 1's condition A_theta^T c_phi in Im B fails here"
+            ) from None
+        return self.single_result(start, tau, u_phi, (vx, vz), (lx, lz))

@@ -47,14 +47,13 @@ class FeedbackLinearizingBackend(PointwiseBackend):
     def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         start = time.perf_counter()
         self._check_ready()
+        if self.fast:
+            return self._compute_single(start, state, command)
         geo = self.geometry(state)
         u_phi = self.pitch_input(state, command, geo)
         # A_theta^dagger c_phi, leg by leg (R Dg_j)^{-1} c_j, then B^T picks actuated joints
         a_dag_c = np.concatenate(
-            [
-                np.linalg.solve(a, geo.c[2 * j : 2 * j + 2])
-                for j, a in enumerate(geo.sol.leg_jacobians)
-            ]
+            [np.linalg.solve(a, geo.c[2 * j : 2 * j + 2]) for j, a in enumerate(geo.jacobians)]
         )
         b_t = a_dag_c[self.actuated]
         norm2 = float(b_t @ b_t)
@@ -66,11 +65,33 @@ class FeedbackLinearizingBackend(PointwiseBackend):
         gen_phi = np.zeros(2 * len(self.legs))
         gen_phi[self.actuated] = tau_phi
         lam_phi = np.concatenate(
-            [
-                np.linalg.solve(a.T, gen_phi[2 * j : 2 * j + 2])
-                for j, a in enumerate(geo.sol.leg_jacobians)
-            ]
+            [np.linalg.solve(a.T, gen_phi[2 * j : 2 * j + 2]) for j, a in enumerate(geo.jacobians)]
         )
         v = self.template_input(command, geo)
         tau_t = self.efforts(self.joint_forces(geo, v), "the template force")
         return self.result(start, geo, lam_phi + v, tau_phi + tau_t, u_phi, v)
+
+    def _compute_single(
+        self, start: float, state: HybridState, command: TemplateCommand
+    ) -> ControlResult:
+        """(42) plus the pitch-neutral template force for one leg, in scalars."""
+        leg = self.single_leg(state)
+        u_phi = self.single_pitch_input(command, leg)
+        det = leg.a00 * leg.a11 - leg.a01 * leg.a10
+        cx, cz = -leg.rz, leg.rx
+        b = [(leg.a11 * cx - leg.a01 * cz) / det, (leg.a00 * cz - leg.a10 * cx) / det]  # A^-1 c
+        act = self.actuated.tolist()
+        norm2 = sum(b[i] * b[i] for i in act)
+        if norm2 < 1e-12 * max(1.0, leg.c_sq):
+            raise UnsupportedPairing(
+                f"Prop. 3 fails here: |B^T A_theta^dagger c_phi|^2 = {norm2:.3g}; allowed: > 0"
+            )
+        g = [b[i] * u_phi / norm2 if i in act else 0.0 for i in range(2)]  # B tau_phi
+        lpx = (leg.a11 * g[0] - leg.a10 * g[1]) / det  # lambda_phi = A^-T B tau_phi
+        lpz = (leg.a00 * g[1] - leg.a01 * g[0]) / det
+        vx, vz = self.single_template_input(command, leg)
+        tau_t = self.single_efforts(
+            leg.a00 * vx + leg.a10 * vz, leg.a01 * vx + leg.a11 * vz, "the template force"
+        )
+        tau = np.array([g[i] for i in act]) + tau_t
+        return self.single_result(start, tau, u_phi, (vx, vz), (lpx + vx, lpz + vz))

@@ -19,9 +19,10 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import StrEnum
-from typing import ClassVar, Literal
+from types import MappingProxyType
+from typing import ClassVar, Literal, NamedTuple
 
 import numpy as np
 
@@ -39,6 +40,18 @@ __all__ = [
 ]
 
 TemplateClass = Literal["UA", "CFA", "FA"]
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+# shared read-only defaults of the hot-path records below (NamedTuples: cheap to build)
+_ZERO2 = _frozen(np.zeros(2))
+_ZERO0 = _frozen(np.zeros(0))
+_ZERO02 = _frozen(np.zeros((0, 2)))
+_EMPTY: Mapping[str, float] = MappingProxyType({})
 
 
 class Status(StrEnum):
@@ -71,8 +84,7 @@ class TemplateReference:
     dt: float = 1e-3
 
 
-@dataclass(frozen=True)
-class TemplateCommand:
+class TemplateCommand(NamedTuple):
     """Output of the template layer for one control step.
 
     Attributes
@@ -102,13 +114,13 @@ class TemplateCommand:
     mode: str
     phi_target: float
     template: TemplateClass
-    force: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    force: np.ndarray = _ZERO2
     u_c: float = math.nan
     chi: float = math.nan
     reference: TemplateReference | None = None
     release: bool = False
     flight_joints: np.ndarray | None = None
-    diagnostics: Mapping[str, float] = field(default_factory=dict)
+    diagnostics: Mapping[str, float] = _EMPTY
 
 
 @dataclass(frozen=True)
@@ -135,8 +147,7 @@ class ProblemSize:
     nnz_paper: int
 
 
-@dataclass(frozen=True)
-class ControlResult:
+class ControlResult(NamedTuple):
     """Everything one backend call produced.
 
     Attributes
@@ -169,12 +180,12 @@ class ControlResult:
     solve_time_s: float = 0.0
     total_time_s: float = 0.0
     u_phi: float = math.nan
-    u_T: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    toe_forces: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    u_T: np.ndarray = _ZERO0
+    toe_forces: np.ndarray = _ZERO02
     problem: ProblemSize | None = None
     iterations: int = 0
     fallback: str = ""
-    extras: Mapping[str, float] = field(default_factory=dict)
+    extras: Mapping[str, float] = _EMPTY
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,7 @@ import numpy as np
 
 from controllers.errors import ControllerError
 from controllers.interface import TemplateCommand, TemplateReference
-from controllers.leap_planner import LeapPlan, paper_guess, plan_leap
+from controllers.leap_planner import LeapPlan, _rollout_function, paper_guess, plan_leap
 from controllers.stack import TemplateController, place_toe
 from controllers.template_state import TemplateState
 from plants import FloatingTorsoModel, HybridState
@@ -106,6 +106,9 @@ class CFALeap(TemplateController):
         (k_p, k_d) of the anchoring's pitch loop (17), used by the improved planner.
     replan_period : float
         Re-plan every this many seconds during wait [s]; 0 plans at touchdown only.
+    radial_feedforward : bool
+        Improved variant: add the radial part of the weight m_b g sin(psi) to u_c, so the leg
+        carries the body in wait and the normal force stays up while the pitch is corrected.
     """
 
     template = "CFA"
@@ -123,6 +126,7 @@ class CFALeap(TemplateController):
         touchdown_length: float = 0.3,
         pitch_gains=(20.0, 1.6),
         replan_period: float = 0.0,
+        radial_feedforward: bool = True,
     ) -> None:
         self.target = check_array("target_velocity", target_velocity, (2,)).copy()
         if math.hypot(*self.target) == 0:
@@ -147,7 +151,10 @@ class CFALeap(TemplateController):
         self.replan_period = check_range(
             "replan_period", replan_period, low=0.0, low_inclusive=True, unit="s"
         )
+        self.feedforward = bool(radial_feedforward)
         self.plan: LeapPlan | None = None
+        if variant == "improved":
+            _rollout_function()  # build the planner once, outside the control loop
 
     # ------------------------------------------------------------------ flight
     def flight(self, model: FloatingTorsoModel, state: HybridState) -> TemplateCommand:
@@ -161,33 +168,36 @@ class CFALeap(TemplateController):
         self.t_prev = state.t
         self.alpha_f = ts.alpha
         self.rho_p = ts.rho
+        self.z_td = float(state.x[1])
         self.pushing = False
         self.plan = None
         if self.variant == "improved":
-            self._plan(model, state, None)
+            self._plan(model, state, ts, None)
 
-    def _physical(self, model: FloatingTorsoModel, state: HybridState) -> np.ndarray:
-        toe = state.toes[list(state.stance_legs)].mean(axis=0)
-        d = state.x[:2] - toe
-        v = state.xdot[:2]
-        rho = math.hypot(d[0], d[1])
-        ell = float(d[0] * v[1] - d[1] * v[0]) + model.kappa * float(state.xdot[2])
+    def _reduced_state(self, state: HybridState, ts: TemplateState) -> np.ndarray:
+        """(rho, rhodot, psi, ell, e, edot) of the physical CoM about the toe (planner state)."""
+        e = float(state.x[2]) - self.phi_target
         return np.array(
+            [ts.rho_phys, ts.rho_dot_phys, ts.psi_phys, ts.ell, e, float(state.xdot[2])]
+        )
+
+    def _plan(
+        self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState, guess
+    ) -> None:
+        s0 = self._reduced_state(state, ts)
+        const = np.array(
             [
-                rho,
-                float(d @ v) / rho,
-                math.atan2(d[1], d[0]),
-                ell,
-                float(state.x[2]) - self.phi_target,
-                float(state.xdot[2]),
+                model.gravity,
+                model.kappa,
+                model.mass,
+                self.k_v,
+                self.kp,
+                self.kd,
+                model.inertia,
+                float(self.feedforward),
             ]
         )
-
-    def _plan(self, model: FloatingTorsoModel, state: HybridState, guess) -> None:
-        s0 = self._physical(model, state)
-        const = np.array(
-            [model.gravity, model.kappa, model.mass, self.k_v, self.kp, self.kd, model.inertia]
-        )
+        self._const = const
         if guess is None:
             guess = paper_guess(s0[0], s0[2], s0[3], self.rho_lo, self.target)
         self.plan = plan_leap(s0, const, self.rho_lo, self.target, np.asarray(guess))
@@ -200,9 +210,12 @@ class CFALeap(TemplateController):
         self.t_prev = state.t
         if self.variant == "paper":
             return self._paper_step(ts, dt)
-        return self._improved_step(model, state)
+        return self._improved_step(model, state, ts)
 
-    def _reference(self, mode: str, z_hold: float) -> TemplateReference:
+    def _reference(self, mode: str, z_hold: float) -> TemplateReference | None:
+        """App. D's constant per-mode target y* (only built for horizon backends)."""
+        if not self.needs_reference:
+            return None
         if mode == "wait":
             target = np.array([0.0, z_hold, self.phi_target, 0.0, 0.0, 0.0])
         else:
@@ -222,15 +235,14 @@ class CFALeap(TemplateController):
         )
         mode = "push" if chi >= 0.5 else "wait"
         release = mode == "push" and ts.rho >= self.rho_lo
-        rhat = ts.r / ts.rho
         return TemplateCommand(
             mode,
             self.phi_target,
             "CFA",
-            force=u_c * rhat,
+            force=np.array([u_c * ts.r[0] / ts.rho, u_c * ts.r[1] / ts.rho]),
             u_c=u_c,
             chi=chi,
-            reference=self._reference(mode, self.rho_p),
+            reference=self._reference(mode, self.z_td),
             release=release,
             diagnostics={
                 "alpha_filtered": self.alpha_f,
@@ -241,9 +253,10 @@ class CFALeap(TemplateController):
             },
         )
 
-    def _improved_step(self, model: FloatingTorsoModel, state: HybridState) -> TemplateCommand:
-        s = self._physical(model, state)
-        rho, rhodot, psi = s[0], s[1], s[2]
+    def _improved_step(
+        self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState
+    ) -> TemplateCommand:
+        rho, rhodot, psi = ts.rho_phys, ts.rho_dot_phys, ts.psi_phys
         plan = self.plan
         assert plan is not None
         if (
@@ -255,25 +268,27 @@ class CFALeap(TemplateController):
             self._plan(
                 model,
                 state,
+                ts,
                 (max(plan.wait_time - elapsed, 0.0), plan.push_time, plan.rhodot_p),
             )
             plan = self.plan
-        sigma = 1.0 if s[3] >= 0 else -1.0
+        sigma = 1.0 if ts.ell >= 0 else -1.0
         if not self.pushing and sigma * (psi - plan.psi_switch) >= 0:
             self.pushing = True
         target_speed = plan.rhodot_p if self.pushing else 0.0
         u_c = self.k_v * (target_speed - rhodot)
+        if self.feedforward:
+            u_c += model.mass * model.gravity * math.sin(psi)
         mode = "push" if self.pushing else "wait"
         release = self.pushing and rho >= self.rho_lo
-        ehat = np.array([math.cos(psi), math.sin(psi)])
         return TemplateCommand(
             mode,
             self.phi_target,
             "CFA",
-            force=u_c * ehat,
+            force=np.array([u_c * math.cos(psi), u_c * math.sin(psi)]),  # along p - a
             u_c=u_c,
             chi=1.0 if self.pushing else 0.0,
-            reference=self._reference(mode, self.rho_p),
+            reference=self._reference(mode, self.z_td),
             release=release,
             diagnostics={
                 "psi_p": plan.psi_switch,

@@ -8,7 +8,9 @@ total angular momentum per unit mass ell = L / m_b and the pitch error e obeys *
     elldot   = -g rho cos(psi)                   (dL/dt = -m_b g (p - a)_x)
     rhoddot  = rho psidot^2 - g sin(psi) + u_c / m_b
     i_b eddot = -k_p e - k_d edot                (17)
-    u_c      = k_v (rhodot_des - rhodot),  rhodot_des = 0 (wait) or rhodot_p (push)
+    u_c      = k_v (rhodot_des - rhodot) + f_ff m_b g sin(psi),
+               rhodot_des = 0 (wait) or rhodot_p (push); f_ff in {0, 1} switches the
+               gravity feedforward (the leg carries the weight's radial part)
 
 (c_phi^dagger u_phi is orthogonal to p - a, so the pitch input has no radial component).
 The plan (T_w, T_p, rhodot_p) - wait duration, push duration, push speed - solves the three
@@ -38,13 +40,13 @@ def _rollout_function(steps: int = STEPS):
 
     s0 = ca.SX.sym("s0", 6)  # rho, rhodot, psi, ell, e, edot
     plan = ca.SX.sym("plan", 3)  # T_w, T_p, rhodot_p
-    const = ca.SX.sym("const", 7)  # g, kappa, m, k_v, k_p, k_d, i_b
-    g, kappa, m, k_v, k_p, k_d, i_b = (const[i] for i in range(7))
+    const = ca.SX.sym("const", 8)  # g, kappa, m, k_v, k_p, k_d, i_b, f_ff
+    g, kappa, m, k_v, k_p, k_d, i_b, f_ff = (const[i] for i in range(8))
 
     def rhs(s, rhodot_des):
         rho, rhodot, psi, ell, e, edot = (s[i] for i in range(6))
         psidot = (ell - kappa * edot) / rho**2
-        u_c = k_v * (rhodot_des - rhodot)
+        u_c = k_v * (rhodot_des - rhodot) + f_ff * m * g * ca.sin(psi)
         return ca.vertcat(
             rhodot,
             rho * psidot**2 - g * ca.sin(psi) + u_c / m,
@@ -137,8 +139,8 @@ def plan_leap(
     ----------
     s0 : ndarray, shape (6,)
         (rho, rhodot, psi, ell, e, edot) now [m, m/s, rad, m^2/s, rad, rad/s].
-    const : ndarray, shape (7,)
-        (g, kappa, m_b, k_v, k_p, k_d, i_b) of the controller's model and gains.
+    const : ndarray, shape (8,)
+        (g, kappa, m_b, k_v, k_p, k_d, i_b, f_ff) of the controller's model and gains.
     rho_lo : float
         Release leg length rho_LO [m].
     target : ndarray, shape (2,)

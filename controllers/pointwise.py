@@ -19,15 +19,16 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from controllers.errors import ControllerError, UnsupportedPairing
 from controllers.interface import AnchoringBackend, ControlResult, TemplateCommand
-from plants import FloatingTorsoModel, HybridState, StanceSolution
+from plants import FloatingTorsoModel, HybridState
 from plants.errors import check_range
 
-__all__ = ["PitchGains", "PointwiseBackend", "StanceGeometry"]
+__all__ = ["PitchGains", "PointwiseBackend", "SingleLeg", "StanceGeometry"]
 
 
 @dataclass(frozen=True)
@@ -42,14 +43,15 @@ class PitchGains:
         check_range("kd", self.kd, low=0.0, low_inclusive=True, unit="N m s/rad")
 
 
-@dataclass(frozen=True)
-class StanceGeometry:
+class StanceGeometry(NamedTuple):
     """Per-step quantities of the stance legs, from the controller's model.
 
     Attributes
     ----------
-    sol : StanceSolution
-        Stance solution at zero effort (its toe forces are f_0).
+    jacobians : ndarray, shape (k, 2, 2)
+        World-frame leg Jacobians R D g_j (blocks of A_theta).
+    passive : ndarray, shape (k, 2)
+        Toe forces at zero effort f_0 = A_theta^{dagger T} (G_theta + C theta_dot) [N].
     c : ndarray, shape (2k,)
         Pitch affordance vector c_phi (10).
     c_sq : float
@@ -58,10 +60,25 @@ class StanceGeometry:
         Unit vector from the toe centroid to the CoM (the CFA force direction, (22)).
     """
 
-    sol: StanceSolution
+    jacobians: np.ndarray
+    passive: np.ndarray
     c: np.ndarray
     c_sq: float
     radial: np.ndarray
+
+
+class SingleLeg(NamedTuple):
+    """Scalar geometry of one stance leg: a - p [m], |c_phi|^2, world Jacobian R D g, pitch."""
+
+    rx: float
+    rz: float
+    c_sq: float
+    a00: float
+    a01: float
+    a10: float
+    a11: float
+    phi: float
+    phidot: float
 
 
 class PointwiseBackend(AnchoringBackend):
@@ -93,23 +110,120 @@ class PointwiseBackend(AnchoringBackend):
         self.actuated = self.model.actuator_joints
         self.passive = np.setdiff1d(np.arange(self.model.n), self.actuated)
         self.fully_actuated = self.passive.size == 0
+        self.has_passive_forces = self.model.has_passive_forces
         self._zero = np.zeros(self.model.m)
+        self._no_force = np.zeros((len(legs), 2))
+        self._leg_slice = slice(legs[0], legs[0] + 1) if len(legs) == 1 else list(legs)
+        # scalar fast path: one stance leg, no spring or damping (the 1 kHz budget case);
+        # the general numpy path is the reference (tests compare the two)
+        self.fast = len(legs) == 1 and not self.has_passive_forces
+        self._single_model = model.m == self.model.m
 
-    # ------------------------------------------------------------------ shared pieces
-    def geometry(self, state: HybridState) -> StanceGeometry:
-        """Stance solution at zero effort and the pitch affordance, from the own model."""
-        model = self.model
-        toes = state.toes[list(self.legs)]
-        sol = model.solve_stance(state.x, state.xdot, toes, self._zero)
-        rel = toes - state.x[:2]
-        c = np.column_stack((-rel[:, 1], rel[:, 0])).ravel()  # J (a_j - p)
-        c_sq = float(c @ c)
+    def single_leg(self, state: HybridState) -> SingleLeg:
+        """Scalar geometry of the one stance leg (fast path; inputs validated here)."""
+        j = self.legs[0]
+        px, pz, phi = state.x.tolist()
+        vx, vz, w = state.xdot.tolist()
+        ax, az = state.toes[j].tolist()
+        if not math.isfinite(px + pz + phi + vx + vz + w + ax + az):
+            self.model._check_stance_inputs(state.x, state.xdot, state.toes[j : j + 1], self._zero)
+        rx, rz = ax - px, az - pz  # a - p
+        c, s = math.cos(phi), math.sin(phi)
+        leg = self.model.legs[0]
+        kin = leg.kinematics
+        t0, t1 = kin.inverse_xy(
+            c * rx + s * rz - leg.hip_offset[0], -s * rx + c * rz - leg.hip_offset[1]
+        )
+        kin.check_regular(t0, t1, leg=j)
+        d00, d01, d10, d11 = kin.jacobian_entries(t0, t1)
+        c_sq = rx * rx + rz * rz
         if c_sq < 1e-12:
             raise UnsupportedPairing(
                 f"|c_phi|^2 = {c_sq:.3g} m^2: toes coincide with the CoM; allowed: > 1e-12"
             )
-        d = state.x[:2] - toes.mean(axis=0)
-        return StanceGeometry(sol, c, c_sq, d / math.hypot(d[0], d[1]))
+        return SingleLeg(
+            rx,
+            rz,
+            c_sq,
+            c * d00 - s * d10,
+            c * d01 - s * d11,
+            s * d00 + c * d10,
+            s * d01 + c * d11,
+            phi,
+            w,
+        )
+
+    def single_template_input(
+        self, command: TemplateCommand, leg: SingleLeg
+    ) -> tuple[float, float]:
+        """v~ for one leg: -(F_T . e) e along e = (p - a)/|p - a| if both joints act, else 0."""
+        if not self.fully_actuated:
+            return 0.0, 0.0  # one actuator: Prop. 1 spends it on the pitch (UA)
+        rho = math.sqrt(leg.c_sq)
+        ex, ez = -leg.rx / rho, -leg.rz / rho
+        fx, fz = command.force.tolist()
+        fr = fx * ex + fz * ez
+        return -fr * ex, -fr * ez
+
+    def single_pitch_input(self, command: TemplateCommand, leg: SingleLeg) -> float:
+        """u_phi of (15) (no compliance term on the fast path: G_theta = 0)."""
+        phi_t = command.phi_target
+        if not math.isfinite(phi_t):
+            raise ControllerError(f"phi_target = {phi_t} is not finite; allowed: a finite angle")
+        return self.gains.kp * (leg.phi - phi_t) + self.gains.kd * leg.phidot
+
+    def single_efforts(self, g0: float, g1: float, why: str) -> np.ndarray:
+        """Actuator efforts of one leg from its two generalized joint forces."""
+        gen = np.array([g0, g1])
+        return self.efforts(gen, why) if self.passive.size else gen
+
+    def single_result(
+        self,
+        start: float,
+        tau: np.ndarray,
+        u_phi: float,
+        v: tuple[float, float],
+        lam: tuple[float, float],
+        **kwargs,
+    ) -> ControlResult:
+        return ControlResult(
+            tau=tau if self._single_model else self.full_tau(tau),
+            u_phi=u_phi,
+            u_T=np.array(v),
+            toe_forces=np.array([[-lam[0], -lam[1]]]),
+            total_time_s=time.perf_counter() - start,
+            **kwargs,
+        )
+
+    # ------------------------------------------------------------------ shared pieces
+    def geometry(self, state: HybridState) -> StanceGeometry:
+        """Leg Jacobians, passive toe forces and the pitch affordance, from the own model."""
+        model = self.model
+        toes = state.toes[self._leg_slice]
+        if self.has_passive_forces:
+            sol = model.solve_stance(state.x, state.xdot, toes, self._zero)
+            jac, passive = sol.leg_jacobians, sol.toe_forces
+        else:
+            model._check_stance_inputs(state.x, state.xdot, toes, self._zero)
+            jac, passive = model.leg_jacobians(state.x, toes), self._no_force
+        px, pz = state.x[:2].tolist()
+        if len(self.legs) == 1:
+            ax, az = toes[0].tolist()
+            rx, rz = ax - px, az - pz  # a - p
+            c = np.array([-rz, rx])
+            c_sq = rx * rx + rz * rz
+            dx, dz = -rx, -rz
+        else:
+            rel = toes - state.x[:2]
+            c = np.column_stack((-rel[:, 1], rel[:, 0])).ravel()  # J (a_j - p)
+            c_sq = float(c @ c)
+            dx, dz = (-rel.sum(axis=0) / len(self.legs)).tolist()  # p - abar
+        if c_sq < 1e-12:
+            raise UnsupportedPairing(
+                f"|c_phi|^2 = {c_sq:.3g} m^2: toes coincide with the CoM; allowed: > 1e-12"
+            )
+        norm = math.hypot(dx, dz)
+        return StanceGeometry(jac, passive, c, c_sq, np.array([dx / norm, dz / norm]))
 
     def pitch_input(
         self, state: HybridState, command: TemplateCommand, geo: StanceGeometry
@@ -121,7 +235,7 @@ class PointwiseBackend(AnchoringBackend):
         e = float(state.x[2]) - phi_t
         u = self.gains.kp * e + self.gains.kd * float(state.xdot[2])
         if self.compliance_cancellation:
-            u += float(geo.c @ geo.sol.toe_forces.ravel())
+            u += float(geo.c @ geo.passive.ravel())
         return u
 
     def template_input(self, command: TemplateCommand, geo: StanceGeometry) -> np.ndarray:
@@ -148,7 +262,7 @@ class PointwiseBackend(AnchoringBackend):
         if self.fully_actuated:
             reach = np.eye(n)
         else:
-            blocks = [np.linalg.inv(a).T for a in geo.sol.leg_jacobians]  # R Dg^{-T}
+            blocks = [np.linalg.inv(a).T for a in geo.jacobians]  # R Dg^{-T}
             a_dag_t = np.zeros((n, n))
             for j, b in enumerate(blocks):
                 a_dag_t[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = b
@@ -161,7 +275,7 @@ class PointwiseBackend(AnchoringBackend):
     def joint_forces(self, geo: StanceGeometry, lam: np.ndarray) -> np.ndarray:
         """B tau = A_theta^T lambda_cmd, stacked over the stance legs' joints, shape (n,)."""
         out = np.empty(2 * len(self.legs))
-        for j, a in enumerate(geo.sol.leg_jacobians):
+        for j, a in enumerate(geo.jacobians):
             out[2 * j : 2 * j + 2] = a.T @ lam[2 * j : 2 * j + 2]
         return out
 
@@ -192,7 +306,7 @@ class PointwiseBackend(AnchoringBackend):
         v: np.ndarray,
         **kwargs,
     ) -> ControlResult:
-        forces = geo.sol.toe_forces - lam.reshape(-1, 2)
+        forces = geo.passive - lam.reshape(-1, 2)
         return ControlResult(
             tau=self.full_tau(tau_stance),
             u_phi=u_phi,

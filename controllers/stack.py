@@ -7,10 +7,11 @@ the backend declares), asks the template controller for a :class:`TemplateComman
 backend for the efforts. Diagnostics logged every step (NaN where they do not apply):
 
 ``template_mode`` (see :data:`MODE_CODES`), ``u_phi`` [N m], ``u_c`` [N], ``chi`` [-],
-``rx, rz, rvx, rvz`` (template CoM relative to the toe centroid) [m, m/s], ``rho`` [m],
-``psi`` [rad], ``alpha`` [m^2/s], ``ell`` [m^2/s], ``status`` (index in
-:class:`~controllers.interface.Status`), ``build_time_s``, ``solve_time_s``,
-``backend_time_s``, ``iterations``, plus the template controller's own diagnostics.
+``status`` (index in :class:`~controllers.interface.Status`), ``build_time_s``,
+``solve_time_s``, ``backend_time_s`` [s], ``iterations``, plus the template controller's and
+the backend's own diagnostics. Template coordinates (virtual CoM, alpha, ...) are not logged
+here: they follow from the logged state and the controller's model
+(:func:`controllers.template_state.template_state`), and the 1 kHz loop does not pay for them.
 """
 
 from __future__ import annotations
@@ -50,6 +51,8 @@ class TemplateController(ABC):
     template: ClassVar[str]
     #: Pitch target phi* [rad].
     phi_target: float
+    #: Set by the stack: whether the backend tracks ``TemplateCommand.reference``.
+    needs_reference: bool = False
 
     @abstractmethod
     def flight(self, model: FloatingTorsoModel, state: HybridState) -> TemplateCommand:
@@ -111,33 +114,29 @@ class ControlStack:
             self.coordinates,
             self.virtual_method,
             self.series_order,
+            legs,
         )
         if legs != self._legs:
             self._legs = legs
             self.backend.reset(self.model, legs)
+            self.template.needs_reference = self.backend.capabilities.horizon
             self.template.touchdown(self.model, state, ts)
         cmd = self.template.stance(self.model, state, ts)
         res = self.backend.compute(state.t, state, cmd)
         diag = {
-            "template_mode": float(MODE_CODES.get(cmd.mode, -1)),
+            "template_mode": MODE_CODES.get(cmd.mode, -1),
             "u_phi": res.u_phi,
             "u_c": cmd.u_c,
             "chi": cmd.chi,
-            "rx": float(ts.r[0]),
-            "rz": float(ts.r[1]),
-            "rvx": float(ts.rdot[0]),
-            "rvz": float(ts.rdot[1]),
-            "rho": ts.rho,
-            "psi": ts.psi,
-            "alpha": ts.alpha,
-            "ell": ts.ell,
-            "status": float(_STATUS_CODES[res.status]),
+            "status": _STATUS_CODES[res.status],
             "build_time_s": res.build_time_s,
             "solve_time_s": res.solve_time_s,
             "backend_time_s": res.total_time_s,
-            "iterations": float(res.iterations),
-            **cmd.diagnostics,
-            **res.extras,
+            "iterations": res.iterations,
         }
+        if cmd.diagnostics:
+            diag.update(cmd.diagnostics)
+        if res.extras:
+            diag.update(res.extras)
         release = tuple(cmd.release and c for c in state.contact) if cmd.release else None
         return Actuation(tau=res.tau, release=release, diagnostics=diag)

@@ -312,6 +312,33 @@ class FloatingTorsoModel:
             ]
         )
 
+    @property
+    def has_passive_forces(self) -> bool:
+        """Whether any leg has a spring or joint damping (G_theta or C theta_dot nonzero)."""
+        return any(leg.stiffness or any(leg.damping) for leg in self.legs)
+
+    def leg_jacobians(self, x: np.ndarray, toes: np.ndarray) -> np.ndarray:
+        """World-frame leg Jacobians R(phi) D g_j (the blocks of A_theta (3)), shape (k, 2, 2).
+
+        The lean kinematics-only part of :meth:`solve_stance` for controllers; inputs are
+        assumed validated (finite, right shapes).
+        """
+        px, pz, phi = x.tolist()
+        c, s = math.cos(phi), math.sin(phi)
+        out = []
+        for j, (leg, (ax, az)) in enumerate(zip(self.legs, toes.tolist())):
+            rx, rz = ax - px, az - pz
+            kin = leg.kinematics
+            t0, t1 = kin.inverse_xy(
+                c * rx + s * rz - leg.hip_offset[0], -s * rx + c * rz - leg.hip_offset[1]
+            )
+            kin.check_regular(t0, t1, leg=j)
+            d00, d01, d10, d11 = kin.jacobian_entries(t0, t1)
+            out.append(
+                [[c * d00 - s * d10, c * d01 - s * d11], [s * d00 + c * d10, s * d01 + c * d11]]
+            )
+        return np.array(out)
+
     # ------------------------------------------------------------------ Table 1 quantities
     def A_theta(self, x: np.ndarray, toes: np.ndarray) -> np.ndarray:
         """Contact Jacobian block (3): blockdiag_j(R(phi) D g_j), shape (2k, n)."""

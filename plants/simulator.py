@@ -25,8 +25,9 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Collection, Mapping
-from dataclasses import dataclass, field
-from typing import Protocol
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -53,8 +54,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class HybridState:
+class HybridState(NamedTuple):
     """The full hybrid state the simulator carries and hands to controllers.
 
     Attributes
@@ -84,8 +84,7 @@ class HybridState:
         return tuple(j for j, c in enumerate(self.contact) if c)
 
 
-@dataclass(frozen=True)
-class Actuation:
+class Actuation(NamedTuple):
     """What a controller returns each control step.
 
     Attributes
@@ -104,7 +103,7 @@ class Actuation:
     tau: np.ndarray
     flight_joints: np.ndarray | None = None
     release: tuple[bool, ...] | None = None
-    diagnostics: Mapping[str, float] = field(default_factory=dict)
+    diagnostics: Mapping[str, float] = MappingProxyType({})
 
 
 class Controller(Protocol):
