@@ -9,8 +9,6 @@ from __future__ import annotations
 import math
 from typing import Literal, NamedTuple
 
-import numpy as np
-
 from controllers.virtual_com import virtual_com
 from plants import FloatingTorsoModel, HybridState
 

@@ -1,0 +1,96 @@
+"""``check_backend``: a conformance check every registered backend passes (as Gymnasium's
+``check_env``). Raises ``AssertionError`` naming the first violation."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+
+import plants
+from controllers.interface import (
+    AnchoringBackend,
+    Capabilities,
+    ControlResult,
+    ProblemSize,
+    Status,
+    Support,
+    TemplateCommand,
+)
+from controllers.registry import make_backend
+
+__all__ = ["check_backend", "standard_case"]
+
+
+def standard_case(template: str = "CFA"):
+    """(model, state, command) of a generic single-stance case for the given template."""
+    if template == "FA":
+        model = plants.sagittal_biped()
+        toes = np.array([[0.22, 0.0], [-0.18, 0.0]])
+        state = plants.initial_state(model, [0.01, 0.17, 0.1], [-0.3, 0.2, 0.5], toes=toes)
+        force = np.array([-5.0, 70.0])
+    else:
+        model = plants.raibert_hopper() if template == "UA" else plants.offset_hip_monoped()
+        state = plants.initial_state(
+            model, [0.05, 0.27, -0.3], [-1.2, -0.3, 1.0], toes=np.array([[0.0, 0.0]])
+        )
+        force = np.zeros(2) if template == "UA" else np.array([3.0, 40.0])
+    command = TemplateCommand("push", -0.6, template, force=force)  # type: ignore[arg-type]
+    return model, state, command
+
+
+def check_backend(backend: str | AnchoringBackend, **options) -> None:
+    """Check one backend on every template class it declares it supports.
+
+    Checks: declared capabilities are well-formed; ``supports`` answers with a reason;
+    ``compute`` returns a :class:`ControlResult` with efforts of shape (m,), finite values,
+    a :class:`Status`, non-negative times, and the same efforts for the same input
+    (determinism, also on a fresh instance).
+    """
+
+    def build() -> AnchoringBackend:
+        return (
+            make_backend(backend, **options) if isinstance(backend, str) else copy.deepcopy(backend)
+        )
+
+    first = build()
+    caps = first.capabilities
+    assert isinstance(caps, Capabilities), "capabilities must be a Capabilities"
+    assert caps.templates and caps.templates <= {"UA", "CFA", "FA"}, "bad template classes"
+    assert caps.max_contacts >= 1, "max_contacts must be >= 1"
+    assert caps.template_coordinates in ("virtual", "physical"), "bad template_coordinates"
+    for template in sorted(caps.templates):
+        model, state, command = standard_case(template)
+        legs = state.stance_legs
+        support = first.supports(model, legs, template)
+        assert isinstance(support, Support), "supports() must return a Support"
+        if not support:
+            assert support.reason, "a refusal must say why"
+            continue
+        results = []
+        for instance in (first, build()):
+            instance.reset(model, legs)
+            for _ in range(2):
+                res = instance.compute(0.0, state, command)
+                results.append(res)
+        for res in results:
+            assert isinstance(res, ControlResult), "compute() must return a ControlResult"
+            assert isinstance(res.status, Status), f"status {res.status!r} is not a Status"
+            tau = np.asarray(res.tau)
+            assert tau.shape == (model.m,), f"tau shape {tau.shape}, expected ({model.m},)"
+            assert np.all(np.isfinite(tau)), f"non-finite tau {tau}"
+            assert np.asarray(res.toe_forces).shape == (len(legs), 2), "toe_forces shape"
+            assert res.total_time_s >= 0 and res.build_time_s >= 0 and res.solve_time_s >= 0
+            assert math.isnan(res.u_phi) or math.isfinite(res.u_phi), "u_phi must be finite"
+            if res.problem is not None:
+                assert isinstance(res.problem, ProblemSize)
+                assert res.problem.variables > 0 and res.problem.nnz_objective > 0
+        for res in results[1:]:
+            np.testing.assert_allclose(
+                res.tau,
+                results[0].tau,
+                rtol=1e-7,
+                atol=1e-9,
+                err_msg=f"{first.name}: compute() is not deterministic ({template})",
+            )

@@ -1,0 +1,212 @@
+"""Template controllers and scenarios: leap accuracy, SLIP resemblance, FA servo, (35)-(36)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+import plants
+from controllers import TemplateCommand
+from controllers.leap import CFALeap, paper_plan
+from controllers.template_models import rollout, slip_force
+from controllers.waitpush import WaitPush, raibert_angle
+from study.scenarios import (
+    BipedLeapConfig,
+    HopperSlipConfig,
+    MonopedLeapConfig,
+    run_biped_leap,
+    run_hopper_slip,
+    run_monoped_leap,
+)
+
+
+def liftoff_errors(run):
+    lo = run.liftoff
+    assert lo is not None, f"no liftoff: {run.trajectory.termination}"
+    v_err = math.hypot(lo.xdot[0] - run.target_velocity[0], lo.xdot[1] - run.target_velocity[1])
+    return v_err, abs(lo.x[2] - run.phi_target)
+
+
+def traction_report(run):
+    st = run.trajectory.contact[:, 0]
+    f = run.trajectory.toe_forces[st, 0]
+    return float(f[:, 1].min()), float(np.max(np.abs(f[:, 0]) / np.maximum(f[:, 1], 1e-12)))
+
+
+# ---------------------------------------------------------------------- monoped leap
+LEAP_CASES = [
+    {},  # the paper's task: TD (-1.5, -0.5), target (-2, 2), phi* = -1
+    {"target_velocity": (-1.5, 2.5)},
+    {"target_velocity": (-2.5, 1.5)},
+    {"touchdown_velocity": (-1.2, -0.8), "target_velocity": (-1.8, 2.2)},
+    {"touchdown_velocity": (-1.8, -0.3), "phi_target": -0.6},
+]
+
+
+@pytest.mark.parametrize(
+    "case", LEAP_CASES, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()) or "paper"
+)
+def test_improved_leap_hits_the_target(case, record_property):
+    """Improved CFA controller + decoupled, nominal model, pinned toes: liftoff velocity
+    within 0.1 m/s of the target and |phi - phi*| within 0.05 rad (issue bounds)."""
+    run = run_monoped_leap(MonopedLeapConfig(**case), "decoupled")
+    v_err, phi_err = liftoff_errors(run)
+    fn_min, ratio = traction_report(run)
+    record_property("liftoff_velocity_error", v_err)
+    record_property("min_normal_force", fn_min)
+    record_property("max_friction_ratio", ratio)
+    assert v_err < 0.1
+    assert phi_err < 0.05
+
+
+def test_paper_leap_runs_and_its_error_is_reported(record_property):
+    """The paper-faithful (30)-(34) variant lifts off with a larger error (reported, not
+    asserted away: DESIGN.md 4.9); only that it completes the leap is asserted."""
+    run = run_monoped_leap(MonopedLeapConfig(variant="paper"), "decoupled")
+    v_err, phi_err = liftoff_errors(run)
+    record_property("paper_liftoff_velocity_error", v_err)
+    record_property("paper_pitch_error", phi_err)
+    assert run.trajectory.termination == "liftoff"
+    assert math.isfinite(v_err)
+
+
+def test_paper_plan_satisfies_eqs_32_to_34():
+    """(32)-(34) evaluated by paper_plan reproduce the target under their own assumptions:
+    with alpha conserved and rhodot = rhodot_p, rdot_LO = rhodot_p rhat + alpha/rho J rhat."""
+    target = np.array([-2.0, 2.0])
+    alpha, rho_p, rho_lo = 0.42, 0.3, 0.4
+    plan = paper_plan(alpha, rho_p, rho_lo, target, psi_now=1.2)
+    rhat = np.array([math.cos(plan.psi_lo), math.sin(plan.psi_lo)])
+    rdot = plan.rhodot_p * rhat + (alpha / rho_lo) * (plants.J @ rhat)
+    assert_allclose(rdot, target, atol=1e-12)
+    assert 0 < plan.psi_lo < math.pi and plan.psi_lo > 1.2  # above ground, ahead
+    assert plan.psi_lo - plan.psi_p == pytest.approx(
+        alpha / plan.rhodot_p * (1 / rho_p - 1 / rho_lo), rel=1e-12
+    )
+
+
+def test_leap_controller_rejects_bad_input():
+    with pytest.raises(ValueError, match="phi_target = nan"):
+        CFALeap(phi_target=math.nan)
+    with pytest.raises(ValueError, match="k_v = -1"):
+        CFALeap(k_v=-1.0)
+    with pytest.raises(ValueError, match="variant = 'fancy'"):
+        CFALeap(variant="fancy")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"target_velocity = \[0, 0\]"):
+        CFALeap(target_velocity=(0.0, 0.0))
+    with pytest.raises(ValueError, match=r"pitch_gains = \[nan, 1.0\]"):
+        CFALeap(pitch_gains=(math.nan, 1.0))
+
+
+# ---------------------------------------------------------------------- hopper / SLIP
+def test_level_hopper_is_exactly_slip():
+    """Remark 4: with zero pitch error the decoupled hopper's CoM obeys SLIP (26). The
+    simulator's RK4 at 1 kHz x 8 substeps has error ~(h w)^4 rho ~ 1e-11 m, far below the
+    1e-8 m bound; the SLIP reference is DOP853 at rtol 1e-12."""
+    cfg = HopperSlipConfig(phi_initial=-1.0, phi_target=-1.0, substeps=8)
+    run = run_hopper_slip(cfg, "decoupled")
+    tr, slip = run.trajectory, run.extras["slip"]
+    assert tr.termination == "liftoff"
+    com = tr.x[:, :2] - tr.toes[:, 0]
+    assert_allclose(com, slip.r[: len(com)], atol=1e-8)
+
+
+def test_hopper_virtual_com_is_closer_to_slip_than_the_physical_com(record_property):
+    """Fig. 3's observation (b): the anchored hopper's virtual CoM resembles SLIP (26) more
+    closely than its physical CoM does, while the pitch converges; both RMS gaps reported."""
+    from controllers.template_state import template_state
+
+    run = run_hopper_slip(HopperSlipConfig(), "decoupled")
+    tr, slip = run.trajectory, run.extras["slip"]
+    virt = np.array(
+        [
+            template_state(
+                run.controller_model,
+                plants.HybridState(t, x, xd, (True,), toes, np.zeros((1, 2))),
+                run.phi_target,
+            ).r
+            for t, x, xd, toes in zip(tr.t, tr.x, tr.xdot, tr.toes)
+        ]
+    )
+    phys = tr.x[:, :2] - tr.toes[:, 0]
+    rms_virtual = float(np.sqrt(np.mean(np.sum((virt - slip.r) ** 2, axis=1))))
+    rms_physical = float(np.sqrt(np.mean(np.sum((phys - slip.r) ** 2, axis=1))))
+    record_property("virtual_vs_slip_rms_m", rms_virtual)
+    record_property("physical_vs_slip_rms_m", rms_physical)
+    assert abs(tr.x[-1, 2] - run.phi_target) < abs(tr.x[0, 2] - run.phi_target)
+    assert rms_virtual < rms_physical
+
+
+def test_slip_rollout_conserves_energy():
+    """The SLIP template model (26) is conservative: DOP853 keeps E to 1e-10 relative."""
+    k, rho0, m, g = 2000.0, 0.3, 3.0, 9.81
+    out = rollout(
+        np.array([0.05, 0.28]),
+        np.array([-1.0, -0.5]),
+        np.linspace(0, 0.1, 50),
+        m,
+        g,
+        slip_force(k, rho0),
+    )
+    rho = np.linalg.norm(out.r, axis=1)
+    energy = (
+        0.5 * m * np.sum(out.rdot**2, axis=1) + m * g * out.r[:, 1] + 0.5 * k * (rho - rho0) ** 2
+    )
+    assert np.ptp(energy) < 1e-10 * energy[0]
+
+
+# ---------------------------------------------------------------------- biped (FA)
+@pytest.mark.parametrize("case", ["unlevel", "uneven"])
+@pytest.mark.parametrize("backend", ["decoupled", "traction_qp"])
+def test_biped_levels_the_pitch_while_servoing_the_com(case, backend):
+    """Sec. V-B: the pitch goes to level and the CoM velocity to the takeoff target."""
+    run = run_biped_leap(BipedLeapConfig(case=case), backend)
+    lo = run.liftoff
+    assert lo is not None
+    assert abs(lo.x[2]) < 0.03
+    v_err = math.hypot(lo.xdot[0] - run.target_velocity[0], lo.xdot[1] - run.target_velocity[1])
+    assert v_err < 0.1
+
+
+# ---------------------------------------------------------------------- (35), (36)
+def test_raibert_angle_eq36():
+    psi = raibert_angle(xdot=1.0, stance_time=0.2, leg_length=0.3, k_x=0.05, xdot_des=0.5)
+    assert math.sin(psi) == pytest.approx(1.0 * 0.2 / 0.6 + 0.05 * 0.5 / 0.3, rel=1e-12)
+    assert raibert_angle(-1.0, 0.2, 0.3) == pytest.approx(-raibert_angle(1.0, 0.2, 0.3))
+    assert raibert_angle(50.0, 1.0, 0.3) == pytest.approx(math.pi / 2)  # clipped
+
+
+def test_wait_push_switches_on_the_epsilon_ball():
+    from controllers.template_state import template_state
+
+    model = plants.offset_hip_monoped()
+    ctrl = WaitPush(phi_target=0.0, epsilon=0.1, rho_des=0.3, k_spring=1000.0)
+    toes = np.array([[0.0, 0.0]])
+    far = plants.initial_state(model, [0.0, 0.28, 0.3], [0, 0, 0], toes=toes)
+    ts = template_state(model, far, 0.0)
+    ctrl.touchdown(model, far, ts)
+    cmd = ctrl.stance(model, far, ts)
+    assert cmd.mode == "wait" and cmd.u_c == pytest.approx(1000.0 * (0.3 - ts.rho))
+    near = far._replace(x=np.array([0.0, 0.28, 0.05]), xdot=np.array([0.0, 0.0, 0.05]))
+    cmd = ctrl.stance(model, near, template_state(model, near, 0.0))
+    assert cmd.mode == "push" and cmd.u_c == ctrl.push_force
+    # the switch is latched: pitch leaving the ball again does not go back to wait
+    assert ctrl.stance(model, far, ts).mode == "push"
+
+
+def test_template_command_force_is_along_the_virtual_leg_for_cfa():
+    """F_T = u_c rhat for the paper variant (central force, (23))."""
+    from controllers.template_state import template_state
+
+    model = plants.offset_hip_monoped()
+    state = plants.initial_state(model, [0.05, 0.28, -0.4], [-1.5, -0.3, 1.0], toes=[[0.0, 0.0]])
+    ctrl = CFALeap(variant="paper")
+    ts = template_state(model, state, ctrl.phi_target)
+    ctrl.touchdown(model, state, ts)
+    cmd: TemplateCommand = ctrl.stance(model, state, ts)
+    r = np.asarray(ts.r)
+    assert abs(cmd.force[0] * r[1] - cmd.force[1] * r[0]) < 1e-12 * np.linalg.norm(cmd.force)
+    assert cmd.force @ r == pytest.approx(cmd.u_c * ts.rho, rel=1e-12)
