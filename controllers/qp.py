@@ -239,7 +239,7 @@ class OsqpSolver(QPSolver):
 
     def solve(self) -> QPSolution:
         start = time.perf_counter()
-        res = self.solver.solve()
+        res = self.solver.solve(raise_error=False)
         elapsed = time.perf_counter() - start
         name = str(res.info.status).lower()
         if "inaccurate" in name:

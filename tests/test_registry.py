@@ -1,0 +1,86 @@
+"""Backend registry, availability errors and the conformance check on every backend."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import pytest
+
+import controllers
+from controllers import BackendUnavailable, UnknownBackend, available_backends, make_backend
+from controllers.conformance import check_backend
+from controllers.qp import SOLVERS
+
+
+def test_registry_lists_the_pointwise_backends():
+    names = set(available_backends())
+    assert {"decoupled", "feedback_linearizing", "traction_qp"} <= names
+    for info in available_backends().values():
+        assert info.summary and ":" in info.entry_point
+
+
+def test_unknown_backend_suggests_a_close_name():
+    with pytest.raises(
+        UnknownBackend, match=r"unknown backend 'decoupld'; did you mean 'decoupled'\?"
+    ):
+        make_backend("decoupld")
+    with pytest.raises(UnknownBackend) as info:
+        make_backend("zzz")
+    assert "did you mean" not in str(info.value) and "registered:" in str(info.value)
+
+
+def test_missing_dependency_names_the_extra(monkeypatch):
+    real = importlib.util.find_spec
+
+    def fake(name, *args, **kwargs):
+        return None if name == "daqp" else real(name, *args, **kwargs)
+
+    monkeypatch.setattr(importlib.util, "find_spec", fake)
+    info = available_backends()["traction_qp"]
+    assert not info.available and "anchoring-study[qp]" in info.reason
+    with pytest.raises(BackendUnavailable, match=r"pip install 'anchoring-study\[qp\]'"):
+        make_backend("traction_qp")
+    # a different error class from 'unknown'
+    assert not issubclass(BackendUnavailable, UnknownBackend)
+
+
+def test_unknown_solver_option_suggests():
+    with pytest.raises(UnknownBackend, match=r"unknown solver 'osqpp'; did you mean 'osqp'\?"):
+        make_backend("traction_qp", solver="osqpp")
+
+
+@pytest.mark.parametrize("name", sorted(available_backends()))
+def test_every_registered_backend_conforms(name):
+    if not available_backends()[name].available:
+        pytest.skip(available_backends()[name].reason)
+    check_backend(name)
+
+
+@pytest.mark.parametrize("solver", sorted(SOLVERS))
+def test_traction_qp_conforms_with_every_solver(solver):
+    check_backend("traction_qp", solver=solver)
+
+
+def test_conformance_check_can_fail():
+    """A backend returning efforts of the wrong shape is caught."""
+    from controllers.decoupled import DecoupledBackend
+
+    class Broken(DecoupledBackend):
+        def compute(self, t, state, command):
+            return super().compute(t, state, command)._replace(tau=[0.0])
+
+    with pytest.raises(AssertionError, match="tau shape"):
+        check_backend(Broken())
+
+
+def test_public_api_is_exported():
+    for name in (
+        "make_backend",
+        "available_backends",
+        "ControlStack",
+        "TemplateCommand",
+        "ControlResult",
+        "virtual_com",
+        "Status",
+    ):
+        assert hasattr(controllers, name)
