@@ -17,6 +17,7 @@ from controllers.interface import (
     Status,
     Support,
     TemplateCommand,
+    TemplateReference,
 )
 from controllers.registry import make_backend
 
@@ -36,7 +37,14 @@ def standard_case(template: str = "CFA"):
             model, [0.05, 0.27, -0.3], [-1.2, -0.3, 1.0], toes=np.array([[0.0, 0.0]])
         )
         force = np.zeros(2) if template == "UA" else np.array([3.0, 40.0])
-    command = TemplateCommand("push", -0.6, template, force=force)  # type: ignore[arg-type]
+    target = np.array([0.0, 0.0, -0.6, -1.0, 1.5, 0.0])  # App. D's y* for horizon backends
+    command = TemplateCommand(
+        "push",
+        -0.6,
+        template,
+        force=force,
+        reference=TemplateReference(target),  # type: ignore[arg-type]
+    )
     return model, state, command
 
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import StrEnum
 from types import MappingProxyType
@@ -73,15 +73,13 @@ class TemplateReference:
     target : ndarray, shape (6,)
         A constant target body state y* = (p_x, p_z, phi, pdot_x, pdot_z, phidot) for the
         current mode; entries the mode does not care about carry zero weight.
-    rollout : ndarray, shape (N + 1, 6), optional
-        A template rollout over the horizon (the alternative reading of y*).
-    dt : float
-        Time step of ``rollout`` [s].
+    rollout_fn : callable, optional
+        ``rollout_fn(y0, N, dt) -> (N + 1, 6)``: the template's own rollout over a horizon
+        from the body state y0, evaluated only when a horizon backend re-plans.
     """
 
     target: np.ndarray
-    rollout: np.ndarray | None = None
-    dt: float = 1e-3
+    rollout_fn: Callable[[np.ndarray, int, float], np.ndarray] | None = None
 
 
 class TemplateCommand(NamedTuple):

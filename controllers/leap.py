@@ -106,6 +106,12 @@ class CFALeap(TemplateController):
         (k_p, k_d) of the anchoring's pitch loop (17), used by the improved planner.
     replan_period : float
         Re-plan every this many seconds during wait [s]; 0 plans at touchdown only.
+    momentum : {"alpha", "total"}
+        Paper variant: the angular momentum in (32)-(33) and the switch direction: the
+        paper's alpha (31) of the template coordinates, or the total angular momentum about
+        the toe per unit mass, ell = alpha_physical + kappa phidot, which only gravity
+        changes (DESIGN.md 4.9). With a physical-CoM backend (MPC, App. D's guard on
+        psi = angle(p - a)) "alpha" is the paper-literal guard.
     radial_feedforward : bool
         Improved variant: add the radial part of the weight m_b g sin(psi) to u_c, so the leg
         carries the body in wait and the normal force stays up while the pitch is corrected.
@@ -127,6 +133,7 @@ class CFALeap(TemplateController):
         pitch_gains=(20.0, 1.6),
         replan_period: float = 0.0,
         radial_feedforward: bool = True,
+        momentum: Literal["alpha", "total"] = "alpha",
     ) -> None:
         self.target = check_array("target_velocity", target_velocity, (2,)).copy()
         if math.hypot(*self.target) == 0:
@@ -152,6 +159,9 @@ class CFALeap(TemplateController):
             "replan_period", replan_period, low=0.0, low_inclusive=True, unit="s"
         )
         self.feedforward = bool(radial_feedforward)
+        if momentum not in ("alpha", "total"):
+            raise ControllerError(f"momentum = {momentum!r}; allowed: alpha, total")
+        self.momentum = momentum
         self.plan: LeapPlan | None = None
         if variant == "improved":
             _rollout_function()  # build the planner once, outside the control loop
@@ -166,7 +176,7 @@ class CFALeap(TemplateController):
     # ------------------------------------------------------------------ stance
     def touchdown(self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState) -> None:
         self.t_prev = state.t
-        self.alpha_f = ts.alpha
+        self.alpha_f = ts.alpha if self.momentum == "alpha" else ts.ell
         self.rho_p = ts.rho
         self.z_td = float(state.x[1])
         self.pushing = False
@@ -223,10 +233,11 @@ class CFALeap(TemplateController):
         return TemplateReference(target=target)
 
     def _paper_step(self, ts: TemplateState, dt: float) -> TemplateCommand:
+        alpha = ts.alpha if self.momentum == "alpha" else ts.ell
         if self.alpha_tau > 0 and dt > 0:
-            self.alpha_f += (dt / (self.alpha_tau + dt)) * (ts.alpha - self.alpha_f)
+            self.alpha_f += (dt / (self.alpha_tau + dt)) * (alpha - self.alpha_f)
         elif self.alpha_tau == 0:
-            self.alpha_f = ts.alpha
+            self.alpha_f = alpha
         plan = paper_plan(self.alpha_f, self.rho_p, self.rho_lo, self.target, ts.psi)
         sigma = 1.0 if self.alpha_f >= 0 else -1.0
         chi = 0.5 + math.atan(self.sharpness * sigma * (ts.psi - plan.psi_p)) / math.pi

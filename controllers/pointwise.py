@@ -161,7 +161,7 @@ class PointwiseBackend(AnchoringBackend):
             return 0.0, 0.0  # one actuator: Prop. 1 spends it on the pitch (UA)
         rho = math.sqrt(leg.c_sq)
         ex, ez = -leg.rx / rho, -leg.rz / rho
-        fx, fz = command.force.tolist()
+        fx, fz = self.template_force(command).tolist()
         fr = fx * ex + fz * ez
         return -fr * ex, -fr * ez
 
@@ -238,13 +238,22 @@ class PointwiseBackend(AnchoringBackend):
             u += float(geo.c @ geo.passive.ravel())
         return u
 
+    def template_force(self, command: TemplateCommand) -> np.ndarray:
+        """The command's template force F_T, checked finite (a NaN never reaches the torques)."""
+        force = np.asarray(command.force, dtype=float)
+        if force.shape != (2,) or not all(map(math.isfinite, force.tolist())):
+            raise ControllerError(
+                f"force = {force.tolist()} N is not a finite planar force; allowed: 2 finite values"
+            )
+        return force
+
     def template_input(self, command: TemplateCommand, geo: StanceGeometry) -> np.ndarray:
         """v~ = E_T u_T (stacked, 2k): -I_bar v~ is the least-squares F_T with c_phi . v~ = 0.
 
         The minimum-norm solution inside the forces the actuators can reach; the free
         internal (squeezing) direction of two toes gets zero.
         """
-        force = np.asarray(command.force, dtype=float)
+        force = self.template_force(command)
         k = len(self.legs)
         if k == 1 and self.fully_actuated:
             # CFA: the only pitch-neutral toe force is along p - a (22)

@@ -7,16 +7,18 @@ size and sparsity pattern, then :meth:`QPSolver.update` writes new values in pla
 
 Tolerances (strict by default, DESIGN.md section 5): OSQP runs with eps_abs = eps_rel = 1e-9,
 polishing and warm start (its default 1e-3 gives newton-sized force errors here); Clarabel with
-its defaults tightened to 1e-10; daqp is an exact active-set method (primal_tol 1e-9).
+tol 1e-10 and "almost solved" judged at 1e-6 (its default 1e-4 would pass
+newton-sized errors); daqp is an exact active-set method (primal_tol 1e-9).
 OSQP 1.x writes into the matrices passed to ``setup`` on later updates, so copies are passed.
 """
 
 from __future__ import annotations
 
 import importlib.util
+import math
 import time
 from abc import ABC, abstractmethod
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -24,7 +26,7 @@ import scipy.sparse as sp
 from controllers.errors import BackendUnavailable, UnknownBackend
 from controllers.interface import Status
 
-__all__ = ["SOLVERS", "QPSolution", "QPSolver", "make_solver"]
+__all__ = ["SOLVERS", "DaqpBoxSolver", "QPSolution", "QPSolver", "make_solver"]
 
 INF = 1e30  # what "no bound" becomes for daqp
 
@@ -140,30 +142,24 @@ class DaqpSolver(QPSolver):
         if kw:
             self.model.update(**kw)
 
+    # daqp exit flags: 1 optimal, 2 soft optimal, -1 infeasible, -2 cycling, -3 unbounded,
+    # -4 iteration limit, -5 nonconvex, -6 overdetermined initial set, -7 time limit
+    _STATUS: ClassVar[dict[int, Status]] = {
+        1: Status.OK,
+        2: Status.OK,
+        -1: Status.INFEASIBLE,
+        -4: Status.TIME_LIMIT,
+        -7: Status.TIME_LIMIT,
+    }
+
     def solve(self) -> QPSolution:
         start = time.perf_counter()
         x, _fval, exitflag, info = self.model.solve()
         elapsed = time.perf_counter() - start
-        x = np.asarray(x, dtype=float)
-        status = {
-            1: Status.OK,
-            2: Status.OK,
-            -1: Status.INFEASIBLE,
-            -2: Status.ERROR,
-            -3: Status.TIME_LIMIT,
-            -4: Status.ERROR,
-            -5: Status.ERROR,
-            -6: Status.ERROR,
-        }.get(int(exitflag), Status.ERROR)
-        if status is Status.OK and not _finite(x):
+        status = self._STATUS.get(exitflag, Status.ERROR)
+        if status is Status.OK and not math.isfinite(sum(x.tolist())):
             status = Status.ERROR
-        return QPSolution(
-            x,
-            status,
-            int(info.get("iterations", 0)),
-            elapsed,
-            np.asarray(info.get("lam", np.zeros(0))),
-        )
+        return QPSolution(x, status, info["iterations"], elapsed, info["lam"])
 
 
 def _csc_with_pattern(values: np.ndarray, mask: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
@@ -255,6 +251,9 @@ class OsqpSolver(QPSolver):
         x = np.asarray(res.x, dtype=float)
         if status in (Status.OK, Status.INACCURATE) and not _finite(x):
             status = Status.ERROR
+        if not (_finite(x) and _finite(res.y)):
+            # never warm-start the next solve from a non-finite iterate
+            self.solver.warm_start(x=np.zeros(len(x)), y=np.zeros(len(res.y)))
         return QPSolution(x, status, int(res.info.iter), elapsed, np.asarray(res.y))
 
 
@@ -263,11 +262,11 @@ class ClarabelSolver(QPSolver):
 
     name = "clarabel"
 
-    def __init__(self, tol: float = 1e-10, max_iter: int = 200) -> None:
+    def __init__(self, tol: float = 1e-10, max_iter: int = 200, reduced_tol: float = 1e-6) -> None:
         import clarabel
 
         self._clarabel = clarabel
-        self.tol, self.max_iter = tol, max_iter
+        self.tol, self.max_iter, self.reduced_tol = tol, max_iter, reduced_tol
 
     def _rows(self, A: np.ndarray, lower: np.ndarray, upper: np.ndarray):
         """Conic rows: equalities (zero cone), then upper and lower bounds (nonnegative)."""
@@ -304,6 +303,9 @@ class ClarabelSolver(QPSolver):
         settings.input_sparse_dropzeros = False
         settings.tol_gap_abs = settings.tol_gap_rel = self.tol
         settings.tol_feas = self.tol
+        # "almost solved" is judged against the reduced tolerances: keep them strict too
+        settings.reduced_tol_gap_abs = settings.reduced_tol_gap_rel = self.reduced_tol
+        settings.reduced_tol_feas = self.reduced_tol
         settings.max_iter = self.max_iter
         cones = []
         if len(eq):
@@ -353,6 +355,95 @@ class ClarabelSolver(QPSolver):
         if status in (Status.OK, Status.INACCURATE) and not _finite(x):
             status = Status.ERROR
         return QPSolution(x, status, int(sol.iterations), elapsed, None)
+
+
+class DaqpBoxSolver:
+    """Bound-constrained QP  min 1/2 w^T H w + f^T w  s.t. w >= lower, for a dense H that
+    changes every solve (the MPC in cone coordinates), built on daqp.
+
+    daqp refactorizes H in its own (unblocked) dense code on every ``update(H=...)``, ~8 ms at
+    n = 200 here. Instead: (1) factor H = L L^T with LAPACK (dpotrf) and take the
+    unconstrained minimizer; if it satisfies the bounds it is the QP optimum (KKT with no
+    active bound) and daqp is not called; (2) otherwise hand daqp the equivalent least-
+    distance problem min 1/2 |z|^2 + (L^{-1} f)^T z s.t. L^{-T} z >= lower (w = L^{-T} z),
+    with a persistent model whose Hessian (I) never changes, warm-started from its previous
+    working set.
+    """
+
+    name = "daqp"
+
+    def __init__(self, primal_tol: float = 1e-9, iter_limit: int = 1000) -> None:
+        import daqp
+        from scipy.linalg import lapack
+
+        self._daqp, self._lapack = daqp, lapack
+        self.settings = {"primal_tol": primal_tol, "iter_limit": iter_limit}
+        self.model = None
+        self.active: np.ndarray | None = None
+
+    def solve(
+        self,
+        H: np.ndarray,
+        f: np.ndarray,
+        lower: np.ndarray,
+        guess: np.ndarray | None = None,
+    ) -> tuple[QPSolution, str]:
+        """Solve; returns the solution and the path taken: ``unconstrained`` (no bound
+        active), ``warm`` (the guessed active set ``guess`` verified by the KKT conditions)
+        or ``ldp`` (daqp). The active set of the result is kept in :attr:`active`."""
+        start = time.perf_counter()
+        lp = self._lapack
+        tol = self.settings["primal_tol"]
+        lower = np.asarray(lower, dtype=float)
+        chol, info = lp.dpotrf(H, lower=1, clean=1)
+        if info != 0:
+            nan = np.full(len(f), np.nan)
+            return QPSolution(nan, Status.ERROR, 0, time.perf_counter() - start), "factorization"
+        x, _ = lp.dpotrs(chol, -f, lower=1)
+        if np.all(x >= lower - tol):
+            self.active = np.zeros(len(f), dtype=bool)
+            return QPSolution(x, Status.OK, 0, time.perf_counter() - start), "unconstrained"
+        if guess is not None and guess.any():
+            x = self._verify(H, f, lower, guess, tol)
+            if x is not None:
+                self.active = guess.copy()
+                return QPSolution(x, Status.OK, 0, time.perf_counter() - start), "warm"
+        linv, _ = lp.dtrtri(chol, lower=1)
+        a = np.ascontiguousarray(linv.T)  # w = L^{-T} z
+        q = linv @ f
+        n = len(f)
+        up = np.full(n, INF)
+        if self.model is None:
+            self.model = self._daqp.Model()
+            self.model.setup(np.eye(n), q, a, up, lower.copy(), np.zeros(n, dtype=np.int32))
+            for key, value in self.settings.items():
+                self.model.settings = {key: value}
+        else:
+            self.model.update(f=q, A=a, bupper=up, blower=lower.copy())
+        z, _fval, exitflag, info = self.model.solve()
+        status = DaqpSolver._STATUS.get(exitflag, Status.ERROR)
+        w = a @ z
+        if status is Status.OK and not _finite(w):
+            status = Status.ERROR
+        self.active = np.asarray(info["lam"]) != 0
+        return QPSolution(w, status, info["iterations"], time.perf_counter() - start), "ldp"
+
+    def _verify(self, H, f, lower, active, tol) -> np.ndarray | None:
+        """The minimizer with ``active`` bounds held at ``lower`` if it satisfies the KKT
+        conditions of the bound-constrained QP (free part feasible, active multipliers
+        H x + f >= 0), else None."""
+        free = ~active
+        x = lower.copy()
+        rhs = -f[free] - H[np.ix_(free, active)] @ lower[active]
+        chol, info = self._lapack.dpotrf(H[np.ix_(free, free)], lower=1, clean=1)
+        if info != 0:
+            return None
+        x[free], _ = self._lapack.dpotrs(chol, rhs, lower=1)
+        grad = H @ x + f
+        scale = 1.0 + float(np.abs(f).max())
+        if np.all(x[free] >= lower[free] - tol) and np.all(grad[active] >= -tol * scale):
+            return x
+        return None
 
 
 #: Solver name -> (class, importable module, extra that provides it).

@@ -116,3 +116,12 @@ register_backend(
         summary="traction-aware QP, Sec. III-B (27)-(29); solvers daqp, osqp, clarabel",
     )
 )
+register_backend(
+    BackendInfo(
+        "mpc",
+        "controllers.mpc:MPCBackend",
+        requires=("daqp",),
+        extra="qp",
+        summary="batch MPC whole-body control, App. D (43)-(44); daqp, osqp, clarabel, cvxpy",
+    )
+)

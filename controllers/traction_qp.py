@@ -26,6 +26,7 @@ orthogonality row, 7 + 4 = 11 for two legs.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -233,12 +234,12 @@ class TractionQPBackend(PointwiseBackend):
             return self._compute_single(start, state, command)
         geo = self.geometry(state)
         u_des = self.pitch_input(state, command, geo)
-        v_des = np.asarray(command.force, dtype=float)
+        v_des = self.template_force(command)
         self._assemble(geo, u_des, v_des)
         if self.solver is not None:
             self.solver.update(upper=self.upper)
         build, sol = self._solve(start)
-        fallback = ""
+        fallback = "inaccurate solution used" if sol.status is Status.INACCURATE else ""
         if sol.status in (Status.OK, Status.INACCURATE):
             u_phi, v = float(sol.x[0]), sol.x[1:]
             lam = geo.c * (u_phi / geo.c_sq) + v
@@ -248,7 +249,10 @@ class TractionQPBackend(PointwiseBackend):
             fallback = "zero toe force"
         gen = self.joint_forces(geo, lam)
         tau = gen[self.actuated]
-        active = int(np.sum(self.A[self.fric_row :] @ sol.x >= self.upper[self.fric_row :] - 1e-7))
+        active = math.nan
+        if not fallback or sol.status is Status.INACCURATE:
+            rows = self.A[self.fric_row :] @ sol.x
+            active = float(np.sum(rows >= self.upper[self.fric_row :] - 1e-7))
         return self.result(
             start,
             geo,
@@ -262,7 +266,7 @@ class TractionQPBackend(PointwiseBackend):
             problem=self.size,
             iterations=sol.iterations,
             fallback=fallback,
-            extras={"u_phi_des": u_des, "active_constraints": float(active)},
+            extras={"u_phi_des": u_des, "active_constraints": active},
         )
 
     def _solve(self, start: float) -> tuple:
@@ -281,7 +285,7 @@ class TractionQPBackend(PointwiseBackend):
         change, written in place as scalars (same problem as :meth:`_assemble`)."""
         leg = self.single_leg(state)
         u_des = self.single_pitch_input(command, leg)
-        fx, fz = command.force.tolist()
+        fx, fz = self.template_force(command).tolist()
         q = 2 * self.q_v
         f = self.f
         f[0] = -2 * self.q_phi * u_des
@@ -304,7 +308,7 @@ class TractionQPBackend(PointwiseBackend):
             if mu == 0:
                 self.upper[r + 2] = 0.0
         build, sol = self._solve(start)
-        fallback = ""
+        fallback = "inaccurate solution used" if sol.status is Status.INACCURATE else ""
         if sol.status is Status.OK or sol.status is Status.INACCURATE:
             u_phi, vx, vz = sol.x.tolist()
         else:

@@ -1,0 +1,740 @@
+"""The traction-aware QP of Sec. III-B, (27)-(29): ``make_backend("traction_qp", ...)``.
+
+Sign conventions (plants/model.py, DESIGN.md 4.2): ``toe_forces`` is the force of the ground
+ON the robot, f; lambda = c_phi^dagger u_phi + v~ (14) is the commanded force of the robot on
+the ground, so f = f_0 - lambda with f_0 the toe force at zero effort (springs, damping). The
+friction rows (29), F(mu) f_j <= 0, i.e. |f_jx| <= mu f_jz, are written on f.
+
+The reference QP below is built here from the paper, independently of the backend: decision
+x = (u_phi, v~) in R^{1+2k},
+
+    phi(x) = Q_phi (u_phi - u_des)^2 + Q_v |v_des + I_bar v~|^2 + eps Q_v |v~|^2   (27)
+           = 1/2 x^T H x + g^T x + const,
+    H = 2 blockdiag(Q_phi, Q_v (I_bar^T I_bar + eps I)),  g = (-2 Q_phi u_des, 2 Q_v I_bar^T v_des),
+    c_phi . v~ = 0                                                                   (28)
+    |f_jx| <= mu f_jz,  f = f_0 - (c_phi^dagger u_phi + v~)                          (29)
+
+with u_des = k_p (phi - phi*) + k_d phidot + c_phi . f_0 (15) and, for an underactuated leg
+(the UA hopper), Prop. 1's realizability (A_theta^T lambda)_i = 0 on unactuated joints.
+
+Tolerances (never numbers copied from runs)
+-------------------------------------------
+* Solver accuracy ``SOLVER_TOL``: the settings in controllers/qp.py, per returned status.
+* Where a solution is unique and the QP reduces to an equality-constrained one (no friction
+  row active), it is the Tikhonov-regularised Prop. 1 solution; ``RTOL_EXACT`` below.
+* Otherwise solutions are compared in the objective's own metric |d|_H = sqrt(d^T H d): for
+  convex phi, any feasible x obeys 1/2 |x - x*|_H^2 <= phi(x) - phi(x*) (first-order
+  optimality of x*), and each solver stops when its gap / residuals are below tol x (size of
+  the objective's terms). This is tight in the directions the objective cares about (pitch
+  input, net CoM force) and, correctly, loose in the internal squeezing direction between two
+  toes, whose only curvature is 2 eps Q_v (DESIGN.md 5: "regularize slightly or solvers
+  disagree").
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from functools import cache
+from typing import NamedTuple
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+import controllers
+import plants
+from controllers import ControllerError, Status, TemplateCommand, UnknownBackend
+from controllers.conformance import standard_case
+
+cp = pytest.importorskip("cvxpy")
+
+SOLVERS = ("daqp", "osqp", "clarabel")
+TEMPLATES = ("UA", "CFA", "FA")  # hopper (hip only, spring), offset monoped, biped
+
+KP, KD = 20.0, 1.6  # (15) pitch gains (the backends' defaults)
+Q_PHI, Q_V = 100.0, 1.0  # (27) weights (the backend's defaults)
+REG_DEFAULT = 1e-6  # eps of (27), the backend's default, used where friction binds
+REG_SMALL = 1e-9  # eps for the comparisons with Prop. 1 (decoupled)
+SAFETY = 10.0  # margin over a solver's stated tolerance (inf- vs 2-norms, row scaling)
+EPS_MACH = float(np.finfo(float).eps)
+
+#: Accuracy of a returned solution by status, from controllers/qp.py's settings:
+#: daqp is an active-set method, exact for its final working set, primal_tol = 1e-9;
+#: OSQP runs with eps_abs = eps_rel = 1e-9 (and polishes); Clarabel with tol_gap_abs =
+#: tol_gap_rel = tol_feas = 1e-10, and its "AlmostSolved" (our INACCURATE) only meets
+#: Clarabel's reduced tolerances (reduced_tol_feas = 1e-4, reduced_tol_gap_* = 5e-5), which
+#: qp.py leaves at their defaults. A status not listed here fails the tests.
+SOLVER_TOL = {
+    "daqp": {Status.OK: 1e-9},
+    "osqp": {Status.OK: 1e-9},
+    "clarabel": {Status.OK: 1e-10, Status.INACCURATE: 1e-4},
+}
+REF_TOL = 1e-9  # tolerances of the cvxpy (Clarabel) reference solve
+
+#: Relative agreement with Prop. 1 when no friction row is active. Budget: the eps bias is
+#: <= eps / sigma_min(I_bar on c_phi^perp)^2 <= eps = 1e-9 relative (Tikhonov; sigma_min^2 >= 1
+#: because I_bar I_bar^T = 2 I loses at most one direction to c_phi^perp), and exactly
+#: 1 - 1/(1 + eps) for one leg; roundoff of the KKT solve is amplified along the squeezing
+#: direction by 1 / (2 eps Q_v): EPS_MACH * |g| / (2 eps Q_v) ~ 2e-16 * 5e2 / 2e-9 ~ 5e-5 N,
+#: i.e. ~1e-6 of the ~50 N forces here. So 1e-6 relative to each vector's largest entry.
+RTOL_EXACT = 1e-6
+
+#: A "hard" instance: Prop. 1's (unconstrained) toe forces leave the cone by more than this [N].
+HARD_MARGIN = 1.0
+#: An "inside" instance: Prop. 1's toe forces are inside the cone by at least this [N].
+INSIDE_MARGIN = 1.0
+
+
+# ---------------------------------------------------------------------- helpers
+def make_qp(solver: str, **options):
+    opts = dict(kp=KP, kd=KD, q_phi=Q_PHI, q_v=Q_V)
+    opts.update(options)
+    return controllers.make_backend("traction_qp", solver=solver, **opts)
+
+
+def make_decoupled():
+    return controllers.make_backend("decoupled", kp=KP, kd=KD)
+
+
+def started(backend, model, legs):
+    backend.reset(model, legs)
+    return backend
+
+
+class Instance(NamedTuple):
+    model: plants.FloatingTorsoModel
+    legs: tuple[int, ...]
+    state: plants.HybridState
+    command: TemplateCommand
+
+
+def sample_state(template: str, rng: np.random.Generator) -> Instance:
+    """A random stance state near the standard case (legs far from singular).
+
+    The hopper's CoM is only lowered (pz offset <= 0), so its spring (rest length 0.3 m) stays
+    compressed and the leg tilts < 20 deg: f_0 lies inside the mu = 1 cone and zero commanded
+    force is feasible for (29), as the paper assumes (Sec. III-B).
+    """
+    model, base, command = standard_case(template)
+    low = np.array([-0.03, -0.03, -0.5])  # [m, m, rad] around the standard case
+    high = np.array([0.03, 0.0 if template == "UA" else 0.03, 0.5])
+    x = base.x + rng.uniform(low, high)
+    xdot = rng.uniform(-2.0, 2.0, 3)
+    state = plants.initial_state(model, x, xdot, toes=base.toes.copy())
+    return Instance(model, state.stance_legs, state, command)
+
+
+def with_command(inst: Instance, phi_target: float, force) -> Instance:
+    cmd = TemplateCommand("push", float(phi_target), inst.command.template, force=np.array(force))
+    return inst._replace(command=cmd)
+
+
+def true_toe_forces(inst: Instance, tau: np.ndarray) -> np.ndarray:
+    """Force of the ground on the robot for efforts tau, from the plant itself."""
+    sub = inst.model.restrict(inst.legs)
+    tau_stance = np.asarray(tau)[inst.model.actuator_slice(inst.legs)]
+    return sub.toe_forces(
+        inst.state.x, inst.state.toes[list(inst.legs)], tau_stance, inst.state.xdot
+    )
+
+
+def cone_violation(forces: np.ndarray, mu: float) -> float:
+    """max_j (|f_jx| - mu f_jz) [N]: <= 0 inside every friction cone (29)."""
+    forces = np.asarray(forces).reshape(-1, 2)
+    return float(np.max(np.abs(forces[:, 0]) - mu * forces[:, 1]))
+
+
+def distance_to_cone(p: np.ndarray, mu: float) -> float:
+    """Euclidean distance of a planar force p from the cone {|x| <= mu z} [N]."""
+    if abs(p[0]) <= mu * p[1]:
+        return 0.0
+    best = float(np.linalg.norm(p))  # the apex
+    for ray in (np.array([mu, 1.0]), np.array([-mu, 1.0])):
+        ray = ray / np.linalg.norm(ray)
+        t = float(p @ ray)
+        if t > 0:
+            best = min(best, float(np.linalg.norm(p - t * ray)))
+    return best
+
+
+def x_of(res) -> np.ndarray:
+    """The QP's decision vector (u_phi, v~) from a ControlResult."""
+    return np.concatenate(([res.u_phi], np.asarray(res.u_T, dtype=float)))
+
+
+class PaperQP:
+    """(27)-(29) for one instance, from the paper and the plant's Table 1 quantities only."""
+
+    def __init__(self, inst: Instance, reg: float, mu: float | None):
+        model, legs, state, cmd = inst
+        sub = model.restrict(legs)
+        toes = state.toes[list(legs)]
+        x, xdot = state.x, state.xdot
+        k = len(legs)
+        self.k, self.reg, self.mu = k, reg, mu
+        self.f0 = sub.toe_forces(x, toes, np.zeros(sub.m), xdot).ravel()  # zero effort
+        self.c = sub.c_phi(x, toes)
+        self.c_dag = sub.c_phi_dagger(x, toes)
+        self.A_theta = sub.A_theta(x, toes)
+        self.passive = np.setdiff1d(np.arange(sub.n), sub.actuator_joints)
+        self.u_des = KP * (x[2] - cmd.phi_target) + KD * xdot[2] + float(self.c @ self.f0)
+        self.v_des = np.asarray(cmd.force, dtype=float)
+        self.i_bar = np.tile(np.eye(2), (1, k))
+        nv = 1 + 2 * k
+        h = np.zeros((nv, nv))
+        h[0, 0] = 2 * Q_PHI
+        h[1:, 1:] = 2 * Q_V * (self.i_bar.T @ self.i_bar + reg * np.eye(2 * k))
+        self.H = h
+        self.g = np.concatenate(([-2 * Q_PHI * self.u_des], 2 * Q_V * self.i_bar.T @ self.v_des))
+        self.L = np.hstack((self.c_dag[:, None], np.eye(2 * k)))  # lambda = L x
+
+    def toe_forces(self, x: np.ndarray) -> np.ndarray:
+        return (self.f0 - self.L @ x).reshape(-1, 2)
+
+    def objective(self, x: np.ndarray) -> float:
+        """phi(x) of (27) (with the eps term)."""
+        u, v = x[0], x[1:]
+        return float(
+            Q_PHI * (u - self.u_des) ** 2
+            + Q_V * np.sum((self.v_des + self.i_bar @ v) ** 2)
+            + self.reg * Q_V * np.sum(v**2)
+        )
+
+    def solve_reference(self) -> np.ndarray | None:
+        """cvxpy solve of (27)-(29); None if not 'optimal'."""
+        u = cp.Variable()
+        v = cp.Variable(2 * self.k)
+        lam = self.c_dag * u + v
+        f = self.f0 - lam
+        cost = (
+            Q_PHI * cp.square(u - self.u_des)
+            + Q_V * cp.sum_squares(self.v_des + self.i_bar @ v)
+            + self.reg * Q_V * cp.sum_squares(v)
+        )
+        cons = [self.c @ v == 0]
+        if self.passive.size:  # Prop. 1: B tau = A_theta^T lambda must vanish where B does
+            cons.append((self.A_theta.T @ lam)[self.passive] == 0)
+        if self.mu is not None:
+            cons += [cp.abs(f[2 * j]) <= self.mu * f[2 * j + 1] for j in range(self.k)]
+        prob = cp.Problem(cp.Minimize(cost), cons)
+        prob.solve(solver="CLARABEL", tol_gap_abs=REF_TOL, tol_gap_rel=REF_TOL, tol_feas=REF_TOL)
+        if prob.status != "optimal":
+            return None
+        return np.concatenate(([float(u.value)], np.asarray(v.value, dtype=float)))
+
+    def h_norm(self, d: np.ndarray) -> float:
+        return math.sqrt(max(float(d @ self.H @ d), 0.0))
+
+    def h_radius(self, x_star: np.ndarray, tol: float) -> float:
+        """Bound on |x - x*|_H for a solution meeting relative tolerance ``tol``.
+
+        |x - x*|_H^2 <= 2 (phi(x) - phi(x*)); solvers stop on gaps / residuals relative to the
+        size of the objective's terms, S = |g||x| + x^T H x + |H x + g||x| (the last is the
+        multipliers' share, |A^T y||x|, since H x* + g = -A^T y at the optimum).
+        """
+        x = x_star
+        size = max(
+            1.0,
+            np.linalg.norm(self.g) * np.linalg.norm(x)
+            + float(x @ self.H @ x)
+            + np.linalg.norm(self.H @ x + self.g) * np.linalg.norm(x),
+        )
+        return math.sqrt(2.0 * SAFETY * tol * size)
+
+
+def solver_tol(solver: str, status: Status) -> float:
+    assert status in SOLVER_TOL[solver], f"{solver} returned status {status!r}"
+    return SOLVER_TOL[solver][status]
+
+
+def feasibility_tol(solver: str, status: Status, res) -> float:
+    """Allowed violation of a constraint row of the QP: each solver's primal tolerance is
+    relative to the magnitude of the row values (forces [N], efforts) and iterates."""
+    scale = max(
+        1.0,
+        float(np.max(np.abs(res.toe_forces))),
+        float(np.max(np.abs(x_of(res)))),
+        float(np.max(np.abs(res.tau))),
+    )
+    return SAFETY * solver_tol(solver, status) * scale
+
+
+#: Recomputing toe forces from tau through the 2x2 leg Jacobians is roundoff only: RP-leg
+#: Jacobians have condition ~ 1 / leg length, and the legs here are >= ~3 cm long (hips at
+#: >= 0.14 - 0.2 sin 0.6 m height), so ~1e2 * EPS_MACH << 1e-9 relative to the largest force.
+RTOL_PLANT = 1e-9
+
+
+class Pool(NamedTuple):
+    hard: list  # (Instance, PaperQP at REG_DEFAULT, x_ref)
+    net_infeasible: list  # (Instance, distance of Prop. 1's net force to the cone)
+    inside: list  # Instance
+
+
+@cache
+def pool(template: str) -> Pool:
+    """Deterministic random instances, classified by where Prop. 1's toe forces fall."""
+    rng = np.random.default_rng({"UA": 11, "CFA": 12, "FA": 13}[template])
+    dec = None
+    hard, net, inside = [], [], []
+    for _ in range(2000):
+        if len(hard) >= 10 and len(net) >= 6 and len(inside) >= 6:
+            break
+        base = sample_state(template, rng)
+        if dec is None:
+            dec = started(make_decoupled(), base.model, base.legs)
+        mu = base.model.friction
+        if rng.random() < 0.7:  # large template forces and pitch errors
+            inst = with_command(
+                base, rng.uniform(-1.0, 1.0), rng.uniform([-200.0, -50.0], [200.0, 300.0])
+            )
+        else:  # gentle: mostly vertical force, small pitch error
+            inst = with_command(
+                base,
+                base.state.x[2] + rng.uniform(-0.1, 0.1),
+                rng.uniform([-20.0, 60.0], [20.0, 150.0]),
+            )
+        ref_res = dec.compute(0.0, inst.state, inst.command)
+        viol = cone_violation(ref_res.toe_forces, mu)
+        if viol > HARD_MARGIN:
+            d_net = distance_to_cone(ref_res.toe_forces.sum(axis=0), mu)
+            if d_net > HARD_MARGIN and len(net) < 6:
+                net.append((inst, d_net))
+            if len(hard) < 10:
+                qp = PaperQP(inst, REG_DEFAULT, mu)
+                x_ref = qp.solve_reference()
+                if x_ref is not None:
+                    hard.append((inst, qp, x_ref))
+        elif viol < -INSIDE_MARGIN and len(inside) < 6:
+            inside.append(inst)
+    assert len(hard) == 10 and len(net) == 6 and len(inside) == 6, (
+        f"{template}: could not draw enough instances ({len(hard)}, {len(net)}, {len(inside)})"
+    )
+    return Pool(hard, net, inside)
+
+
+def random_instances(template: str, n: int, seed: int) -> list[Instance]:
+    rng = np.random.default_rng(seed)
+    model, state, command = standard_case(template)
+    out = [Instance(model, state.stance_legs, state, command)]
+    for _ in range(n):
+        base = sample_state(template, rng)
+        out.append(
+            with_command(base, rng.uniform(-1.0, 1.0), rng.uniform([-150.0, 0.0], [150.0, 250.0]))
+        )
+    return out
+
+
+# ---------------------------------------------------------------------- 1. no friction = Prop. 1
+@pytest.mark.parametrize("template", TEMPLATES)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_without_friction_rows_the_qp_is_prop1(solver, template):
+    """(27)-(28) alone: u_phi = u_des and I_bar v~ = -v_des projected, i.e. exactly (14)."""
+    instances = random_instances(template, 10, seed=100 + TEMPLATES.index(template))
+    model, legs = instances[0].model, instances[0].legs
+    qp = started(make_qp(solver, reg=REG_SMALL, friction=False), model, legs)
+    dec = started(make_decoupled(), model, legs)
+    for inst in instances:  # one persistent solver through all of them
+        res = qp.compute(0.0, inst.state, inst.command)
+        want = dec.compute(0.0, inst.state, inst.command)
+        assert res.status is Status.OK and res.fallback == ""
+        for got, exp, what in (
+            (res.tau, want.tau, "tau"),
+            (res.toe_forces, want.toe_forces, "toe_forces"),
+        ):
+            atol = RTOL_EXACT * max(1.0, float(np.max(np.abs(exp))))
+            assert_allclose(got, exp, rtol=RTOL_EXACT, atol=atol, err_msg=f"{what} {template}")
+        # pitch input untouched: H is block diagonal and (28) does not involve u_phi
+        assert_allclose(res.u_phi, want.u_phi, rtol=RTOL_EXACT, atol=RTOL_EXACT)
+        v = np.asarray(res.u_T)
+        if len(legs) == 1:
+            # one leg: minimizing Q_v|v_des + v|^2 + eps Q_v|v|^2 on c_phi^perp shrinks Prop.
+            # 1's v~ by exactly Q_v / (Q_v (1 + eps))
+            v = v * (1.0 + REG_SMALL)
+        atol = RTOL_EXACT * max(1.0, float(np.max(np.abs(want.u_T))))
+        assert_allclose(v, want.u_T, rtol=RTOL_EXACT, atol=atol)
+
+
+REG_LARGE = 0.1  # an eps large enough for its effect to be measured
+
+
+@pytest.mark.parametrize("template", TEMPLATES)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_regularization_is_eps_q_v_times_v_squared(solver, template):
+    """With a large eps, (27)-(28) still has the closed form of its KKT system
+    [[H, E^T], [E, 0]] [x; y] = [-g; 0] (E: (28) and realizability rows), and for one leg
+    Prop. 1's v~ shrunk by exactly 1 / (1 + eps). Tolerance: a solver meeting tol on the
+    residuals (relative to |g|, |H x|) is within tol * scale * |K^-1|_2 of the solution."""
+    instances = random_instances(template, 4, seed=200 + TEMPLATES.index(template))
+    model, legs = instances[0].model, instances[0].legs
+    qp = started(make_qp(solver, reg=REG_LARGE, friction=False), model, legs)
+    dec = started(make_decoupled(), model, legs)
+    for inst in instances:
+        res = qp.compute(0.0, inst.state, inst.command)
+        paper = PaperQP(inst, REG_LARGE, None)
+        rows = [np.concatenate(([0.0], paper.c))]
+        rows += [(paper.A_theta.T @ paper.L)[q] for q in paper.passive]
+        e = np.array(rows)
+        nv, ne = paper.H.shape[0], len(rows)
+        kkt = np.block([[paper.H, e.T], [e, np.zeros((ne, ne))]])
+        x_star = np.linalg.solve(kkt, np.concatenate((-paper.g, np.zeros(ne))))[:nv]
+        scale = max(1.0, float(np.max(np.abs(paper.g))), float(np.max(np.abs(paper.H @ x_star))))
+        atol = (
+            SAFETY * solver_tol(solver, res.status) * scale * np.linalg.norm(np.linalg.inv(kkt), 2)
+        )
+        assert_allclose(x_of(res), x_star, rtol=0, atol=atol)
+        if len(legs) == 1:
+            want = dec.compute(0.0, inst.state, inst.command)
+            assert_allclose(np.asarray(res.u_T) * (1 + REG_LARGE), want.u_T, rtol=0, atol=atol)
+
+
+# ---------------------------------------------------------------------- 2. friction respected
+@pytest.mark.parametrize("template", TEMPLATES)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_friction_cone_holds_on_hard_instances_and_matches_reference(solver, template):
+    p = pool(template)
+    model, legs = p.hard[0][0].model, p.hard[0][0].legs
+    mu = model.friction
+    qp = started(make_qp(solver, reg=REG_DEFAULT, friction=True), model, legs)
+    for inst, ref, x_ref in p.hard:
+        res = qp.compute(0.0, inst.state, inst.command)
+        tol = solver_tol(solver, res.status)
+        # an "almost solved" answer is used, and says so (ControlResult.fallback)
+        expected = "inaccurate solution used" if res.status is Status.INACCURATE else ""
+        assert res.fallback == expected
+        ftol = feasibility_tol(solver, res.status, res)
+        # predicted force of the ground on the robot (the QP's own rows)
+        assert cone_violation(res.toe_forces, mu) <= ftol, res.toe_forces
+        # the plant's toe forces for the returned efforts: the same, and in the cone
+        true = true_toe_forces(inst, res.tau)
+        scale = max(1.0, float(np.max(np.abs(true))))
+        assert_allclose(true, res.toe_forces, rtol=RTOL_PLANT, atol=RTOL_PLANT * scale)
+        assert cone_violation(true, mu) <= ftol + RTOL_PLANT * scale, true
+        # the backend's prediction is f_0 - lambda for its own (u_phi, v~)
+        assert_allclose(
+            res.toe_forces, ref.toe_forces(x_of(res)), rtol=RTOL_PLANT, atol=RTOL_PLANT * scale
+        )
+        # the same minimizer as the independent cvxpy formulation, in the objective's metric
+        radius = ref.h_radius(x_ref, tol) + ref.h_radius(x_ref, REF_TOL)
+        assert ref.h_norm(x_of(res) - x_ref) <= radius, (x_of(res), x_ref)
+
+
+@pytest.mark.parametrize("template", TEMPLATES)
+def test_solvers_agree_with_each_other_when_friction_binds(template):
+    p = pool(template)
+    model, legs = p.hard[0][0].model, p.hard[0][0].legs
+    backends = {s: started(make_qp(s, reg=REG_DEFAULT), model, legs) for s in SOLVERS}
+    for inst, ref, x_ref in p.hard:
+        results = {s: b.compute(0.0, inst.state, inst.command) for s, b in backends.items()}
+        for i, a in enumerate(SOLVERS):
+            for b in SOLVERS[i + 1 :]:
+                ra, rb = results[a], results[b]
+                radius = ref.h_radius(x_ref, solver_tol(a, ra.status)) + ref.h_radius(
+                    x_ref, solver_tol(b, rb.status)
+                )
+                dist = ref.h_norm(x_of(ra) - x_of(rb))
+                assert dist <= radius, f"{a} vs {b}: |dx|_H = {dist:.3g} > {radius:.3g}"
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_zero_friction_means_no_tangential_toe_force(solver):
+    """mu = 0: the rows only fix f_x = 0, so the unilateral row -f_z <= 0 is added."""
+    inst, _, _ = pool("FA").hard[0]
+    qp = started(make_qp(solver, mu=0.0), inst.model, inst.legs)
+    for inst, _, _ in pool("FA").hard[:4]:
+        res = qp.compute(0.0, inst.state, inst.command)
+        ftol = feasibility_tol(solver, res.status, res)
+        assert np.all(np.abs(res.toe_forces[:, 0]) <= ftol), res.toe_forces
+        assert np.all(res.toe_forces[:, 1] >= -ftol), res.toe_forces
+    assert res.problem.constraints == 1 + 2 * 2 + 2
+
+
+# ---------------------------------------------------------------------- 3. what binding trades
+@pytest.mark.parametrize("template", TEMPLATES)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_binding_friction_trades_pitch_or_com_force_not_the_cone(solver, template):
+    """If Prop. 1's net toe force is outside the cone, no toe-force split inside the cones
+    (a convex cone: sums stay inside) can give it, so the QP must give up u_phi or F_T.
+
+    Net force on the robot N = I_bar (f_0 - c_phi^dagger u_phi - v~), so for the QP's
+    solution |N_qp - N_dec| <= |I_bar c_phi^dagger| |u_phi - u_des| + |I_bar (v~ - v~_dec)|,
+    and |N_qp - N_dec| >= dist(N_dec, cone)."""
+    p = pool(template)
+    model, legs = p.net_infeasible[0][0].model, p.net_infeasible[0][0].legs
+    mu = model.friction
+    qp = started(make_qp(solver, reg=REG_DEFAULT), model, legs)
+    dec = started(make_decoupled(), model, legs)
+    for inst, d_net in p.net_infeasible:
+        res = qp.compute(0.0, inst.state, inst.command)
+        want = dec.compute(0.0, inst.state, inst.command)
+        ftol = feasibility_tol(solver, res.status, res)
+        paper = PaperQP(inst, REG_DEFAULT, mu)
+        assert_allclose(res.extras["u_phi_des"], want.u_phi, rtol=1e-12, atol=1e-12)
+        i_bar = paper.i_bar
+        trade = float(np.linalg.norm(i_bar @ paper.c_dag)) * abs(res.u_phi - want.u_phi) + float(
+            np.linalg.norm(i_bar @ (np.asarray(res.u_T) - np.asarray(want.u_T)))
+        )
+        assert trade >= d_net - ftol, (trade, d_net)
+        assert cone_violation(res.toe_forces, mu) <= ftol
+        # the unconstrained minimizer is infeasible, so the constrained one is on the boundary
+        assert cone_violation(res.toe_forces, mu) >= -ftol, res.toe_forces
+
+
+@pytest.mark.parametrize("template", TEMPLATES)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_friction_rows_change_nothing_when_prop1_is_inside_the_cone(solver, template):
+    """With no row active the QP is (27)-(28), i.e. Prop. 1 (test 1). daqp (empty working set)
+    and OSQP (polished on the empty active set) then solve the same equality-constrained KKT
+    system as without the rows: RTOL_EXACT. Clarabel's interior point keeps every slack
+    positive and stops on a relative gap, so only the objective metric is guaranteed."""
+    p = pool(template)
+    model, legs = p.inside[0].model, p.inside[0].legs
+    qp = started(make_qp(solver, reg=REG_SMALL, friction=True), model, legs)
+    dec = started(make_decoupled(), model, legs)
+    for inst in p.inside:
+        res = qp.compute(0.0, inst.state, inst.command)
+        want = dec.compute(0.0, inst.state, inst.command)
+        tol = solver_tol(solver, res.status)
+        assert res.fallback == ""
+        if solver == "clarabel":
+            paper = PaperQP(inst, REG_SMALL, model.friction)
+            x_dec = x_of(want)  # the eps -> 0 minimizer; its O(eps) bias is negligible in |.|_H
+            # one radius for the solver, one (ample) for x_dec's O(eps) bias, ~eps |v| |H|^1/2
+            assert paper.h_norm(x_of(res) - x_dec) <= 2 * paper.h_radius(x_dec, tol)
+            continue
+        for got, exp in ((res.tau, want.tau), (res.toe_forces, want.toe_forces)):
+            atol = RTOL_EXACT * max(1.0, float(np.max(np.abs(exp))))
+            assert_allclose(got, exp, rtol=RTOL_EXACT, atol=atol)
+        assert_allclose(res.u_phi, want.u_phi, rtol=RTOL_EXACT, atol=RTOL_EXACT)
+
+
+# ---------------------------------------------------------------------- 4. problem size
+@pytest.mark.parametrize(
+    "template, friction, mu, limits",
+    [
+        ("FA", True, None, False),
+        ("FA", False, None, False),
+        ("FA", True, 0.0, False),
+        ("FA", True, None, True),
+        ("CFA", True, None, False),
+        ("CFA", False, None, True),
+        ("UA", True, None, False),
+    ],
+)
+def test_problem_size(template, friction, mu, limits):
+    model, state, command = standard_case(template)
+    legs = state.stance_legs
+    k = len(legs)
+    sub = model.restrict(legs)
+    n_passive = sub.n - sub.m
+    torque_limits = np.full(model.m, 1e3) if limits else None
+    qp = started(
+        make_qp("daqp", friction=friction, mu=mu, torque_limits=torque_limits), model, legs
+    )
+    size = qp.compute(0.0, state, command).problem
+    assert size.variables == 1 + 2 * k
+    # Hessian upper triangle: Q_phi, then Q_v (I_bar^T I_bar + eps I): 2k diagonal entries and
+    # one off-diagonal I_2 block (2 entries) per pair of legs
+    assert size.nnz_objective == 1 + 2 * k + 2 * (k * (k - 1) // 2)
+    # the paper's count (Sec. IV-B2.b): objective triangle + orthogonality row (28) (2k)
+    assert size.nnz_paper == size.nnz_objective + 2 * k
+    if template == "FA":
+        assert size.nnz_paper == 11  # 7 + 4, as printed
+    if k == 1:
+        assert size.nnz_paper == 5  # 3 + 2
+    rows = 1 + n_passive  # (28) and Prop. 1 realizability
+    if friction:
+        rows += 2 * k + (k if mu == 0.0 else 0)  # (29), plus -f_z <= 0 when mu = 0
+    if limits:
+        rows += sub.m
+    assert size.constraints == rows
+    # (28) touches v~ only (2k); every other row one leg's (u_phi, v~_j): 3 entries
+    assert size.nnz_constraints == 2 * k + 3 * (rows - 1)
+
+
+# ---------------------------------------------------------------------- 5. torque limits
+@pytest.mark.parametrize("template", TEMPLATES)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_torque_limits_are_respected(solver, template):
+    instances = random_instances(template, 4, seed=300 + TEMPLATES.index(template))
+    model, legs = instances[0].model, instances[0].legs
+    mu = model.friction
+    free = started(make_qp(solver), model, legs)
+    for inst in instances:
+        tau_free = free.compute(0.0, inst.state, inst.command).tau
+        # half of what the unlimited QP uses (floor 0.5 N / N m keeps every limit positive)
+        limits = np.maximum(0.5 * np.abs(tau_free), 0.5)
+        qp = started(make_qp(solver, torque_limits=limits), model, legs)
+        res = qp.compute(0.0, inst.state, inst.command)
+        assert res.fallback == ""
+        ftol = feasibility_tol(solver, res.status, res)
+        assert np.all(np.abs(res.tau) <= limits + ftol), (res.tau, limits)
+        if np.any(np.abs(tau_free) > limits + ftol):
+            # the unlimited minimizer is cut off: some row (torque or friction) is active
+            active = np.max(np.abs(res.tau) - limits) >= -ftol or (
+                cone_violation(res.toe_forces, mu) >= -ftol
+            )
+            assert active, (res.tau, limits, res.toe_forces)
+        true = true_toe_forces(inst, res.tau)
+        scale = max(1.0, float(np.max(np.abs(true))))
+        assert cone_violation(true, mu) <= ftol + RTOL_PLANT * scale
+
+
+# ---------------------------------------------------------------------- 6. fallback
+def nan_force(command: TemplateCommand) -> TemplateCommand:
+    return command._replace(force=np.array([math.nan, 40.0]))
+
+
+def assert_zero_force_fallback(res, model, state, legs):
+    assert res.status is not Status.OK
+    assert res.fallback == "zero toe force"
+    assert np.all(np.isfinite(res.tau)) and np.all(res.tau == 0.0), res.tau
+    assert math.isfinite(res.u_phi)
+    # lambda = 0: the predicted toe force is the zero-effort one, f_0 (finite)
+    sub = model.restrict(legs)
+    f0 = sub.toe_forces(state.x, state.toes[list(legs)], np.zeros(sub.m), state.xdot)
+    assert_allclose(res.toe_forces, f0, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("template", TEMPLATES)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_nan_template_force_is_rejected_before_the_solver(solver, template):
+    """A non-finite template force is a clear ControllerError (field, value), never a silent
+    NaN and never handed to the solver: on a fresh and on a warm solver."""
+    model, state, command = standard_case(template)
+    legs = state.stance_legs
+    for warm in (False, True):
+        qp = started(make_qp(solver), model, legs)
+        if warm:
+            qp.compute(0.0, state, command)
+        with pytest.raises(ControllerError, match=r"force = \[nan, 40.0\] N"):
+            qp.compute(0.0, state, nan_force(command))
+
+
+@pytest.mark.parametrize("template", TEMPLATES)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_backend_recovers_after_a_nan_command(solver, template):
+    """After a rejected NaN command the persistent solver still answers like a fresh one."""
+    model, state, command = standard_case(template)
+    legs = state.stance_legs
+    qp = started(make_qp(solver), model, legs)
+    qp.compute(0.0, state, command)
+    with pytest.raises(ControllerError):
+        qp.compute(0.0, state, nan_force(command))
+    res = qp.compute(0.0, state, command)
+    assert res.status is Status.OK, res.status
+    fresh = started(make_qp(solver), model, legs).compute(0.0, state, command)
+    paper = PaperQP(Instance(model, legs, state, command), REG_DEFAULT, model.friction)
+    tol = solver_tol(solver, res.status)
+    assert paper.h_norm(x_of(res) - x_of(fresh)) <= 2 * paper.h_radius(x_of(fresh), tol)
+
+
+def test_osqp_warm_start_is_not_poisoned_by_a_non_finite_solve():
+    """If OSQP ever returns a non-finite iterate, the next solve does not warm-start from it."""
+    from controllers.qp import make_solver
+
+    h = np.diag([2.0, 2.0])
+    a = np.eye(2)
+    solver = make_solver("osqp")
+    solver.setup(h, np.array([1.0, -1.0]), a, np.array([-1.0, -1.0]), np.array([1.0, 1.0]))
+    solver.update(f=np.array([np.nan, 1.0]))
+    assert solver.solve().status is not Status.OK
+    solver.update(f=np.array([1.0, -1.0]))
+    sol = solver.solve()
+    assert sol.status is Status.OK
+    np.testing.assert_allclose(sol.x, [-0.5, 0.5], atol=1e-7)
+
+
+ITERATION_LIMIT = {"daqp": {"iter_limit": 1}, "osqp": {"max_iter": 1}, "clarabel": {"max_iter": 1}}
+
+
+@pytest.mark.parametrize("template", TEMPLATES)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_iteration_limit_falls_back_to_zero_toe_force(solver, template):
+    model, state, command = standard_case(template)
+    legs = state.stance_legs
+    qp = started(make_qp(solver, solver_options=ITERATION_LIMIT[solver]), model, legs)
+    for _ in range(2):  # setup call and warm call
+        assert_zero_force_fallback(qp.compute(0.0, state, command), model, state, legs)
+
+
+@pytest.mark.parametrize("solver", ["daqp", "osqp", "clarabel"])
+def test_iteration_limit_is_reported_as_time_limit(solver):
+    """Our vocabulary: iteration and time limits are TIME_LIMIT (as qp.py maps OSQP's
+    'maximum iterations reached' and Clarabel's MaxIterations)."""
+    model, state, command = standard_case("FA")
+    qp = started(make_qp(solver, solver_options=ITERATION_LIMIT[solver]), model, state.stance_legs)
+    assert qp.compute(0.0, state, command).status is Status.TIME_LIMIT
+
+
+# ---------------------------------------------------------------------- 7. bad input
+def test_misspelled_solver_suggests_the_close_match():
+    with pytest.raises(UnknownBackend, match=re.escape("did you mean 'daqp'")):
+        controllers.make_backend("traction_qp", solver="daqpp")
+
+
+@pytest.mark.parametrize(
+    "field, value, shown",
+    [
+        ("q_phi", -1.0, "q_phi = -1"),
+        ("q_v", 0.0, "q_v = 0"),
+        ("kp", math.nan, "kp = nan"),
+        ("kd", -2.0, "kd = -2"),
+        ("reg", -1e-3, "reg = -0.001"),
+        ("mu", -0.5, "mu = -0.5"),
+        ("torque_limits", [1.0, 0.0], "torque_limits = [1.0, 0.0]"),
+    ],
+)
+def test_bad_option_names_the_field(field, value, shown):
+    with pytest.raises(ValueError, match=re.escape(shown)) as info:
+        make_qp("daqp", **{field: value})
+    assert type(info.value) is not ValueError  # the project's own subclass
+
+
+def test_torque_limits_of_the_wrong_length_are_refused_at_reset():
+    model, state, _ = standard_case("FA")
+    qp = make_qp("daqp", torque_limits=[10.0, 10.0])
+    with pytest.raises(
+        ValueError, match=re.escape(f"torque_limits has 2 entries; expected {model.m}")
+    ):
+        qp.reset(model, state.stance_legs)
+
+
+# ---------------------------------------------------------------------- 8. persistent solver
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_one_persistent_solver_per_stance(solver):
+    hard = pool("FA").hard
+    model, legs = hard[0][0].model, hard[0][0].legs
+    qp = started(make_qp(solver), model, legs)
+    first = None
+    for inst, ref, x_ref in hard[:5]:
+        res = qp.compute(0.0, inst.state, inst.command)
+        first = qp.solver if first is None else first
+        assert qp.solver is first  # updated in place, not rebuilt
+        # update() wrote every piece of data: a freshly built solver gives the same minimizer
+        fresh = started(make_qp(solver), model, legs).compute(0.0, inst.state, inst.command)
+        radius = ref.h_radius(x_ref, solver_tol(solver, res.status)) + ref.h_radius(
+            x_ref, solver_tol(solver, fresh.status)
+        )
+        assert ref.h_norm(x_of(res) - x_of(fresh)) <= radius
+    # a new stance rebuilds (the old object is kept alive, so ids cannot be recycled)
+    qp.reset(model, legs)
+    inst = hard[0][0]
+    qp.compute(0.0, inst.state, inst.command)
+    assert qp.solver is not None and qp.solver is not first
+    # ... also for a different contact set: one leg of the biped, a 3-variable problem
+    second = qp.solver
+    x, xdot, toes = inst.state.x, inst.state.xdot, inst.state.toes
+    one = plants.initial_state(model, x, xdot, toes=toes, contact=(False, True))
+    qp.reset(model, one.stance_legs)
+    res = qp.compute(0.0, one, inst.command)
+    assert qp.solver is not second and qp.solver is not first
+    assert res.problem.variables == 3 and res.problem.nnz_paper == 5
+    assert res.tau.shape == (model.m,) and np.all(res.tau[model.actuator_slice((0,))] == 0.0)
+    fresh = started(make_qp(solver), model, (1,)).compute(0.0, one, inst.command)
+    paper = PaperQP(Instance(model, (1,), one, inst.command), REG_DEFAULT, model.friction)
+    x_fresh = x_of(fresh)
+    assert paper.h_norm(x_of(res) - x_fresh) <= 2 * paper.h_radius(
+        x_fresh, solver_tol(solver, fresh.status)
+    )
