@@ -7,6 +7,7 @@ the backend declares), asks the template controller for a :class:`TemplateComman
 backend for the efforts. Diagnostics logged every step (NaN where they do not apply):
 
 ``template_mode`` (see :data:`MODE_CODES`), ``u_phi`` [N m], ``u_c`` [N], ``chi`` [-],
+``force_x, force_z`` (the template force F_T) [N],
 ``status`` (index in :class:`~controllers.interface.Status`), ``build_time_s``,
 ``solve_time_s``, ``backend_time_s`` [s], ``iterations``, plus the template controller's and
 the backend's own diagnostics. Template coordinates (virtual CoM, alpha, ...) are not logged
@@ -99,6 +100,8 @@ class ControlStack:
         self.coordinates = backend.capabilities.template_coordinates
         self._legs: tuple[int, ...] = ()
         self._zero = np.zeros(model.m)
+        #: The last solver problem size a backend reported (None without a solver).
+        self.last_problem = None
 
     def __call__(self, state: HybridState) -> Actuation:
         legs = state.stance_legs
@@ -123,11 +126,15 @@ class ControlStack:
             self.template.touchdown(self.model, state, ts)
         cmd = self.template.stance(self.model, state, ts)
         res = self.backend.compute(state.t, state, cmd)
+        if res.problem is not None:
+            self.last_problem = res.problem
         diag = {
             "template_mode": MODE_CODES.get(cmd.mode, -1),
             "u_phi": res.u_phi,
             "u_c": cmd.u_c,
             "chi": cmd.chi,
+            "force_x": float(cmd.force[0]),
+            "force_z": float(cmd.force[1]),
             "status": _STATUS_CODES[res.status],
             "build_time_s": res.build_time_s,
             "solve_time_s": res.solve_time_s,

@@ -67,6 +67,8 @@ class ScenarioRun:
         Template class anchored.
     extras : dict
         Scenario-specific arrays (e.g. the SLIP reference of ``hopper_slip``).
+    problem : controllers.ProblemSize or None
+        The last problem size the backend reported (solver-based backends).
     """
 
     scenario: str
@@ -80,6 +82,7 @@ class ScenarioRun:
     target_velocity: tuple[float, float] | None
     template: str
     extras: dict[str, Any] = field(default_factory=dict)
+    problem: Any = None
 
     @property
     def liftoff(self) -> plants.Event | None:
@@ -90,8 +93,9 @@ class ScenarioRun:
 
 def _backend(name: str, solver: str | None, kp: float, kd: float, options: dict | None):
     opts = dict(options or {})
-    opts.setdefault("kp", kp)
-    opts.setdefault("kd", kd)
+    if name != "mpc":  # the pointwise backends take the pitch gains of (15)
+        opts.setdefault("kp", kp)
+        opts.setdefault("kd", kd)
     if solver is not None:
         opts["solver"] = solver
     return make_backend(name, **opts)
@@ -188,6 +192,7 @@ def run_hopper_slip(
         None,
         "UA",
         extras,
+        problem=stack.last_problem,
     )
 
 
@@ -246,6 +251,10 @@ class MonopedLeapConfig:
         settles within the ~0.17 s stance.
     variant : {"improved", "paper"}
         Template controller variant (``controllers.leap``).
+    momentum : {"total", "alpha"}
+        Angular momentum of the paper variant's plan and switch: the total momentum about
+        the toe (only gravity changes it) or the literal alpha (31) of the template
+        coordinates (with the MPC, the paper's guard on psi = angle(p - a)).
     t_final : float
         Longest simulated time [s]; the trial ends at liftoff.
     control_rate : float
@@ -268,6 +277,7 @@ class MonopedLeapConfig:
     kp: float = 50.0
     kd: float = 2.45
     variant: str = "improved"
+    momentum: str = "total"
     t_final: float = 1.0
     control_rate: float = 1000.0
     contact_model: str = "pinned"
@@ -292,6 +302,8 @@ class MonopedLeapConfig:
         check_range("t_final", self.t_final, low=0.0, unit="s")
         if self.variant not in ("improved", "paper"):
             raise ParameterError(f"variant = {self.variant!r}; allowed: improved, paper")
+        if self.momentum not in ("total", "alpha"):
+            raise ParameterError(f"momentum = {self.momentum!r}; allowed: total, alpha")
 
 
 def monoped_initial_state(model: FloatingTorsoModel, cfg: MonopedLeapConfig) -> HybridState:
@@ -338,6 +350,7 @@ def run_monoped_leap(
         touchdown_angle=cfg.touchdown_angle,
         touchdown_length=cfg.touchdown_length,
         pitch_gains=(cfg.kp, cfg.kd),
+        momentum=cfg.momentum,  # type: ignore[arg-type]
     )
     stack = ControlStack(own, template, _backend(backend, solver, cfg.kp, cfg.kd, backend_options))
     opts = plants.SimulationOptions(
@@ -358,6 +371,7 @@ def run_monoped_leap(
         cfg.phi_target,
         cfg.target_velocity,
         "CFA",
+        problem=stack.last_problem,
     )
 
 
@@ -472,4 +486,5 @@ def run_biped_leap(
         cfg.phi_target,
         cfg.target_velocity,
         "FA",
+        problem=stack.last_problem,
     )

@@ -1,0 +1,277 @@
+"""Summary metrics of a trial and the trajectory table (the stable output schema).
+
+Columns of ``summary.csv`` (units; NaN where a column does not apply):
+
+=============================  ==========================================================
+scenario, backend, solver,     what ran (solver '' for backends without one)
+variant
+status                         ``ok`` (simulated), ``skipped`` (unsupported pairing),
+                               ``failed`` (the trial ended on an error)
+success                        task met: liftoff with |v - v*| <= success_velocity_tol and
+                               |phi - phi*| <= success_pitch_tol (hopper: pitch only)
+failure_reason                 why not (terminal event, skip reason, or the missed bound)
+liftoff_time_s                 [s]
+liftoff_vx, liftoff_vz         CoM velocity at liftoff [m/s]
+target_vx, target_vz           target liftoff velocity [m/s]
+liftoff_velocity_error         |v - v*| [m/s]
+pitch_at_liftoff, pitch_target [rad]
+pitch_error_at_liftoff         |phi - phi*| [rad]
+pitch_rate_at_liftoff          [rad/s]
+alpha_touchdown/_liftoff/_std  angular momentum about the virtual toe per unit mass,
+                               (31) on the virtual CoM r [m^2/s]: first and last stance
+                               step and its standard deviation over the stance
+virtual_vs_template_rms_m      RMS distance between the virtual CoM and its template model
+                               rolled out from the touchdown state with the commanded
+                               template forces (hopper: SLIP (26)) [m]
+min_normal_force               smallest vertical ground force on a stance toe [N]
+max_friction_ratio             largest |f_x| / f_z over stance steps with f_z > 0 [-]
+cone_violations                stance steps with f_z < 0 or |f_x| > mu f_z
+step_time_*_us                 controller time per control step (template + anchoring):
+                               median, p90, p99, max [us]
+deadline_misses                control steps longer than the deadline (1 ms)
+solves                         QP solves (traction QP: per stance step; MPC: re-plans)
+solve_time_median_us           median solver time per solve [us]
+qp_variables, qp_constraints,  the backend's problem size; qp_nnz in the paper's counting
+qp_nnz                         (QP: objective upper triangle + orthogonality row; MPC: nnz H)
+=============================  ==========================================================
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from controllers.stack import MODE_CODES
+from controllers.template_state import template_state
+from plants import HybridState
+from study.scenarios import ScenarioRun
+
+__all__ = ["SUMMARY_COLUMNS", "summary_row", "trajectory_table", "virtual_com_series"]
+
+SUMMARY_COLUMNS = [
+    "scenario", "backend", "solver", "variant", "status", "success", "failure_reason",
+    "liftoff_time_s", "liftoff_vx", "liftoff_vz", "target_vx", "target_vz",
+    "liftoff_velocity_error", "pitch_at_liftoff", "pitch_target", "pitch_error_at_liftoff",
+    "pitch_rate_at_liftoff", "alpha_touchdown", "alpha_liftoff", "alpha_std",
+    "virtual_vs_template_rms_m", "min_normal_force", "max_friction_ratio", "cone_violations",
+    "step_time_median_us", "step_time_p90_us", "step_time_p99_us", "step_time_max_us",
+    "deadline_misses", "solves", "solve_time_median_us", "qp_variables", "qp_constraints",
+    "qp_nnz",
+]  # fmt: skip
+
+#: Columns that hold wall-clock measurements (they differ between identical runs).
+TIMING_COLUMNS = [c for c in SUMMARY_COLUMNS if "time" in c and c != "liftoff_time_s"] + [
+    "deadline_misses"
+]
+
+NAN = math.nan
+_MODE_NAMES = {v: k for k, v in MODE_CODES.items()}
+
+
+def virtual_com_series(run: ScenarioRun) -> dict[str, np.ndarray]:
+    """Virtual CoM r, rdot (relative to the toe centroid) and alpha (31) per logged step,
+    from the controller's model (exact map); NaN in flight."""
+    tr = run.trajectory
+    n = len(tr)
+    out = {k: np.full(n, NAN) for k in ("rx", "rz", "rvx", "rvz", "alpha")}
+    for i in range(n):
+        legs = tuple(int(j) for j in np.flatnonzero(tr.contact[i]))
+        if not legs:
+            continue
+        state = HybridState(
+            tr.t[i],
+            tr.x[i],
+            tr.xdot[i],
+            tuple(tr.contact[i]),
+            tr.toes[i],
+            np.zeros((tr.toes.shape[1], 2)),
+        )
+        ts = template_state(run.controller_model, state, run.phi_target, legs=legs)
+        out["rx"][i], out["rz"][i] = ts.r
+        out["rvx"][i], out["rvz"][i] = ts.rdot
+        out["alpha"][i] = ts.alpha
+    return out
+
+
+def trajectory_table(run: ScenarioRun, virtual: dict[str, np.ndarray] | None = None):
+    """The per-step trajectory (pandas DataFrame): the ``Trajectory`` columns plus ``mode``
+    (template mode), ``rx, rz, rvx, rvz`` (virtual CoM rel. to the toe centroid),
+    ``u_phi``, ``u_c``, ``step_time_us``, hip positions ``hip{j}_x, hip{j}_z`` and, for
+    ``hopper_slip``, the SLIP reference ``slip_x, slip_z`` (rel. to the toe)."""
+    df = run.trajectory.to_dataframe()
+    diag = run.trajectory.diagnostics
+    codes = diag.get("template_mode", np.full(len(df), NAN))
+    df.insert(1, "contact_mode", df["mode"])
+    df["mode"] = [_MODE_NAMES.get(int(c), "flight") if math.isfinite(c) else "" for c in codes]
+    virtual = virtual if virtual is not None else virtual_com_series(run)
+    for key in ("rx", "rz", "rvx", "rvz"):
+        df[key] = virtual[key]
+    df["step_time_us"] = diag["controller_time_s"] * 1e6
+    tr = run.trajectory
+    c, s = np.cos(tr.x[:, 2]), np.sin(tr.x[:, 2])
+    for j, leg in enumerate(run.plant.legs):  # hip positions, for drawing the robot
+        dx, dz = leg.hip_offset
+        df[f"hip{j}_x"] = tr.x[:, 0] + c * dx - s * dz
+        df[f"hip{j}_z"] = tr.x[:, 1] + s * dx + c * dz
+    if "slip" in run.extras:  # the SLIP reference of hopper_slip, relative to the toe
+        slip = run.extras["slip"].r
+        k = min(len(slip), len(df))
+        df["slip_x"], df["slip_z"] = np.nan, np.nan
+        df.loc[: k - 1, "slip_x"] = slip[:k, 0]
+        df.loc[: k - 1, "slip_z"] = slip[:k, 1]
+    drop = [c for c in ("template_mode", "controller_time_s") if c in df.columns]
+    return df.drop(columns=drop)
+
+
+def _template_rms(run: ScenarioRun, virtual: dict[str, np.ndarray]) -> float:
+    """RMS gap between the virtual CoM and its template rolled out from touchdown."""
+    tr = run.trajectory
+    stance = np.flatnonzero(tr.contact.any(axis=1))
+    if stance.size < 3:
+        return NAN
+    i0 = stance[0]
+    idx = stance[stance >= i0]
+    r0 = np.array([virtual["rx"][i0], virtual["rz"][i0]])
+    v0 = np.array([virtual["rvx"][i0], virtual["rvz"][i0]])
+    t = tr.t[idx]
+    model = run.controller_model
+    if run.scenario == "hopper_slip":
+        ref = run.extras["slip"]
+        k = min(len(ref.r), len(tr.t))
+        gap = np.column_stack((virtual["rx"][:k], virtual["rz"][:k])) - ref.r[:k]
+        return float(np.sqrt(np.nanmean(np.sum(gap**2, axis=1))))
+    fx = tr.diagnostics.get("force_x")
+    fz = tr.diagnostics.get("force_z")
+    if fx is None:
+        return NAN
+    # the template point mass m rddot = -m g e_z + F_T under the same held (ZOH) template
+    # forces, propagated exactly interval by interval
+    acc = np.column_stack((fx[idx], fz[idx])) / model.mass - np.array([0.0, model.gravity])
+    acc = np.nan_to_num(acc)
+    h = np.diff(t, append=t[-1])
+    r = np.empty((len(idx), 2))
+    v = v0.copy()
+    r[0] = r0
+    for i in range(len(idx) - 1):
+        r[i + 1] = r[i] + v * h[i] + 0.5 * acc[i] * h[i] ** 2
+        v = v + acc[i] * h[i]
+    gap = np.column_stack((virtual["rx"][idx], virtual["rz"][idx])) - r
+    return float(np.sqrt(np.mean(np.sum(gap**2, axis=1))))
+
+
+def _percentiles(values: np.ndarray) -> tuple[float, float, float, float]:
+    if values.size == 0:
+        return NAN, NAN, NAN, NAN
+    p50, p90, p99 = np.percentile(values, [50, 90, 99])
+    return float(p50), float(p90), float(p99), float(values.max())
+
+
+def summary_row(
+    run: ScenarioRun,
+    success_velocity_tol: float,
+    success_pitch_tol: float,
+    deadline: float,
+    virtual: dict[str, np.ndarray] | None = None,
+) -> dict[str, Any]:
+    """One ``summary.csv`` row for a simulated trial (see the module docstring)."""
+    tr = run.trajectory
+    virtual = virtual if virtual is not None else virtual_com_series(run)
+    row: dict[str, Any] = dict.fromkeys(SUMMARY_COLUMNS, NAN)
+    row.update(
+        scenario=run.scenario,
+        backend=run.backend,
+        solver=run.solver,
+        variant=run.variant,
+        status="ok",
+        failure_reason="",
+    )
+    lo = run.liftoff
+    row["pitch_target"] = run.phi_target
+    if run.target_velocity is not None:
+        row["target_vx"], row["target_vz"] = run.target_velocity
+    reasons = []
+    terminal = [e for e in tr.events if e.terminal and e.name != "liftoff"]
+    if terminal:
+        reasons.append(f"{terminal[0].name}: {terminal[0].cause}")
+        if terminal[0].name in ("controller_error", "invalid_input", "singular"):
+            row["status"] = "failed"
+    if lo is not None:
+        row["liftoff_time_s"] = lo.t
+        row["liftoff_vx"], row["liftoff_vz"] = lo.xdot[0], lo.xdot[1]
+        row["pitch_at_liftoff"] = lo.x[2]
+        row["pitch_rate_at_liftoff"] = lo.xdot[2]
+        row["pitch_error_at_liftoff"] = abs(lo.x[2] - run.phi_target)
+        if run.target_velocity is not None:
+            row["liftoff_velocity_error"] = math.hypot(
+                lo.xdot[0] - run.target_velocity[0], lo.xdot[1] - run.target_velocity[1]
+            )
+    elif not terminal:
+        reasons.append(f"no liftoff before t = {tr.t[-1] if len(tr.t) else 0:.3f} s")
+    if lo is not None:
+        if row["pitch_error_at_liftoff"] > success_pitch_tol:
+            reasons.append(
+                f"pitch error {row['pitch_error_at_liftoff']:.3f} rad > {success_pitch_tol:g}"
+            )
+        v_err = row["liftoff_velocity_error"]
+        if math.isfinite(v_err) and v_err > success_velocity_tol:
+            reasons.append(f"liftoff velocity error {v_err:.3f} m/s > {success_velocity_tol:g}")
+    row["success"] = not reasons
+    row["failure_reason"] = "; ".join(reasons)
+
+    stance = tr.contact.any(axis=1)
+    alpha = virtual["alpha"][stance]
+    if alpha.size:
+        row["alpha_touchdown"], row["alpha_liftoff"] = float(alpha[0]), float(alpha[-1])
+        row["alpha_std"] = float(np.std(alpha))
+    row["virtual_vs_template_rms_m"] = _template_rms(run, virtual)
+    f = tr.toe_forces[tr.contact]  # (stance toe samples, 2)
+    if f.size:
+        fz, fx = f[:, 1], np.abs(f[:, 0])
+        row["min_normal_force"] = float(fz.min())
+        pos = fz > 0
+        row["max_friction_ratio"] = float((fx[pos] / fz[pos]).max()) if pos.any() else NAN
+        mu = run.plant.friction
+        bad = (fz < 0) | (fx > mu * fz + 1e-9)
+        row["cone_violations"] = int(bad.sum())
+    times = tr.diagnostics["controller_time_s"]
+    p50, p90, p99, pmax = _percentiles(times * 1e6)
+    row.update(
+        step_time_median_us=p50, step_time_p90_us=p90, step_time_p99_us=p99, step_time_max_us=pmax
+    )
+    row["deadline_misses"] = int(np.sum(times > deadline))
+    solve = tr.diagnostics.get("solve_time_s")
+    if run.backend == "mpc":
+        mask = tr.diagnostics.get("replanned", np.zeros(len(tr))) == 1
+    elif solve is not None:
+        mask = np.isfinite(solve) & (solve > 0)
+    else:
+        mask = np.zeros(len(tr), dtype=bool)
+    if mask.any() and solve is not None:
+        row["solves"] = int(mask.sum())
+        row["solve_time_median_us"] = float(np.median(solve[mask]) * 1e6)
+    elif run.backend in ("decoupled", "feedback_linearizing"):
+        row["solves"] = 0
+    if run.problem is not None:
+        row["qp_variables"] = run.problem.variables
+        row["qp_constraints"] = run.problem.constraints
+        row["qp_nnz"] = run.problem.nnz_paper
+    return row
+
+
+def skipped_row(
+    scenario: str, backend: str, solver: str, variant: str, reason: str, status: str = "skipped"
+) -> dict[str, Any]:
+    """A row for a pairing that did not run (unsupported) or failed before simulating."""
+    row: dict[str, Any] = dict.fromkeys(SUMMARY_COLUMNS, NAN)
+    row.update(
+        scenario=scenario,
+        backend=backend,
+        solver=solver,
+        variant=variant,
+        status=status,
+        success=False,
+        failure_reason=reason,
+    )
+    return row

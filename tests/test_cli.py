@@ -1,0 +1,249 @@
+"""The CLI and its outputs: ``python -m study compare / list / report``, config errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from study.metrics import SUMMARY_COLUMNS, TIMING_COLUMNS
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "CI": "1"}
+
+
+def study(*args: str, cwd: Path | None = None, timeout: int = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "study", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=ENV,
+        cwd=cwd or ROOT,
+    )
+
+
+def pdf_pages(data: bytes) -> int:
+    """Count /Type /Page objects, looking inside compressed object streams too."""
+    chunks = [data]
+    for m in re.finditer(rb"stream\r?\n(.*?)\r?\nendstream", data, re.S):
+        try:
+            chunks.append(zlib.decompress(m.group(1)))
+        except zlib.error:
+            continue
+    return sum(len(re.findall(rb"/Type\s*/Page(?!s)", c)) for c in chunks)
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("compare") / "out"
+    proc = study("compare", "--quick", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_compare_quick_writes_the_schema(quick_run):
+    df = pd.read_csv(quick_run / "summary.csv", keep_default_na=False)
+    assert list(df.columns) == SUMMARY_COLUMNS
+    assert set(df["scenario"]) == {"hopper_slip", "monoped_leap", "biped_leap"}
+    assert set(df["backend"]) == {"decoupled", "feedback_linearizing", "traction_qp", "mpc"}
+    ran = df[df["status"] == "ok"]
+    assert len(ran) >= 10
+    for _, row in ran.iterrows():
+        name = "__".join(
+            [row["scenario"], row["backend"]] + [p for p in (row["solver"], row["variant"]) if p]
+        )
+        traj = pd.read_csv(quick_run / "trajectories" / f"{name}.csv")
+        for col in (
+            "t",
+            "mode",
+            "px",
+            "pz",
+            "phi",
+            "vx",
+            "vz",
+            "phidot",
+            "rx",
+            "rz",
+            "rvx",
+            "rvz",
+            "u_phi",
+            "u_c",
+            "step_time_us",
+            "f0_x",
+            "f0_z",
+            "tau_0",
+        ):
+            assert col in traj.columns, (name, col)
+    skipped = df[df["status"] == "skipped"]
+    assert (skipped["failure_reason"] != "").all()  # every skip says why
+    summary_json = json.loads((quick_run / "summary.json").read_text())
+    assert len(summary_json) == len(df) and set(summary_json[0]) == set(SUMMARY_COLUMNS)
+    for name in ("config.toml", "provenance.json", "claims.json"):
+        assert (quick_run / name).exists()
+    prov = json.loads((quick_run / "provenance.json").read_text())
+    assert {"packages", "git_commit", "cpu", "python", "date", "seed", "command"} <= set(prov)
+
+
+def test_report_html_and_pdf(quick_run):
+    html = (quick_run / "report.html").read_text()
+    for title in (
+        "Paper vs this study",
+        "Accuracy",
+        "Traction",
+        "Timing",
+        "Problem size",
+        "Provenance",
+        "Resolved configuration",
+    ):
+        assert title in html
+    assert "data:image/png;base64," in html  # self-contained figures
+    assert "<script" not in html
+    data = (quick_run / "report.pdf").read_bytes()
+    assert data.startswith(b"%PDF-") and pdf_pages(data) >= 1
+
+
+def test_report_rerenders_stored_results_without_simulating(quick_run, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(quick_run, copy)
+    (copy / "report.html").unlink()
+    # the reports package must not even import the physics or the controllers
+    code = (
+        "import sys; from reports import render_report; "
+        f"render_report({str(copy)!r}, pdf=False); "
+        "bad = [m for m in ('plants', 'controllers', 'study') if m in sys.modules]; "
+        "sys.exit(3 if bad else 0)"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=ENV, cwd=ROOT, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    old = (quick_run / "report.html").read_text()
+    new = (copy / "report.html").read_text()
+    table = re.compile(r"<table.*?</table>", re.S)
+    assert table.findall(new) == table.findall(old)
+
+
+def test_set_override_reaches_the_scenario(tmp_path):
+    out = tmp_path / "o"
+    proc = study(
+        "compare",
+        "--scenario",
+        "monoped_leap",
+        "--backend",
+        "decoupled",
+        "--set",
+        "study.monoped_variants=improved",
+        "--set",
+        "monoped_leap.target_velocity=-1.5,2.5",
+        "--no-pdf",
+        "--out",
+        str(out),
+    )
+    assert proc.returncode == 0, proc.stderr
+    df = pd.read_csv(out / "summary.csv")
+    assert len(df) == 1
+    assert df["target_vx"][0] == -1.5 and df["target_vz"][0] == 2.5
+    assert df["liftoff_velocity_error"][0] < 0.1  # and the controller aimed there
+    assert "target_velocity = [-1.5, 2.5]" in (out / "config.toml").read_text()
+
+
+def test_same_config_gives_the_same_summary_apart_from_timing(tmp_path):
+    args = [
+        "compare",
+        "--scenario",
+        "monoped_leap",
+        "--backend",
+        "decoupled",
+        "--backend",
+        "traction_qp",
+        "--solver",
+        "daqp",
+        "--set",
+        "study.monoped_variants=paper",
+        "--no-pdf",
+        "--seed",
+        "7",
+    ]
+    frames = []
+    for name in ("a", "b"):
+        proc = study(*args, "--out", str(tmp_path / name))
+        assert proc.returncode == 0, proc.stderr
+        frames.append(pd.read_csv(tmp_path / name / "summary.csv").drop(columns=TIMING_COLUMNS))
+    pd.testing.assert_frame_equal(frames[0], frames[1])
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["compare", "--scenario", "hoper_slip"], "did you mean 'hopper_slip'"),
+        (["compare", "--backend", "decoupld"], "did you mean 'decoupled'"),
+        (
+            ["compare", "--set", "monoped_leap.targt_velocity=1,2"],
+            "did you mean monoped_leap.target_velocity",
+        ),
+        (
+            ["compare", "--set", "monoped_leap.touchdown_angle=5"],
+            "monoped_leap.touchdown_angle = 5 rad is out of range",
+        ),
+        (["compare", "--set", "mpcc.horizon=3"], "did you mean 'mpc'"),
+        (["compare", "--set", "mpc.horizon=0"], "mpc.horizon = 0"),
+        (["compare", "--set", "nokey"], "expected section.key=value"),
+        (["report", "/nonexistent/dir"], "has no summary.json"),
+        (["compare", "--jobs", "0"], "0 is out of range"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_code_2(args, message, tmp_path):
+    proc = study(*args, "--out", str(tmp_path / "o")) if args[0] == "compare" else study(*args)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in proc.stderr
+    assert message in lines[0]
+
+
+def test_malformed_toml_and_unwritable_out(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[monoped_leap\nphi_target = -1\n")
+    proc = study("compare", "--config", str(bad), "--out", str(tmp_path / "o"))
+    assert proc.returncode == 2 and "malformed TOML" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    proc = study("compare", "--quick", "--out", str(blocker / "sub"))
+    assert proc.returncode == 2 and "cannot write there" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_config_file_sets_keys(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        '[study]\nscenarios = ["hopper_slip"]\nbackends = ["decoupled"]\n'
+        "[hopper_slip]\nphi_target = -0.8\n"
+    )
+    proc = study("compare", "--config", str(cfg), "--no-pdf", "--out", str(tmp_path / "o"))
+    assert proc.returncode == 0, proc.stderr
+    df = pd.read_csv(tmp_path / "o" / "summary.csv")
+    assert list(df["scenario"]) == ["hopper_slip"] and df["pitch_target"][0] == -0.8
+
+
+def test_list_shows_availability():
+    proc = study("list")
+    assert proc.returncode == 0
+    for name in (
+        "decoupled",
+        "feedback_linearizing",
+        "traction_qp",
+        "mpc",
+        "daqp",
+        "osqp",
+        "clarabel",
+    ):
+        assert name in proc.stdout
