@@ -223,6 +223,7 @@ class MPCBackend(AnchoringBackend):
         self.prev_x: np.ndarray | None = None
         self.size: ProblemSize | None = None
         self.sizes: dict[str, ProblemSize] = {}
+        self.solver_error = ""  # an exception message from the cvxpy reference, if any
         self.solves = 0
 
     # ------------------------------------------------------------------ QP assembly
@@ -320,15 +321,28 @@ class MPCBackend(AnchoringBackend):
         cost = sum(cp.quad_form(err[k], q) for k in range(n)) + cp.quad_form(err[n], p)
         cost += sum(cp.quad_form(nu[k], r[:2, :2]) for k in range(n))
         prob = cp.Problem(cp.Minimize(cost), cons)
+        # a reference must be strict: Clarabel's default 1e-8 leaves ~1e-4 force errors here
+        settings = {
+            "tol_gap_abs": 1e-12,
+            "tol_gap_rel": 1e-12,
+            "tol_feas": 1e-12,
+            "static_regularization_constant": 1e-10,
+            **self.solver_options,
+        }
         start = time.perf_counter()
-        prob.solve(solver=cp.CLARABEL, **self.solver_options)
+        try:
+            prob.solve(solver=cp.CLARABEL, **settings)
+        except (cp.error.SolverError, ValueError) as err:  # NaN data, solver breakdown
+            self.solver_error = f"{type(err).__name__}: {err}"
+            return np.full(2 * n, np.nan), Status.ERROR, 0, time.perf_counter() - start
         elapsed = time.perf_counter() - start
-        ok = prob.status in ("optimal",)
-        status = (
-            Status.OK
-            if ok
-            else (Status.INACCURATE if prob.status == "optimal_inaccurate" else Status.ERROR)
-        )
+        status = {
+            "optimal": Status.OK,
+            "optimal_inaccurate": Status.INACCURATE,
+            "user_limit": Status.TIME_LIMIT,
+            "infeasible": Status.INFEASIBLE,
+            "infeasible_inaccurate": Status.INFEASIBLE,
+        }.get(prob.status, Status.ERROR)
         x = np.asarray(nu.value).ravel() if nu.value is not None else np.full(2 * n, np.nan)
         return x, status, int(prob.solver_stats.num_iters or 0), elapsed
 
@@ -389,6 +403,9 @@ class MPCBackend(AnchoringBackend):
             self.prev_x = self._shift(x)
         else:
             fallback = "previous plan" if self.plan is not None else "zero toe force"
+            if self.solver_error:
+                fallback += f" ({self.solver_error})"
+                self.solver_error = ""
             if self.plan is None:
                 self.plan = np.zeros((self.N, 2))
                 self.t_plan = t

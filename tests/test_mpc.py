@@ -1,0 +1,668 @@
+"""The batch MPC of App. D, (43)-(44): ``controllers.mpc_model`` and ``make_backend("mpc")``.
+
+Conventions (controllers/mpc_model.py, DESIGN.md 3, 4.2, 4.7): MPC state
+y = (p_x, p_z, phi, pdot_x, pdot_z, phidot); Upsilon = (f_x, f_z) is the toe force of the
+ROBOT ON THE GROUND (lambda), so App. D's friction rows A_mu u <= 0 read
+|f_x| <= -mu f_z, f_z <= 0. The model (App. D, one toe at a) is
+
+    M_x xddot + G = -A_x^T Upsilon,  M_x = diag(m, m, i),  G = (0, m g, 0),
+    A_x^T = [I_2; (J (a - p))^T],  J = [[0, -1], [1, 0]].
+
+Everything reference-side below is built here from those formulas (or by brute force:
+matrix powers, step-by-step rollouts, finite differences, RK4, the non-condensed cvxpy
+problem), independently of the structured code under test.
+
+Tolerances (none copied from a run)
+-----------------------------------
+* Round-off ``RTOL_ROUNDOFF = 1e-12``: rollouts / batch products / condensed sums of
+  N <= 100 terms of O(1)-conditioned products accumulate ~N * eps ~ 2e-14 relative; 1e-12
+  leaves a 50x margin for the inf-norm over entries of different size.
+* QP solutions (relative inf-norm of the planned forces; ``SOLVER_RTOL``):
+  daqp 1e-8 (exact active-set KKT solve: round-off cond(H) eps ~ 1e-13 and primal_tol
+  1e-9 N on forces of ~1e2 N); osqp 1e-6 (eps_abs = eps_rel = 1e-9 with polishing; an
+  unpolished ADMM iterate is cond(H) ~ 4e2 times its residual); clarabel 1e-5 (an interior
+  point with gap tol 1e-10 places x to ~sqrt(tol) near a binding constraint); the cvxpy
+  reference (Clarabel at gap/feasibility tol 1e-12) 1e-6 = sqrt(1e-12).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+
+import study.scenarios as scenarios
+from controllers import (
+    ControllerError,
+    Status,
+    TemplateCommand,
+    TemplateReference,
+    UnknownBackend,
+    make_backend,
+)
+from controllers.conformance import standard_case
+from controllers.mpc import PAPER_WEIGHTS, MPCBackend
+from controllers.mpc_model import (
+    LinearModel,
+    batch_matrices,
+    condensed_cost,
+    discretize,
+    dynamics,
+    linearize,
+)
+from plants.errors import ParameterError
+from study.scenarios import MonopedLeapConfig, run_monoped_leap
+
+cp = pytest.importorskip("cvxpy")
+
+EPS = float(np.finfo(float).eps)
+DT = 1e-3  # App. D: 1 ms
+N = 100  # App. D: horizon 100
+RTOL_ROUNDOFF = 1e-12
+SOLVER_RTOL = {"daqp": 1e-8, "osqp": 1e-6, "clarabel": 1e-5, "cvxpy": 1e-6}
+#: Clarabel settings of the cvxpy reference: gap and feasibility at 1e-12 (module docstring),
+#: with the KKT static regularization (default 1e-8) lowered to 1e-10 so that Clarabel can
+#: reach that gap instead of stalling ("insufficient progress", raised by cvxpy).
+CVXPY_TIGHT = {
+    "tol_gap_abs": 1e-12,
+    "tol_gap_rel": 1e-12,
+    "tol_feas": 1e-12,
+    "static_regularization_constant": 1e-10,
+}
+#: Primal feasibility tolerance of each solver in force units [N] (controllers/qp.py
+#: settings): daqp primal_tol; osqp eps_abs + eps_rel * |A x| (|A x| <= (1 + mu) |U|).
+PRIMAL_TOL = {"daqp": lambda s: 1e-9, "osqp": lambda s: 1e-9 + 1e-9 * 2 * s}
+J = np.array([[0.0, -1.0], [1.0, 0.0]])
+UPS_NONZERO = np.array([12.0, -35.0])  # pushing down and forward on the ground [N]
+FORMS = {
+    "paper": {"form": "paper"},
+    "fast-cone": {"form": "fast", "cone": True},
+    "fast-rows": {"form": "fast", "cone": False},
+}
+#: Push weights of the tuned variant of the leap test (App. D's wait weights kept).
+TUNED_WEIGHTS = {
+    "wait": PAPER_WEIGHTS["wait"],
+    "push": ((0.0, 0.0, 50.0, 2000.0, 2000.0, 10.0), (0.002, 0.002, 0.0)),
+}
+
+
+# ---------------------------------------------------------------------------- helpers
+@pytest.fixture(scope="module")
+def case():
+    """(model, state, command, y0, toe, params) of the standard monoped stance case."""
+    model, state, command = standard_case("CFA")
+    y0 = np.concatenate((state.x, state.xdot))
+    toe = np.asarray(state.toes[0], float)
+    params = (model.mass, model.inertia, model.gravity)
+    return model, state, command, y0, toe, params
+
+
+def hand_dynamics(y, ups, toe, params):
+    """App. D's f(y, Upsilon) from M_x xddot + G = -A_x^T Upsilon, written out here."""
+    m, inertia, g = params
+    p = y[:2]
+    a_xt = np.vstack((np.eye(2), (J @ (toe - p))[None, :]))  # A_x^T, 3 x 2
+    acc = -np.linalg.solve(np.diag([m, m, inertia]), a_xt @ ups + np.array([0.0, m * g, 0.0]))
+    return np.concatenate((y[3:], acc))
+
+
+def rel_err(x, ref):
+    return float(np.abs(np.asarray(x) - ref).max() / np.abs(ref).max())
+
+
+def backend(model, state, **options) -> MPCBackend:
+    b = make_backend("mpc", **options)
+    b.reset(model, state.stance_legs)
+    return b
+
+
+def push_command(target, phi_target=-0.6):
+    return TemplateCommand(
+        "push", phi_target, "CFA", reference=TemplateReference(np.asarray(target, float))
+    )
+
+
+def cone_slack(plan, mu):
+    """w = T Upsilon of the cone coordinates, T = [[-1, -mu], [1, -mu]] (w >= 0: in the cone)."""
+    return np.column_stack((-plan[:, 0] - mu * plan[:, 1], plan[:, 0] - mu * plan[:, 1]))
+
+
+# --------------------------------------------------------------- 1. batch form and ZOH
+@pytest.mark.parametrize("ups0", [np.zeros(2), UPS_NONZERO], ids=["Upsilon0=0", "Upsilon0!=0"])
+def test_batch_matrices_reproduce_the_stepwise_rollout(case, ups0):
+    """Ybar = S_y y0 + S_u Ubar (43) equals y_{k+1} = A y_k + B u_k stepped N times, with
+    random forces and the constant third input u_3 = 1; S_y's top block is I_6 (App. D
+    prints I_3) and S_u's top block row is zero."""
+    _, _, _, y0, toe, params = case
+    a, b = discretize(linearize(y0, ups0, toe, params), DT)
+    s_y, s_u = batch_matrices(LinearModel(a, b), N)
+    assert s_y.shape == (6 * (N + 1), 6) and s_u.shape == (6 * (N + 1), 3 * N)
+    assert_array_equal(s_y[:6], np.eye(6))
+    assert not s_u[:6].any()
+    rng = np.random.default_rng(1)
+    u = np.column_stack((rng.normal(0, 60.0, (N, 2)), np.ones(N)))
+    ys = [y0]
+    for k in range(N):
+        ys.append(a @ ys[-1] + b @ u[k])
+    steps = np.concatenate(ys)
+    assert rel_err(s_y @ y0 + s_u @ u.ravel(), steps) <= RTOL_ROUNDOFF
+
+
+def _rk4_flow(aug, dt, substeps):
+    """Phi(dt) of Phi' = aug Phi, Phi(0) = I, by classical RK4."""
+    h = dt / substeps
+    phi = np.eye(aug.shape[0])
+    for _ in range(substeps):
+        k1 = aug @ phi
+        k2 = aug @ (phi + h / 2 * k1)
+        k3 = aug @ (phi + h / 2 * k2)
+        k4 = aug @ (phi + h * k3)
+        phi = phi + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return phi
+
+
+@pytest.mark.parametrize("ups0", [np.zeros(2), UPS_NONZERO], ids=["nilpotent", "expm"])
+def test_zoh_matches_rk4_of_the_continuous_model_with_held_input(case, ups0):
+    """[A_d B_d] equals the flow over dt of ydot = A_c y + B_c u with u held (the augmented
+    generator [A_c B_c; 0 0]), integrated by RK4 in 20 substeps. With Upsilon0 = 0 A_c^2 = 0
+    (closed-form path), otherwise A_c^2 != 0 (expm path).
+
+    Tolerance: A_c = [[0, I], [K, 0]] with K nonzero only in the phi row's p columns, so
+    K^2 = 0, A_c^4 = 0 and the augmented generator is nilpotent (aug^5 = 0, asserted): each
+    RK4 step is the degree-4 Taylor polynomial of expm, hence exact; only round-off remains.
+    """
+    _, _, _, y0, toe, params = case
+    cont = linearize(y0, ups0, toe, params)
+    nilpotent = not np.any(cont.A @ cont.A)
+    assert nilpotent == (not np.any(ups0))
+    aug = np.zeros((9, 9))
+    aug[:6, :6], aug[:6, 6:] = cont.A, cont.B
+    assert not np.any(np.linalg.matrix_power(aug, 5))
+    flow = _rk4_flow(aug, DT, 20)
+    disc = discretize(cont, DT)
+    assert rel_err(disc.A, flow[:6, :6]) <= RTOL_ROUNDOFF
+    assert rel_err(disc.B, flow[:6, 6:]) <= RTOL_ROUNDOFF
+    assert_array_equal(flow[6:, 6:], np.eye(3))
+
+
+# ------------------------------------------------------------------- 2. linearization
+def test_linearization_at_zero_force_is_three_double_integrators(case):
+    """Upsilon0 = 0: A_c = [[0, I], [0, 0]] exactly; B_c = [-M^{-1} A_x^T, c] below zero
+    position rows, with c = -M^{-1}(G - Gamma0 x0) = (0, 0, 0, 0, -g, 0) (Gamma0 = 0)."""
+    _, _, _, y0, toe, params = case
+    m, inertia, g = params
+    a_c, b_c = linearize(y0, np.zeros(2), toe, params)
+    expected_a = np.zeros((6, 6))
+    expected_a[:3, 3:] = np.eye(3)
+    assert_array_equal(a_c, expected_a)
+    expected_b = np.zeros((6, 3))
+    a_xt = np.vstack((np.eye(2), (J @ (toe - y0[:2]))[None, :]))
+    expected_b[3:, :2] = -np.diag([1 / m, 1 / m, 1 / inertia]) @ a_xt
+    expected_b[:, 2] = [0.0, 0.0, 0.0, 0.0, -g, 0.0]
+    # one multiply and one divide per entry in CasADi and here: a few ulps
+    assert_allclose(b_c, expected_b, rtol=4 * EPS, atol=0)
+
+
+def test_linearization_matches_finite_differences_and_corrected_affine_term(case):
+    """Upsilon0 != 0: (i) the nonlinear f of mpc_model equals App. D's f written out here;
+    (ii) A_c = df/dy and B_U = df/dUpsilon equal central differences; (iii) A_c has App. D's
+    form [[0, I], [-M^{-1} Gamma0, 0]], Gamma0 = [[0, 0], [(J Upsilon0)^T, 0]]; (iv) the
+    affine column equals f(y0, U0) - A_c y0 - B_U U0 = -M^{-1}(G - Gamma0 x0), the corrected
+    sign (DESIGN.md 4.7), and not App. D's printed -M^{-1}(G + Gamma0 x0).
+
+    FD tolerance: f is linear in the velocities and at most bilinear in (p, Upsilon), so
+    central differences have no truncation error (third derivatives vanish) and only the
+    round-off eps |f| / h of the difference quotient remains (x 64 for the sum of terms).
+    """
+    _, _, _, y0, toe, params = case
+    m, inertia, g = params
+    u0 = UPS_NONZERO
+    f0 = dynamics(y0, u0, toe, params)
+    assert_allclose(f0, hand_dynamics(y0, u0, toe, params), rtol=8 * EPS, atol=8 * EPS)
+    a_c, b_c = linearize(y0, u0, toe, params)
+    h = 1e-3
+    scale = max(1.0, float(np.abs(f0).max()))
+    tol = 64 * EPS * scale / h
+    fd_a = np.column_stack(
+        [
+            (dynamics(y0 + h * e, u0, toe, params) - dynamics(y0 - h * e, u0, toe, params))
+            / (2 * h)
+            for e in np.eye(6)
+        ]
+    )
+    fd_b = np.column_stack(
+        [
+            (dynamics(y0, u0 + h * e, toe, params) - dynamics(y0, u0 - h * e, toe, params))
+            / (2 * h)
+            for e in np.eye(2)
+        ]
+    )
+    assert_allclose(a_c, fd_a, rtol=0, atol=tol)
+    assert_allclose(b_c[:, :2], fd_b, rtol=0, atol=tol)
+    m_inv = np.diag([1 / m, 1 / m, 1 / inertia])
+    gamma0 = np.zeros((3, 3))
+    gamma0[2, :2] = J @ u0
+    paper_a = np.zeros((6, 6))
+    paper_a[:3, 3:] = np.eye(3)
+    paper_a[3:, :3] = -m_inv @ gamma0
+    assert_allclose(a_c, paper_a, rtol=4 * EPS, atol=0)
+    affine = b_c[:, 2]
+    assert_allclose(affine, f0 - a_c @ y0 - b_c[:, :2] @ u0, rtol=0, atol=8 * EPS * scale)
+    x0, grav = y0[:3], np.array([0.0, m * g, 0.0])
+    corrected = np.concatenate((np.zeros(3), -m_inv @ (grav - gamma0 @ x0)))
+    printed = np.concatenate((np.zeros(3), -m_inv @ (grav + gamma0 @ x0)))
+    assert_allclose(affine, corrected, rtol=0, atol=8 * EPS * scale)
+    assert np.abs(affine - printed).max() > 1e3 * 8 * EPS * scale  # the printed sign is wrong
+
+
+# ------------------------------------------------------------------- 3. condensing
+def _random_spd(rng, n, rank=None):
+    f = rng.normal(size=(n, rank or n))
+    return f @ f.T
+
+
+@pytest.mark.parametrize("with_affine", [False, True], ids=["u3-input", "affine"])
+@pytest.mark.parametrize("ups0", [np.zeros(2), UPS_NONZERO], ids=["nilpotent", "generic"])
+def test_condensed_cost_equals_the_batch_matrix_formula(case, ups0, with_affine):
+    """condensed_cost == H = 2 (S_u^T Qbar S_u + Rbar), f = 2 S_u^T Qbar (S_y y0 + c-response
+    - Ybar*) - 2 Rbar u*, Qbar = blockdiag(Q, ..., Q, P) (App. D's f without its stray
+    leading R^T), with S_y, S_u from batch_matrices; non-diagonal symmetric Q, P != Q, a
+    full R and u* != 0. ``affine`` (the fast form's substituted u_3 = 1) enters through its
+    free response sum_{j<k} A^j c; without it the paper's 3-column B is condensed."""
+    _, _, _, y0, toe, params = case
+    a, b = discretize(linearize(y0, ups0, toe, params), DT)
+    nilpotent = not np.any((a - np.eye(6)) @ (a - np.eye(6)))
+    assert nilpotent == (not np.any(ups0))
+    rng = np.random.default_rng(7)
+    q = _random_spd(rng, 6, rank=4)  # PSD, singular, dense
+    p = _random_spd(rng, 6)
+    ref = y0 + rng.normal(0, 0.3, (N + 1, 6))
+    if with_affine:
+        b_in, affine = b[:, :2], b[:, 2]
+    else:
+        b_in, affine = b, None
+    m = b_in.shape[1]
+    r = _random_spd(rng, m) * 1e-2
+    u_ref = rng.normal(0, 5.0, m)
+    cost = condensed_cost(LinearModel(a, b_in), N, y0, ref, q, p, r, u_ref=u_ref, affine=affine)
+
+    s_y, s_u = batch_matrices(LinearModel(a, b_in), N)
+    free = s_y @ y0
+    if with_affine:
+        s_c = batch_matrices(LinearModel(a, affine[:, None]), N)[1]
+        free = free + s_c @ np.ones(N)
+    q_bar = np.kron(np.eye(N + 1), q)
+    q_bar[-6:, -6:] = p
+    r_bar = np.kron(np.eye(N), r)
+    h_ref = 2 * (s_u.T @ q_bar @ s_u + r_bar)
+    f_ref = 2 * s_u.T @ q_bar @ (free - ref.ravel()) - 2 * r_bar @ np.tile(u_ref, N)
+    assert cost.H.shape == (m * N, m * N)
+    assert rel_err(cost.H, h_ref) <= RTOL_ROUNDOFF
+    assert rel_err(cost.f, f_ref) <= RTOL_ROUNDOFF
+    assert rel_err(cost.free.ravel(), free) <= RTOL_ROUNDOFF
+
+
+# ------------------------------------------------------------------- 4. nnz(H) = 70000
+@pytest.mark.parametrize("mode", ["wait", "push"])
+def test_paper_form_hessian_has_70000_nonzeros(case, mode):
+    """App. D at Upsilon0 = 0, N = 100, its diagonal weights: nnz(H) = 70000 = 7/9 of 300^2
+    (in each 3x3 block only (f_x, u_3) and (u_3, f_x) vanish: f_x moves p_x and phi, u_3
+    = gravity only p_z), from condensed_cost and as ``nnz_paper`` of a paper-form replan."""
+    model, state, command, y0, toe, params = case
+    q, r = (np.diag(w) for w in PAPER_WEIGHTS[mode])
+    lin = discretize(linearize(y0, np.zeros(2), toe, params), DT)
+    ref = np.tile(command.reference.target, (N + 1, 1))
+    cost = condensed_cost(lin, N, y0, ref, q, q, r)
+    assert np.count_nonzero(cost.H) == 70000 == 7 * 300**2 // 9
+    blocks = cost.H.reshape(N, 3, N, 3).transpose(0, 2, 1, 3)
+    zero = blocks == 0
+    assert zero[:, :, 0, 2].all() and zero[:, :, 2, 0].all()
+    assert np.count_nonzero(zero) == 2 * N * N
+
+    b = backend(model, state, form="paper", horizon=N)
+    res = b.compute(0.0, state, command._replace(mode=mode))
+    assert res.extras["replanned"] == 1.0
+    assert res.problem.nnz_paper == 70000
+    assert res.problem.variables == 3 * N
+    # upper triangle: the 300 diagonal entries and half of the other 69700
+    assert res.problem.nnz_objective == 300 + (70000 - 300) // 2
+
+
+# ------------------------------------------------------------------- 5. forms and solvers
+HARD_TARGET = (0.0, 0.0, -0.6, -4.0, -0.3, 0.0)  # -2.8 m/s in x within the horizon: cone binds
+
+
+def _instance(case, name):
+    model, state, command, *_ = case
+    return model, state, (command if name == "easy" else push_command(HARD_TARGET))
+
+
+def _plan(model, state, command, ups0=None, **options):
+    b = backend(model, state, horizon=N, relinearize_upsilon=ups0 is not None, **options)
+    if ups0 is not None:  # linearize about this force (the generic condensing path)
+        b.plan = np.tile(ups0, (N, 1))
+    res = b.replan(0.0, state, command)
+    assert res.status is Status.OK and res.fallback == ""
+    return b.plan.copy(), b
+
+
+@pytest.mark.parametrize("relin", [False, True], ids=["Upsilon0=0", "Upsilon0!=0"])
+@pytest.mark.parametrize("name", ["easy", "hard"])
+def test_forms_and_solvers_give_the_same_plan(case, name, relin, record_property):
+    """Paper form (3N inputs, A_g, A_mu), fast form in cone coordinates (bounds only) and
+    with friction rows, and the non-condensed cvxpy problem plan the same toe forces; every
+    solver matches the daqp plan to its stated tolerance (module docstring). ``easy``: the
+    conformance case, no friction row active; ``hard``: a push target far from the current
+    velocity, many cone rows active."""
+    model, state, command = _instance(case, name)
+    ups0 = UPS_NONZERO if relin else None
+    mu = model.friction
+    ref, _ = _plan(model, state, command, ups0)  # daqp, fast form, cone coordinates
+    scale = float(np.abs(ref).max())
+    slack = cone_slack(ref, mu)
+    active = int(np.count_nonzero(slack <= 1e-6 * scale))
+    record_property("active_cone_rows", active)
+    if name == "easy":
+        assert active == 0 and np.all(ref[:, 1] < -1e-6 * scale)
+    else:
+        assert active >= N // 5  # at least 20 of the 200 rows bind
+    ref_cvx, _ = _plan(model, state, command, ups0, solver="cvxpy", solver_options=CVXPY_TIGHT)
+    errors = {"cvxpy-reference": rel_err(ref_cvx, ref)}
+    assert errors["cvxpy-reference"] <= SOLVER_RTOL["cvxpy"]
+    for form, opts in FORMS.items():
+        for solver in ("daqp", "osqp", "clarabel"):
+            plan, _ = _plan(model, state, command, ups0, solver=solver, **opts)
+            errors[f"{form}/{solver}"] = err = rel_err(plan, ref)
+            assert err <= SOLVER_RTOL[solver], (form, solver, err)
+    record_property("max_rel_error_by_form_solver", errors)
+
+
+def test_cvxpy_reference_is_strict_by_default(case):
+    """The backend's test reference (``solver="cvxpy"``) at its default settings agrees with
+    the exact daqp plan to the reference tolerance sqrt(1e-12) (DESIGN.md 6: strict by
+    default)."""
+    model, state, command = _instance(case, "hard")
+    ref, _ = _plan(model, state, command)
+    plan, _ = _plan(model, state, command, solver="cvxpy")
+    assert rel_err(plan, ref) <= SOLVER_RTOL["cvxpy"]
+
+
+# ------------------------------------------------------------------- closed-loop helper
+class RecordingMPC(MPCBackend):
+    """The MPC backend, keeping (t, result, plan, linearization force) of every replan."""
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        self.log = []
+
+    def replan(self, t, state, command):
+        ups0 = (
+            self.plan[0].copy()
+            if (self.relinearize_upsilon and self.plan is not None)
+            else np.zeros(2)
+        )
+        res = super().replan(t, state, command)
+        self.log.append((t, res, self.plan.copy(), ups0))
+        return res
+
+
+def _recorded_leap(monkeypatch, config, **options):
+    made = []
+
+    def factory(name, **opts):
+        if name != "mpc":
+            return make_backend(name, **opts)
+        made.append(RecordingMPC(**opts))
+        return made[-1]
+
+    monkeypatch.setattr(scenarios, "make_backend", factory)
+    run = run_monoped_leap(config, "mpc", backend_options=options)
+    assert len(made) == 1
+    return run, made[0]
+
+
+# ------------------------------------------------------------------- 6. friction cone
+@pytest.mark.parametrize(
+    ("solver", "options"),
+    [
+        ("daqp", {"form": "fast", "cone": True}),
+        ("daqp", {"form": "paper"}),
+        ("osqp", {"form": "fast", "cone": False}),
+        ("daqp", {"form": "fast", "cone": True, "mu": 0.3}),
+    ],
+    ids=["daqp-cone", "daqp-paper", "osqp-rows", "daqp-cone-mu0.3"],
+)
+def test_every_planned_force_is_in_the_friction_cone(monkeypatch, solver, options):
+    """Along the closed-loop leap every replan's whole plan satisfies |f_x| <= -mu f_z + tol
+    and f_z <= tol (lambda convention), tol from the solver's primal tolerance mapped through
+    the cone coordinates (f_z = -(w_1 + w_2) / 2 mu) plus round-off; the cone binds in many
+    of them (asserted, so the check is not vacuous)."""
+    run, b = _recorded_leap(
+        monkeypatch, MonopedLeapConfig(variant="paper", momentum="total"), solver=solver, **options
+    )
+    assert run.trajectory.termination == "liftoff"
+    assert len(b.log) >= 5
+    mu = b.mu
+    binding = 0
+    for t, res, plan, _ in b.log:
+        assert res.status is Status.OK, (t, res.status)
+        scale = float(np.abs(plan).max())
+        tol = PRIMAL_TOL[solver](scale) * (1 + 1 / mu) + 16 * EPS * scale
+        assert np.all(np.abs(plan[:, 0]) <= -mu * plan[:, 1] + tol), t
+        assert np.all(plan[:, 1] <= tol), t
+        binding += int(np.any(cone_slack(plan, mu) <= 1e-6 * scale))
+    assert binding >= 3
+
+
+# ------------------------------------------------------------------- 7. closed-loop leap
+def _liftoff(run):
+    lo = run.liftoff
+    assert lo is not None, f"no liftoff: {run.trajectory.termination}"
+    v = np.array(lo.xdot[:2])
+    return (
+        v,
+        float(np.linalg.norm(v - np.array(run.target_velocity))),
+        abs(lo.x[2] - run.phi_target),
+    )
+
+
+def test_mpc_leap_with_paper_weights(monkeypatch, record_property):
+    """Paper variant, total-momentum guard, pinned toes, App. D weights: lifts off in push
+    (template_mode 2 at the last logged step), relinearizing at the measured state at least
+    every recompute period (10 steps), |phi - phi*| <= 0.1 rad at liftoff and the liftoff
+    velocity within 0.3 m/s of the decoupled backend's on the same template controller.
+
+    The 0.4 m/s target bound is NOT met with App. D's weights: the liftoff velocity misses
+    (-2, 2) by about 0.41 m/s (too fast in x, short in z), ~0.01 m/s over; it is recorded
+    (``mpc_paper_weights_target_error``) and the bound is asserted for the tuned push weights
+    in test_mpc_leap_tuned_push_weights_meets_the_target."""
+    cfg = MonopedLeapConfig(variant="paper", momentum="total")
+    run, b = _recorded_leap(monkeypatch, cfg)
+    tr = run.trajectory
+    assert tr.termination == "liftoff"
+    assert tr.diagnostics["template_mode"][-1] == 2
+    stance = np.flatnonzero(tr.contact[:, 0])
+    replans = np.flatnonzero(tr.diagnostics["replanned"] == 1)
+    assert replans[0] == stance[0]
+    assert np.diff(replans).max() <= round(b.period / b.control_period)
+    assert len(b.log) == len(replans)
+    for _, _, _, ups0 in b.log:
+        assert not ups0.any()  # default: Upsilon0 = 0 at the measured state
+    v, v_err, phi_err = _liftoff(run)
+    v_dec, v_err_dec, _ = _liftoff(run_monoped_leap(cfg, "decoupled"))
+    record_property("mpc_paper_weights_liftoff_velocity", v.tolist())
+    record_property("mpc_paper_weights_target_error", v_err)
+    record_property("mpc_paper_weights_pitch_error", phi_err)
+    record_property("decoupled_liftoff_velocity", v_dec.tolist())
+    record_property("decoupled_target_error", v_err_dec)
+    record_property("mpc_vs_decoupled", float(np.linalg.norm(v - v_dec)))
+    assert phi_err <= 0.1
+    assert np.linalg.norm(v - v_dec) <= 0.3
+
+
+def test_mpc_leap_tuned_push_weights_meets_the_target(record_property):
+    """With push weights (0, 0, 50, 2000, 2000, 10), R = (0.002, 0.002, 0) (App. D's wait
+    weights kept) the MPC leap lifts off within 0.4 m/s of (-2, 2), in push, |phi - phi*|
+    <= 0.1 rad."""
+    cfg = MonopedLeapConfig(variant="paper", momentum="total")
+    run = run_monoped_leap(cfg, "mpc", backend_options={"weights": TUNED_WEIGHTS})
+    assert run.trajectory.termination == "liftoff"
+    assert run.trajectory.diagnostics["template_mode"][-1] == 2
+    v, v_err, phi_err = _liftoff(run)
+    record_property("mpc_tuned_liftoff_velocity", v.tolist())
+    record_property("mpc_tuned_target_error", v_err)
+    record_property("mpc_tuned_pitch_error", phi_err)
+    assert v_err <= 0.4
+    assert phi_err <= 0.1
+
+
+def test_mpc_leap_paper_literal_alpha_guard_is_reported(record_property):
+    """App. D's literal guard (alpha about psi = angle(p - a), momentum="alpha") runs to
+    liftoff; its errors are recorded, not asserted (DESIGN.md 4.9)."""
+    run = run_monoped_leap(MonopedLeapConfig(variant="paper", momentum="alpha"), "mpc")
+    record_property("mpc_alpha_guard_termination", run.trajectory.termination)
+    v, v_err, phi_err = _liftoff(run)
+    record_property("mpc_alpha_guard_liftoff_velocity", v.tolist())
+    record_property("mpc_alpha_guard_target_error", v_err)
+    record_property("mpc_alpha_guard_pitch_error", phi_err)
+    assert math.isfinite(v_err) and math.isfinite(phi_err)
+
+
+# ------------------------------------------------------------------- 8. fallbacks
+ITERATION_LIMIT = [
+    pytest.param("daqp", {"iter_limit": 1}, id="daqp"),
+    pytest.param("osqp", {"max_iter": 1}, id="osqp"),
+    pytest.param("clarabel", {"max_iter": 1}, id="clarabel"),
+    pytest.param(
+        "cvxpy",
+        {"max_iter": 1},
+        id="cvxpy",
+        marks=[pytest.mark.filterwarnings("ignore:Solution may be inaccurate:UserWarning")],
+    ),
+]
+
+
+@pytest.mark.parametrize(("solver", "options"), ITERATION_LIMIT)
+def test_iteration_limit_without_previous_plan_falls_back_to_zero_force(case, solver, options):
+    """A solve stopped at one iteration on the hard instance (the cone binds, so no solver
+    finishes in one step) on the first replan: status TIME_LIMIT, fallback 'zero toe force',
+    the plan is zero and tau finite (zero)."""
+    model, state, command = _instance(case, "hard")
+    b = backend(model, state, solver=solver, solver_options=options)
+    res = b.compute(0.0, state, command)
+    assert res.extras["replanned"] == 1.0
+    assert res.fallback == "zero toe force"
+    assert_array_equal(b.plan, np.zeros((b.N, 2)))
+    assert np.all(np.isfinite(res.tau)) and not res.tau.any()
+    assert res.status is Status.TIME_LIMIT
+
+
+POISON = [
+    pytest.param("daqp", {}, id="daqp-cone"),
+    pytest.param("daqp", {"form": "paper"}, id="daqp-paper"),
+    pytest.param("daqp", {"cone": False}, id="daqp-rows"),
+    pytest.param("osqp", {}, id="osqp"),
+    pytest.param("clarabel", {}, id="clarabel"),
+    pytest.param("cvxpy", {}, id="cvxpy"),
+]
+
+
+@pytest.mark.parametrize(("solver", "options"), POISON)
+def test_failed_replan_keeps_the_previous_plan(case, solver, options):
+    """A replan at t = 10 ms with a NaN in the reference fails: the status is not OK, the
+    fallback is 'previous plan', the stored plan is the previous one (same array, same
+    plan time) and the applied force is the previous plan's entry 10 steps on; tau finite."""
+    model, state, command, *_ = case
+    b = backend(model, state, solver=solver, **options)
+    first = b.compute(0.0, state, command)
+    assert first.status is Status.OK and first.fallback == ""
+    previous, t_prev = b.plan, b.t_plan
+    target = np.array(command.reference.target, float)
+    target[2] = np.nan
+    res = b.compute(0.01, state, command._replace(reference=TemplateReference(target)))
+    assert res.extras["replanned"] == 1.0
+    assert res.status is not Status.OK
+    assert res.fallback.startswith("previous plan")
+    assert b.plan is previous and b.t_plan == t_prev
+    assert_array_equal(res.u_T, previous[10])
+    assert np.all(np.isfinite(res.tau))
+
+
+# ------------------------------------------------------------------- 9. bad input
+BAD_OPTIONS = [
+    ({"horizon": 0}, ParameterError, r"horizon = 0\b"),
+    ({"horizon": 2.5}, ParameterError, r"horizon = 2\.5"),
+    ({"dt": 0.0}, ParameterError, r"dt = 0 s"),
+    ({"dt": -1e-3}, ParameterError, r"dt = -0\.001 s"),
+    (
+        {
+            "weights": {
+                "wait": ((0, -1, 2000, 0, 50, 2), (0.01, 0.01, 0)),
+                "push": PAPER_WEIGHTS["push"],
+            }
+        },
+        ParameterError,
+        r"Q\[wait\] has eigenvalue -1\b",
+    ),
+    ({"mu": -0.1}, ParameterError, r"mu = -0\.1"),
+    ({"recompute_period": 0.0105}, ParameterError, r"recompute_period = 0\.0105 s"),
+    ({"solver": "daqpp"}, UnknownBackend, r"'daqpp'.*did you mean 'daqp'"),
+    ({"form": "slow"}, ParameterError, r"form = 'slow'"),
+    ({"reference": "nope"}, ParameterError, r"reference = 'nope'"),
+]
+
+
+@pytest.mark.parametrize(
+    ("options", "error", "match"), BAD_OPTIONS, ids=[next(iter(o)) for o, _, _ in BAD_OPTIONS]
+)
+def test_bad_options_raise_naming_field_and_value(options, error, match):
+    """Each bad option raises the project's error naming the field and the bad value:
+    ParameterError (a ValueError; the backend's own checks raise its subclass
+    ControllerError, the shared range checks ParameterError itself) or, for an unknown
+    solver, UnknownBackend with a close-match suggestion."""
+    with pytest.raises(error, match=match) as info:
+        make_backend("mpc", control_period=1e-3, **options)
+    if error is ParameterError:
+        assert isinstance(info.value, ValueError)
+
+
+def test_compute_without_reference_raises(case):
+    """A command without a TemplateReference (a horizon target) is a ValueError naming it."""
+    model, state, command, *_ = case
+    b = backend(model, state)
+    with pytest.raises(ControllerError, match=r"reference") as info:
+        b.compute(0.0, state, command._replace(reference=None))
+    assert isinstance(info.value, ValueError)
+
+
+# ------------------------------------------------------------------- 10. records
+@pytest.mark.parametrize(
+    ("solver", "options"),
+    [
+        ("daqp", {}),
+        ("daqp", {"form": "paper"}),
+        ("daqp", {"friction": False}),
+        ("osqp", {}),
+        ("clarabel", {"cone": False}),
+        ("cvxpy", {}),
+    ],
+    ids=["daqp-cone", "daqp-paper", "no-friction", "osqp", "clarabel-rows", "cvxpy"],
+)
+def test_replanning_steps_record_times_iterations_and_status(case, solver, options):
+    """Replanning steps carry build_time_s > 0, solve_time_s > 0, iterations >= 0, a Status
+    and the problem size; the step after (no replan) carries no solve. Times are not
+    bounded here (benchmarks live elsewhere)."""
+    model, state, command, *_ = case
+    b = backend(model, state, solver=solver, **options)
+    res = b.compute(0.0, state, command)
+    assert res.extras["replanned"] == 1.0
+    assert isinstance(res.status, Status) and res.status is Status.OK
+    assert res.build_time_s > 0 and res.solve_time_s > 0 and res.total_time_s > 0
+    assert isinstance(res.iterations, int) and res.iterations >= 0
+    assert res.problem is not None and res.problem.variables > 0
+    nxt = b.compute(1e-3, state, command)
+    assert nxt.extras["replanned"] == 0.0 and nxt.extras["plan_index"] == 1.0
+    assert nxt.solve_time_s == 0.0 and nxt.iterations == 0
+    assert_array_equal(nxt.u_T, b.plan[1])
