@@ -126,12 +126,11 @@ def affordance(
             f"(the actuators cannot steady pitch without also pushing the CoM)"
         )
     else:
-        template = ("UA", "CFA", "FA")[rank]
-        reason = {
-            "UA": "Prop. 1 holds and no input is left for the CoM: unactuated template",
-            "CFA": "Prop. 1 holds and one input is left, a central force along e_c",
-            "FA": "Prop. 1 holds and two CoM force directions are left: fully actuated",
-        }[template]
+        template, reason = (
+            ("UA", "Prop. 1 holds and no input is left for the CoM: unactuated template"),
+            ("CFA", "Prop. 1 holds and one input is left, a central force along e_c"),
+            ("FA", "Prop. 1 holds and two CoM force directions are left: fully actuated"),
+        )[rank]
     return Affordance(
         prop1=prop1,
         prop1_residual=prop1_res,

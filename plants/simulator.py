@@ -228,8 +228,8 @@ class _Mode:
         self.spec, self.model = spec, model
         self.legs, self.flight = spec.legs, spec.flight
         self.guards, self.sub = spec.guards, spec.sub
-        self.sub_toes = toes[list(self.legs)] if self.legs else None
-        self.sub_tau = tau[spec.actuators] if self.legs else None
+        self.sub_toes = toes[list(self.legs)] if self.legs else np.zeros((0, 2))
+        self.sub_tau = tau[spec.actuators] if spec.actuators is not None else np.zeros(0)
         self.ground = options.ground_height
         self.mu = model.friction
         self.fall_height = options.fall_height
@@ -292,17 +292,20 @@ class _Mode:
 
     def witnesses(self, y: np.ndarray, sol: StanceSolution | None = None) -> list[float]:
         """Witness value of every guard, in ``self.guards`` order (``sol``: solve(y) if known)."""
-        forces = None
+        forces: list[list[float]] = []
         if self.legs:
-            forces = (sol or self.solve(y)).toe_forces.tolist()
+            stance = sol if sol is not None else self.solve(y)
+            assert stance is not None  # there are stance legs
+            forces = stance.toe_forces.tolist()
         out = []
         for g in self.guards:
+            leg = -1 if g.leg is None else g.leg
             if g.witness == "toe_height":
-                out.append(float(self.flight_toe(y, g.leg)[1]) - self.ground)
+                out.append(float(self.flight_toe(y, leg)[1]) - self.ground)
             elif g.witness == "normal_force":
-                out.append(forces[self.legs.index(g.leg)][1])
+                out.append(forces[self.legs.index(leg)][1])
             elif g.witness == "friction_margin":
-                fx, fz = forces[self.legs.index(g.leg)]
+                fx, fz = forces[self.legs.index(leg)]
                 out.append(self.mu * fz - abs(fx))
             elif g.witness == "height":
                 out.append(float(y[1]) - self.fall_height)
@@ -487,13 +490,14 @@ class _Loop:
 
     def reset(self, g: Guard) -> None:
         """Apply guard ``g``'s reset map (or record it) at the current (t, y)."""
+        leg = -1 if g.leg is None else g.leg  # whole-body guards (fall) carry no leg
         if g.name == "touchdown":
-            self.toes[g.leg] = self.mode.flight_toe(self.y, g.leg)
-            self.toes[g.leg, 1] = self.opt.ground_height
-            self.contact = tuple(c or j == g.leg for j, c in enumerate(self.contact))
-            self.event("touchdown", g.leg, "toe reached the ground")
+            self.toes[leg] = self.mode.flight_toe(self.y, leg)
+            self.toes[leg, 1] = self.opt.ground_height
+            self.contact = tuple(c or j == leg for j, c in enumerate(self.contact))
+            self.event("touchdown", leg, "toe reached the ground")
         elif g.name == "liftoff":
-            self.flight_joints[g.leg] = self.stance_pose(g.leg)
+            self.flight_joints[leg] = self.stance_pose(leg)
             self.contact = tuple(c and j != g.leg for j, c in enumerate(self.contact))
             self.event("liftoff", g.leg, "normal force crossed zero")
         elif g.witness == "normal_force":

@@ -101,6 +101,38 @@ def _backend(name: str, solver: str | None, kp: float, kd: float, options: dict 
     return make_backend(name, **opts)
 
 
+def _closed_loop(
+    scenario: str,
+    variant: str,
+    plant: FloatingTorsoModel,
+    own: FloatingTorsoModel,
+    template,
+    backend: str,
+    solver: str | None,
+    gains: tuple[float, float],
+    backend_options: dict | None,
+    state: HybridState,
+    options: plants.SimulationOptions,
+    target: tuple[float, float] | None,
+) -> ScenarioRun:
+    """Simulate ``template`` + ``backend`` (on the controller's model ``own``) on ``plant``."""
+    stack = ControlStack(own, template, _backend(backend, solver, *gains, backend_options))
+    traj = plants.simulate(plant, state, stack, options)
+    return ScenarioRun(
+        scenario,
+        backend,
+        solver or "",
+        variant,
+        traj,
+        plant,
+        own,
+        template.phi_target,
+        target,
+        template.template,
+        problem=stack.last_problem,
+    )
+
+
 # --------------------------------------------------------------------------- hopper_slip
 @dataclass(frozen=True)
 class HopperSlipConfig:
@@ -170,7 +202,6 @@ def run_hopper_slip(
     xd0 = np.array([*cfg.touchdown_velocity, 0.0])
     state = plants.initial_state(true, x0, xd0, toes=toe[None, :])
     template = PassiveTemplate(cfg.phi_target, a, length, release_at_rest=length)
-    stack = ControlStack(own, template, _backend(backend, solver, cfg.kp, cfg.kd, backend_options))
     opts = plants.SimulationOptions(
         t_final=cfg.t_final,
         control_rate=cfg.control_rate,
@@ -178,22 +209,22 @@ def run_hopper_slip(
         stop_on=("liftoff",),
         fall_pitch=3.0,
     )
-    traj = plants.simulate(true, state, stack, opts)
-    extras = {"slip": slip_reference(own, state, traj, cfg.phi_target)}
-    return ScenarioRun(
+    run = _closed_loop(
         "hopper_slip",
-        backend,
-        solver or "",
         "",
-        traj,
         true,
         own,
-        cfg.phi_target,
+        template,
+        backend,
+        solver,
+        (cfg.kp, cfg.kd),
+        backend_options,
+        state,
+        opts,
         None,
-        "UA",
-        extras,
-        problem=stack.last_problem,
     )
+    run.extras["slip"] = slip_reference(own, state, run.trajectory, cfg.phi_target)
+    return run
 
 
 def slip_reference(
@@ -352,26 +383,25 @@ def run_monoped_leap(
         pitch_gains=(cfg.kp, cfg.kd),
         momentum=cfg.momentum,  # type: ignore[arg-type]
     )
-    stack = ControlStack(own, template, _backend(backend, solver, cfg.kp, cfg.kd, backend_options))
     opts = plants.SimulationOptions(
         t_final=cfg.t_final,
         control_rate=cfg.control_rate,
         contact_model=cfg.contact_model,
         stop_on=("liftoff",),
     )
-    traj = plants.simulate(true, monoped_initial_state(true, cfg), stack, opts)
-    return ScenarioRun(
+    return _closed_loop(
         "monoped_leap",
-        backend,
-        solver or "",
         cfg.variant,
-        traj,
         true,
         own,
-        cfg.phi_target,
+        template,
+        backend,
+        solver,
+        (cfg.kp, cfg.kd),
+        backend_options,
+        monoped_initial_state(true, cfg),
+        opts,
         cfg.target_velocity,
-        "CFA",
-        problem=stack.last_problem,
     )
 
 
@@ -467,24 +497,23 @@ def run_biped_leap(
         cfg.max_leg_length,
         flight_length=own.legs[0].rest_length,
     )
-    stack = ControlStack(own, template, _backend(backend, solver, cfg.kp, cfg.kd, backend_options))
     opts = plants.SimulationOptions(
         t_final=cfg.t_final,
         control_rate=cfg.control_rate,
         contact_model=cfg.contact_model,
         stop_on=("liftoff",),
     )
-    traj = plants.simulate(true, biped_initial_state(true, cfg), stack, opts)
-    return ScenarioRun(
+    return _closed_loop(
         "biped_leap",
-        backend,
-        solver or "",
         cfg.case,
-        traj,
         true,
         own,
-        cfg.phi_target,
+        template,
+        backend,
+        solver,
+        (cfg.kp, cfg.kd),
+        backend_options,
+        biped_initial_state(true, cfg),
+        opts,
         cfg.target_velocity,
-        "FA",
-        problem=stack.last_problem,
     )
