@@ -75,6 +75,8 @@ def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
     from jinja2 import Environment
 
     d = Path(directory)
+    if (d / "results.sqlite").exists() and not (d / "summary.json").exists():
+        return render_sweep_report(d, pdf)
     try:
         results: Results = load_results(d)
     except FileNotFoundError as err:
@@ -112,4 +114,87 @@ def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
             HTML(string=html, base_url=str(d)).write_pdf(out["pdf"])
     except OSError as err:
         raise ReportError(f"cannot write the report in {d}: {err.strerror}") from None
+    return out
+
+
+_SWEEP_TEMPLATE = """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>anchoring-study sweep</title>
+<style>
+ body { font-family: sans-serif; margin: 1.5em; font-size: 11px; }
+ table { border-collapse: collapse; margin: 0.4em 0 1em; }
+ th, td { border: 1px solid #bbb; padding: 2px 5px; } th { background: #eee; }
+ img { max-width: 100%; } pre { background: #f6f6f6; padding: 0.6em; white-space: pre-wrap; }
+</style></head><body>
+<h1>Robustness sweep: {{ scenario }}</h1>
+<p>{{ n }} trials stored ({{ errors }} with status error).</p>
+<h2>Success rate per cell</h2>
+{{ rates | safe }}
+<h2>Failure reasons</h2>
+{{ reasons | safe }}
+<h2>Figures</h2>
+{% for f in figures %}
+<figure><img src="data:image/png;base64,{{ f.data }}" alt="{{ f.caption }}">
+<figcaption>{{ f.caption }}</figcaption></figure>
+{% endfor %}
+<h2>Sweep definition</h2>
+<pre>{{ definition }}</pre>
+</body></html>
+"""
+
+
+def render_sweep_report(directory: Path, pdf: bool = True) -> dict[str, Path]:
+    """``sweep_report.html`` (and ``.pdf``) of a sweep directory (``results.sqlite``)."""
+    from jinja2 import Environment
+
+    from reports.sweep import load_sweep_results, sweep_figures
+
+    df = load_sweep_results(directory)
+    if df.empty:
+        raise ReportError(f"{directory}/results.sqlite holds no trials yet")
+    figures = sweep_figures(df, directory / "figures")
+    cell = df["backend"] + df["solver"].map(lambda s: f"/{s}" if s else "")
+    rates = (
+        df.assign(cell=cell, success=df["success"].fillna(False).astype(bool))
+        .groupby("cell")["success"]
+        .agg(["count", "sum", "mean"])
+        .rename(columns={"count": "trials", "sum": "successes", "mean": "success rate"})
+        .reset_index()
+    )
+    reasons = (
+        df[~df["success"].fillna(False).astype(bool)]
+        .assign(cell=cell, reason=df["failure_reason"].fillna("").str.split(";").str[0])
+        .groupby(["cell", "reason"])
+        .size()
+        .rename("trials")
+        .reset_index()
+    )
+    definition = (
+        (directory / "sweep.json").read_text() if (directory / "sweep.json").exists() else ""
+    )
+    html = (
+        Environment(autoescape=True)
+        .from_string(_SWEEP_TEMPLATE)
+        .render(
+            scenario=str(df["scenario"].iloc[0]),
+            n=len(df),
+            errors=int((df["status"] != "ok").sum()),
+            rates=_html_table(rates),
+            reasons=_html_table(reasons),
+            figures=[
+                {"caption": c, "data": base64.b64encode(p.read_bytes()).decode("ascii")}
+                for c, p in figures
+            ],
+            definition=definition,
+        )
+    )
+    out = {"html": directory / "sweep_report.html"}
+    try:
+        out["html"].write_text(html)
+        if pdf:
+            from weasyprint import HTML
+
+            out["pdf"] = directory / "sweep_report.pdf"
+            HTML(string=html, base_url=str(directory)).write_pdf(out["pdf"])
+    except OSError as err:
+        raise ReportError(f"cannot write the sweep report in {directory}: {err.strerror}") from None
     return out

@@ -9,7 +9,10 @@ compare
 list
     Scenarios, backends and solvers, and whether each is available (and why not).
 report DIR
-    Re-render the report from stored results, without simulating.
+    Re-render the report from stored results, without simulating (a sweep directory gets
+    the sweep report).
+sweep --config FILE.toml
+    A robustness sweep (``study.sweep``): resumable SQLite store, local process pool or Dask.
 bench
     Timing benchmarks in one process (``OPENBLAS_NUM_THREADS=1``), interleaved; prints a
     table of median / p90 / p99 / max [us] and, with ``--out DIR``, writes ``DIR/bench.json``.
@@ -176,6 +179,89 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from study.sweep import load_sweep, run_sweep
+
+    spec = load_sweep(args.config)
+    factory = _executor_factory(args)
+    out = _writable_dir(args.out)
+    bar = None
+    if sys.stderr.isatty() and not os.environ.get("CI"):
+        try:
+            from tqdm import tqdm
+        except ImportError:
+            tqdm = None
+        if tqdm is not None:
+            bar = tqdm(desc="sweep", unit="trial", file=sys.stderr)
+
+    def progress(done: int, total: int, failures: int) -> None:
+        if bar is not None:
+            bar.total = total
+            bar.update(done - bar.n)
+            bar.set_postfix(failures=failures)
+
+    outcome = run_sweep(spec, out, factory, progress)
+    if bar is not None:
+        bar.close()
+    print(
+        f"{outcome.total} trials: {outcome.skipped} already stored, {outcome.computed} "
+        f"computed in {outcome.seconds:.1f} s, {outcome.errors} with status error; "
+        f"results in {out / 'results.sqlite'}"
+    )
+    return 0
+
+
+def _executor_factory(args: argparse.Namespace):
+    """A concurrent.futures executor factory: process pool, local Dask or a Dask scheduler."""
+    if args.scheduler or args.dask:
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise UsageError(
+                "Dask needs distributed: pip install 'anchoring-study[dask]'"
+            ) from None
+        if args.scheduler:
+            try:
+                client = Client(args.scheduler, timeout=args.timeout)
+            except (OSError, TimeoutError) as err:
+                raise UsageError(
+                    f"--scheduler {args.scheduler}: no answer within {args.timeout:g} s ({err})"
+                ) from None
+        else:
+            cluster = LocalCluster(
+                n_workers=args.jobs, threads_per_worker=1, processes=True, dashboard_address=None
+            )
+            client = Client(cluster)
+
+        def factory():
+            return _DaskExecutor(client)
+
+        return factory
+    if args.jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        return lambda: ProcessPoolExecutor(max_workers=args.jobs)
+    return None
+
+
+class _DaskExecutor:
+    """A Dask client's concurrent.futures executor that also closes the client."""
+
+    def __init__(self, client) -> None:
+        self.client = client
+        self.executor = client.get_executor(pure=False)
+
+    def submit(self, fn, *args):
+        return self.executor.submit(fn, *args)
+
+    def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
+        self.executor.shutdown(wait=wait)
+        cluster = getattr(self.client, "cluster", None)
+        self.client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -261,6 +347,25 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("directory")
     rep.add_argument("--no-pdf", action="store_true", help="skip report.pdf")
     rep.set_defaults(func=_report)
+
+    sw = sub.add_parser("sweep", help="robustness sweep (resumable; local pool or Dask)")
+    sw.add_argument("--config", required=True, help="sweep TOML file (see sweeps/example.toml)")
+    sw.add_argument("--out", default="sweep-output", help="output directory")
+    sw.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=min(2, os.cpu_count() or 1),
+        help="worker processes (local pool or local Dask cluster)",
+    )
+    sw.add_argument("--dask", choices=("local",), help="run on a local Dask cluster")
+    sw.add_argument("--scheduler", help="address of an existing Dask scheduler, tcp://host:port")
+    sw.add_argument(
+        "--timeout",
+        type=float,
+        default=10.0,
+        help="seconds to wait for the Dask scheduler (default 10)",
+    )
+    sw.set_defaults(func=_sweep)
 
     bench = sub.add_parser("bench", help="timing benchmarks (OPENBLAS_NUM_THREADS=1)")
     bench.add_argument("--out", help="write DIR/bench.json")

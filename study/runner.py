@@ -132,12 +132,15 @@ def _backend_options(config: StudyConfig, trial: Trial) -> dict[str, Any]:
     return opts
 
 
-def run_trial(config: StudyConfig, trial: Trial):
-    """Simulate one trial; returns the ScenarioRun."""
+def run_trial(config: StudyConfig, trial: Trial, **models):
+    """Simulate one trial; returns the ScenarioRun. ``models``: optional ``plant``,
+    ``controller_model`` and ``observe`` passed to the scenario (sweeps use them)."""
     opts = _backend_options(config, trial)
     solver = opts.pop("solver", None)
     if trial.scenario == "hopper_slip":
-        return run_hopper_slip(config.hopper_slip, trial.backend, solver, backend_options=opts)
+        return run_hopper_slip(
+            config.hopper_slip, trial.backend, solver, backend_options=opts, **models
+        )
     if trial.scenario == "monoped_leap":
         variant, momentum = {
             "improved": ("improved", "total"),
@@ -146,10 +149,10 @@ def run_trial(config: StudyConfig, trial: Trial):
             "paper_tuned": ("paper", "total"),
         }[trial.variant]
         cfg = replace(config.monoped_leap, variant=variant, momentum=momentum)
-        run = run_monoped_leap(cfg, trial.backend, solver, backend_options=opts)
+        run = run_monoped_leap(cfg, trial.backend, solver, backend_options=opts, **models)
         return replace(run, variant=trial.variant)
     cfg = replace(config.biped_leap, case=trial.variant)
-    return run_biped_leap(cfg, trial.backend, solver, backend_options=opts)
+    return run_biped_leap(cfg, trial.backend, solver, backend_options=opts, **models)
 
 
 def execute(config: StudyConfig, trial: Trial, out_dir: str | None) -> dict[str, Any]:

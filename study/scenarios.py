@@ -114,10 +114,12 @@ def _closed_loop(
     state: HybridState,
     options: plants.SimulationOptions,
     target: tuple[float, float] | None,
+    observe=None,
 ) -> ScenarioRun:
-    """Simulate ``template`` + ``backend`` (on the controller's model ``own``) on ``plant``."""
+    """Simulate ``template`` + ``backend`` (on the controller's model ``own``) on ``plant``;
+    ``observe`` maps the true state to the measured one (noise, delay, estimate errors)."""
     stack = ControlStack(own, template, _backend(backend, solver, *gains, backend_options))
-    traj = plants.simulate(plant, state, stack, options)
+    traj = plants.simulate(plant, state, stack, options, observe=observe)
     return ScenarioRun(
         scenario,
         backend,
@@ -189,6 +191,7 @@ def run_hopper_slip(
     plant: FloatingTorsoModel | None = None,
     controller_model: FloatingTorsoModel | None = None,
     backend_options: dict | None = None,
+    observe=None,
 ) -> ScenarioRun:
     """Simulate ``hopper_slip`` with ``backend``; the SLIP reference goes in ``extras``."""
     cfg = config or HopperSlipConfig()
@@ -222,6 +225,7 @@ def run_hopper_slip(
         state,
         opts,
         None,
+        observe=observe,
     )
     run.extras["slip"] = slip_reference(own, state, run.trajectory, cfg.phi_target)
     return run
@@ -365,6 +369,7 @@ def run_monoped_leap(
     plant: FloatingTorsoModel | None = None,
     controller_model: FloatingTorsoModel | None = None,
     backend_options: dict | None = None,
+    observe=None,
 ) -> ScenarioRun:
     """Simulate ``monoped_leap`` with the CFA leap controller of ``config.variant``."""
     cfg = config or MonopedLeapConfig()
@@ -402,6 +407,7 @@ def run_monoped_leap(
         monoped_initial_state(true, cfg),
         opts,
         cfg.target_velocity,
+        observe=observe,
     )
 
 
@@ -484,6 +490,7 @@ def run_biped_leap(
     plant: FloatingTorsoModel | None = None,
     controller_model: FloatingTorsoModel | None = None,
     backend_options: dict | None = None,
+    observe=None,
 ) -> ScenarioRun:
     """Simulate ``biped_leap`` (FA servo) with ``backend``."""
     cfg = config or BipedLeapConfig()
@@ -516,4 +523,5 @@ def run_biped_leap(
         biped_initial_state(true, cfg),
         opts,
         cfg.target_velocity,
+        observe=observe,
     )

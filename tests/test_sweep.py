@@ -1,0 +1,251 @@
+"""Robustness sweeps: store, resume after SIGKILL, Dask = local pool, errors, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from study.config import ConfigError, StudyConfig
+from study.metrics import TIMING_COLUMNS
+from study.sweep import load_sweep, plan_sweep, run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "CI": "1"}
+
+
+def write(tmp_path: Path, text: str, name: str = "sweep.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def rows(db: Path) -> dict[str, dict]:
+    con = sqlite3.connect(db)
+    try:
+        out = {}
+        for key, status, error, row, params in con.execute(
+            "SELECT key, status, error, row, params FROM trials"
+        ):
+            data = json.loads(row) if row != "null" else None
+            if data:
+                for col in TIMING_COLUMNS:
+                    data.pop(col, None)
+            out[key] = {"status": status, "error": error, "row": data, "params": json.loads(params)}
+        return out
+    finally:
+        con.close()
+
+
+SMALL = """
+[sweep]
+scenario = "monoped_leap"
+backends = ["decoupled"]
+variants = ["improved"]
+seeds = [0]
+[sweep.grid]
+"mismatch.mass" = [-0.2, 0.2]
+"""
+
+
+def test_local_pool_and_dask_store_identical_results(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    spec = load_sweep(write(tmp_path, SMALL))
+    run_sweep(spec, tmp_path / "pool", lambda: ProcessPoolExecutor(2))
+    cluster = distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    )
+    client = distributed.Client(cluster)
+    try:
+        run_sweep(spec, tmp_path / "dask", lambda: client.get_executor(pure=False))
+    finally:
+        client.close()
+        cluster.close()
+    a, b = rows(tmp_path / "pool" / "results.sqlite"), rows(tmp_path / "dask" / "results.sqlite")
+    assert len(a) == 2 and a == b
+    assert all(r["status"] == "ok" for r in a.values())
+
+
+def test_sigkill_mid_sweep_then_resume_without_recomputing(tmp_path):
+    cfg = write(tmp_path, SMALL.replace("[-0.2, 0.2]", "[-0.3, -0.2, -0.1, 0.0, 0.1, 0.2]"))
+    out = tmp_path / "out"
+    db = out / "results.sqlite"
+    cmd = [
+        sys.executable,
+        "-m",
+        "study",
+        "sweep",
+        "--config",
+        str(cfg),
+        "--out",
+        str(out),
+        "--jobs",
+        "1",
+    ]
+    proc = subprocess.Popen(
+        cmd,
+        cwd=ROOT,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    deadline = time.time() + 240
+    stored = 0
+    while time.time() < deadline and proc.poll() is None:
+        if db.exists():
+            try:
+                stored = len(rows(db))
+            except sqlite3.DatabaseError:
+                stored = 0
+            if stored >= 2:
+                break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    before = rows(db)
+    assert 2 <= len(before) < 6, "the sweep must be killed mid-run"
+    again = subprocess.run(cmd, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert f"{len(before)} already stored, {6 - len(before)} computed" in again.stdout
+    after = rows(db)
+    assert len(after) == 6
+    for key, value in before.items():  # finished trials untouched
+        assert after[key] == value
+    con = sqlite3.connect(db)
+    count, distinct = con.execute("SELECT COUNT(*), COUNT(DISTINCT key) FROM trials").fetchone()
+    con.close()
+    assert count == distinct == 6
+
+
+def test_a_trial_that_raises_is_stored_as_error(tmp_path):
+    spec = load_sweep(write(tmp_path, SMALL.replace("[-0.2, 0.2]", "[-1.5, 0.0]")))
+    outcome = run_sweep(spec, tmp_path / "o")
+    stored = rows(tmp_path / "o" / "results.sqlite")
+    assert outcome.computed == 2 and outcome.errors == 1
+    errors = [r for r in stored.values() if r["status"] == "error"]
+    assert len(errors) == 1 and "mass = -1.5 kg is out of range" in errors[0]["error"]
+    ok = [r for r in stored.values() if r["status"] == "ok"]
+    assert len(ok) == 1 and ok[0]["row"]["success"]
+
+
+def test_zero_mismatch_point_reproduces_compare(tmp_path):
+    from study.runner import Trial, execute
+
+    spec = load_sweep(write(tmp_path, SMALL.replace("[-0.2, 0.2]", "[0.0]")))
+    run_sweep(spec, tmp_path / "o")
+    (swept,) = rows(tmp_path / "o" / "results.sqlite").values()
+    reference = execute(StudyConfig(), Trial("monoped_leap", "decoupled", "", "improved"), None)
+    for col in TIMING_COLUMNS:
+        reference.pop(col)
+    ref = {k: (None if isinstance(v, float) and v != v else v) for k, v in reference.items()}
+    assert swept["row"] == ref
+
+
+def test_noise_delay_and_friction_keys_run(tmp_path):
+    spec = load_sweep(
+        write(
+            tmp_path,
+            """
+[sweep]
+scenario = "monoped_leap"
+backends = ["decoupled", "traction_qp:daqp"]
+variants = ["improved"]
+seeds = [3]
+samples = 2
+[sweep.random]
+"noise.phi" = [0.0, 0.02]
+"mismatch.toe_x" = [-0.01, 0.01]
+"monoped_leap.touchdown_velocity" = [[-1.6, -1.4], [-0.6, -0.4]]
+[sweep.grid]
+"delay.steps" = [0, 2]
+"env.friction" = [0.6]
+[base]
+"monoped_leap.contact_model" = "unilateral"
+""",
+        )
+    )
+    trials = plan_sweep(spec)
+    assert len(trials) == 2 * 2 * 2  # cells x grid points x samples
+    assert len({t.key for t in trials}) == len(trials)
+    assert plan_sweep(spec) == trials  # seeded: the same draws every time
+    outcome = run_sweep(spec, tmp_path / "o")
+    assert outcome.computed == 8 and outcome.errors == 0
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (SMALL.replace('"mismatch.mass"', '"mismatch.mas"'), "did you mean 'mismatch.mass'"),
+        (
+            SMALL.replace('"mismatch.mass"', '"monoped_leap.phi_targt"'),
+            "did you mean monoped_leap.phi_target",
+        ),
+        (SMALL.replace("[-0.2, 0.2]", "[]"), "is empty"),
+        (SMALL + '[sweep.random]\n"noise.phi" = [0.3, 0.1]\n', "low <= high"),
+        (
+            SMALL.replace('backends = ["decoupled"]', 'backends = ["decoupld"]'),
+            "sweep.backends contains 'decoupld'",
+        ),
+    ],
+)
+def test_bad_sweep_files(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message):
+        load_sweep(write(tmp_path, text))
+
+
+def test_unanswering_scheduler_is_a_clear_bounded_error(tmp_path):
+    pytest.importorskip("distributed")
+    cfg = write(tmp_path, SMALL)
+    out = tmp_path / "never"
+    start = time.time()
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "study",
+            "sweep",
+            "--config",
+            str(cfg),
+            "--out",
+            str(out),
+            "--scheduler",
+            "tcp://127.0.0.1:9",
+            "--timeout",
+            "2",
+        ],
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert "--scheduler tcp://127.0.0.1:9: no answer within 2 s" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert time.time() - start < 60
+    assert not (out / "results.sqlite").exists()
+
+
+def test_sweep_report_renders(tmp_path):
+    spec = load_sweep(write(tmp_path, SMALL))
+    run_sweep(spec, tmp_path / "o")
+    proc = subprocess.run(
+        [sys.executable, "-m", "study", "report", str(tmp_path / "o"), "--no-pdf"],
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    html = (tmp_path / "o" / "sweep_report.html").read_text()
+    assert "Success rate per cell" in html and "data:image/png;base64," in html
