@@ -179,6 +179,8 @@ class CFALeap(TemplateController):
         self.alpha_f = ts.alpha if self.momentum == "alpha" else ts.ell
         self.rho_p = ts.rho
         self.z_td = float(state.x[1])
+        self._toe = state.toes[list(state.stance_legs)].mean(axis=0)
+        self._mass, self._gravity = model.mass, model.gravity
         self.pushing = False
         self.plan = None
         if self.variant == "improved":
@@ -222,15 +224,70 @@ class CFALeap(TemplateController):
             return self._paper_step(ts, dt)
         return self._improved_step(model, state, ts)
 
-    def _reference(self, mode: str, z_hold: float) -> TemplateReference | None:
-        """App. D's constant per-mode target y* (only built for horizon backends)."""
+    def _reference(
+        self, mode: str, z_hold: float, toe: np.ndarray, switch: tuple[float, float, float]
+    ) -> TemplateReference | None:
+        """y* for horizon backends (only built for them; App. D leaves y* open):
+
+        * ``target``: a constant per mode - wait holds the touchdown height and phi*, push
+          asks for the liftoff velocity and phi* (the entries App. D's Q weights select);
+        * ``rollout_fn``: the CFA point-mass template rolled out from the body state with this
+          controller's own radial law and its current switch plan (psi_switch, rhodot_p,
+          direction) frozen: m (rhoddot - rho psidot^2) = u_c - m g sin(psi),
+          rho psiddot + 2 rhodot psidot = -g cos(psi); phi* and phidot* = 0 throughout.
+        """
         if not self.needs_reference:
             return None
         if mode == "wait":
             target = np.array([0.0, z_hold, self.phi_target, 0.0, 0.0, 0.0])
         else:
             target = np.array([0.0, 0.0, self.phi_target, self.target[0], self.target[1], 0.0])
-        return TemplateReference(target=target)
+        psi_switch, rhodot_p, sigma = switch
+        pushing = mode == "push"
+        toe = np.array(toe, dtype=float)
+
+        def rollout(y0: np.ndarray, n: int, dt: float) -> np.ndarray:
+            return self._template_rollout(y0, n, dt, toe, pushing, psi_switch, rhodot_p, sigma)
+
+        return TemplateReference(target=target, rollout_fn=rollout)
+
+    def _template_rollout(
+        self, y0, n, dt, toe, pushing, psi_switch, rhodot_p, sigma, mass=None, gravity=9.81
+    ) -> np.ndarray:
+        """(n + 1, 6) body-state reference from the CFA template (see :meth:`_reference`)."""
+        m = self._mass if mass is None else mass
+        g = self._gravity if mass is None else gravity
+        dx, dz = float(y0[0]) - toe[0], float(y0[1]) - toe[1]
+        vx, vz = float(y0[3]), float(y0[4])
+        rho = math.hypot(dx, dz)
+        psi = math.atan2(dz, dx)
+        rhodot = (dx * vx + dz * vz) / rho
+        psidot = (dx * vz - dz * vx) / (rho * rho)
+        out = np.empty((n + 1, 6))
+        for k in range(n + 1):
+            c, s = math.cos(psi), math.sin(psi)
+            out[k] = (
+                toe[0] + rho * c,
+                toe[1] + rho * s,
+                self.phi_target,
+                rhodot * c - rho * psidot * s,
+                rhodot * s + rho * psidot * c,
+                0.0,
+            )
+            if not pushing and sigma * (psi - psi_switch) >= 0:
+                pushing = True
+            u_c = self.k_v * ((rhodot_p if pushing else 0.0) - rhodot)
+            if self.variant == "improved" and self.feedforward:
+                u_c += m * g * s
+            if pushing and rho >= self.rho_lo:  # released: ballistic after liftoff
+                u_c = 0.0
+            rhoddot = rho * psidot * psidot - g * s + u_c / m
+            psiddot = (-2.0 * rhodot * psidot - g * c) / rho
+            rhodot += dt * rhoddot  # semi-implicit Euler
+            psidot += dt * psiddot
+            rho += dt * rhodot
+            psi += dt * psidot
+        return out
 
     def _paper_step(self, ts: TemplateState, dt: float) -> TemplateCommand:
         alpha = ts.alpha if self.momentum == "alpha" else ts.ell
@@ -253,7 +310,9 @@ class CFALeap(TemplateController):
             force=np.array([u_c * ts.r[0] / ts.rho, u_c * ts.r[1] / ts.rho]),
             u_c=u_c,
             chi=chi,
-            reference=self._reference(mode, self.z_td),
+            reference=self._reference(
+                mode, self.z_td, self._toe, (plan.psi_p, plan.rhodot_p, sigma)
+            ),
             release=release,
             diagnostics={
                 "alpha_filtered": self.alpha_f,
@@ -299,7 +358,9 @@ class CFALeap(TemplateController):
             force=np.array([u_c * math.cos(psi), u_c * math.sin(psi)]),  # along p - a
             u_c=u_c,
             chi=1.0 if self.pushing else 0.0,
-            reference=self._reference(mode, self.z_td),
+            reference=self._reference(
+                mode, self.z_td, self._toe, (plan.psi_switch, plan.rhodot_p, sigma)
+            ),
             release=release,
             diagnostics={
                 "psi_p": plan.psi_switch,

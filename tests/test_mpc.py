@@ -666,3 +666,28 @@ def test_replanning_steps_record_times_iterations_and_status(case, solver, optio
     assert nxt.extras["replanned"] == 0.0 and nxt.extras["plan_index"] == 1.0
     assert nxt.solve_time_s == 0.0 and nxt.iterations == 0
     assert_array_equal(nxt.u_T, b.plan[1])
+
+
+def test_rollout_reference_starts_at_the_state_and_drives_a_leap():
+    """``reference="rollout"``: the template's own rollout over the horizon (y*_0 = the
+    measured CoM state, phi* throughout) is what the MPC tracks; the leap still lifts off."""
+    from controllers.leap import CFALeap
+    from controllers.template_state import template_state
+
+    model, state, _ = standard_case("CFA")
+    leap = CFALeap(variant="paper")
+    leap.needs_reference = True
+    ts = template_state(model, state, leap.phi_target, "physical")
+    leap.touchdown(model, state, ts)
+    cmd = leap.stance(model, state, ts)
+    y0 = np.concatenate((state.x, state.xdot))
+    ref = cmd.reference.rollout_fn(y0, 50, 1e-3)
+    assert ref.shape == (51, 6)
+    assert_allclose(ref[0, [0, 1, 3, 4]], y0[[0, 1, 3, 4]], atol=1e-12)
+    assert np.all(ref[:, 2] == leap.phi_target) and np.all(ref[:, 5] == 0.0)
+    # the template falls under gravity: its vertical speed changes along the horizon
+    assert abs(ref[-1, 4] - ref[0, 4]) > 1e-3
+    run = run_monoped_leap(
+        MonopedLeapConfig(variant="paper"), "mpc", backend_options={"reference": "rollout"}
+    )
+    assert run.trajectory.termination == "liftoff"
