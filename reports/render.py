@@ -104,16 +104,21 @@ def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
         provenance=json.dumps(results.provenance, indent=1),
         config=results.config_text,
     )
-    out = {"html": d / "report.html"}
+    return _write(html, d, "report", pdf)
+
+
+def _write(html: str, directory: Path, stem: str, pdf: bool) -> dict[str, Path]:
+    """``<stem>.html`` and, if ``pdf``, ``<stem>.pdf`` rendered from it by WeasyPrint."""
+    out = {"html": directory / f"{stem}.html"}
     try:
         out["html"].write_text(html)
         if pdf:
             from weasyprint import HTML
 
-            out["pdf"] = d / "report.pdf"
-            HTML(string=html, base_url=str(d)).write_pdf(out["pdf"])
+            out["pdf"] = directory / f"{stem}.pdf"
+            HTML(string=html, base_url=str(directory)).write_pdf(out["pdf"])
     except OSError as err:
-        raise ReportError(f"cannot write the report in {d}: {err.strerror}") from None
+        raise ReportError(f"cannot write {stem} in {directory}: {err.strerror}") from None
     return out
 
 
@@ -187,14 +192,4 @@ def render_sweep_report(directory: Path, pdf: bool = True) -> dict[str, Path]:
             definition=definition,
         )
     )
-    out = {"html": directory / "sweep_report.html"}
-    try:
-        out["html"].write_text(html)
-        if pdf:
-            from weasyprint import HTML
-
-            out["pdf"] = directory / "sweep_report.pdf"
-            HTML(string=html, base_url=str(directory)).write_pdf(out["pdf"])
-    except OSError as err:
-        raise ReportError(f"cannot write the sweep report in {directory}: {err.strerror}") from None
-    return out
+    return _write(html, directory, "sweep_report", pdf)
