@@ -210,3 +210,17 @@ def test_template_command_force_is_along_the_virtual_leg_for_cfa():
     r = np.asarray(ts.r)
     assert abs(cmd.force[0] * r[1] - cmd.force[1] * r[0]) < 1e-12 * np.linalg.norm(cmd.force)
     assert cmd.force @ r == pytest.approx(cmd.u_c * ts.rho, rel=1e-12)
+
+
+def test_cfa_rollout_conserves_momentum_without_gravity():
+    """The CFA template model: with g = 0 a central force has no moment about the toe, so
+    alpha = r x rdot (31) is conserved (DOP853, rtol 1e-12) while the radius is driven."""
+    from controllers.template_models import cfa_force
+
+    force = cfa_force(lambda t, r, rdot: 40.0 + 100.0 * t)
+    out = rollout(
+        np.array([0.05, 0.28]), np.array([-1.5, -0.5]), np.linspace(0, 0.1, 40), 3.0, 0.0, force
+    )
+    alpha = out.r[:, 0] * out.rdot[:, 1] - out.r[:, 1] * out.rdot[:, 0]
+    assert np.ptp(alpha) < 1e-10 * abs(alpha[0])
+    assert np.linalg.norm(out.r[-1]) > np.linalg.norm(out.r[0])  # the push extends the leg
