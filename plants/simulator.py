@@ -600,8 +600,9 @@ class _Loop:
             self.flight_joints.copy(),
         )
         try:
+            seen = self.observe(hs) if self.observe else hs  # not part of the controller time
             start = time.perf_counter()
-            act = self.controller(self.observe(hs) if self.observe else hs)
+            act = self.controller(seen)
             elapsed = time.perf_counter() - start
             act = _validated_actuation(act, model)
         except PlantError as err:
