@@ -178,7 +178,9 @@ class CFALeap(TemplateController):
         self.t_prev = state.t
         self.alpha_f = ts.alpha if self.momentum == "alpha" else ts.ell
         self.rho_p = ts.rho
-        self.z_td = float(state.x[1])
+        # the height the template's wait posture reaches over the toe (rho held at its
+        # touchdown value): the wait target of horizon backends (App. D weights p_z in wait)
+        self.z_hold = float(state.toes[list(state.stance_legs)][:, 1].mean()) + ts.rho_phys
         self._toe = state.toes[list(state.stance_legs)].mean(axis=0)
         self._mass, self._gravity = model.mass, model.gravity
         self.pushing = False
@@ -229,7 +231,9 @@ class CFALeap(TemplateController):
     ) -> TemplateReference | None:
         """y* for horizon backends (only built for them; App. D leaves y* open):
 
-        * ``target``: a constant per mode - wait holds the touchdown height and phi*, push
+        * ``target``: a constant per mode - wait holds phi* and the height of the template's
+          wait posture over the toe (toe height + rho at touchdown; holding the touchdown
+          height instead would ask the MPC to compress the leg while the CoM vaults), push
           asks for the liftoff velocity and phi* (the entries App. D's Q weights select);
         * ``rollout_fn``: the CFA point-mass template rolled out from the body state with this
           controller's own radial law and its current switch plan (psi_switch, rhodot_p,
@@ -311,7 +315,7 @@ class CFALeap(TemplateController):
             u_c=u_c,
             chi=chi,
             reference=self._reference(
-                mode, self.z_td, self._toe, (plan.psi_p, plan.rhodot_p, sigma)
+                mode, self.z_hold, self._toe, (plan.psi_p, plan.rhodot_p, sigma)
             ),
             release=release,
             diagnostics={
@@ -359,7 +363,7 @@ class CFALeap(TemplateController):
             u_c=u_c,
             chi=1.0 if self.pushing else 0.0,
             reference=self._reference(
-                mode, self.z_td, self._toe, (plan.psi_switch, plan.rhodot_p, sigma)
+                mode, self.z_hold, self._toe, (plan.psi_switch, plan.rhodot_p, sigma)
             ),
             release=release,
             diagnostics={

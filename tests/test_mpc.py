@@ -471,13 +471,11 @@ def _liftoff(run):
 def test_mpc_leap_with_paper_weights(monkeypatch, record_property):
     """Paper variant, total-momentum guard, pinned toes, App. D weights: lifts off in push
     (template_mode 2 at the last logged step), relinearizing at the measured state at least
-    every recompute period (10 steps), |phi - phi*| <= 0.1 rad at liftoff and the liftoff
-    velocity within 0.3 m/s of the decoupled backend's on the same template controller.
-
-    The 0.4 m/s target bound is NOT met with App. D's weights: the liftoff velocity misses
-    (-2, 2) by about 0.41 m/s (too fast in x, short in z), ~0.01 m/s over; it is recorded
-    (``mpc_paper_weights_target_error``) and the bound is asserted for the tuned push weights
-    in test_mpc_leap_tuned_push_weights_meets_the_target."""
+    every recompute period (10 steps), |phi - phi*| <= 0.1 rad at liftoff, the liftoff
+    velocity within 0.3 m/s of the decoupled backend's on the same template controller and
+    within 0.4 m/s of the target (issue bounds). The wait target is the template's wait
+    height over the toe (``CFALeap._reference``); with the touchdown height instead the
+    target error was 0.41 m/s."""
     cfg = MonopedLeapConfig(variant="paper", momentum="total")
     run, b = _recorded_leap(monkeypatch, cfg)
     tr = run.trajectory
@@ -500,6 +498,7 @@ def test_mpc_leap_with_paper_weights(monkeypatch, record_property):
     record_property("mpc_vs_decoupled", float(np.linalg.norm(v - v_dec)))
     assert phi_err <= 0.1
     assert np.linalg.norm(v - v_dec) <= 0.3
+    assert v_err <= 0.4
 
 
 def test_mpc_leap_tuned_push_weights_meets_the_target(record_property):
