@@ -29,21 +29,26 @@ def standard_case(template: str = "CFA"):
     if template == "FA":
         model = plants.sagittal_biped()
         toes = np.array([[0.22, 0.0], [-0.18, 0.0]])
-        state = plants.initial_state(model, [0.01, 0.17, 0.1], [-0.3, 0.2, 0.5], toes=toes)
+        state = plants.initial_state(
+            model, np.array([0.01, 0.17, 0.1]), np.array([-0.3, 0.2, 0.5]), toes=toes
+        )
         force = np.array([-5.0, 70.0])
     else:
         model = plants.raibert_hopper() if template == "UA" else plants.offset_hip_monoped()
         state = plants.initial_state(
-            model, [0.05, 0.27, -0.3], [-1.2, -0.3, 1.0], toes=np.array([[0.0, 0.0]])
+            model,
+            np.array([0.05, 0.27, -0.3]),
+            np.array([-1.2, -0.3, 1.0]),
+            toes=np.array([[0.0, 0.0]]),
         )
         force = np.zeros(2) if template == "UA" else np.array([3.0, 40.0])
     target = np.array([0.0, 0.0, -0.6, -1.0, 1.5, 0.0])  # App. D's y* for horizon backends
     command = TemplateCommand(
         "push",
         -0.6,
-        template,
+        template,  # type: ignore[arg-type]
         force=force,
-        reference=TemplateReference(target),  # type: ignore[arg-type]
+        reference=TemplateReference(target),
     )
     return model, state, command
 

@@ -327,12 +327,16 @@ class CFALeap(TemplateController):
             },
         )
 
+    def _current_plan(self) -> LeapPlan:
+        if self.plan is None:
+            raise ControllerError("CFALeap: stance() before touchdown() planned the leap")
+        return self.plan
+
     def _improved_step(
         self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState
     ) -> TemplateCommand:
         rho, rhodot, psi = ts.rho_phys, ts.rho_dot_phys, ts.psi_phys
-        plan = self.plan
-        assert plan is not None
+        plan = self._current_plan()
         if (
             not self.pushing
             and self.replan_period > 0
@@ -345,7 +349,7 @@ class CFALeap(TemplateController):
                 ts,
                 (max(plan.wait_time - elapsed, 0.0), plan.push_time, plan.rhodot_p),
             )
-            plan = self.plan
+            plan = self._current_plan()
         sigma = 1.0 if ts.ell >= 0 else -1.0
         if not self.pushing and sigma * (psi - plan.psi_switch) >= 0:
             self.pushing = True

@@ -217,7 +217,7 @@ class MPCBackend(AnchoringBackend):
         self.params = (self.model.mass, self.model.inertia, self.model.gravity)
         self.plan: np.ndarray | None = None  # (N, 2) toe forces Upsilon
         self.t_plan = -math.inf
-        self.mode = None
+        self.mode: str | None = None
         self.solver = None
         self.active: np.ndarray | None = None
         self.prev_x: np.ndarray | None = None
@@ -245,7 +245,7 @@ class MPCBackend(AnchoringBackend):
         n = self.N
         h, f = cost.H, cost.f
         if self.form == "paper":
-            rows = [np.zeros((n, 3 * n))]
+            rows: list[np.ndarray] = [np.zeros((n, 3 * n))]
             lower, upper = [np.ones(n)], [np.ones(n)]
             rows[0][np.arange(n), 3 * np.arange(n) + 2] = 1.0  # A_g u_k = 1 for every k
             if self.friction:
@@ -258,8 +258,10 @@ class MPCBackend(AnchoringBackend):
             return h, f, np.zeros((0, 2 * n)), np.zeros(0), np.zeros(0)
         if self.cone:  # condensed directly in w (see replan): only the bounds w >= 0 remain
             return h, f, np.zeros((0, 2 * n)), np.zeros(2 * n), np.full(2 * n, np.inf)
-        rows = np.array([[-1.0, self.mu], [1.0, self.mu]] + ([[0.0, 1.0]] if self.mu == 0 else []))
-        a = np.kron(np.eye(n), rows)
+        per_step = np.array(
+            [[-1.0, self.mu], [1.0, self.mu]] + ([[0.0, 1.0]] if self.mu == 0 else [])
+        )
+        a = np.kron(np.eye(n), per_step)
         return h, f, a, np.full(a.shape[0], -np.inf), np.zeros(a.shape[0])
 
     def _solve_dense(self, h, f, a, lower, upper):
@@ -385,8 +387,10 @@ class MPCBackend(AnchoringBackend):
                 ups = x.reshape(self.N, 2) @ self._transform().T  # Upsilon = T^-1 w
             else:
                 ups = x.reshape(self.N, 2)
-            size = self.sizes.get(mode)
-            if size is None:  # structural: count once per mode and stance
+            cached = self.sizes.get(mode)
+            if cached is not None:
+                size = cached
+            else:  # structural: count once per mode and stance
                 bounds = h.shape[0] if (self.friction and a.shape[0] == 0) else 0
                 size = self.sizes[mode] = self._size(
                     h.shape[0],
@@ -454,8 +458,10 @@ class MPCBackend(AnchoringBackend):
         if self.plan is None or due or changed:
             record = self.replan(t, state, command)
             self.mode = command.mode
+        plan = self.plan
+        assert plan is not None  # replan() always leaves a plan (the fallback is zero force)
         k = min(round((t - self.t_plan) / self.dt), self.N - 1)
-        lam = self.plan[k]  # Upsilon: force of the robot on the ground
+        lam = plan[k]  # Upsilon: force of the robot on the ground
         toes = state.toes[self.legs[0] : self.legs[0] + 1]
         jac = self.model.leg_jacobians(state.x, toes)[0]
         tau_leg = jac.T @ lam  # B tau = A_theta^T Upsilon (Sec. II)

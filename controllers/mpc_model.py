@@ -161,8 +161,8 @@ def condensed_cost(
     nilpotent = not np.any(e1 @ e1)
     c = np.zeros(n) if affine is None else np.asarray(affine, float)
     if nilpotent:  # A^k = I + k E: free_k = y0 + k E y0 + k c + k (k - 1) / 2 E c
-        k = np.arange(nh + 1)[:, None]
-        free = y0 + k * (e1 @ y0) + k * c + (k * (k - 1) / 2) * (e1 @ c)
+        steps = np.arange(nh + 1)[:, None]
+        free = y0 + steps * (e1 @ y0) + steps * c + (steps * (steps - 1) / 2) * (e1 @ c)
     else:
         free = np.empty((nh + 1, n))
         free[0] = y0

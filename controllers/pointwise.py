@@ -97,14 +97,15 @@ class PointwiseBackend(AnchoringBackend):
     ) -> None:
         self.gains = PitchGains(kp, kd)
         self.compliance_cancellation = bool(compliance_cancellation)
-        self.model: FloatingTorsoModel | None = None
         self.legs: tuple[int, ...] = ()
+        self._ready = False
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, model: FloatingTorsoModel, legs: tuple[int, ...]) -> None:
         legs = tuple(legs)
         self.full_model = model
-        self.model = model.restrict(legs)
+        self.model: FloatingTorsoModel = model.restrict(legs)
+        self._ready = True
         self.legs = legs
         self.actuators = model.actuator_slice(legs)
         self.actuated = self.model.actuator_joints
@@ -326,5 +327,5 @@ class PointwiseBackend(AnchoringBackend):
         )
 
     def _check_ready(self) -> None:
-        if self.model is None:
+        if not self._ready:
             raise ControllerError(f"{self.name}: compute() called before reset()")

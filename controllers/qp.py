@@ -18,7 +18,7 @@ import importlib.util
 import math
 import time
 from abc import ABC, abstractmethod
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -378,7 +378,7 @@ class DaqpBoxSolver:
 
         self._daqp, self._lapack = daqp, lapack
         self.settings = {"primal_tol": primal_tol, "iter_limit": iter_limit}
-        self.model = None
+        self.model: Any = None  # a daqp.Model once the first LDP is set up
         self.active: np.ndarray | None = None
 
     def solve(

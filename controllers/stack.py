@@ -23,7 +23,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from controllers.interface import AnchoringBackend, Status, TemplateCommand
+from controllers.interface import AnchoringBackend, ProblemSize, Status, TemplateCommand
 from controllers.template_state import TemplateState, template_state
 from plants import Actuation, FloatingTorsoModel, HybridState
 
@@ -101,7 +101,7 @@ class ControlStack:
         self._legs: tuple[int, ...] = ()
         self._zero = np.zeros(model.m)
         #: The last solver problem size a backend reported (None without a solver).
-        self.last_problem = None
+        self.last_problem: ProblemSize | None = None
 
     def __call__(self, state: HybridState) -> Actuation:
         legs = state.stance_legs

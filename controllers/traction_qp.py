@@ -41,7 +41,7 @@ from controllers.interface import (
     TemplateCommand,
 )
 from controllers.pointwise import PointwiseBackend, StanceGeometry
-from controllers.qp import SOLVERS, make_solver
+from controllers.qp import SOLVERS, QPSolver, make_solver
 from plants import FloatingTorsoModel, HybridState
 from plants.errors import check_range
 
@@ -174,7 +174,7 @@ class TractionQPBackend(PointwiseBackend):
             self.lower[self.tau_row :] = -limits
             self.upper[self.tau_row :] = limits
         self.f = np.zeros(nv)
-        self.solver = None  # set up on the first compute (needs real data for its pattern)
+        self.solver: QPSolver | None = None  # set up on the first compute (needs real data)
         self.size = ProblemSize(
             variables=nv,
             constraints=rows,
@@ -270,13 +270,14 @@ class TractionQPBackend(PointwiseBackend):
         )
 
     def _solve(self, start: float) -> tuple:
-        if self.solver is None:
-            self.solver = make_solver(self.solver_name, **self.solver_options)
-            self.solver.setup(self.H, self.f, self.A, self.lower, self.upper, self.pattern)
+        solver = self.solver
+        if solver is None:
+            solver = self.solver = make_solver(self.solver_name, **self.solver_options)
+            solver.setup(self.H, self.f, self.A, self.lower, self.upper, self.pattern)
         else:
-            self.solver.update(f=self.f, A=self.A)
+            solver.update(f=self.f, A=self.A)
         build = time.perf_counter() - start
-        return build, self.solver.solve()
+        return build, solver.solve()
 
     def _compute_single(
         self, start: float, state: HybridState, command: TemplateCommand

@@ -30,6 +30,7 @@ from types import MappingProxyType
 from typing import NamedTuple, Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from plants.contact import ContactModel, Event, Guard, mode_name
 from plants.errors import (
@@ -327,11 +328,11 @@ def _validated_actuation(act: object, model: FloatingTorsoModel) -> Actuation:
 
 def initial_state(
     model: FloatingTorsoModel,
-    x: np.ndarray,
-    xdot: np.ndarray,
+    x: ArrayLike,
+    xdot: ArrayLike,
     *,
-    toes: np.ndarray | None = None,
-    flight_joints: np.ndarray | None = None,
+    toes: ArrayLike | None = None,
+    flight_joints: ArrayLike | None = None,
     contact: tuple[bool, ...] | None = None,
     t: float = 0.0,
 ) -> HybridState:
@@ -405,7 +406,7 @@ def _locate(
 def simulate(
     model: FloatingTorsoModel,
     state: HybridState,
-    controller: Controller,
+    controller: Controller | Callable[[HybridState], Actuation],
     options: SimulationOptions | None = None,
     *,
     observe: Callable[[HybridState], HybridState] | None = None,

@@ -86,7 +86,14 @@ def sweep_figures(df: pd.DataFrame, out: Path) -> list[tuple[str, Path]]:
     for p in params:
         fig, ax = plt.subplots(1, 3, figsize=(13, 3.4))
         for cell, g in df.groupby("cell"):
-            xs, rate, lo, hi, verr, vci, perr, pci = [], [], [], [], [], [], [], []
+            xs: list[float] = []
+            rate: list[float] = []
+            lo: list[float] = []
+            hi: list[float] = []
+            verr: list[float] = []
+            vci: list[float] = []
+            perr: list[float] = []
+            pci: list[float] = []
             for x, gx in g.groupby(p):
                 n = len(gx)
                 k = int(gx["success"].fillna(False).astype(bool).sum())

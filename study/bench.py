@@ -62,7 +62,7 @@ def _step_benchmarks(passes: int) -> list[Distribution]:
     for _ in range(passes):
         stacks = {}
         for backend, solver in names:
-            opts = {"kp": cfg.kp, "kd": cfg.kd}
+            opts: dict[str, Any] = {"kp": cfg.kp, "kd": cfg.kd}
             if solver:
                 opts["solver"] = solver
             template = CFALeap(
@@ -132,8 +132,8 @@ def run_benchmarks(repeats: int = 2000, quick: bool = False) -> dict[str, Any]:
     base = next(r for r in results if r.name == "step.decoupled").median_us
     rows = []
     for r in results:
-        d = r.as_dict()
-        d["ratio_to_decoupled"] = d["median_us"] / base
+        d: dict[str, Any] = r.as_dict()
+        d["ratio_to_decoupled"] = r.median_us / base
         rows.append(d)
     return {
         "python": platform.python_version(),

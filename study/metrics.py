@@ -144,7 +144,7 @@ def _template_rms(run: ScenarioRun, virtual: dict[str, np.ndarray]) -> float:
         return float(np.sqrt(np.nanmean(np.sum(gap**2, axis=1))))
     fx = tr.diagnostics.get("force_x")
     fz = tr.diagnostics.get("force_z")
-    if fx is None:
+    if fx is None or fz is None:
         return NAN
     # the template point mass m rddot = -m g e_z + F_T under the same held (ZOH) template
     # forces, propagated exactly interval by interval
@@ -197,7 +197,7 @@ def summary_row(
         reasons.append(f"{terminal[0].name}: {terminal[0].cause}")
         if terminal[0].name in ("controller_error", "invalid_input", "singular"):
             row["status"] = "failed"
-    if lo is not None:
+    if lo is not None and lo.x is not None and lo.xdot is not None:
         row["liftoff_time_s"] = lo.t
         row["liftoff_vx"], row["liftoff_vz"] = lo.xdot[0], lo.xdot[1]
         row["pitch_at_liftoff"] = lo.x[2]

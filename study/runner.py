@@ -151,8 +151,8 @@ def run_trial(config: StudyConfig, trial: Trial, **models):
         cfg = replace(config.monoped_leap, variant=variant, momentum=momentum)
         run = run_monoped_leap(cfg, trial.backend, solver, backend_options=opts, **models)
         return replace(run, variant=trial.variant)
-    cfg = replace(config.biped_leap, case=trial.variant)
-    return run_biped_leap(cfg, trial.backend, solver, backend_options=opts, **models)
+    biped = replace(config.biped_leap, case=trial.variant)
+    return run_biped_leap(biped, trial.backend, solver, backend_options=opts, **models)
 
 
 def execute(config: StudyConfig, trial: Trial, out_dir: str | None) -> dict[str, Any]:
@@ -270,6 +270,8 @@ def claims(config: StudyConfig) -> dict[str, Any]:
         TemplateCommand("wait", cfg.phi_target, "CFA", reference=TemplateReference(target)),
     )
     size = res.problem
+    if size is None:
+        return out
     out["mpc_paper_form"] = {
         "variables": size.variables,
         "constraints": size.constraints,
