@@ -247,3 +247,32 @@ def test_list_shows_availability():
         "clarabel",
     ):
         assert name in proc.stdout
+
+
+def test_bench_writes_distributions_and_ratios(tmp_path):
+    """``bench --quick --out DIR``: one process, every backend and solver, the MPC forms;
+    each entry has the distribution (median <= p90 <= p99 <= max) and the ratio to decoupled."""
+    proc = study("bench", "--quick", "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    payload = json.loads((tmp_path / "bench.json").read_text())
+    names = {r["name"] for r in payload["results"]}
+    for name in (
+        "step.decoupled",
+        "step.feedback_linearizing",
+        "step.traction_qp.daqp",
+        "step.traction_qp.osqp",
+        "step.traction_qp.clarabel",
+        "qp.daqp",
+        "mpc.recompute.fast.daqp",
+        "mpc.recompute.paper.osqp",
+        "mpc.recompute.paper.clarabel",
+        "mpc.cold.fast.daqp",
+    ):
+        assert name in names
+    for r in payload["results"]:
+        assert r["samples"] >= 1
+        assert 0 < r["median_us"] <= r["p90_us"] <= r["p99_us"] <= r["max_us"]
+        assert r["ratio_to_decoupled"] > 0
+    base = next(r for r in payload["results"] if r["name"] == "step.decoupled")
+    assert base["ratio_to_decoupled"] == pytest.approx(1.0)
+    assert "median" in proc.stdout and "x decoupled" in proc.stdout
