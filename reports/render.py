@@ -21,10 +21,11 @@ _TEMPLATE = """<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
 <title>anchoring-study report</title>
 <style>
+ @page { size: A4 landscape; margin: 1cm; }
  body { font-family: sans-serif; margin: 1.5em; font-size: 11px; }
  h1 { font-size: 20px; } h2 { font-size: 15px; margin-top: 1.6em; }
- table { border-collapse: collapse; margin: 0.4em 0 1em; }
- th, td { border: 1px solid #bbb; padding: 2px 5px; text-align: right; }
+ table { border-collapse: collapse; margin: 0.4em 0 1em; font-size: 8px; }
+ th, td { border: 1px solid #bbb; padding: 1px 3px; text-align: right; }
  th { background: #eee; } td.text { text-align: left; }
  img { max-width: 100%; } figure { margin: 1em 0; page-break-inside: avoid; }
  pre { background: #f6f6f6; padding: 0.6em; font-size: 9px; white-space: pre-wrap; }
@@ -125,8 +126,9 @@ def _write(html: str, directory: Path, stem: str, pdf: bool) -> dict[str, Path]:
 _SWEEP_TEMPLATE = """<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>anchoring-study sweep</title>
 <style>
+ @page { size: A4 landscape; margin: 1cm; }
  body { font-family: sans-serif; margin: 1.5em; font-size: 11px; }
- table { border-collapse: collapse; margin: 0.4em 0 1em; }
+ table { border-collapse: collapse; margin: 0.4em 0 1em; font-size: 8px; }
  th, td { border: 1px solid #bbb; padding: 2px 5px; } th { background: #eee; }
  img { max-width: 100%; } pre { background: #f6f6f6; padding: 0.6em; white-space: pre-wrap; }
 </style></head><body>
