@@ -13,11 +13,15 @@ RK4 integrates exactly.
 Events
 ------
 After every RK4 step each active guard's witness (``plants.contact``) is compared with its
-value at the step's start; a crossing in the guard's direction is located by Brent's method
-on tau -> witness(RK4(y_start, tau)) to ``event_tol`` (default 1e-9 s, well inside the
-required 1e-6 s), the reset map is applied, and the rest of the step is integrated in the new
-mode with the same held actuation. A witness that jumps across zero at a control instant
-(because the actuation jumped) fires at that instant.
+value at the step's start; a crossing in the guard's direction is located by Illinois
+regula falsi on tau -> witness(RK4(y_start, tau)) to ``event_tol`` (default 1e-9 s, well
+inside the required 1e-6 s), landing on the far side of the guard; the reset map is applied
+and the rest of the step is integrated in the new mode with the same held actuation. Guards
+crossing together resolve in guard order (liftoff before slip). A witness that jumps across
+zero at a control instant (because the actuation or the contact set changed) fires at that
+instant; a guard that starts inside its arming band is disarmed until it leaves it. A stance
+leg whose inverse kinematics jumps branch between two samples (it passed through its
+singularity) ends the trial with a ``singular`` event.
 """
 
 from __future__ import annotations
