@@ -200,9 +200,20 @@ def _sweep(args: argparse.Namespace) -> int:
             bar.update(done - bar.n)
             bar.set_postfix(failures=failures)
 
-    outcome = run_sweep(spec, out, factory, progress)
-    if bar is not None:
-        bar.close()
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        outcome = run_sweep(spec, out, factory, progress)
+    except BrokenProcessPool as err:
+        print(
+            f"error: a worker process died ({err}); every finished trial is stored in "
+            f"{out / 'results.sqlite'}: run the same command again to resume",
+            file=sys.stderr,
+        )
+        return 1
+    finally:
+        if bar is not None:
+            bar.close()
     print(
         f"{outcome.total} trials: {outcome.skipped} already stored, {outcome.computed} "
         f"computed in {outcome.seconds:.1f} s, {outcome.errors} with status error; "
