@@ -249,3 +249,30 @@ def test_sweep_report_renders(tmp_path):
     assert proc.returncode == 0, proc.stderr
     html = (tmp_path / "o" / "sweep_report.html").read_text()
     assert "Success rate per cell" in html and "data:image/png;base64," in html
+
+
+def test_a_killed_worker_keeps_finished_trials_and_resumes(tmp_path, monkeypatch):
+    """A worker that dies mid-trial (os._exit in the forked worker) breaks the pool; the
+    trials stored before stay, and a re-run computes only the rest, each trial once."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    import study.sweep as sweep_module
+
+    spec = load_sweep(write(tmp_path, SMALL.replace("[-0.2, 0.2]", "[-0.2, 0.0, 0.2]")))
+    real = sweep_module._run
+
+    def dying(trial):
+        if dict(trial.params)["mismatch.mass"] == 0.2:
+            os._exit(1)  # the worker process is killed in the middle of this trial
+        return real(trial)
+
+    monkeypatch.setattr(sweep_module, "_run", dying)  # inherited by the forked worker
+    with pytest.raises(BrokenProcessPool):
+        run_sweep(spec, tmp_path / "o", lambda: ProcessPoolExecutor(1))
+    before = rows(tmp_path / "o" / "results.sqlite")
+    assert 0 < len(before) < 3
+    monkeypatch.setattr(sweep_module, "_run", real)
+    outcome = run_sweep(spec, tmp_path / "o")
+    after = rows(tmp_path / "o" / "results.sqlite")
+    assert outcome.skipped == len(before) and outcome.computed == 3 - len(before)
+    assert len(after) == 3 and all(after[k] == v for k, v in before.items())
