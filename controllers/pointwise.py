@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from controllers.errors import ControllerError, UnsupportedPairing
-from controllers.interface import AnchoringBackend, ControlResult, TemplateCommand
+from controllers.interface import AnchoringBackend, ControlResult, Status, TemplateCommand
 from plants import FloatingTorsoModel, HybridState
 from plants.errors import check_range
 
@@ -187,13 +187,21 @@ class PointwiseBackend(AnchoringBackend):
         lam: tuple[float, float],
         **kwargs,
     ) -> ControlResult:
+        tau = tau if self._single_model else self.full_tau(tau)
+        u_t = np.array(v)
+        forces = np.array(((-lam[0], -lam[1]),))
+        if kwargs:
+            return ControlResult(
+                tau=tau,
+                u_phi=u_phi,
+                u_T=u_t,
+                toe_forces=forces,
+                total_time_s=time.perf_counter() - start,
+                **kwargs,
+            )
+        # positional: the pointwise 1 kHz path (a NamedTuple built from keywords is slower)
         return ControlResult(
-            tau=tau if self._single_model else self.full_tau(tau),
-            u_phi=u_phi,
-            u_T=np.array(v),
-            toe_forces=np.array([[-lam[0], -lam[1]]]),
-            total_time_s=time.perf_counter() - start,
-            **kwargs,
+            tau, Status.OK, 0.0, 0.0, time.perf_counter() - start, u_phi, u_t, forces
         )
 
     # ------------------------------------------------------------------ shared pieces
