@@ -307,7 +307,9 @@ def _choice(kind: str, allowed: tuple[str, ...]):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from study.config import BACKENDS, SCENARIOS
+    from study.config import SCENARIOS, registered_backends
+
+    backends = registered_backends()
 
     parser = _Parser(prog="python -m study", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -323,8 +325,8 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument(
         "--backend",
         action="append",
-        type=_choice("backend", BACKENDS),
-        help=f"run only this backend (repeatable): {', '.join(BACKENDS)}",
+        type=_choice("backend", backends),
+        help=f"run only this backend (repeatable): {', '.join(backends)}",
     )
     cmp_.add_argument(
         "--solver",

@@ -38,7 +38,17 @@ __all__ = [
 ]
 
 SCENARIOS = ("hopper_slip", "monoped_leap", "biped_leap")
+#: The default backends of the study; any backend in the registry may be named.
 BACKENDS = ("decoupled", "feedback_linearizing", "traction_qp", "mpc")
+
+
+def registered_backends() -> tuple[str, ...]:
+    """Every backend name in ``controllers``' registry (new backends join the study here)."""
+    from controllers import available_backends
+
+    return tuple(available_backends())
+
+
 MONOPED_VARIANTS = ("improved", "paper", "paper_alpha", "paper_tuned")
 BIPED_CASES = ("unlevel", "uneven")
 
@@ -103,7 +113,7 @@ class StudySettings:
     def __post_init__(self) -> None:
         for name, allowed in (
             ("scenarios", SCENARIOS),
-            ("backends", BACKENDS),
+            ("backends", registered_backends()),
             ("traction_qp_solvers", ("daqp", "osqp", "clarabel")),
             ("mpc_solvers", ("daqp", "osqp", "clarabel", "cvxpy")),
             ("monoped_variants", MONOPED_VARIANTS),

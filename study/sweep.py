@@ -132,7 +132,9 @@ def _check_key(key: str, config: StudyConfig) -> None:
 
 def load_sweep(path: str | Path, config: StudyConfig | None = None) -> SweepSpec:
     """Parse and check a sweep file (unknown keys, empty ranges, bad cells are errors)."""
-    from study.config import BACKENDS, BIPED_CASES, MONOPED_VARIANTS, SCENARIOS
+    from study.config import BIPED_CASES, MONOPED_VARIANTS, SCENARIOS, registered_backends
+
+    backends = registered_backends()
 
     config = config or StudyConfig()
     p = Path(path)
@@ -170,10 +172,10 @@ def load_sweep(path: str | Path, config: StudyConfig | None = None) -> SweepSpec
     cells = []
     for entry in sweep.get("backends", ["decoupled"]):
         backend, _, solver = str(entry).partition(":")
-        if backend not in BACKENDS:
+        if backend not in backends:
             raise ConfigError(
                 f"sweep.backends contains {entry!r}; allowed: "
-                f"{', '.join(BACKENDS)} (optionally backend:solver)"
+                f"{', '.join(backends)} (optionally backend:solver)"
             )
         if not solver and backend in ("traction_qp", "mpc"):
             solver = "daqp"

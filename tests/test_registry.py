@@ -84,3 +84,21 @@ def test_public_api_is_exported():
         "Status",
     ):
         assert hasattr(controllers, name)
+
+
+def test_a_newly_registered_backend_joins_the_study(monkeypatch):
+    """The README's extension path: register a backend and the study can run it by name."""
+    from controllers import registry
+    from controllers.registry import BackendInfo
+    from study.config import load_config
+    from study.runner import Trial, execute
+
+    monkeypatch.setitem(
+        registry._REGISTRY,
+        "toy",
+        BackendInfo("toy", "controllers.decoupled:DecoupledBackend", summary="a renamed decoupled"),
+    )
+    config = load_config(overrides=["study.backends=toy", "study.scenarios=monoped_leap"])
+    assert config.study.backends == ("toy",)
+    row = execute(config, Trial("monoped_leap", "toy", "", "improved"), None)
+    assert row["status"] == "ok" and row["success"]
