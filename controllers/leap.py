@@ -159,6 +159,8 @@ class CFALeap(TemplateController):
             "replan_period", replan_period, low=0.0, low_inclusive=True, unit="s"
         )
         self.feedforward = bool(radial_feedforward)
+        # the improved variant works on the physical CoM and the total momentum only
+        self.uses_template_coordinates = variant == "paper"
         if momentum not in ("alpha", "total"):
             raise ControllerError(f"momentum = {momentum!r}; allowed: alpha, total")
         self.momentum = momentum

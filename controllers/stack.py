@@ -54,6 +54,10 @@ class TemplateController(ABC):
     phi_target: float
     #: Set by the stack: whether the backend tracks ``TemplateCommand.reference``.
     needs_reference: bool = False
+    #: Whether :meth:`stance` reads the template coordinates (``r``, ``rdot``, ``alpha``...)
+    #: of ``TemplateState``; a controller that only reads the physical ones (``*_phys``,
+    #: ``ell``) sets False and the stack skips the virtual-CoM map every step.
+    uses_template_coordinates: bool = True
 
     @abstractmethod
     def flight(self, model: FloatingTorsoModel, state: HybridState) -> TemplateCommand:
@@ -110,11 +114,12 @@ class ControlStack:
             cmd = self.template.flight(self.model, state)
             diag = {"template_mode": float(MODE_CODES["flight"]), **cmd.diagnostics}
             return Actuation(tau=self._zero, flight_joints=cmd.flight_joints, diagnostics=diag)
+        coordinates = self.coordinates if self.template.uses_template_coordinates else "physical"
         ts = template_state(
             self.model,
             state,
             self.template.phi_target,
-            self.coordinates,
+            coordinates,
             self.virtual_method,
             self.series_order,
             legs,
