@@ -257,12 +257,9 @@ class CFALeap(TemplateController):
 
         return TemplateReference(target=target, rollout_fn=rollout)
 
-    def _template_rollout(
-        self, y0, n, dt, toe, pushing, psi_switch, rhodot_p, sigma, mass=None, gravity=9.81
-    ) -> np.ndarray:
+    def _template_rollout(self, y0, n, dt, toe, pushing, psi_switch, rhodot_p, sigma) -> np.ndarray:
         """(n + 1, 6) body-state reference from the CFA template (see :meth:`_reference`)."""
-        m = self._mass if mass is None else mass
-        g = self._gravity if mass is None else gravity
+        m, g = self._mass, self._gravity
         dx, dz = float(y0[0]) - toe[0], float(y0[1]) - toe[1]
         vx, vz = float(y0[3]), float(y0[4])
         rho = math.hypot(dx, dz)

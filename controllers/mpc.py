@@ -107,7 +107,8 @@ class MPCBackend(AnchoringBackend):
     recompute_on_mode_change : bool
         Also re-solve when the template mode changes (new weights at once).
     warm_start : bool
-        Warm-start from the shifted previous solution / active set.
+        daqp (fast form): start from the previous active set shifted by one recompute
+        period; OSQP warm-starts from its own previous iterate (``warm_starting``).
     solver_options : dict, optional
         Passed to the solver.
     """
@@ -220,7 +221,6 @@ class MPCBackend(AnchoringBackend):
         self.mode: str | None = None
         self.solver = None
         self.active: np.ndarray | None = None
-        self.prev_x: np.ndarray | None = None
         self.size: ProblemSize | None = None
         self.sizes: dict[str, ProblemSize] = {}
         self.solver_error = ""  # an exception message from the cvxpy reference, if any
@@ -240,7 +240,7 @@ class MPCBackend(AnchoringBackend):
         mu = self.mu
         return np.array([[-0.5, 0.5], [-0.5 / mu, -0.5 / mu]])
 
-    def _qp(self, cost, m: int):
+    def _qp(self, cost):
         """(H, f, A, lower, upper) of the QP in the decision variables of the form."""
         n = self.N
         h, f = cost.H, cost.f
@@ -283,9 +283,7 @@ class MPCBackend(AnchoringBackend):
                 self.solver = DaqpBoxSolver(**self.solver_options)
             guess = None
             if self.warm and self.solver.active is not None:
-                s = min(round(self.period / self.dt), self.N - 1) * 2
-                act = self.solver.active
-                guess = np.concatenate((act[s:], np.repeat(act[-2:], s // 2)))
+                guess = self._shift(self.solver.active)
             sol, path = self.solver.solve(h, f, lower, guess)
             return sol.x, sol.status, sol.iterations, 0.0, sol.solve_time_s, path
         if bounds_only:
@@ -296,8 +294,6 @@ class MPCBackend(AnchoringBackend):
             self.solver.setup(h, f, a, lower, upper, pattern=a != 0)
         else:
             self.solver.update(H=h, f=f, lower=lower, upper=upper)
-            if self.warm and self.prev_x is not None and hasattr(self.solver, "warm_start"):
-                self.solver.warm_start(self.prev_x)
         update = time.perf_counter() - start
         sol = self.solver.solve()
         return sol.x, sol.status, sol.iterations, update, sol.solve_time_s, self.solver_name
@@ -377,7 +373,7 @@ class MPCBackend(AnchoringBackend):
                 cost = condensed_cost(
                     LinearModel(lin.A, b_u), self.N, y0, ref, q, q, r_u, affine=lin.B[:, 2]
                 )
-            h, f, a, lower, upper = self._qp(cost, 3 if self.form == "paper" else 2)
+            h, f, a, lower, upper = self._qp(cost)
             build = time.perf_counter() - start
             x, status, iters, update, solve_time, path = self._solve_dense(h, f, a, lower, upper)
             build += update
@@ -404,7 +400,6 @@ class MPCBackend(AnchoringBackend):
         if ok:
             self.plan = ups
             self.t_plan = t
-            self.prev_x = self._shift(x)
         else:
             fallback = "previous plan" if self.plan is not None else "zero toe force"
             if self.solver_error:
@@ -427,8 +422,9 @@ class MPCBackend(AnchoringBackend):
         )
 
     def _shift(self, x: np.ndarray) -> np.ndarray:
-        """The solution shifted by one recompute period (warm start for the next solve)."""
-        per = (self.form == "paper" and 3) or 2
+        """Per-input data (e.g. the active set) shifted by one recompute period, the last
+        input repeated: the warm start of the next solve."""
+        per = 3 if self.form == "paper" else 2
         s = min(round(self.period / self.dt), self.N - 1) * per
         return np.concatenate((x[s:], np.repeat(x[-per:], s // per)))
 

@@ -173,6 +173,15 @@ class TractionQPBackend(PointwiseBackend):
         if limits is not None:
             self.lower[self.tau_row :] = -limits
             self.upper[self.tau_row :] = limits
+        if self.use_friction:  # the entries of (29) that do not move (k = 1 fast path)
+            r = self.fric_row
+            for j in range(k):
+                self.A[r + 2 * j, 1 + 2 * j : 3 + 2 * j] = (-1.0, self.mu)
+                self.A[r + 2 * j + 1, 1 + 2 * j : 3 + 2 * j] = (1.0, self.mu)
+                self.upper[r + 2 * j : r + 2 * j + 2] = 0.0  # f_0 = 0 without springs
+                if self.mu == 0:
+                    self.A[r + 2 * k + j, 1 + 2 * j : 3 + 2 * j] = (0.0, 1.0)
+                    self.upper[r + 2 * k + j] = 0.0
         self.f = np.zeros(nv)
         self.solver: QPSolver | None = None  # set up on the first compute (needs real data)
         self.size = ProblemSize(
@@ -299,15 +308,10 @@ class TractionQPBackend(PointwiseBackend):
         if self.use_friction:
             mu, r = self.mu, self.fric_row
             ux, uz = cx / leg.c_sq, cz / leg.c_sq
-            a[r, 0] = mu * uz - ux
+            a[r, 0] = mu * uz - ux  # the rest of the rows and their bounds: reset()
             a[r + 1, 0] = ux + mu * uz
-            a[r, 1], a[r, 2], a[r + 1, 1], a[r + 1, 2] = -1.0, mu, 1.0, mu
             if mu == 0:
-                a[r + 2, 0], a[r + 2, 1], a[r + 2, 2] = uz, 0.0, 1.0
-            # f_0 = 0 on this path: the row bounds stay at their reset values (0)
-            self.upper[r : r + 2] = 0.0
-            if mu == 0:
-                self.upper[r + 2] = 0.0
+                a[r + 2, 0] = uz
         build, sol = self._solve(start)
         fallback = "inaccurate solution used" if sol.status is Status.INACCURATE else ""
         if sol.status is Status.OK or sol.status is Status.INACCURATE:

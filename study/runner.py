@@ -94,7 +94,7 @@ def plan_trials(config: StudyConfig) -> list[Trial]:
     return out
 
 
-def _model_and_template(config: StudyConfig, scenario: str):
+def _model_and_template(scenario: str):
     import plants
 
     if scenario == "hopper_slip":
@@ -113,7 +113,7 @@ def support_reason(config: StudyConfig, trial: Trial) -> str:
         return info.reason
     if trial.variant == "paper_tuned" and trial.backend != "mpc":
         return "the tuned MPC push weights apply to mpc only (same as 'paper' here)"
-    model, template = _model_and_template(config, trial.scenario)
+    model, template = _model_and_template(trial.scenario)
     legs = tuple(range(model.k))
     options = _backend_options(config, trial)
     backend = make_backend(trial.backend, **options)

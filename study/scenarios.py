@@ -135,6 +135,16 @@ def _closed_loop(
     )
 
 
+def _leap_options(cfg) -> plants.SimulationOptions:
+    """Simulation settings of the leap scenarios: stop at the (first) liftoff."""
+    return plants.SimulationOptions(
+        t_final=cfg.t_final,
+        control_rate=cfg.control_rate,
+        contact_model=cfg.contact_model,
+        stop_on=("liftoff",),
+    )
+
+
 # --------------------------------------------------------------------------- hopper_slip
 @dataclass(frozen=True)
 class HopperSlipConfig:
@@ -388,12 +398,7 @@ def run_monoped_leap(
         pitch_gains=(cfg.kp, cfg.kd),
         momentum=cfg.momentum,  # type: ignore[arg-type]
     )
-    opts = plants.SimulationOptions(
-        t_final=cfg.t_final,
-        control_rate=cfg.control_rate,
-        contact_model=cfg.contact_model,
-        stop_on=("liftoff",),
-    )
+    opts = _leap_options(cfg)
     return _closed_loop(
         "monoped_leap",
         cfg.variant,
@@ -504,12 +509,7 @@ def run_biped_leap(
         cfg.max_leg_length,
         flight_length=own.legs[0].rest_length,
     )
-    opts = plants.SimulationOptions(
-        t_final=cfg.t_final,
-        control_rate=cfg.control_rate,
-        contact_model=cfg.contact_model,
-        stop_on=("liftoff",),
-    )
+    opts = _leap_options(cfg)
     return _closed_loop(
         "biped_leap",
         cfg.case,

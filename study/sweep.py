@@ -476,29 +476,19 @@ def run_sweep(
         )
     )
     start = time.perf_counter()
-    errors = 0
     finished = len(trials) - len(todo)
+    executor = executor_factory() if executor_factory is not None else None
     try:
-        results: Iterable[dict[str, Any]]
-        if executor_factory is None:
-            results = (execute_trial(t) for t in todo)
-            _drain(results, con, progress, finished, len(trials))
-            errors = _count_errors(con)
+        if executor is None:
+            results: Iterable[dict[str, Any]] = (execute_trial(t) for t in todo)
         else:
-            executor = executor_factory()
-            try:
-                futures = [executor.submit(execute_trial, t) for t in todo]
-                _drain(
-                    (f.result() for f in as_completed(futures)),
-                    con,
-                    progress,
-                    finished,
-                    len(trials),
-                )
-            finally:
-                _shutdown(executor)
-            errors = _count_errors(con)
+            futures = [executor.submit(execute_trial, t) for t in todo]
+            results = (f.result() for f in as_completed(futures))
+        _drain(results, con, progress, finished, len(trials))
+        errors = _count_errors(con)
     finally:
+        if executor is not None:
+            _shutdown(executor)
         con.close()
     return SweepOutcome(
         len(trials), len(trials) - len(todo), len(todo), errors, time.perf_counter() - start
