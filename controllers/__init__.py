@@ -2,9 +2,10 @@
 
 * :mod:`controllers.interface`: ``TemplateCommand``, ``ControlResult``, ``AnchoringBackend``.
 * :mod:`controllers.registry`: ``available_backends()``, ``make_backend(name, **options)``.
-* Template controllers: :class:`~controllers.leap.CFALeap` (30)-(34),
-  :class:`~controllers.waitpush.WaitPush` (35)-(36), :class:`~controllers.servo.FAServo`,
-  :class:`~controllers.servo.PassiveTemplate`.
+* :mod:`controllers.templates`: what the CoM should do (template controllers (30)-(36),
+  the virtual CoM, template models).
+* :mod:`controllers.anchoring`: how the body does it (the backends).
+* :mod:`controllers.solvers`: one adapter per QP solver.
 * :class:`~controllers.stack.ControlStack` joins a template controller and a backend into a
   ``plants.Controller``; it always works from the controller's own model.
 """
@@ -23,11 +24,13 @@ from controllers.interface import (
     Status,
     Support,
     TemplateCommand,
+    TemplateController,
     TemplateReference,
+    TemplateState,
 )
 from controllers.registry import available_backends, make_backend, register_backend
-from controllers.stack import ControlStack, TemplateController
-from controllers.virtual_com import VirtualCoM, virtual_com
+from controllers.stack import ControlStack
+from controllers.templates.virtual_com import VirtualCoM, virtual_com
 
 __all__ = [
     "AnchoringBackend",
@@ -42,6 +45,7 @@ __all__ = [
     "TemplateCommand",
     "TemplateController",
     "TemplateReference",
+    "TemplateState",
     "UnknownBackend",
     "UnsupportedPairing",
     "VirtualCoM",

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from plants.errors import ParameterError, StudyError
+from common.errors import ParameterError, StudyError
 
 __all__ = ["BackendUnavailable", "ControllerError", "UnknownBackend", "UnsupportedPairing"]
 

@@ -36,7 +36,9 @@ __all__ = [
     "Status",
     "Support",
     "TemplateCommand",
+    "TemplateController",
     "TemplateReference",
+    "TemplateState",
 ]
 
 TemplateClass = Literal["UA", "CFA", "FA"]
@@ -255,3 +257,68 @@ class AnchoringBackend(ABC):
     @abstractmethod
     def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         """Efforts for the whole model (entries of flight legs are zero) and diagnostics."""
+
+
+class TemplateState(NamedTuple):
+    """Template state of one stance, relative to the toe centroid abar.
+
+    Attributes
+    ----------
+    r, rdot : tuple of float
+        Template CoM (virtual r of (12), or the physical p - abar) [m, m/s], (x, z).
+    rho, rho_dot : float
+        |r| [m] and its rate [m/s].
+    psi, psi_dot : float
+        Angle of r from +x [rad] and its rate [rad/s].
+    alpha : float
+        Angular momentum about the (virtual) toe per unit mass, (31) [m^2/s].
+    ell : float
+        Total angular momentum of the body about abar per unit mass,
+        (p - abar) x pdot + kappa phidot [m^2/s]; only gravity changes it for one toe.
+    rho_phys, rho_dot_phys, psi_phys : float
+        The same polar coordinates for the physical CoM p - abar.
+    coordinates : {"virtual", "physical"}
+        Which CoM ``r`` describes.
+    """
+
+    r: tuple[float, float]
+    rdot: tuple[float, float]
+    rho: float
+    rho_dot: float
+    psi: float
+    psi_dot: float
+    alpha: float
+    ell: float
+    rho_phys: float
+    rho_dot_phys: float
+    psi_phys: float
+    coordinates: str
+
+
+class TemplateController(ABC):
+    """What the CoM should do: flight leg placement, and per stance step a command."""
+
+    #: Template class the controller is written for (Prop. 2).
+    template: ClassVar[str]
+    #: Pitch target phi* [rad].
+    phi_target: float
+    #: Set by the stack: whether the backend tracks ``TemplateCommand.reference``.
+    needs_reference: bool = False
+    #: Whether :meth:`stance` reads the template coordinates (``r``, ``rdot``, ``alpha``...)
+    #: of ``TemplateState``; a controller that only reads the physical ones (``*_phys``,
+    #: ``ell``) sets False and the stack skips the virtual-CoM map every step.
+    uses_template_coordinates: bool = True
+
+    @abstractmethod
+    def flight(self, model: FloatingTorsoModel, state: HybridState) -> TemplateCommand:
+        """Command in flight (its ``flight_joints`` places the legs)."""
+
+    def touchdown(self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState) -> None:
+        """Called on the first step of every stance (plan here); default does nothing."""
+        return None
+
+    @abstractmethod
+    def stance(
+        self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState
+    ) -> TemplateCommand:
+        """Command for one stance step."""

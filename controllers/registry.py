@@ -96,21 +96,21 @@ def make_backend(name: str, **options) -> AnchoringBackend:
 register_backend(
     BackendInfo(
         "decoupled",
-        "controllers.decoupled:DecoupledBackend",
+        "controllers.anchoring.decoupled:DecoupledBackend",
         summary="input-decoupled anchoring, Prop. 1 (14)-(15)",
     )
 )
 register_backend(
     BackendInfo(
         "feedback_linearizing",
-        "controllers.feedback_linearizing:FeedbackLinearizingBackend",
+        "controllers.anchoring.feedback_linearizing:FeedbackLinearizingBackend",
         summary="classical pitch-first anchoring on the physical CoM, Prop. 3 (42)",
     )
 )
 register_backend(
     BackendInfo(
         "traction_qp",
-        "controllers.traction_qp:TractionQPBackend",
+        "controllers.anchoring.traction_qp:TractionQPBackend",
         requires=("daqp",),
         extra="qp",
         summary="traction-aware QP, Sec. III-B (27)-(29); solvers daqp, osqp, clarabel",
@@ -119,7 +119,7 @@ register_backend(
 register_backend(
     BackendInfo(
         "mpc",
-        "controllers.mpc:MPCBackend",
+        "controllers.anchoring.mpc:MPCBackend",
         requires=("daqp",),
         extra="qp",
         summary="batch MPC whole-body control, App. D (43)-(44); daqp, osqp, clarabel, cvxpy",

@@ -12,66 +12,27 @@ backend for the efforts. Diagnostics logged every step (NaN where they do not ap
 ``solve_time_s``, ``backend_time_s`` [s], ``iterations``, plus the template controller's and
 the backend's own diagnostics. Template coordinates (virtual CoM, alpha, ...) are not logged
 here: they follow from the logged state and the controller's model
-(:func:`controllers.template_state.template_state`), and the 1 kHz loop does not pay for them.
+(:func:`controllers.templates.state.template_state`), and the 1 kHz loop does not pay for them.
 """
 
 from __future__ import annotations
 
-import math
-from abc import ABC, abstractmethod
-from typing import ClassVar
-
 import numpy as np
 
-from controllers.interface import AnchoringBackend, ProblemSize, Status, TemplateCommand
-from controllers.template_state import TemplateState, template_state
+from controllers.interface import (
+    AnchoringBackend,
+    ProblemSize,
+    Status,
+    TemplateController,
+)
+from controllers.templates.state import template_state
 from plants import Actuation, FloatingTorsoModel, HybridState
 
-__all__ = ["MODE_CODES", "ControlStack", "TemplateController", "place_toe"]
+__all__ = ["MODE_CODES", "ControlStack"]
 
 #: Numeric codes of template modes in trajectories.
 MODE_CODES = {"flight": 0, "wait": 1, "push": 2, "servo": 3, "passive": 4}
 _STATUS_CODES = {s: i for i, s in enumerate(Status)}
-
-
-def place_toe(
-    model: FloatingTorsoModel, x: np.ndarray, leg: int, toe_from_com: np.ndarray
-) -> np.ndarray:
-    """Joint coordinates putting leg ``leg``'s toe at ``p + toe_from_com`` (world) [m]."""
-    c, s = math.cos(x[2]), math.sin(x[2])
-    tx, tz = float(toe_from_com[0]), float(toe_from_com[1])
-    d = model.legs[leg].hip_offset
-    g = (c * tx + s * tz - d[0], -s * tx + c * tz - d[1])  # R^T (a - p) - d
-    return np.array(model.legs[leg].kinematics.inverse_xy(*g))
-
-
-class TemplateController(ABC):
-    """What the CoM should do: flight leg placement, and per stance step a command."""
-
-    #: Template class the controller is written for (Prop. 2).
-    template: ClassVar[str]
-    #: Pitch target phi* [rad].
-    phi_target: float
-    #: Set by the stack: whether the backend tracks ``TemplateCommand.reference``.
-    needs_reference: bool = False
-    #: Whether :meth:`stance` reads the template coordinates (``r``, ``rdot``, ``alpha``...)
-    #: of ``TemplateState``; a controller that only reads the physical ones (``*_phys``,
-    #: ``ell``) sets False and the stack skips the virtual-CoM map every step.
-    uses_template_coordinates: bool = True
-
-    @abstractmethod
-    def flight(self, model: FloatingTorsoModel, state: HybridState) -> TemplateCommand:
-        """Command in flight (its ``flight_joints`` places the legs)."""
-
-    def touchdown(self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState) -> None:
-        """Called on the first step of every stance (plan here); default does nothing."""
-        return None
-
-    @abstractmethod
-    def stance(
-        self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState
-    ) -> TemplateCommand:
-        """Command for one stance step."""
 
 
 class ControlStack:
@@ -86,7 +47,7 @@ class ControlStack:
     backend : AnchoringBackend
         The anchoring layer.
     virtual_method : {"exact", "series"}
-        How the virtual CoM is computed (``controllers.virtual_com``).
+        How the virtual CoM is computed (``controllers.templates.virtual_com``).
     series_order : int
         Lemma 2 order K with ``virtual_method="series"``.
     """

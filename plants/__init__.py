@@ -9,7 +9,7 @@ from plants.catalog import offset_hip_monoped, raibert_hopper, sagittal_biped
 from plants.contact import ContactModel, Event, Guard
 from plants.errors import ParameterError, PlantError, SingularConfiguration, StudyError
 from plants.kinematics import LegKinematics, RPLeg, TwoLinkLeg
-from plants.model import FloatingTorsoModel, J, Leg, StanceSolution, rotation
+from plants.model import FloatingTorsoModel, J, Leg, StanceSolution, place_toe, rotation
 from plants.simulator import (
     Actuation,
     Controller,
@@ -46,6 +46,7 @@ __all__ = [
     "hold_pose",
     "initial_state",
     "offset_hip_monoped",
+    "place_toe",
     "raibert_hopper",
     "rotation",
     "sagittal_biped",

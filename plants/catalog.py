@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from plants.errors import ParameterError, check_array
+from common.errors import ParameterError, check_array
 from plants.kinematics import LegKinematics, RPLeg
 from plants.model import FloatingTorsoModel, Leg
 

@@ -17,7 +17,8 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from plants.errors import ParameterError, SingularConfiguration, check_range
+from common.errors import ParameterError, check_range
+from plants.errors import SingularConfiguration
 
 __all__ = ["LegKinematics", "RPLeg", "TwoLinkLeg"]
 

@@ -26,10 +26,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from plants.errors import ParameterError, SingularConfiguration, check_array, check_range
+from common.errors import ParameterError, check_array, check_range
+from plants.errors import SingularConfiguration
 from plants.kinematics import LegKinematics
 
-__all__ = ["FloatingTorsoModel", "J", "Leg", "StanceSolution", "rotation"]
+__all__ = ["FloatingTorsoModel", "J", "Leg", "StanceSolution", "place_toe", "rotation"]
 
 #: The 90-degree rotation of (3): J v = (-v_z, v_x).
 J = np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -614,3 +615,14 @@ class FloatingTorsoModel:
                 for leg in self.legs
             ],
         }
+
+
+def place_toe(
+    model: FloatingTorsoModel, x: np.ndarray, leg: int, toe_from_com: np.ndarray
+) -> np.ndarray:
+    """Joint coordinates putting leg ``leg``'s toe at ``p + toe_from_com`` (world) [m]."""
+    c, s = math.cos(x[2]), math.sin(x[2])
+    tx, tz = float(toe_from_com[0]), float(toe_from_com[1])
+    d = model.legs[leg].hip_offset
+    g = (c * tx + s * tz - d[0], -s * tx + c * tz - d[1])  # R^T (a - p) - d
+    return np.array(model.legs[leg].kinematics.inverse_xy(*g))

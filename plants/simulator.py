@@ -36,15 +36,9 @@ from typing import NamedTuple, Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
+from common.errors import ParameterError, StudyError, check_array, check_range
 from plants.contact import ContactModel, Event, Guard, mode_name
-from plants.errors import (
-    ParameterError,
-    PlantError,
-    SingularConfiguration,
-    StudyError,
-    check_array,
-    check_range,
-)
+from plants.errors import PlantError, SingularConfiguration
 from plants.model import FloatingTorsoModel, StanceSolution, rotation
 from plants.trajectory import Trajectory
 
@@ -610,7 +604,7 @@ class _Loop:
             act = self.controller(seen)
             elapsed = time.perf_counter() - start
             act = _validated_actuation(act, model)
-        except PlantError as err:
+        except (ParameterError, PlantError) as err:
             self.event("invalid_input", None, f"controller: {err}", True)
         except StudyError as err:
             self.event("controller_error", None, f"{type(err).__name__}: {err}", True)
@@ -677,7 +671,7 @@ class _Loop:
                 self.period(step)
         except _Stop:
             pass
-        except PlantError as err:  # a singular configuration reached mid-trial
+        except (ParameterError, PlantError) as err:  # e.g. a singular configuration mid-trial
             self.events.append(
                 Event(
                     "singular",

@@ -5,7 +5,8 @@
 ``plants`` nor ``controllers``.
 """
 
-from reports.render import ReportError, render_report
+from reports.errors import ReportError
+from reports.render import render_report
 from reports.results import Results, load_results
 
 __all__ = ["ReportError", "Results", "load_results", "render_report"]

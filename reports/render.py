@@ -6,15 +6,12 @@ import base64
 import json
 from pathlib import Path
 
+from reports.errors import ReportError
 from reports.figures import make_figures
 from reports.results import Results, load_results
 from reports.tables import TABLES, claims_table, tables
 
 __all__ = ["ReportError", "render_report"]
-
-
-class ReportError(ValueError):
-    """The results directory cannot be rendered (missing files, unwritable output)."""
 
 
 _TEMPLATE = """<!DOCTYPE html>

@@ -44,7 +44,7 @@ def _stance_states():
 
 def _step_benchmarks(passes: int) -> list[Distribution]:
     from controllers import ControlStack, make_backend
-    from controllers.leap import CFALeap
+    from controllers.templates.leap import CFALeap
     from study.scenarios import MonopedLeapConfig
 
     model, states = _stance_states()

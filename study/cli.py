@@ -30,13 +30,10 @@ import sys
 import time
 from pathlib import Path
 
+from study.errors import UsageError
 from study.timing import pin_blas_threads
 
 __all__ = ["main"]
-
-
-class UsageError(Exception):
-    """A user error: reported on one line, exit code 2."""
 
 
 def _writable_dir(path: str) -> Path:
@@ -128,7 +125,7 @@ def _list(args: argparse.Namespace) -> int:
     import importlib.util
 
     from controllers import available_backends
-    from controllers.qp import SOLVERS
+    from controllers.solvers.qp import SOLVERS
     from study.config import MONOPED_VARIANTS, SCENARIOS
 
     print("scenarios:", ", ".join(SCENARIOS))
@@ -398,11 +395,11 @@ def main(argv: list[str] | None = None) -> int:
     pin_blas_threads()
     parser = build_parser()
     args = parser.parse_args(argv)  # argparse itself exits with code 2 on bad options
-    from plants.errors import StudyError
+    from common.errors import StudyError
 
     try:
         return int(args.func(args))
-    except (UsageError, StudyError) as err:
+    except StudyError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -23,7 +23,8 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from plants.errors import ParameterError, StudyError, check_range
+from common.errors import ParameterError, check_range
+from study.errors import ConfigError
 from study.scenarios import BipedLeapConfig, HopperSlipConfig, MonopedLeapConfig
 
 __all__ = [
@@ -51,10 +52,6 @@ def registered_backends() -> tuple[str, ...]:
 
 MONOPED_VARIANTS = ("improved", "paper", "paper_alpha", "paper_tuned")
 BIPED_CASES = ("unlevel", "uneven")
-
-
-class ConfigError(StudyError, ValueError):
-    """A bad config file, key or value (the CLI prints it on one line and exits with 2)."""
 
 
 def _choices(name: str, values, allowed) -> tuple[str, ...]:
@@ -212,7 +209,7 @@ class MPCOptions:
             for k in ("horizon", "dt", "recompute_period", "friction", "form", "cone", "reference")
         }
         if tuned:
-            from controllers.mpc import PAPER_WEIGHTS
+            from controllers.anchoring.mpc import PAPER_WEIGHTS
 
             w = self.tuned_push_weights
             opts["weights"] = {"wait": PAPER_WEIGHTS["wait"], "push": (w[:6], (*w[6:], 0.0))}

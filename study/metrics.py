@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from controllers.stack import MODE_CODES
-from controllers.template_state import template_state
+from controllers.templates.state import template_state
 from plants import HybridState
 from study.scenarios import ScenarioRun
 

@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from common.errors import StudyError
 from controllers import available_backends, make_backend
-from plants.errors import StudyError
 from study.config import StudyConfig, to_toml
 from study.metrics import (
     SUMMARY_COLUMNS,

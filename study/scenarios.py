@@ -24,12 +24,12 @@ from typing import Any
 import numpy as np
 
 import plants
+from common.errors import ParameterError, check_array, check_range
 from controllers import ControlStack, make_backend
-from controllers.leap import CFALeap
-from controllers.servo import FAServo, PassiveTemplate
-from controllers.template_models import rollout, slip_force
+from controllers.templates.leap import CFALeap
+from controllers.templates.models import rollout, slip_force
+from controllers.templates.servo import FAServo, PassiveTemplate
 from plants import FloatingTorsoModel, HybridState, Trajectory
-from plants.errors import ParameterError, check_array, check_range
 
 __all__ = [
     "BipedLeapConfig",
@@ -245,7 +245,7 @@ def slip_reference(
     model: FloatingTorsoModel, state: HybridState, traj: Trajectory, phi_target: float
 ):
     """SLIP (26) from the virtual CoM's touchdown state, sampled at the trajectory's times."""
-    from controllers.template_state import template_state
+    from controllers.templates.state import template_state
 
     ts = template_state(model, state, phi_target)
     leg = model.legs[0]
@@ -295,7 +295,7 @@ class MonopedLeapConfig:
         Pitch gains (15) [N m/rad, N m s/rad]: critically damped at 41 rad/s, so the pitch
         settles within the ~0.17 s stance.
     variant : {"improved", "paper"}
-        Template controller variant (``controllers.leap``).
+        Template controller variant (``controllers.templates.leap``).
     momentum : {"total", "alpha"}
         Angular momentum of the paper variant's plan and switch: the total momentum about
         the toe (only gravity changes it) or the literal alpha (31) of the template
@@ -365,7 +365,7 @@ def monoped_initial_state(model: FloatingTorsoModel, cfg: MonopedLeapConfig) -> 
     if t == 0:
         return plants.initial_state(model, x0, xd0, toes=np.zeros((1, 2)))
     # the leg pose that puts the toe at the touchdown point (the template keeps it there)
-    from controllers.stack import place_toe
+    from plants import place_toe
 
     joints = place_toe(model, x0, 0, length * np.array([math.sin(a), -math.cos(a)]))
     return plants.initial_state(model, x0, xd0, flight_joints=joints[None, :])

@@ -13,7 +13,7 @@ from scipy.integrate import solve_ivp
 
 import plants
 from controllers import TemplateCommand, UnsupportedPairing, make_backend, virtual_com
-from controllers.virtual_com import c_tilde
+from controllers.templates.virtual_com import c_tilde
 
 RNG_SEED = 20221
 

@@ -1,4 +1,4 @@
-"""The batch MPC of App. D, (43)-(44): ``controllers.mpc_model`` and ``make_backend("mpc")``.
+"""The batch MPC of App. D, (43)-(44): ``controllers.anchoring.mpc_model``, ``make_backend("mpc")``.
 
 Conventions (controllers/mpc_model.py, DESIGN.md 3, 4.2, 4.7): MPC state
 y = (p_x, p_z, phi, pdot_x, pdot_z, phidot); Upsilon = (f_x, f_z) is the toe force of the
@@ -34,6 +34,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 import study.scenarios as scenarios
+from common.errors import ParameterError
 from controllers import (
     ControllerError,
     Status,
@@ -42,9 +43,8 @@ from controllers import (
     UnknownBackend,
     make_backend,
 )
-from controllers.conformance import standard_case
-from controllers.mpc import PAPER_WEIGHTS, MPCBackend
-from controllers.mpc_model import (
+from controllers.anchoring.mpc import PAPER_WEIGHTS, MPCBackend
+from controllers.anchoring.mpc_model import (
     LinearModel,
     batch_matrices,
     condensed_cost,
@@ -52,7 +52,7 @@ from controllers.mpc_model import (
     dynamics,
     linearize,
 )
-from plants.errors import ParameterError
+from controllers.conformance import standard_case
 from study.scenarios import MonopedLeapConfig, run_monoped_leap
 
 cp = pytest.importorskip("cvxpy")
@@ -670,8 +670,8 @@ def test_replanning_steps_record_times_iterations_and_status(case, solver, optio
 def test_rollout_reference_starts_at_the_state_and_drives_a_leap():
     """``reference="rollout"``: the template's own rollout over the horizon (y*_0 = the
     measured CoM state, phi* throughout) is what the MPC tracks; the leap still lifts off."""
-    from controllers.leap import CFALeap
-    from controllers.template_state import template_state
+    from controllers.templates.leap import CFALeap
+    from controllers.templates.state import template_state
 
     model, state, _ = standard_case("CFA")
     leap = CFALeap(variant="paper")

@@ -9,7 +9,7 @@ import pytest
 import controllers
 from controllers import BackendUnavailable, UnknownBackend, available_backends, make_backend
 from controllers.conformance import check_backend
-from controllers.qp import SOLVERS
+from controllers.solvers.qp import SOLVERS
 
 
 def test_registry_lists_the_pointwise_backends():
@@ -63,7 +63,7 @@ def test_traction_qp_conforms_with_every_solver(solver):
 
 def test_conformance_check_can_fail():
     """A backend returning efforts of the wrong shape is caught."""
-    from controllers.decoupled import DecoupledBackend
+    from controllers.anchoring.decoupled import DecoupledBackend
 
     class Broken(DecoupledBackend):
         def compute(self, t, state, command):
@@ -96,7 +96,9 @@ def test_a_newly_registered_backend_joins_the_study(monkeypatch):
     monkeypatch.setitem(
         registry._REGISTRY,
         "toy",
-        BackendInfo("toy", "controllers.decoupled:DecoupledBackend", summary="a renamed decoupled"),
+        BackendInfo(
+            "toy", "controllers.anchoring.decoupled:DecoupledBackend", summary="a renamed decoupled"
+        ),
     )
     config = load_config(overrides=["study.backends=toy", "study.scenarios=monoped_leap"])
     assert config.study.backends == ("toy",)

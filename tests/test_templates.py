@@ -10,9 +10,9 @@ from numpy.testing import assert_allclose
 
 import plants
 from controllers import TemplateCommand
-from controllers.leap import CFALeap, paper_plan
-from controllers.template_models import rollout, slip_force
-from controllers.waitpush import WaitPush, raibert_angle
+from controllers.templates.leap import CFALeap, paper_plan
+from controllers.templates.models import rollout, slip_force
+from controllers.templates.waitpush import WaitPush, raibert_angle
 from study.scenarios import (
     BipedLeapConfig,
     HopperSlipConfig,
@@ -117,7 +117,7 @@ def test_level_hopper_is_exactly_slip():
 def test_hopper_virtual_com_is_closer_to_slip_than_the_physical_com(record_property):
     """Fig. 3's observation (b): the anchored hopper's virtual CoM resembles SLIP (26) more
     closely than its physical CoM does, while the pitch converges; both RMS gaps reported."""
-    from controllers.template_state import template_state
+    from controllers.templates.state import template_state
 
     run = run_hopper_slip(HopperSlipConfig(), "decoupled")
     tr, slip = run.trajectory, run.extras["slip"]
@@ -180,7 +180,7 @@ def test_raibert_angle_eq36():
 
 
 def test_wait_push_switches_on_the_epsilon_ball():
-    from controllers.template_state import template_state
+    from controllers.templates.state import template_state
 
     model = plants.offset_hip_monoped()
     ctrl = WaitPush(phi_target=0.0, epsilon=0.1, rho_des=0.3, k_spring=1000.0)
@@ -199,7 +199,7 @@ def test_wait_push_switches_on_the_epsilon_ball():
 
 def test_template_command_force_is_along_the_virtual_leg_for_cfa():
     """F_T = u_c rhat for the paper variant (central force, (23))."""
-    from controllers.template_state import template_state
+    from controllers.templates.state import template_state
 
     model = plants.offset_hip_monoped()
     state = plants.initial_state(model, [0.05, 0.28, -0.4], [-1.5, -0.3, 1.0], toes=[[0.0, 0.0]])
@@ -215,7 +215,7 @@ def test_template_command_force_is_along_the_virtual_leg_for_cfa():
 def test_cfa_rollout_conserves_momentum_without_gravity():
     """The CFA template model: with g = 0 a central force has no moment about the toe, so
     alpha = r x rdot (31) is conserved (DOP853, rtol 1e-12) while the radius is driven."""
-    from controllers.template_models import cfa_force
+    from controllers.templates.models import cfa_force
 
     force = cfa_force(lambda t, r, rdot: 40.0 + 100.0 * t)
     out = rollout(

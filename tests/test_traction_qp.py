@@ -632,7 +632,7 @@ def test_backend_recovers_after_a_nan_command(solver, template):
 
 def test_osqp_warm_start_is_not_poisoned_by_a_non_finite_solve():
     """If OSQP ever returns a non-finite iterate, the next solve does not warm-start from it."""
-    from controllers.qp import make_solver
+    from controllers.solvers.qp import make_solver
 
     h = np.diag([2.0, 2.0])
     a = np.eye(2)

@@ -23,10 +23,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from common.errors import check_range
 from controllers.errors import ControllerError, UnsupportedPairing
 from controllers.interface import AnchoringBackend, ControlResult, Status, TemplateCommand
 from plants import FloatingTorsoModel, HybridState
-from plants.errors import check_range
 
 __all__ = ["PitchGains", "PointwiseBackend", "SingleLeg", "StanceGeometry"]
 

@@ -7,48 +7,13 @@ rho psidot J rhat and alpha = rho^2 psidot = (J r)^T rdot (31).
 from __future__ import annotations
 
 import math
-from typing import Literal, NamedTuple
+from typing import Literal
 
-from controllers.virtual_com import virtual_com
+from controllers.interface import TemplateState
+from controllers.templates.virtual_com import virtual_com
 from plants import FloatingTorsoModel, HybridState
 
-__all__ = ["TemplateState", "template_state"]
-
-
-class TemplateState(NamedTuple):
-    """Template state of one stance, relative to the toe centroid abar.
-
-    Attributes
-    ----------
-    r, rdot : tuple of float
-        Template CoM (virtual r of (12), or the physical p - abar) [m, m/s], (x, z).
-    rho, rho_dot : float
-        |r| [m] and its rate [m/s].
-    psi, psi_dot : float
-        Angle of r from +x [rad] and its rate [rad/s].
-    alpha : float
-        Angular momentum about the (virtual) toe per unit mass, (31) [m^2/s].
-    ell : float
-        Total angular momentum of the body about abar per unit mass,
-        (p - abar) x pdot + kappa phidot [m^2/s]; only gravity changes it for one toe.
-    rho_phys, rho_dot_phys, psi_phys : float
-        The same polar coordinates for the physical CoM p - abar.
-    coordinates : {"virtual", "physical"}
-        Which CoM ``r`` describes.
-    """
-
-    r: tuple[float, float]
-    rdot: tuple[float, float]
-    rho: float
-    rho_dot: float
-    psi: float
-    psi_dot: float
-    alpha: float
-    ell: float
-    rho_phys: float
-    rho_dot_phys: float
-    psi_phys: float
-    coordinates: str
+__all__ = ["template_state"]
 
 
 def template_state(
@@ -79,7 +44,7 @@ def template_state(
     if coordinates == "physical":
         rx, rz, rvx, rvz = dx, dz, vx, vz
     elif len(legs) == 1 and method == "exact":
-        # h = a + R(theta) (p - a), theta = kappa e / |p - a|^2 (controllers.virtual_com)
+        # h = a + R(theta) (p - a), theta = kappa e / |p - a|^2 (controllers.templates.virtual_com)
         e = phi - phi_target
         rho2 = rho_p * rho_p
         th = kappa * e / rho2

@@ -1,7 +1,7 @@
 """``mpc``: the batch (condensed) MPC whole-body controller of App. D, (43)-(44).
 
 Every ``recompute_period`` (10 ms as in the paper) the backend relinearizes the single-toe
-model of :mod:`controllers.mpc_model` at the measured state (Upsilon0 = 0 by default),
+model of :mod:`controllers.anchoring.mpc_model` at the measured state (Upsilon0 = 0 by default),
 discretizes it (ZOH, dt = 1 ms), condenses the horizon (N = 100) and solves the QP for the toe
 force plan; every control step it applies the planned toe force of the current step through
 the controller's own model (B tau = A_theta^T Upsilon, Sec. II).
@@ -28,6 +28,8 @@ import time
 import numpy as np
 import scipy.linalg
 
+from common.errors import check_range
+from controllers.anchoring.mpc_model import LinearModel, condensed_cost, discretize, linearize
 from controllers.errors import ControllerError, UnknownBackend
 from controllers.interface import (
     AnchoringBackend,
@@ -38,10 +40,8 @@ from controllers.interface import (
     Support,
     TemplateCommand,
 )
-from controllers.mpc_model import LinearModel, condensed_cost, discretize, linearize
-from controllers.qp import DaqpBoxSolver, make_solver
+from controllers.solvers.qp import DaqpBoxSolver, make_solver
 from plants import FloatingTorsoModel, HybridState
-from plants.errors import check_range
 
 __all__ = ["PAPER_WEIGHTS", "MPCBackend"]
 
@@ -189,7 +189,7 @@ class MPCBackend(AnchoringBackend):
         self.recompute_on_mode_change = bool(recompute_on_mode_change)
         self.warm = bool(warm_start)
         self.model: FloatingTorsoModel | None = None
-        from controllers.mpc_model import _symbolic
+        from controllers.anchoring.mpc_model import _symbolic
 
         _symbolic()  # build the CasADi model once, outside the control loop
 
@@ -268,7 +268,7 @@ class MPCBackend(AnchoringBackend):
         """Solve the QP; returns (x, status, iterations, update time, solve time, path).
 
         Bounds-only problems (cone coordinates) with daqp go through
-        :class:`~controllers.qp.DaqpBoxSolver`; other solvers get A = I for the bounds. The
+        :class:`~controllers.solvers.qp.DaqpBoxSolver`; other solvers get A = I for the bounds. The
         solver update (new H, f, bounds) is timed apart from the solve.
         """
         nv = h.shape[0]

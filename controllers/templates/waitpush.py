@@ -13,12 +13,10 @@ import math
 
 import numpy as np
 
-from controllers.interface import TemplateCommand
-from controllers.servo import hold_leg_pose
-from controllers.stack import TemplateController
-from controllers.template_state import TemplateState
+from common.errors import check_range
+from controllers.interface import TemplateCommand, TemplateController, TemplateState
+from controllers.templates.servo import hold_leg_pose
 from plants import FloatingTorsoModel, HybridState
-from plants.errors import check_range
 
 __all__ = ["WaitPush", "raibert_angle"]
 

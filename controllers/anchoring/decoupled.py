@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import time
 
+from controllers.anchoring.pointwise import PointwiseBackend
 from controllers.errors import UnsupportedPairing
 from controllers.interface import Capabilities, ControlResult, Support, TemplateCommand
-from controllers.pointwise import PointwiseBackend
 from plants import FloatingTorsoModel, HybridState
 
 __all__ = ["DecoupledBackend"]

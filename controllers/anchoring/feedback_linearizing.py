@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
+from controllers.anchoring.pointwise import PointwiseBackend
 from controllers.errors import UnsupportedPairing
 from controllers.interface import Capabilities, ControlResult, Support, TemplateCommand
-from controllers.pointwise import PointwiseBackend
 from plants import FloatingTorsoModel, HybridState
 
 __all__ = ["FeedbackLinearizingBackend"]

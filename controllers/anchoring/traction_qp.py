@@ -2,7 +2,7 @@
 
 Decision variable z = (u_phi, v~) in R^{1 + 2k}; with lambda = c_phi^dagger u_phi + v~ the
 commanded force of the robot on the ground (14) and f = f_0 - lambda the predicted force of the
-ground on the robot (``controllers.pointwise``):
+ground on the robot (``controllers.anchoring.pointwise``):
 
     minimize   Q_phi (u_phi - u_phi^des)^2 + Q_v |v^des + I_bar v~|^2 + eps Q_v |v~|^2   (27)
     subject to c_phi . v~ = 0                                                          (28)
@@ -31,6 +31,8 @@ import time
 
 import numpy as np
 
+from common.errors import check_range
+from controllers.anchoring.pointwise import PointwiseBackend, StanceGeometry
 from controllers.errors import ControllerError
 from controllers.interface import (
     Capabilities,
@@ -40,10 +42,8 @@ from controllers.interface import (
     Support,
     TemplateCommand,
 )
-from controllers.pointwise import PointwiseBackend, StanceGeometry
-from controllers.qp import SOLVERS, QPSolver, make_solver
+from controllers.solvers.qp import SOLVERS, QPSolver, make_solver
 from plants import FloatingTorsoModel, HybridState
-from plants.errors import check_range
 
 __all__ = ["TractionQPBackend"]
 
@@ -54,7 +54,7 @@ class TractionQPBackend(PointwiseBackend):
     Parameters
     ----------
     solver : {"daqp", "osqp", "clarabel"}
-        QP solver (``controllers.qp``); daqp is the fast default, OSQP the paper's.
+        QP solver (``controllers.solvers.qp``); daqp is the fast default, OSQP the paper's.
     kp, kd : float
         Pitch gains of (15) for u_phi^des.
     q_phi : float
@@ -114,7 +114,7 @@ class TractionQPBackend(PointwiseBackend):
             )
 
     def supports(self, model: FloatingTorsoModel, legs: tuple[int, ...], template: str) -> Support:
-        from controllers.decoupled import structural_prop1
+        from controllers.anchoring.decoupled import structural_prop1
 
         base = super().supports(model, legs, template)
         return base if not base else structural_prop1(model, legs)

@@ -6,12 +6,15 @@ import math
 
 import numpy as np
 
+from common.errors import check_array, check_range
 from controllers.errors import ControllerError
-from controllers.interface import TemplateCommand, TemplateReference
-from controllers.stack import TemplateController, place_toe
-from controllers.template_state import TemplateState
-from plants import FloatingTorsoModel, HybridState
-from plants.errors import check_array, check_range
+from controllers.interface import (
+    TemplateCommand,
+    TemplateController,
+    TemplateReference,
+    TemplateState,
+)
+from plants import FloatingTorsoModel, HybridState, place_toe
 
 __all__ = ["FAServo", "PassiveTemplate", "hold_leg_pose"]
 

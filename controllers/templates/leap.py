@@ -15,8 +15,9 @@ It lags the target (DESIGN.md 4.9): alpha about the virtual toe is shifted by th
 transient (~ kappa phidot) and gravity changes it during the push.
 
 ``variant="improved"`` plans (T_w, T_p, rhodot_p) at touchdown with the shooting planner of
-:mod:`controllers.leap_planner` on the exact reduced dynamics (total angular momentum about
-the toe, gravity, servo lag, closed-form pitch transient (17) with the anchoring's gains),
+:mod:`controllers.templates.leap_planner` on the exact reduced dynamics (total angular
+momentum about the toe, gravity, servo lag, closed-form pitch transient (17)
+with the anchoring's gains),
 optionally re-plans every ``replan_period`` during wait, switches on the *physical* leg angle
 psi reaching the planned psi_switch and servoes the physical radial speed, so in the nominal
 pinned case it hits the target up to the ZOH error. If the planner cannot meet the target it
@@ -31,13 +32,16 @@ from typing import Literal
 
 import numpy as np
 
+from common.errors import check_array, check_range
 from controllers.errors import ControllerError
-from controllers.interface import TemplateCommand, TemplateReference
-from controllers.leap_planner import LeapPlan, _rollout_function, paper_guess, plan_leap
-from controllers.stack import TemplateController, place_toe
-from controllers.template_state import TemplateState
-from plants import FloatingTorsoModel, HybridState
-from plants.errors import check_array, check_range
+from controllers.interface import (
+    TemplateCommand,
+    TemplateController,
+    TemplateReference,
+    TemplateState,
+)
+from controllers.templates.leap_planner import LeapPlan, _rollout_function, paper_guess, plan_leap
+from plants import FloatingTorsoModel, HybridState, place_toe
 
 __all__ = ["CFALeap", "PaperPlan", "paper_plan"]
 

@@ -195,7 +195,7 @@ def paper_guess(
     rho: float, psi: float, ell: float, rho_lo: float, target: np.ndarray
 ) -> tuple[float, float, float]:
     """Initial (T_w, T_p, rhodot_p) from (32)-(34) with alpha := ell (momentum conserved)."""
-    from controllers.leap import paper_plan
+    from controllers.templates.leap import paper_plan
 
     plan = paper_plan(ell, rho, rho_lo, target, psi)
     psidot = ell / (rho * rho)
