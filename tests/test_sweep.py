@@ -256,7 +256,7 @@ def test_a_killed_worker_keeps_finished_trials_and_resumes(tmp_path, monkeypatch
     trials stored before stay, and a re-run computes only the rest, each trial once."""
     from concurrent.futures.process import BrokenProcessPool
 
-    import study.sweep as sweep_module
+    import study.sweep.execution as sweep_module
 
     spec = load_sweep(write(tmp_path, SMALL.replace("[-0.2, 0.2]", "[-0.2, 0.0, 0.2]")))
     real = sweep_module._run
