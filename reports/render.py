@@ -75,10 +75,7 @@ def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
     d = Path(directory)
     if (d / "results.sqlite").exists() and not (d / "summary.json").exists():
         return render_sweep_report(d, pdf)
-    try:
-        results: Results = load_results(d)
-    except FileNotFoundError as err:
-        raise ReportError(str(err)) from None
+    results: Results = load_results(d)
     try:
         figures = make_figures(results, d / "figures")
     except OSError as err:
