@@ -5,13 +5,10 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from reports.plotting import plain, plt, save_figure
 from reports.results import Results
 
 __all__ = ["make_figures"]
@@ -25,19 +22,12 @@ _COLORS = {
 
 
 def _label(row: pd.Series) -> str:
-    return " / ".join(p for p in (row["backend"], row["solver"], row["variant"]) if p)
+    return plain(" / ".join(p for p in (row["backend"], row["solver"], row["variant"]) if p))
 
 
 def _ran(results: Results, scenario: str) -> pd.DataFrame:
     df = results.summary
     return df[(df["scenario"] == scenario) & (df["status"] == "ok")]
-
-
-def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 def _stance(traj: pd.DataFrame) -> pd.DataFrame:
@@ -79,7 +69,7 @@ def fig3(results: Results, out: Path) -> Path | None:
     ax[2].set(xlabel="t [s]", ylabel="alpha [m^2/s]", title="angular momentum (31)")
     ax[0].legend(fontsize=7)
     ax[1].legend(fontsize=6)
-    return _save(fig, out / "fig3_hopper.png")
+    return save_figure(fig, out / "fig3_hopper.png")
 
 
 def fig4(results: Results, out: Path, variant: str) -> Path | None:
@@ -123,7 +113,7 @@ def fig4(results: Results, out: Path, variant: str) -> Path | None:
     for a, title in zip(ax, titles):
         a.set(title=title, xlabel="t [s]")
     ax[0].legend(fontsize=6)
-    return _save(fig, out / f"fig4_leap_{variant}.png")
+    return save_figure(fig, out / f"fig4_leap_{variant}.png")
 
 
 def fig4_snapshots(results: Results, out: Path) -> Path | None:
@@ -156,7 +146,7 @@ def fig4_snapshots(results: Results, out: Path) -> Path | None:
         xlabel="x [m]",
         ylabel="z [m]",
     )
-    return _save(fig, out / "fig4_snapshots.png")
+    return save_figure(fig, out / "fig4_snapshots.png")
 
 
 def fig6(results: Results, out: Path) -> Path | None:
@@ -183,7 +173,7 @@ def fig6(results: Results, out: Path) -> Path | None:
     for a, title in zip(ax, ["phi [rad]", "xdot [m/s]", "zdot [m/s]"]):
         a.set(title=title, xlabel="t [s]")
     ax[0].legend(fontsize=6)
-    return _save(fig, out / "fig6_biped.png")
+    return save_figure(fig, out / "fig6_biped.png")
 
 
 def step_time_cdf(results: Results, out: Path) -> Path | None:
@@ -205,7 +195,7 @@ def step_time_cdf(results: Results, out: Path) -> Path | None:
             np.arange(1, len(t) + 1) / len(t),
             color=_COLORS.get(backend, "k"),
             ls="-" if solver in ("", "daqp") else "--",
-            label=" / ".join(p for p in (backend, solver) if p),
+            label=plain(" / ".join(p for p in (backend, solver) if p)),
         )
         drawn = True
     if not drawn:
@@ -219,7 +209,7 @@ def step_time_cdf(results: Results, out: Path) -> Path | None:
         title="step-time CDF (all scenarios)",
     )
     ax.legend(fontsize=7)
-    return _save(fig, out / "step_time_cdf.png")
+    return save_figure(fig, out / "step_time_cdf.png")
 
 
 def problem_size(results: Results, out: Path) -> Path | None:
@@ -243,7 +233,7 @@ def problem_size(results: Results, out: Path) -> Path | None:
     ax.axhline(70000, color="tab:purple", ls="--", label="paper: MPC, ~70000")
     ax.set(ylabel="nonzeros", title="problem size")
     ax.legend(fontsize=7)
-    return _save(fig, out / "problem_size.png")
+    return save_figure(fig, out / "problem_size.png")
 
 
 def make_figures(results: Results, out: Path) -> list[tuple[str, Path]]:

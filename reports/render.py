@@ -6,6 +6,7 @@ import base64
 import json
 from pathlib import Path
 
+from common.files import write_atomic, write_atomic_with
 from reports.errors import ReportError
 from reports.figures import make_figures
 from reports.results import Results, load_results
@@ -106,12 +107,13 @@ def _write(html: str, directory: Path, stem: str, pdf: bool) -> dict[str, Path]:
     """``<stem>.html`` and, if ``pdf``, ``<stem>.pdf`` rendered from it by WeasyPrint."""
     out = {"html": directory / f"{stem}.html"}
     try:
-        out["html"].write_text(html)
+        write_atomic(out["html"], html)
         if pdf:
             from weasyprint import HTML
 
             out["pdf"] = directory / f"{stem}.pdf"
-            HTML(string=html, base_url=str(directory)).write_pdf(out["pdf"])
+            document = HTML(string=html, base_url=str(directory))
+            write_atomic_with(out["pdf"], lambda tmp: document.write_pdf(tmp))
     except OSError as err:
         raise ReportError(f"cannot write {stem} in {directory}: {err.strerror}") from None
     return out

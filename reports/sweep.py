@@ -12,12 +12,10 @@ import math
 import sqlite3
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+
+from reports.plotting import plain, plt, save_figure
 
 __all__ = ["load_sweep_results", "sweep_figures", "wilson"]
 
@@ -77,100 +75,104 @@ def _cell(df: pd.DataFrame) -> pd.Series:
     return df["backend"] + df["solver"].map(lambda s: f"/{s}" if s else "")
 
 
+def _mean_ci(values: pd.Series) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % normal interval (0 for fewer than 2 values)."""
+    vals = pd.to_numeric(values, errors="coerce").dropna()
+    if not len(vals):
+        return math.nan, math.nan
+    half = 1.96 * vals.std(ddof=1) / math.sqrt(len(vals)) if len(vals) > 1 else 0.0
+    return float(vals.mean()), float(half)
+
+
+def _parameter_figure(df: pd.DataFrame, p: str, out: Path) -> tuple[str, Path]:
+    """Success rate (Wilson band) and mean liftoff errors (95 % band) against parameter ``p``."""
+    name = p[2:]
+    fig, ax = plt.subplots(1, 3, figsize=(13, 3.4))
+    for cell, g in df.groupby("cell"):
+        points = []
+        for x, gx in g.groupby(p):
+            k = int(gx["success"].fillna(False).astype(bool).sum())
+            points.append(
+                (
+                    x,
+                    k / len(gx),
+                    *wilson(k, len(gx)),
+                    *_mean_ci(gx["liftoff_velocity_error"]),
+                    *_mean_ci(gx["pitch_error_at_liftoff"]),
+                )
+            )
+        xs, rate, lo, hi, verr, vci, perr, pci = (np.array(c, dtype=float) for c in zip(*points))
+        line = ax[0].plot(xs, rate, marker="o", label=plain(cell))[0]
+        color = line.get_color()
+        ax[0].fill_between(xs, lo, hi, color=color, alpha=0.15)
+        for a, m, c in ((ax[1], verr, vci), (ax[2], perr, pci)):
+            a.plot(xs, m, marker="o", color=color)
+            a.fill_between(xs, m - c, m + c, color=color, alpha=0.15)
+    label = plain(name)
+    ax[0].set(
+        xlabel=label, ylabel="success rate", ylim=(-0.05, 1.05), title="success (Wilson 95 %)"
+    )
+    ax[1].set(xlabel=label, ylabel="[m/s]", title="liftoff velocity error")
+    ax[2].set(xlabel=label, ylabel="[rad]", title="pitch error at liftoff")
+    ax[0].legend(fontsize=7)
+    path = save_figure(fig, out / f"sweep_{name.replace('.', '_')}.png")
+    return f"Success rate and liftoff errors vs {name} (bands: 95 %)", path
+
+
+def _heatmap(df: pd.DataFrame, params: list[str], out: Path) -> tuple[str, Path]:
+    """Success rate over two swept parameters, one panel per cell."""
+    cells = sorted(df["cell"].unique())
+    fig, axes = plt.subplots(1, len(cells), figsize=(3.6 * len(cells), 3.2), squeeze=False)
+    for ax, cell in zip(axes[0], cells):
+        table = df[df["cell"] == cell].pivot_table(
+            index=params[1],
+            columns=params[0],
+            values="success",
+            aggfunc=lambda s: float(np.mean(s.astype(bool))),
+        )
+        im = ax.imshow(
+            table.to_numpy(dtype=float),
+            origin="lower",
+            vmin=0,
+            vmax=1,
+            cmap="viridis",
+            aspect="auto",
+        )
+        ax.set_xticks(range(len(table.columns)), [f"{v:g}" for v in table.columns])
+        ax.set_yticks(range(len(table.index)), [f"{v:g}" for v in table.index])
+        ax.set(title=plain(cell), xlabel=plain(params[0][2:]), ylabel=plain(params[1][2:]))
+    fig.colorbar(im, ax=axes[0].tolist(), label="success rate")
+    return "Success rate over both swept parameters", save_figure(fig, out / "sweep_heatmap.png")
+
+
+def _step_times(df: pd.DataFrame, out: Path) -> tuple[str, Path] | None:
+    """Histogram of the trials' median controller time per step, per cell."""
+    times = pd.to_numeric(df["step_time_median_us"], errors="coerce")
+    if not times.notna().any():
+        return None
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    for cell, g in df.assign(t=times).groupby("cell"):
+        vals = g["t"].dropna()
+        if len(vals):
+            ax.hist(vals, bins=20, alpha=0.5, label=plain(cell))
+    ax.set(
+        xlabel="median controller time per step of a trial [us]",
+        ylabel="trials",
+        title="step time across trials",
+    )
+    ax.legend(fontsize=7)
+    return "Step-time distribution across trials", save_figure(fig, out / "sweep_step_times.png")
+
+
 def sweep_figures(df: pd.DataFrame, out: Path) -> list[tuple[str, Path]]:
     """Line plots with bands per parameter, heat maps for two parameters, step times."""
     out.mkdir(parents=True, exist_ok=True)
     params = [c for c in df.columns if c.startswith("p:")]
     df = df.assign(cell=_cell(df))
-    made = []
-    for p in params:
-        fig, ax = plt.subplots(1, 3, figsize=(13, 3.4))
-        for cell, g in df.groupby("cell"):
-            xs: list[float] = []
-            rate: list[float] = []
-            lo: list[float] = []
-            hi: list[float] = []
-            verr: list[float] = []
-            vci: list[float] = []
-            perr: list[float] = []
-            pci: list[float] = []
-            for x, gx in g.groupby(p):
-                n = len(gx)
-                k = int(gx["success"].fillna(False).astype(bool).sum())
-                a, b = wilson(k, n)
-                xs.append(x)
-                rate.append(k / n)
-                lo.append(a)
-                hi.append(b)
-                for col, mean_l, ci_l in (
-                    ("liftoff_velocity_error", verr, vci),
-                    ("pitch_error_at_liftoff", perr, pci),
-                ):
-                    vals = pd.to_numeric(gx[col], errors="coerce").dropna()
-                    mean_l.append(vals.mean() if len(vals) else math.nan)
-                    ci_l.append(
-                        1.96 * vals.std(ddof=1) / math.sqrt(len(vals)) if len(vals) > 1 else 0.0
-                    )
-            line = ax[0].plot(xs, rate, marker="o", label=cell)[0]
-            ax[0].fill_between(xs, lo, hi, color=line.get_color(), alpha=0.15)
-            for a_i, mean_l, ci_l in ((1, verr, vci), (2, perr, pci)):
-                m, c = np.array(mean_l), np.array(ci_l)
-                ax[a_i].plot(xs, m, marker="o", color=line.get_color())
-                ax[a_i].fill_between(xs, m - c, m + c, color=line.get_color(), alpha=0.15)
-        ax[0].set(
-            xlabel=p[2:], ylabel="success rate", ylim=(-0.05, 1.05), title="success (Wilson 95 %)"
-        )
-        ax[1].set(xlabel=p[2:], ylabel="[m/s]", title="liftoff velocity error")
-        ax[2].set(xlabel=p[2:], ylabel="[rad]", title="pitch error at liftoff")
-        ax[0].legend(fontsize=7)
-        fig.tight_layout()
-        path = out / f"sweep_{p[2:].replace('.', '_')}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        made.append((f"Success rate and liftoff errors vs {p[2:]} (bands: 95 %)", path))
+    made = [_parameter_figure(df, p, out) for p in params]
     if len(params) == 2:
-        cells = sorted(df["cell"].unique())
-        fig, axes = plt.subplots(1, len(cells), figsize=(3.6 * len(cells), 3.2), squeeze=False)
-        for ax, cell in zip(axes[0], cells):
-            g = df[df["cell"] == cell]
-            table = g.pivot_table(
-                index=params[1],
-                columns=params[0],
-                values="success",
-                aggfunc=lambda s: float(np.mean(s.astype(bool))),
-            )
-            im = ax.imshow(
-                table.to_numpy(dtype=float),
-                origin="lower",
-                vmin=0,
-                vmax=1,
-                cmap="viridis",
-                aspect="auto",
-            )
-            ax.set_xticks(range(len(table.columns)), [f"{v:g}" for v in table.columns])
-            ax.set_yticks(range(len(table.index)), [f"{v:g}" for v in table.index])
-            ax.set(title=cell, xlabel=params[0][2:], ylabel=params[1][2:])
-        fig.colorbar(im, ax=axes[0].tolist(), label="success rate")
-        path = out / "sweep_heatmap.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        made.append(("Success rate over both swept parameters", path))
-    times = pd.to_numeric(df["step_time_median_us"], errors="coerce")
-    if times.notna().any():
-        fig, ax = plt.subplots(figsize=(6, 3.4))
-        for cell, g in df.assign(t=times).groupby("cell"):
-            vals = g["t"].dropna()
-            if len(vals):
-                ax.hist(vals, bins=20, alpha=0.5, label=cell)
-        ax.set(
-            xlabel="median controller time per step of a trial [us]",
-            ylabel="trials",
-            title="step time across trials",
-        )
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        path = out / "sweep_step_times.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        made.append(("Step-time distribution across trials", path))
+        made.append(_heatmap(df, params, out))
+    times = _step_times(df, out)
+    if times is not None:
+        made.append(times)
     return made

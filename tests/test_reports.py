@@ -61,3 +61,15 @@ def test_a_binary_trajectory_is_a_report_error(tmp_path):
 def test_a_folder_without_summary_is_refused(tmp_path):
     with pytest.raises(ReportError, match=r"has no summary\.json"):
         load_results(tmp_path)
+
+
+def test_labels_with_dollar_signs_are_not_mathtext(tmp_path):
+    """A ``$`` in a solver or variant name reaches matplotlib as text, not as mathtext."""
+    from reports.plotting import plain, plt, save_figure
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1], label=plain("osqp$\\frac{$x"))  # raw: a mathtext parse error
+    ax.set_title(plain("cost in $"))
+    ax.legend()
+    path = save_figure(fig, tmp_path / "f.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
