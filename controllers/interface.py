@@ -30,6 +30,7 @@ from plants import FloatingTorsoModel, HybridState
 
 __all__ = [
     "AnchoringBackend",
+    "AnchoringTask",
     "Capabilities",
     "ControlResult",
     "ProblemSize",
@@ -228,6 +229,25 @@ class Support:
         return self.ok
 
 
+@dataclass(frozen=True)
+class AnchoringTask:
+    """What one stance asks of a backend, handed to :meth:`AnchoringBackend.reset`.
+
+    Attributes
+    ----------
+    legs : tuple of int
+        The stance legs.
+    control_period : float
+        Period of the control loop (ZOH) [s].
+    pitch_gains : (float, float)
+        (k_p, k_d) of the pitch loop (15) [N m/rad, N m s/rad].
+    """
+
+    legs: tuple[int, ...]
+    control_period: float
+    pitch_gains: tuple[float, float]
+
+
 class AnchoringBackend(ABC):
     """Turns (state, template command) into efforts, from the controller's *own* model.
 
@@ -296,14 +316,24 @@ class TemplateState(NamedTuple):
 
 
 class TemplateController(ABC):
-    """What the CoM should do: flight leg placement, and per stance step a command."""
+    """What the CoM should do: flight leg placement, and per stance step a command.
+
+    Lifecycle (driven by :class:`~controllers.stack.ControlStack`): :meth:`flight` every
+    flight step; on the first step of every stance :meth:`touchdown`, then :meth:`stance`
+    every stance step.
+
+    Horizon reference: a backend that tracks ``TemplateCommand.reference`` over a horizon
+    (``Capabilities.horizon``) needs the template's y*, which costs time to build and that
+    no pointwise backend reads. The stack therefore asks for it explicitly, every step:
+    ``stance(..., reference=True)`` returns the command with ``reference`` set (a controller
+    that has none leaves it None, and a horizon backend refuses the command);
+    ``reference=False`` may leave it None. The template holds no flag that others set.
+    """
 
     #: Template class the controller is written for (Prop. 2).
     template: ClassVar[str]
     #: Pitch target phi* [rad].
     phi_target: float
-    #: Set by the stack: whether the backend tracks ``TemplateCommand.reference``.
-    needs_reference: bool = False
     #: Whether :meth:`stance` reads the template coordinates (``r``, ``rdot``, ``alpha``...)
     #: of ``TemplateState``; a controller that only reads the physical ones (``*_phys``,
     #: ``ell``) sets False and the stack skips the virtual-CoM map every step.
@@ -319,6 +349,11 @@ class TemplateController(ABC):
 
     @abstractmethod
     def stance(
-        self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState
+        self,
+        model: FloatingTorsoModel,
+        state: HybridState,
+        ts: TemplateState,
+        *,
+        reference: bool = False,
     ) -> TemplateCommand:
-        """Command for one stance step."""
+        """Command for one stance step; with ``reference`` it carries the horizon reference."""

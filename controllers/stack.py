@@ -1,10 +1,12 @@
 """The control stack: template controller + anchoring backend as one ``plants.Controller``.
 
 Each control step: in flight the template controller places the legs; in stance the stack
-(re)starts the backend on a change of contact set, computes the template state from the
+(re)starts the backend with an :class:`~controllers.interface.AnchoringTask` and the template
+controller (``touchdown``) on a change of contact set, computes the template state from the
 controller's own model (virtual CoM for input-decoupled backends, physical CoM otherwise, as
-the backend declares), asks the template controller for a :class:`TemplateCommand` and the
-backend for the efforts. Diagnostics logged every step (NaN where they do not apply):
+the backend declares), asks the template controller for a :class:`TemplateCommand` (with the
+horizon reference exactly when the backend declares ``horizon``) and the backend for the
+efforts. Diagnostics logged every step (NaN where they do not apply):
 
 ``template_mode`` (see :data:`MODE_CODES`), ``u_phi`` [N m], ``u_c`` [N], ``chi`` [-],
 ``force_x, force_z`` (the template force F_T) [N],
@@ -19,13 +21,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.errors import check_array, check_range
+from common.suggest import unknown_choice
+from controllers.errors import ControllerError
 from controllers.interface import (
     AnchoringBackend,
+    AnchoringTask,
     ProblemSize,
     Status,
     TemplateController,
 )
 from controllers.templates.state import template_state
+from controllers.templates.virtual_com import METHODS, Method
 from plants import Actuation, FloatingTorsoModel, HybridState
 
 __all__ = ["MODE_CODES", "ControlStack"]
@@ -45,11 +52,23 @@ class ControlStack:
     template : TemplateController
         The template layer.
     backend : AnchoringBackend
-        The anchoring layer.
-    virtual_method : {"exact", "series"}
-        How the virtual CoM is computed (``controllers.templates.virtual_com``).
+        The anchoring layer; :meth:`~AnchoringBackend.reset` on every change of contact set.
+    control_period : float
+        Period of the control loop [s], > 0 (the scenario's 1 / control_rate).
+    pitch_gains : (float, float)
+        (k_p, k_d) of the pitch loop (15) [N m/rad, N m s/rad], handed to the backend with
+        each stance's :class:`~controllers.interface.AnchoringTask`.
+    virtual_method : {"exact", "series", "flow"}
+        How the virtual CoM is computed (:func:`controllers.templates.virtual_com.virtual_com`).
     series_order : int
-        Lemma 2 order K with ``virtual_method="series"``.
+        Lemma 2 order K >= 0 with ``virtual_method="series"`` (K = 1 is (19)).
+
+    Attributes
+    ----------
+    task : AnchoringTask or None
+        The task of the current (or last) stance.
+    last_problem : ProblemSize or None
+        The last solver problem size a backend reported (None without a solver).
     """
 
     def __init__(
@@ -57,15 +76,26 @@ class ControlStack:
         model: FloatingTorsoModel,
         template: TemplateController,
         backend: AnchoringBackend,
-        virtual_method: str = "exact",
+        *,
+        control_period: float,
+        pitch_gains: tuple[float, float],
+        virtual_method: Method = "exact",
         series_order: int = 2,
     ) -> None:
         self.model, self.template, self.backend = model, template, backend
+        self.control_period = check_range("control_period", control_period, low=0.0, unit="s")
+        gains = check_array("pitch_gains", pitch_gains, (2,))
+        self.pitch_gains = (float(gains[0]), float(gains[1]))
+        if virtual_method not in METHODS:
+            raise ControllerError(unknown_choice("virtual_method", virtual_method, METHODS))
+        if not isinstance(series_order, int) or series_order < 0:
+            raise ControllerError(f"series_order = {series_order!r}; allowed: an integer >= 0")
         self.virtual_method, self.series_order = virtual_method, series_order
         self.coordinates = backend.capabilities.template_coordinates
+        self._horizon = backend.capabilities.horizon
         self._legs: tuple[int, ...] = ()
         self._zero = np.zeros(model.m)
-        #: The last solver problem size a backend reported (None without a solver).
+        self.task: AnchoringTask | None = None
         self.last_problem: ProblemSize | None = None
 
     def __call__(self, state: HybridState) -> Actuation:
@@ -87,10 +117,10 @@ class ControlStack:
         )
         if legs != self._legs:
             self._legs = legs
-            self.backend.reset(self.model, legs)
-            self.template.needs_reference = self.backend.capabilities.horizon
+            self.task = AnchoringTask(legs, self.control_period, self.pitch_gains)
+            self.backend.reset(self.model, self.task.legs)
             self.template.touchdown(self.model, state, ts)
-        cmd = self.template.stance(self.model, state, ts)
+        cmd = self.template.stance(self.model, state, ts, reference=self._horizon)
         res = self.backend.compute(state.t, state, cmd)
         if res.problem is not None:
             self.last_problem = res.problem

@@ -44,8 +44,7 @@ def _stance_states():
 
 def _step_benchmarks(passes: int) -> list[Distribution]:
     from controllers import ControlStack, make_backend
-    from controllers.templates.leap import CFALeap
-    from study.scenarios import MonopedLeapConfig
+    from study.scenarios import MonopedLeapConfig, monoped_leap_template
 
     model, states = _stance_states()
     cfg = MonopedLeapConfig()
@@ -65,16 +64,14 @@ def _step_benchmarks(passes: int) -> list[Distribution]:
             opts: dict[str, Any] = {"kp": cfg.kp, "kd": cfg.kd}
             if solver:
                 opts["solver"] = solver
-            template = CFALeap(
-                cfg.target_velocity,
-                cfg.phi_target,
-                "improved",
-                cfg.k_v,
-                rho_liftoff=cfg.rho_liftoff,
-                touchdown_angle=cfg.touchdown_angle,
+            template = monoped_leap_template(cfg)
+            stack = ControlStack(
+                model,
+                template,
+                make_backend(backend, **opts),
+                control_period=1.0 / cfg.control_rate,
                 pitch_gains=(cfg.kp, cfg.kd),
             )
-            stack = ControlStack(model, template, make_backend(backend, **opts))
             stack(states[0])  # touchdown: reset + plan (not a steady 1 kHz step)
             stacks[(backend, solver)] = stack
         for state in states[1:]:

@@ -26,7 +26,7 @@ import numpy as np
 import plants
 from common.errors import ParameterError, check_array, check_range
 from controllers import ControlStack, make_backend
-from controllers.templates.leap import CFALeap
+from controllers.templates.leap import CFALeap, ImprovedLeap, LeapOptions, PaperLeap
 from controllers.templates.models import rollout, slip_force
 from controllers.templates.servo import FAServo, PassiveTemplate
 from plants import FloatingTorsoModel, HybridState, Trajectory
@@ -36,6 +36,7 @@ __all__ = [
     "HopperSlipConfig",
     "MonopedLeapConfig",
     "ScenarioRun",
+    "monoped_leap_template",
     "run_biped_leap",
     "run_hopper_slip",
     "run_monoped_leap",
@@ -118,7 +119,13 @@ def _closed_loop(
 ) -> ScenarioRun:
     """Simulate ``template`` + ``backend`` (on the controller's model ``own``) on ``plant``;
     ``observe`` maps the true state to the measured one (noise, delay, estimate errors)."""
-    stack = ControlStack(own, template, _backend(backend, solver, *gains, backend_options))
+    stack = ControlStack(
+        own,
+        template,
+        _backend(backend, solver, *gains, backend_options),
+        control_period=1.0 / options.control_rate,
+        pitch_gains=gains,
+    )
     traj = plants.simulate(plant, state, stack, options, observe=observe)
     return ScenarioRun(
         scenario,
@@ -371,6 +378,26 @@ def monoped_initial_state(model: FloatingTorsoModel, cfg: MonopedLeapConfig) -> 
     return plants.initial_state(model, x0, xd0, flight_joints=joints[None, :])
 
 
+def monoped_leap_template(cfg: MonopedLeapConfig) -> CFALeap:
+    """The CFA leap controller of ``cfg.variant`` with the scenario's parameters."""
+    shared: LeapOptions = {
+        "target_velocity": cfg.target_velocity,
+        "phi_target": cfg.phi_target,
+        "k_v": cfg.k_v,
+        "rho_liftoff": cfg.rho_liftoff,
+        "touchdown_angle": cfg.touchdown_angle,
+        "touchdown_length": cfg.touchdown_length,
+    }
+    if cfg.variant == "paper":
+        return PaperLeap(
+            switch_sharpness=cfg.switch_sharpness,
+            alpha_filter=cfg.alpha_filter,
+            momentum=cfg.momentum,  # type: ignore[arg-type]
+            **shared,
+        )
+    return ImprovedLeap(pitch_gains=(cfg.kp, cfg.kd), **shared)
+
+
 def run_monoped_leap(
     config: MonopedLeapConfig | None = None,
     backend: str = "decoupled",
@@ -385,19 +412,7 @@ def run_monoped_leap(
     cfg = config or MonopedLeapConfig()
     true = plant or plants.offset_hip_monoped()
     own = controller_model or true
-    template = CFALeap(
-        target_velocity=cfg.target_velocity,
-        phi_target=cfg.phi_target,
-        variant=cfg.variant,  # type: ignore[arg-type]
-        k_v=cfg.k_v,
-        switch_sharpness=cfg.switch_sharpness,
-        rho_liftoff=cfg.rho_liftoff,
-        alpha_filter=cfg.alpha_filter,
-        touchdown_angle=cfg.touchdown_angle,
-        touchdown_length=cfg.touchdown_length,
-        pitch_gains=(cfg.kp, cfg.kd),
-        momentum=cfg.momentum,  # type: ignore[arg-type]
-    )
+    template = monoped_leap_template(cfg)
     opts = _leap_options(cfg)
     return _closed_loop(
         "monoped_leap",

@@ -670,15 +670,14 @@ def test_replanning_steps_record_times_iterations_and_status(case, solver, optio
 def test_rollout_reference_starts_at_the_state_and_drives_a_leap():
     """``reference="rollout"``: the template's own rollout over the horizon (y*_0 = the
     measured CoM state, phi* throughout) is what the MPC tracks; the leap still lifts off."""
-    from controllers.templates.leap import CFALeap
+    from controllers.templates.leap import PaperLeap
     from controllers.templates.state import template_state
 
     model, state, _ = standard_case("CFA")
-    leap = CFALeap(variant="paper")
-    leap.needs_reference = True
+    leap = PaperLeap()
     ts = template_state(model, state, leap.phi_target, "physical")
     leap.touchdown(model, state, ts)
-    cmd = leap.stance(model, state, ts)
+    cmd = leap.stance(model, state, ts, reference=True)
     y0 = np.concatenate((state.x, state.xdot))
     ref = cmd.reference.rollout_fn(y0, 50, 1e-3)
     assert ref.shape == (51, 6)

@@ -10,7 +10,8 @@ from numpy.testing import assert_allclose
 
 import plants
 from controllers import TemplateCommand
-from controllers.templates.leap import CFALeap, paper_plan
+from controllers.templates.leap import CFALeap, ImprovedLeap, PaperLeap
+from controllers.templates.leap_planner import paper_plan
 from controllers.templates.models import rollout, slip_force
 from controllers.templates.waitpush import WaitPush, raibert_angle
 from study.scenarios import (
@@ -88,17 +89,31 @@ def test_paper_plan_satisfies_eqs_32_to_34():
     )
 
 
-def test_leap_controller_rejects_bad_input():
+@pytest.mark.parametrize("cls", [PaperLeap, ImprovedLeap])
+def test_leap_controller_rejects_bad_input(cls):
     with pytest.raises(ValueError, match="phi_target = nan"):
-        CFALeap(phi_target=math.nan)
+        cls(phi_target=math.nan)
     with pytest.raises(ValueError, match="k_v = -1"):
-        CFALeap(k_v=-1.0)
-    with pytest.raises(ValueError, match="variant = 'fancy'"):
-        CFALeap(variant="fancy")  # type: ignore[arg-type]
+        cls(k_v=-1.0)
     with pytest.raises(ValueError, match=r"target_velocity = \[0, 0\]"):
-        CFALeap(target_velocity=(0.0, 0.0))
+        cls(target_velocity=(0.0, 0.0))
+
+
+def test_each_leap_controller_rejects_its_own_bad_options():
+    with pytest.raises(ValueError, match="momentum = 'fancy'"):
+        PaperLeap(momentum="fancy")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"alpha_filter = -0\.1"):
+        PaperLeap(alpha_filter=-0.1)
     with pytest.raises(ValueError, match=r"pitch_gains = \[nan, 1.0\]"):
-        CFALeap(pitch_gains=(math.nan, 1.0))
+        ImprovedLeap(pitch_gains=(math.nan, 1.0))
+    with pytest.raises(ValueError, match=r"replan_period = -0\.01"):
+        ImprovedLeap(replan_period=-0.01)
+    with pytest.raises(TypeError):  # each class takes only the options it uses
+        PaperLeap(pitch_gains=(20.0, 1.6))  # type: ignore[call-arg]
+    with pytest.raises(TypeError):
+        ImprovedLeap(switch_sharpness=50.0)  # type: ignore[call-arg]
+    with pytest.raises(TypeError):  # the shared base is abstract
+        CFALeap()  # type: ignore[abstract]
 
 
 # ---------------------------------------------------------------------- hopper / SLIP
@@ -203,7 +218,7 @@ def test_template_command_force_is_along_the_virtual_leg_for_cfa():
 
     model = plants.offset_hip_monoped()
     state = plants.initial_state(model, [0.05, 0.28, -0.4], [-1.5, -0.3, 1.0], toes=[[0.0, 0.0]])
-    ctrl = CFALeap(variant="paper")
+    ctrl = PaperLeap()
     ts = template_state(model, state, ctrl.phi_target)
     ctrl.touchdown(model, state, ts)
     cmd: TemplateCommand = ctrl.stance(model, state, ts)

@@ -1,8 +1,14 @@
-"""Liftoff planner of the improved CFA leap controller: shooting on the exact reduced model.
+"""Liftoff planners of the CFA leap (Sec. IV-B1): the paper's closed form and a shooting plan.
 
-For one pinned toe a under input-decoupled anchoring with the central force u_c along the
-physical leg p - a, the body's motion in polar coordinates about the toe (rho, psi) with the
-total angular momentum per unit mass ell = L / m_b and the pitch error e obeys *exactly*
+:func:`paper_plan` evaluates (32)-(34) as printed: psi_LO, psi_p and rhodot_p from the
+angular momentum alpha, assuming alpha is conserved and the radial speed reaches rhodot_p at
+once. :class:`~controllers.templates.leap.PaperLeap` uses it every step; :func:`plan_leap`
+uses it as the initial guess.
+
+:func:`plan_leap` is the planner of :class:`~controllers.templates.leap.ImprovedLeap`. For one
+pinned toe a under input-decoupled anchoring with the central force u_c along the physical
+leg p - a, the body's motion in polar coordinates about the toe (rho, psi) with the total
+angular momentum per unit mass ell = L / m_b and the pitch error e obeys *exactly*
 
     psidot   = (ell - kappa edot) / rho^2         (ell = rho^2 psidot + kappa phidot)
     elldot   = -g rho cos(psi)                   (dL/dt = -m_b g (p - a)_x)
@@ -22,20 +28,117 @@ ignore (DESIGN.md 4.9).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["LeapPlan", "paper_guess", "plan_leap", "predicted_liftoff"]
+__all__ = [
+    "NEWTON_TOL",
+    "TARGET_TOL",
+    "LeapPlan",
+    "PaperPlan",
+    "paper_guess",
+    "paper_plan",
+    "plan_leap",
+    "predicted_liftoff",
+]
 
 #: RK4 steps per phase in the planner's rollout.
 STEPS = 40
+#: Newton stops once every residual |rho - rho_LO| [m], |pdot - pdot*_LO| [m/s] is below
+#: this. Newton converges quadratically here, so the step that passes this test usually lands
+#: at rounding level (~1e-14 on the Fig. 4 task) for the cost of about one extra rollout.
+NEWTON_TOL = 1e-9
+#: A plan meets the target (:attr:`LeapPlan.converged`) when its residual is below this
+#: [m, m/s]: over three orders of magnitude below the closed loop's own liftoff error (ZOH
+#: and integration, ~5e-3 m/s on the nominal task). It is looser than :data:`NEWTON_TOL` on
+#: purpose: a Newton run whose line search stalls between the two still hits the target.
+TARGET_TOL = 1e-6
+#: Most Newton iterations per plan.
+MAX_NEWTON_ITERATIONS = 20
+#: Most step halvings of the damped Newton step before the planner keeps its best plan.
+MAX_STEP_HALVINGS = 30
+#: Shortest push duration T_p the planner may return [s]: keeps the push phase's RK4 step
+#: T_p / STEPS positive.
+MIN_PUSH_TIME = 1e-3
+#: Floor of the push speed in the initial guess's push duration (rho_LO - rho) / rhodot_p
+#: [m/s]: (34) can return a speed near 0 far from a feasible target.
+MIN_GUESS_PUSH_SPEED = 1e-3
 
 
+# --------------------------------------------------------------------------- (32)-(34)
+@dataclass(frozen=True)
+class PaperPlan:
+    """(32)-(34) evaluated: liftoff angle, switch angle, push speed, and feasibility.
+
+    Attributes
+    ----------
+    psi_lo : float
+        Leg angle at liftoff psi_LO, the root of (32) [rad].
+    psi_p : float
+        Leg angle of the wait -> push switch (33) [rad].
+    rhodot_p : float
+        Push radial speed (34) [m/s].
+    feasible : bool
+        |alpha / (rho_LO |rdot*|)| <= 1, i.e. (32) has a real root.
+    """
+
+    psi_lo: float
+    psi_p: float
+    rhodot_p: float
+    feasible: bool
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def paper_plan(
+    alpha: float, rho_p: float, rho_lo: float, target: np.ndarray, psi_now: float
+) -> PaperPlan:
+    """psi_LO from (32), psi_p from (33), rhodot_p from (34).
+
+    The root of (32) (the paper leaves it open, DESIGN.md 4.8): the psi_LO with the CoM
+    above the ground (0 < psi < pi) that lies ahead of ``psi_now`` in the direction of
+    travel (sign alpha), the nearest one if several qualify.
+
+    Parameters
+    ----------
+    alpha : float
+        Angular momentum about the toe per unit mass (31) [m^2/s].
+    rho_p : float
+        Leg length at the switch, rho_p of (33) [m].
+    rho_lo : float
+        Leg length at liftoff rho_LO [m].
+    target : ndarray, shape (2,)
+        Target liftoff velocity rdot*_LO [m/s].
+    psi_now : float
+        Current leg angle [rad].
+    """
+    vx, vz = float(target[0]), float(target[1])
+    speed = math.hypot(vx, vz)
+    beta = math.atan2(-vx, vz)  # angle of J^T rdot* = (vz, -vx)
+    cos_arg = alpha / (rho_lo * speed)
+    feasible = abs(cos_arg) <= 1.0
+    delta = math.acos(max(-1.0, min(1.0, cos_arg)))
+    sigma = 1.0 if alpha >= 0 else -1.0
+    roots = [_wrap(beta + delta), _wrap(beta - delta)]
+    above = [r for r in roots if 0.0 < r < math.pi] or roots
+    ahead = [r for r in above if sigma * (r - psi_now) > 0] or above
+    psi_lo = min(ahead, key=lambda r: abs(r - psi_now))
+    c, s = math.cos(psi_lo), math.sin(psi_lo)
+    rad = (vx + (alpha / rho_lo) * s, vz - (alpha / rho_lo) * c)  # rdot* - alpha/rho J rhat
+    rhodot_p = math.hypot(*rad)
+    psi_p = psi_lo - (alpha / rhodot_p) * (1.0 / rho_p - 1.0 / rho_lo)
+    return PaperPlan(psi_lo, psi_p, rhodot_p, feasible)
+
+
+# --------------------------------------------------------------------------- shooting
 @lru_cache(maxsize=4)
 def _rollout_function(steps: int = STEPS):
-    """CasADi function (s0, plan, const) -> (residual-free outputs, Jacobian wrt plan)."""
+    """CasADi function (s0, plan, const) -> (outputs, Jacobian of the first three wrt plan)."""
     import casadi as ca
 
     s0 = ca.SX.sym("s0", 6)  # rho, rhodot, psi, ell, e, edot
@@ -68,13 +171,13 @@ def _rollout_function(steps: int = STEPS):
 
     s_switch = integrate(s0, plan[0], 0.0)
     s_end = integrate(s_switch, plan[1], plan[2])
-    rho, rhodot, psi, ell, e, edot = (s_end[i] for i in range(6))
+    rho, rhodot, psi, ell, _, edot = (s_end[i] for i in range(6))
     psidot = (ell - kappa * edot) / rho**2
     vel = ca.vertcat(
         rhodot * ca.cos(psi) - rho * psidot * ca.sin(psi),
         rhodot * ca.sin(psi) + rho * psidot * ca.cos(psi),
     )
-    out = ca.vertcat(rho, vel, s_switch[2], e, edot)
+    out = ca.vertcat(rho, vel, s_switch[2])
     return ca.Function(
         "leap_rollout",
         [s0, plan, const],
@@ -95,13 +198,9 @@ class LeapPlan:
     psi_switch : float
         Physical leg angle psi at the wait -> push switch [rad] (the phase guard).
     converged : bool
-        Newton reached ``tol`` on all three equations.
+        ``residual`` < :data:`TARGET_TOL`: the plan meets the target.
     residual : float
         max |rho - rho_LO|, |pdot - pdot*| at the predicted liftoff [m, m/s].
-    liftoff_velocity : ndarray, shape (2,)
-        Predicted CoM velocity at liftoff [m/s].
-    liftoff_pitch_error, liftoff_pitch_rate : float
-        Predicted e [rad] and edot [rad/s] at liftoff.
     iterations : int
         Newton iterations used.
     """
@@ -112,16 +211,36 @@ class LeapPlan:
     psi_switch: float
     converged: bool
     residual: float
-    liftoff_velocity: np.ndarray
-    liftoff_pitch_error: float
-    liftoff_pitch_rate: float
     iterations: int
 
 
 def predicted_liftoff(s0, plan, const) -> tuple[np.ndarray, np.ndarray]:
-    """(outputs, Jacobian) of the rollout; outputs = (rho, vx, vz, psi_switch, e, edot)."""
+    """(outputs, Jacobian) of the rollout; outputs = (rho, vx, vz, psi_switch) at liftoff."""
     out, jac = _rollout_function()(s0, plan, const)
     return np.asarray(out).ravel(), np.asarray(jac)
+
+
+def _clip_plan(z: np.ndarray) -> None:
+    """Keep the durations feasible in place: T_w >= 0, T_p >= MIN_PUSH_TIME."""
+    z[0] = max(z[0], 0.0)
+    z[1] = max(z[1], MIN_PUSH_TIME)
+
+
+def _damped_step(s0, const, want, z, res, step):
+    """Halve the Newton ``step`` until the residual norm decreases (None if it never does).
+
+    Returns (plan, outputs, Jacobian, residual) of the accepted trial.
+    """
+    lam = 1.0
+    for _ in range(MAX_STEP_HALVINGS):
+        trial = z + lam * step
+        _clip_plan(trial)
+        out_t, jac_t = predicted_liftoff(s0, trial, const)
+        res_t = out_t[:3] - want
+        if np.all(np.isfinite(res_t)) and np.linalg.norm(res_t) < np.linalg.norm(res):
+            return trial, out_t, jac_t, res_t
+        lam *= 0.5
+    return None
 
 
 def plan_leap(
@@ -130,10 +249,8 @@ def plan_leap(
     rho_lo: float,
     target: np.ndarray,
     guess: np.ndarray,
-    max_iter: int = 20,
-    tol: float = 1e-9,
 ) -> LeapPlan:
-    """Solve for (T_w, T_p, rhodot_p) from the stance state ``s0``.
+    """Solve for (T_w, T_p, rhodot_p) from the stance state ``s0`` (damped Newton).
 
     Parameters
     ----------
@@ -150,43 +267,29 @@ def plan_leap(
     """
     want = np.array([rho_lo, float(target[0]), float(target[1])])
     z = np.array(guess, dtype=float)
-    z[0] = max(z[0], 0.0)
-    z[1] = max(z[1], 1e-3)
+    _clip_plan(z)
     out, jac = predicted_liftoff(s0, z, const)
     res = out[:3] - want
     it = 0
-    for it in range(1, max_iter + 1):  # noqa: B007 - iteration count is reported
-        if np.max(np.abs(res)) < tol:
+    for it in range(1, MAX_NEWTON_ITERATIONS + 1):  # noqa: B007 - iteration count is reported
+        if np.max(np.abs(res)) < NEWTON_TOL:
             break
         try:
             step = np.linalg.solve(jac, -res)
         except np.linalg.LinAlgError:
             step = -np.linalg.lstsq(jac, res, rcond=None)[0]
-        # damped step keeping the durations positive and the push speed sensible
-        lam = 1.0
-        for _ in range(30):
-            trial = z + lam * step
-            trial[0] = max(trial[0], 0.0)
-            trial[1] = max(trial[1], 1e-3)
-            out_t, jac_t = predicted_liftoff(s0, trial, const)
-            res_t = out_t[:3] - want
-            if np.all(np.isfinite(res_t)) and np.linalg.norm(res_t) < np.linalg.norm(res):
-                break
-            lam *= 0.5
-        else:
+        accepted = _damped_step(s0, const, want, z, res, step)
+        if accepted is None:
             break
-        z, out, jac, res = trial, out_t, jac_t, res_t
+        z, out, jac, res = accepted
     err = float(np.max(np.abs(res)))
     return LeapPlan(
         wait_time=float(z[0]),
         push_time=float(z[1]),
         rhodot_p=float(z[2]),
         psi_switch=float(out[3]),
-        converged=err < 1e-6,
+        converged=err < TARGET_TOL,
         residual=err,
-        liftoff_velocity=out[1:3].copy(),
-        liftoff_pitch_error=float(out[4]),
-        liftoff_pitch_rate=float(out[5]),
         iterations=it,
     )
 
@@ -195,10 +298,8 @@ def paper_guess(
     rho: float, psi: float, ell: float, rho_lo: float, target: np.ndarray
 ) -> tuple[float, float, float]:
     """Initial (T_w, T_p, rhodot_p) from (32)-(34) with alpha := ell (momentum conserved)."""
-    from controllers.templates.leap import paper_plan
-
     plan = paper_plan(ell, rho, rho_lo, target, psi)
     psidot = ell / (rho * rho)
     t_w = max(0.0, (plan.psi_p - psi) / psidot) if psidot != 0 else 0.0
-    t_p = max(1e-3, (rho_lo - rho) / max(plan.rhodot_p, 1e-3))
+    t_p = max(MIN_PUSH_TIME, (rho_lo - rho) / max(plan.rhodot_p, MIN_GUESS_PUSH_SPEED))
     return t_w, t_p, plan.rhodot_p

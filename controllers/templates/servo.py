@@ -62,7 +62,12 @@ class PassiveTemplate(TemplateController):
         return TemplateCommand("flight", self.phi_target, "UA", flight_joints=joints)
 
     def stance(
-        self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState
+        self,
+        model: FloatingTorsoModel,
+        state: HybridState,
+        ts: TemplateState,
+        *,
+        reference: bool = False,
     ) -> TemplateCommand:
         release = self.release_at is not None and ts.rho >= self.release_at and ts.rho_dot > 0
         return TemplateCommand("passive", self.phi_target, "UA", release=release)
@@ -114,7 +119,12 @@ class FAServo(TemplateController):
         return TemplateCommand("flight", self.phi_target, "FA", flight_joints=joints)
 
     def stance(
-        self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState
+        self,
+        model: FloatingTorsoModel,
+        state: HybridState,
+        ts: TemplateState,
+        *,
+        reference: bool = False,
     ) -> TemplateCommand:
         if len(state.stance_legs) < 2:
             raise ControllerError(
@@ -130,9 +140,9 @@ class FAServo(TemplateController):
             axis=1,
         )
         release = bool(np.hypot(*err) < self.tolerance or lengths.max() >= self.max_length)
-        reference = None
-        if self.needs_reference:
-            reference = TemplateReference(
+        ref = None
+        if reference:
+            ref = TemplateReference(
                 np.array([0.0, 0.0, self.phi_target, self.target[0], self.target[1], 0.0])
             )
         return TemplateCommand(
@@ -140,7 +150,7 @@ class FAServo(TemplateController):
             self.phi_target,
             "FA",
             force=force,
-            reference=reference,
+            reference=ref,
             release=release,
             diagnostics={
                 "velocity_error": float(np.hypot(*err)),

@@ -33,9 +33,11 @@ import numpy as np
 
 from controllers.errors import ControllerError
 
-__all__ = ["VirtualCoM", "c_tilde", "virtual_com"]
+__all__ = ["METHODS", "Method", "VirtualCoM", "c_tilde", "virtual_com"]
 
 Method = Literal["exact", "series", "flow"]
+#: The values of :data:`Method`.
+METHODS: tuple[Method, ...] = ("exact", "series", "flow")
 
 
 @dataclass(frozen=True)
@@ -45,9 +47,8 @@ class VirtualCoM:
     Attributes
     ----------
     r, rdot : ndarray, shape (2,)
-        Virtual CoM relative to the toe centroid [m] and its velocity [m/s].
-    h : ndarray, shape (2,)
-        Virtual CoM in the world frame [m].
+        Virtual CoM relative to the toe centroid [m] and its velocity [m/s]; the map's
+        value in the world frame is h = abar + r.
     H_p : ndarray, shape (2, 2)
         D_p h.
     h_phi : ndarray, shape (2,)
@@ -56,7 +57,6 @@ class VirtualCoM:
 
     r: np.ndarray
     rdot: np.ndarray
-    h: np.ndarray
     H_p: np.ndarray
     h_phi: np.ndarray
 
@@ -88,7 +88,7 @@ def _exact(p, phi, phi_target, pdot, phidot, toes, kappa) -> VirtualCoM:
     h_p = rot + np.outer(jr, grad_th)
     h_phi = omega * jr
     rdot = h_p @ pdot + h_phi * phidot
-    return VirtualCoM(r, rdot, abar + r, h_p, h_phi)
+    return VirtualCoM(r, rdot, h_p, h_phi)
 
 
 def _flow(p, phi, phi_target, pdot, phidot, toes, kappa, steps: int = 200) -> VirtualCoM:
@@ -113,7 +113,7 @@ def _flow(p, phi, phi_target, pdot, phidot, toes, kappa, steps: int = 200) -> Vi
     )
     h_phi = (flow(p, e + eps) - flow(p, e - eps)) / (2 * eps)
     abar = toes.mean(axis=0)
-    return VirtualCoM(hh - abar, h_p @ pdot + h_phi * phidot, hh, h_p, h_phi)
+    return VirtualCoM(hh - abar, h_p @ pdot + h_phi * phidot, h_p, h_phi)
 
 
 @lru_cache(maxsize=32)
@@ -148,7 +148,7 @@ def _series(p, phi, phi_target, pdot, phidot, toes, kappa, order: int) -> Virtua
     h_p = np.asarray(h_p)
     h_phi = np.asarray(h_e).ravel()
     abar = toes.mean(axis=0)
-    return VirtualCoM(hh - abar, h_p @ pdot + h_phi * phidot, hh, h_p, h_phi)
+    return VirtualCoM(hh - abar, h_p @ pdot + h_phi * phidot, h_p, h_phi)
 
 
 def virtual_com(

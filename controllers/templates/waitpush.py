@@ -128,7 +128,12 @@ class WaitPush(TemplateController):
         self.pushing = False
 
     def stance(
-        self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState
+        self,
+        model: FloatingTorsoModel,
+        state: HybridState,
+        ts: TemplateState,
+        *,
+        reference: bool = False,
     ) -> TemplateCommand:
         e = float(state.x[2]) - self.phi_target
         if not self.pushing and math.hypot(e, float(state.xdot[2])) < self.epsilon:
