@@ -91,7 +91,13 @@ class ControlStack:
         if not isinstance(series_order, int) or series_order < 0:
             raise ControllerError(f"series_order = {series_order!r}; allowed: an integer >= 0")
         self.virtual_method, self.series_order = virtual_method, series_order
-        self.coordinates = backend.capabilities.template_coordinates
+        # the CoM the template state describes: the backend's, unless the template reads
+        # only physical coordinates (then the virtual-CoM map is skipped every step)
+        self.coordinates = (
+            backend.capabilities.template_coordinates
+            if template.uses_template_coordinates
+            else "physical"
+        )
         self._horizon = backend.capabilities.horizon
         self._legs: tuple[int, ...] = ()
         self._zero = np.zeros(model.m)
@@ -105,12 +111,11 @@ class ControlStack:
             cmd = self.template.flight(self.model, state)
             diag = {"template_mode": float(MODE_CODES["flight"]), **cmd.diagnostics}
             return Actuation(tau=self._zero, flight_joints=cmd.flight_joints, diagnostics=diag)
-        coordinates = self.coordinates if self.template.uses_template_coordinates else "physical"
         ts = template_state(
             self.model,
             state,
             self.template.phi_target,
-            coordinates,
+            self.coordinates,
             self.virtual_method,
             self.series_order,
             legs,

@@ -116,6 +116,59 @@ def test_each_leap_controller_rejects_its_own_bad_options():
         CFALeap()  # type: ignore[abstract]
 
 
+def run_improved_leap(replan_period: float):
+    """The nominal monoped leap (decoupled) with an ImprovedLeap that re-plans every period."""
+    from controllers import ControlStack, make_backend
+    from study.scenarios import monoped_initial_state
+
+    cfg = MonopedLeapConfig()
+    model = plants.offset_hip_monoped()
+    gains = (cfg.kp, cfg.kd)
+    template = ImprovedLeap(
+        target_velocity=cfg.target_velocity,
+        phi_target=cfg.phi_target,
+        rho_liftoff=cfg.rho_liftoff,
+        touchdown_angle=cfg.touchdown_angle,
+        touchdown_length=cfg.touchdown_length,
+        pitch_gains=gains,
+        replan_period=replan_period,
+    )
+    backend = make_backend("decoupled", kp=cfg.kp, kd=cfg.kd)
+    stack = ControlStack(model, template, backend, control_period=1e-3, pitch_gains=gains)
+    options = plants.SimulationOptions(t_final=cfg.t_final, stop_on=("liftoff",))
+    traj = plants.simulate(model, monoped_initial_state(model, cfg), stack, options)
+    lo = traj.events_named("liftoff")[0]
+    return traj, math.hypot(
+        lo.xdot[0] - cfg.target_velocity[0], lo.xdot[1] - cfg.target_velocity[1]
+    )
+
+
+def test_replan_period_replans_during_wait_and_keeps_the_nominal_result():
+    """replan_period = 10 ms: a new plan (psi_switch) on every 10th wait step and none in
+    push; in the nominal case the re-plans only absorb the ZOH error, so the liftoff error
+    stays within 1 mm/s of the plan-once run (both far inside the 0.1 m/s bound)."""
+    once, err_once = run_improved_leap(0.0)
+    traj, err = run_improved_leap(0.01)
+    for tr, plans in ((once, lambda n: 1), (traj, lambda n: 1 + (n - 1) // 10)):
+        mode, psi_switch = tr.diagnostics["template_mode"], tr.diagnostics["psi_p"]
+        wait, push = mode == 1, mode == 2
+        assert np.unique(psi_switch[wait]).size == plans(int(wait.sum()))
+        assert np.unique(psi_switch[push]).size == 1  # no re-plan after the switch
+    assert err_once < 0.01 and abs(err - err_once) < 1e-3
+
+
+def test_planner_tolerances_are_consistent_and_the_nominal_plan_meets_both():
+    """Newton iterates to NEWTON_TOL; a plan counts as converged below the looser
+    TARGET_TOL, so every Newton success is a converged plan."""
+    from controllers.templates import leap_planner
+
+    assert leap_planner.NEWTON_TOL < leap_planner.TARGET_TOL
+    traj, _ = run_improved_leap(0.0)
+    stance = traj.diagnostics["template_mode"] >= 1
+    assert np.all(traj.diagnostics["plan_residual"][stance] < leap_planner.NEWTON_TOL)
+    assert np.all(traj.diagnostics["plan_converged"][stance] == 1.0)
+
+
 # ---------------------------------------------------------------------- hopper / SLIP
 def test_level_hopper_is_exactly_slip():
     """Remark 4: with zero pitch error the decoupled hopper's CoM obeys SLIP (26). The
