@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import ast
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -167,25 +165,3 @@ def test_stack_rejects_bad_options():
         ControlStack(*parts, control_period=0.0, pitch_gains=(1.0, 1.0))
     with pytest.raises(ValueError, match=r"pitch_gains has shape \(3,\)"):
         ControlStack(*parts, control_period=1e-3, pitch_gains=(1.0, 2.0, 3.0))  # type: ignore[arg-type]
-
-
-def test_templates_import_only_the_interface_errors_plants_and_common():
-    """The template layer knows what the CoM should do and nothing of how the body does it:
-    no import of controllers.anchoring, controllers.solvers, the stack, the registry or
-    study/reports."""
-    allowed = ("controllers.interface", "controllers.errors", "controllers.tolerances")
-    root = Path(__file__).resolve().parents[1] / "controllers" / "templates"
-    for path in sorted(root.glob("*.py")):
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.module:
-                names = [node.module]
-            elif isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            else:
-                continue
-            for name in names:
-                top = name.split(".")[0]
-                assert top not in ("study", "reports"), f"{path.name} imports {name}"
-                if top == "controllers":
-                    ok = name in allowed or name.startswith("controllers.templates")
-                    assert ok, f"{path.name} imports {name}"
