@@ -126,13 +126,26 @@ def test_sigkill_mid_sweep_then_resume_without_recomputing(tmp_path):
     assert count == distinct == 6
 
 
-def test_a_trial_that_raises_is_stored_as_error(tmp_path):
-    spec = load_sweep(write(tmp_path, SMALL.replace("[-0.2, 0.2]", "[-1.5, 0.0]")))
+def test_a_trial_that_raises_is_stored_as_error(tmp_path, monkeypatch):
+    """Whatever a trial raises (here an arbitrary exception from inside the trial) is stored
+    with its reason; the other trials run and are stored."""
+    import study.sweep.execution as sweep_module
+
+    spec = load_sweep(write(tmp_path, SMALL))
+    real = sweep_module._run
+
+    def faulty(trial):
+        if dict(trial.params)["mismatch.mass"] == -0.2:
+            raise OverflowError("something deep inside the trial")
+        return real(trial)
+
+    monkeypatch.setattr(sweep_module, "_run", faulty)
     outcome = run_sweep(spec, tmp_path / "o")
     stored = rows(tmp_path / "o" / "results.sqlite")
     assert outcome.computed == 2 and outcome.errors == 1
     errors = [r for r in stored.values() if r["status"] == "error"]
-    assert len(errors) == 1 and "mass = -1.5 kg is out of range" in errors[0]["error"]
+    assert len(errors) == 1
+    assert errors[0]["error"] == "OverflowError: something deep inside the trial"
     ok = [r for r in stored.values() if r["status"] == "ok"]
     assert len(ok) == 1 and ok[0]["row"]["success"]
 
@@ -276,3 +289,61 @@ def test_a_killed_worker_keeps_finished_trials_and_resumes(tmp_path, monkeypatch
     after = rows(tmp_path / "o" / "results.sqlite")
     assert outcome.skipped == len(before) and outcome.computed == 3 - len(before)
     assert len(after) == 3 and all(after[k] == v for k, v in before.items())
+
+
+GRID = '[sweep]\nscenario = "monoped_leap"\nbackends = ["decoupled"]\nvariants = ["improved"]\n'
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (GRID + "seeds = 3\n", "sweep.seeds = 3; allowed: a non-empty list of integers >= 0"),
+        (GRID + "seeds = [true]\n", "sweep.seeds = [True]"),
+        (GRID + "grid = 5\n", "sweep.grid = 5; allowed: a table"),
+        (GRID + "random = 5\n", "sweep.random = 5; allowed: a table"),
+        (GRID + "samples = 1000000000\n", "sweep.samples = 1000000000; allowed: an integer"),
+        (GRID + "samples = 1.5\n", "sweep.samples = 1.5"),
+        (
+            GRID + 'samples = 2\n[sweep.grid]\n"noise.phi" = [0.1]\n[sweep.random]\n'
+            '"noise.phi" = [0.0, 0.1]\n',
+            "'noise.phi' is in both [sweep.grid] and [sweep.random]",
+        ),
+        (GRID + '[sweep.grid]\n"mismatch.mass" = [-1.5]\n', "mismatch.mass = -1.5 is out of range"),
+        (GRID + '[sweep.grid]\n"delay.steps" = [1.5]\n', "delay.steps = 1.5; allowed: an integer"),
+        (
+            GRID + '[sweep.grid]\n"delay.steps" = [true]\n',
+            "delay.steps = True; allowed: an integer",
+        ),
+        (GRID + '[sweep.grid]\n"noise.phi" = [-0.1]\n', "noise.phi = -0.1 is out of range"),
+        (
+            GRID + 'samples = 2\n[sweep.random]\n"delay.steps" = [0, 3]\n',
+            "whole numbers are swept in [sweep.grid]",
+        ),
+        (GRID + '[sweep.grid]\n"monoped_leap.phi_target" = ["a"]\n', "monoped_leap.phi_target"),
+        (
+            GRID + '[sweep.grid]\n"monoped_leap.touchdown_velocity" = [[1.0, 2.0, 3.0]]\n',
+            "monoped_leap.touchdown_velocity",
+        ),
+        (GRID + '[sweep.grid]\n"mismatch.mass" = 0.1\n', "allowed: a non-empty list of values"),
+        ("base = 5\n" + GRID, "base = 5; allowed: a [base] table"),
+    ],
+)
+def test_hostile_sweep_files_are_one_line_before_any_work(tmp_path, text, message):
+    with pytest.raises(ConfigError) as info:
+        load_sweep(write(tmp_path, text))
+    assert message in str(info.value) and "\n" not in str(info.value)
+
+
+def test_seeds_multiply_only_trials_that_use_them(tmp_path):
+    """Without measurement noise a trial is deterministic: three seeds are one trial."""
+    plain = load_sweep(write(tmp_path, SMALL.replace("seeds = [0]", "seeds = [0, 1, 2]")))
+    assert len(plan_sweep(plain)) == 2
+    noisy = load_sweep(
+        write(
+            tmp_path,
+            SMALL.replace("seeds = [0]", "seeds = [0, 1, 2]") + '"noise.phi" = [0.0, 0.01]\n',
+        )
+    )
+    trials = plan_sweep(noisy)
+    with_noise = [t for t in trials if dict(t.params)["noise.phi"]]
+    assert len(with_noise) == 2 * 3 and len(trials) == 2 * 3 + 2

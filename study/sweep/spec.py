@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -16,8 +17,12 @@ from common.toml import read_toml
 from study.config import ConfigError, StudyConfig, apply_overrides
 
 __all__ = [
+    "MAX_SAMPLES",
+    "MAX_TRIALS",
     "NOISE_CHANNELS",
+    "SPECIAL",
     "SPECIAL_KEYS",
+    "SpecialKey",
     "SweepSpec",
     "SweepTrial",
     "load_sweep",
@@ -25,13 +30,71 @@ __all__ = [
     "to_set",
 ]
 
-#: Swept keys that are not study-config keys (see :mod:`study.sweep`).
-SPECIAL_KEYS = (
-    "mismatch.mass", "mismatch.inertia", "mismatch.rest_length", "mismatch.hip_offset_x",
-    "mismatch.hip_offset_z", "mismatch.toe_x", "noise.px", "noise.pz", "noise.phi",
-    "noise.vx", "noise.vz", "noise.phidot", "delay.steps", "env.friction",
-)  # fmt: skip
+
+@dataclass(frozen=True)
+class SpecialKey:
+    """A swept key that is not a study-config key: what it perturbs and its allowed values.
+
+    Attributes
+    ----------
+    name : str
+        ``group.name`` as written in a sweep file.
+    unit : str
+        Unit of its values ("-" for relative errors).
+    low : float or None
+        Lower bound (None: any finite value).
+    low_inclusive : bool
+        Whether ``low`` itself is allowed.
+    integer : bool
+        Whole numbers only (never drawn at random).
+    """
+
+    name: str
+    unit: str
+    low: float | None = None
+    low_inclusive: bool = True
+    integer: bool = False
+
+    def check(self, value: Any, where: str) -> None:
+        """Raise ConfigError unless ``value`` is allowed (bools and fractions never coerced)."""
+        kind = "an integer" if self.integer else "a number"
+        types = (int,) if self.integer else (int, float)
+        bound = ""
+        if self.low is not None:
+            bound = f" {'>=' if self.low_inclusive else '>'} {self.low:g}"
+        if isinstance(value, bool) or not isinstance(value, types) or not math.isfinite(value):
+            raise ConfigError(f"{where} = {value!r}; allowed: {kind}{bound} [{self.unit}]")
+        if self.low is not None and (
+            value < self.low or (value == self.low and not self.low_inclusive)
+        ):
+            raise ConfigError(
+                f"{where} = {value!r} is out of range; allowed: {kind}{bound} [{self.unit}]"
+            )
+
+
 NOISE_CHANNELS = ("px", "pz", "phi", "vx", "vz", "phidot")
+_NOISE_UNITS = ("m", "m", "rad", "m/s", "m/s", "rad/s")
+
+#: Swept keys that are not study-config keys (see :mod:`study.sweep`), by name.
+SPECIAL: dict[str, SpecialKey] = {
+    k.name: k
+    for k in (
+        SpecialKey("mismatch.mass", "-", -1.0, False),
+        SpecialKey("mismatch.inertia", "-", -1.0, False),
+        SpecialKey("mismatch.rest_length", "-", -1.0, False),
+        SpecialKey("mismatch.hip_offset_x", "m"),
+        SpecialKey("mismatch.hip_offset_z", "m"),
+        SpecialKey("mismatch.toe_x", "m"),
+        *(SpecialKey(f"noise.{c}", u, 0.0) for c, u in zip(NOISE_CHANNELS, _NOISE_UNITS)),
+        SpecialKey("delay.steps", "control periods", 0.0, integer=True),
+        SpecialKey("env.friction", "-", 0.0),
+    )
+}
+SPECIAL_KEYS = tuple(SPECIAL)
+
+#: Bounds on the size of a sweep (memory and time; a bigger study is several sweeps).
+MAX_SAMPLES = 100_000
+MAX_TRIALS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -138,20 +201,51 @@ def _cells(sweep: dict[str, Any]) -> tuple[str, tuple[tuple[str, str, str], ...]
     return scenario, tuple(cells)
 
 
-def _check_ranges(
-    grid: dict[str, Any], rnd: dict[str, Any], samples: int, config: StudyConfig
-) -> None:
+def _table(sweep: dict[str, Any], name: str) -> dict[str, Any]:
+    value = sweep.get(name, {})
+    if not isinstance(value, dict):
+        raise ConfigError(
+            f"sweep.{name} = {value!r}; allowed: a table [sweep.{name}] of key = values"
+        )
+    return value
+
+
+def _check_value(key: str, value: Any, config: StudyConfig, base: list[str]) -> None:
+    """One swept value, checked as strictly as ``compare`` checks it (before any work)."""
+    where = f"sweep value {key} = {value!r}"
+    if key in SPECIAL:
+        SPECIAL[key].check(value, f"sweep value {key}")
+        return
+    try:
+        apply_overrides(config, [*base, f"{key}={to_set(value)}"])
+    except ConfigError as err:
+        raise ConfigError(f"{where}: {err}") from None
+
+
+def _check_grid(grid: dict[str, Any], config: StudyConfig, base: list[str]) -> None:
     for key, values in grid.items():
         _check_key(key, config)
         if not isinstance(values, list) or not values:
-            raise ConfigError(f"sweep.grid.{key} = {values!r} is empty; allowed: a non-empty list")
+            empty = " is empty" if values == [] else ""
+            raise ConfigError(
+                f"sweep.grid.{key} = {values!r}{empty}; allowed: a non-empty list of values"
+            )
+        for v in values:
+            _check_value(key, v, config, base)
+
+
+def _check_random(rnd: dict[str, Any], samples: int, config: StudyConfig, base: list[str]) -> None:
     for key, rng in rnd.items():
         _check_key(key, config)
-        pairs = rng if rng and isinstance(rng[0], list) else [rng]
+        if key in SPECIAL and SPECIAL[key].integer:
+            raise ConfigError(f"sweep.random.{key}: whole numbers are swept in [sweep.grid]")
+        vector = isinstance(rng, list) and bool(rng) and isinstance(rng[0], list)
+        pairs = rng if vector else [rng]
         for pair in pairs:
             if (
-                len(pair) != 2
-                or not all(isinstance(v, int | float) for v in pair)
+                not isinstance(pair, list)
+                or len(pair) != 2
+                or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in pair)
                 or not (pair[0] <= pair[1])
             ):
                 raise ConfigError(
@@ -160,8 +254,31 @@ def _check_ranges(
                 )
             if pair[0] == pair[1] and samples:
                 raise ConfigError(f"sweep.random.{key} = {rng!r} is an empty range")
+        for end in (0, 1):  # both corners of the box must be allowed values
+            corner = [pair[end] for pair in pairs]
+            _check_value(key, corner if vector else corner[0], config, base)
     if rnd and samples == 0:
         raise ConfigError("sweep.random is given but sweep.samples = 0; set samples > 0")
+
+
+def _seeds(sweep: dict[str, Any]) -> tuple[int, ...]:
+    seeds = sweep.get("seeds", [0])
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds)
+    ):
+        raise ConfigError(f"sweep.seeds = {seeds!r}; allowed: a non-empty list of integers >= 0")
+    return tuple(seeds)
+
+
+def _samples(sweep: dict[str, Any]) -> int:
+    samples = sweep.get("samples", 0)
+    if isinstance(samples, bool) or not isinstance(samples, int) or not 0 <= samples <= MAX_SAMPLES:
+        raise ConfigError(
+            f"sweep.samples = {samples!r}; allowed: an integer from 0 to {MAX_SAMPLES}"
+        )
+    return samples
 
 
 def load_sweep(path: str | Path, config: StudyConfig | None = None) -> SweepSpec:
@@ -171,18 +288,25 @@ def load_sweep(path: str | Path, config: StudyConfig | None = None) -> SweepSpec
     data = read_toml(p, "--config", ConfigError)
     sweep = _sweep_table(data, p)
     scenario, cells = _cells(sweep)
-    seeds = sweep.get("seeds", [0])
-    if not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
-        raise ConfigError(f"sweep.seeds = {seeds!r}; allowed: a non-empty list of integers >= 0")
-    grid = sweep.get("grid", {})
-    rnd = sweep.get("random", {})
-    samples = sweep.get("samples", 0)
-    if not isinstance(samples, int) or samples < 0:
-        raise ConfigError(f"sweep.samples = {samples!r}; allowed: an integer >= 0")
-    _check_ranges(grid, rnd, samples, config)
-    base_items = tuple(f"{k}={to_set(v)}" for k, v in data.get("base", {}).items())
+    seeds, samples = _seeds(sweep), _samples(sweep)
+    grid, rnd = _table(sweep, "grid"), _table(sweep, "random")
+    both = sorted(set(grid) & set(rnd))
+    if both:
+        raise ConfigError(f"sweep key {both[0]!r} is in both [sweep.grid] and [sweep.random]")
+    base = data.get("base", {})
+    if not isinstance(base, dict):
+        raise ConfigError(f"{p}: base = {base!r}; allowed: a [base] table of section.key = value")
+    base_items = tuple(f"{k}={to_set(v)}" for k, v in base.items())
     apply_overrides(config, list(base_items))  # fail now on bad base keys
-    return SweepSpec(scenario, cells, tuple(seeds), dict(grid), dict(rnd), samples, base_items)
+    _check_grid(grid, config, list(base_items))
+    _check_random(rnd, samples, config, list(base_items))
+    spec = SweepSpec(scenario, cells, seeds, dict(grid), dict(rnd), samples, base_items)
+    total = planned_count(spec)
+    if total > MAX_TRIALS:
+        raise ConfigError(
+            f"the sweep plans {total} trials; allowed: at most {MAX_TRIALS} (split it)"
+        )
+    return spec
 
 
 def to_set(value: Any) -> str:
@@ -200,16 +324,33 @@ def _draw(rng: np.random.Generator, spec: list[Any]) -> Any:
     return float(rng.uniform(spec[0], spec[1]))
 
 
-def plan_sweep(spec: SweepSpec) -> list[SweepTrial]:
-    """Every trial: cells x grid points (x random samples) x seeds, in a fixed order."""
+def _grid_points(spec: SweepSpec) -> list[dict[str, Any]]:
     keys = sorted(spec.grid)
-    grid_points = (
-        [dict(zip(keys, combo)) for combo in itertools.product(*(spec.grid[k] for k in keys))]
-        if keys
-        else [{}]
-    )
+    if not keys:
+        return [{}]
+    return [dict(zip(keys, combo)) for combo in itertools.product(*(spec.grid[k] for k in keys))]
+
+
+def planned_count(spec: SweepSpec) -> int:
+    """Trials the spec plans before identical definitions are merged (an upper bound)."""
+    points = math.prod(len(v) for v in spec.grid.values()) * max(spec.samples, 1)
+    return len(spec.cells) * points * len(spec.seeds)
+
+
+def _uses_seed(point: dict[str, Any]) -> bool:
+    """Whether anything random in the trial uses its seed (measurement noise)."""
+    return any(k.startswith("noise.") and v for k, v in point.items())
+
+
+def plan_sweep(spec: SweepSpec) -> list[SweepTrial]:
+    """Every distinct trial: cells x grid points (x random samples) x seeds, in a fixed order.
+
+    Seeds only multiply trials whose measurement noise uses them; without noise every seed
+    would repeat the same deterministic trial, so those trials keep seed 0 and identical
+    definitions are planned once.
+    """
     points: list[dict[str, Any]] = []
-    for gp in grid_points:
+    for gp in _grid_points(spec):
         if spec.samples:
             for i in range(spec.samples):
                 rng = np.random.default_rng([i, len(points)])
@@ -217,14 +358,13 @@ def plan_sweep(spec: SweepSpec) -> list[SweepTrial]:
                 points.append({**gp, **draw, "_sample": i})
         else:
             points.append(gp)
-    trials = []
+    trials: dict[str, SweepTrial] = {}
     for backend, solver, variant in spec.cells:
         for point in points:
-            for seed in spec.seeds:
-                params = tuple(
-                    sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in point.items())
-                )
-                trials.append(
-                    SweepTrial(spec.scenario, backend, solver, variant, params, seed, spec.base)
-                )
-    return trials
+            params = tuple(
+                sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in point.items())
+            )
+            for seed in spec.seeds if _uses_seed(point) else (0,):
+                trial = SweepTrial(spec.scenario, backend, solver, variant, params, seed, spec.base)
+                trials.setdefault(trial.key, trial)
+    return list(trials.values())
