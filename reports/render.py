@@ -9,7 +9,7 @@ from pathlib import Path
 from common.files import write_atomic, write_atomic_with
 from reports.errors import ReportError
 from reports.figures import make_figures
-from reports.results import Results, load_results
+from reports.results import Results, load_results, read_json
 from reports.tables import TABLES, claims_table, tables
 
 __all__ = ["ReportError", "render_report"]
@@ -129,7 +129,8 @@ _SWEEP_TEMPLATE = """<!DOCTYPE html>
  img { max-width: 100%; } pre { background: #f6f6f6; padding: 0.6em; white-space: pre-wrap; }
 </style></head><body>
 <h1>Robustness sweep: {{ scenario }}</h1>
-<p>{{ n }} trials stored ({{ errors }} with status error).</p>
+<p>{{ n }} of {{ planned }} planned trials stored ({{ errors }} with status error)
+{%- if n < planned %}: a partial sweep; run the same command again to finish it{% endif %}.</p>
 <h2>Success rate per cell</h2>
 {{ rates | safe }}
 <h2>Failure reasons</h2>
@@ -171,15 +172,16 @@ def render_sweep_report(directory: Path, pdf: bool = True) -> dict[str, Path]:
         .rename("trials")
         .reset_index()
     )
-    definition = (
-        (directory / "sweep.json").read_text() if (directory / "sweep.json").exists() else ""
-    )
+    definition_path = directory / "sweep.json"
+    definition = definition_path.read_text() if definition_path.exists() else ""
+    planned = read_json(definition_path, dict).get("trials", len(df)) if definition else len(df)
     html = (
         Environment(autoescape=True)
         .from_string(_SWEEP_TEMPLATE)
         .render(
             scenario=str(df["scenario"].iloc[0]),
             n=len(df),
+            planned=int(planned),
             errors=int((df["status"] != "ok").sum()),
             rates=_html_table(rates),
             reasons=_html_table(reasons),

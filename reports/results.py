@@ -12,7 +12,7 @@ import pandas as pd
 from common.toml import read_toml
 from reports.errors import ReportError
 
-__all__ = ["Results", "load_results"]
+__all__ = ["REQUIRED_COLUMNS", "Results", "load_results", "read_json"]
 
 
 @dataclass
@@ -45,7 +45,7 @@ class Results:
 REQUIRED_COLUMNS = ("scenario", "backend", "solver", "variant", "status")
 
 
-def _read_json(path: Path, kind: type) -> Any:
+def read_json(path: Path, kind: type) -> Any:
     """A JSON file of the results folder, or ReportError naming the file and the problem."""
     try:
         data = json.loads(path.read_bytes().decode("utf-8"))
@@ -59,11 +59,11 @@ def _read_json(path: Path, kind: type) -> Any:
 
 
 def _optional(path: Path, kind: type, empty: Any) -> Any:
-    return _read_json(path, kind) if path.exists() else empty
+    return read_json(path, kind) if path.exists() else empty
 
 
 def _summary(path: Path) -> pd.DataFrame:
-    rows = _read_json(path, list)
+    rows = read_json(path, list)
     if not rows:
         raise ReportError(f"{path}: holds no rows")
     if not all(isinstance(r, dict) for r in rows):

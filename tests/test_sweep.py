@@ -262,6 +262,20 @@ def test_sweep_report_renders(tmp_path):
     assert proc.returncode == 0, proc.stderr
     html = (tmp_path / "o" / "sweep_report.html").read_text()
     assert "Success rate per cell" in html and "data:image/png;base64," in html
+    assert "2 of 2 planned trials stored" in html and "partial" not in html
+
+
+def test_a_partial_sweep_report_says_how_much_is_missing(tmp_path):
+    from reports import render_report
+
+    run_sweep(load_sweep(write(tmp_path, SMALL)), tmp_path / "o")
+    con = sqlite3.connect(tmp_path / "o" / "results.sqlite")
+    con.execute("DELETE FROM trials WHERE rowid = (SELECT MIN(rowid) FROM trials)")
+    con.commit()
+    con.close()
+    render_report(tmp_path / "o", pdf=False)
+    html = (tmp_path / "o" / "sweep_report.html").read_text()
+    assert "1 of 2 planned trials stored" in html and "a partial sweep" in html
 
 
 def test_a_killed_worker_keeps_finished_trials_and_resumes(tmp_path, monkeypatch):
@@ -347,3 +361,96 @@ def test_seeds_multiply_only_trials_that_use_them(tmp_path):
     trials = plan_sweep(noisy)
     with_noise = [t for t in trials if dict(t.params)["noise.phi"]]
     assert len(with_noise) == 2 * 3 and len(trials) == 2 * 3 + 2
+
+
+def test_a_changed_sweep_on_the_same_out_is_refused_and_nothing_mixes(tmp_path):
+    from study.sweep import StoreError
+
+    run_sweep(load_sweep(write(tmp_path, SMALL)), tmp_path / "o")
+    changed = SMALL + '[base]\n"monoped_leap.contact_model" = "unilateral"\n'
+    with pytest.raises(StoreError, match=r"another sweep definition \(changed: sweep\)"):
+        run_sweep(load_sweep(write(tmp_path, changed, "b.toml")), tmp_path / "o")
+    assert len(rows(tmp_path / "o" / "results.sqlite")) == 2  # untouched
+
+
+def test_a_second_sweep_on_a_locked_out_refuses_at_once(tmp_path):
+    from study.sweep import StoreError, SweepStore
+    from study.sweep.spec import definition
+
+    spec = load_sweep(write(tmp_path, SMALL))
+    (tmp_path / "o").mkdir()
+    holder = SweepStore(tmp_path / "o", definition(spec))  # a sweep writing there now
+    try:
+        with pytest.raises(StoreError, match="another sweep is writing there now"):
+            run_sweep(spec, tmp_path / "o")
+    finally:
+        holder.close()
+    assert run_sweep(spec, tmp_path / "o").computed == 2  # free again
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"not a database at all, just text" * 100, "not a sweep results store"),
+        (None, "holds 1 trials of an unknown definition"),
+    ],
+)
+def test_foreign_or_old_stores_are_refused(tmp_path, content, message):
+    from study.sweep import StoreError
+
+    (tmp_path / "o").mkdir()
+    db = tmp_path / "o" / "results.sqlite"
+    if content is not None:
+        db.write_bytes(content)
+    else:  # an older store: the trials table without the definition it was made for
+        con = sqlite3.connect(db)
+        con.execute("CREATE TABLE trials (key TEXT PRIMARY KEY, status TEXT)")
+        con.execute("INSERT INTO trials VALUES ('k', 'ok')")
+        con.commit()
+        con.close()
+    with pytest.raises(StoreError, match=message):
+        run_sweep(load_sweep(write(tmp_path, SMALL)), tmp_path / "o")
+
+
+def test_error_rows_are_retried_on_request(tmp_path, monkeypatch):
+    import study.sweep.execution as sweep_module
+
+    spec = load_sweep(write(tmp_path, SMALL))
+    real = sweep_module._run
+
+    def flaky(trial):
+        raise RuntimeError("transient")
+
+    monkeypatch.setattr(sweep_module, "_run", flaky)
+    assert run_sweep(spec, tmp_path / "o").errors == 2
+    monkeypatch.setattr(sweep_module, "_run", real)
+    assert run_sweep(spec, tmp_path / "o").computed == 0  # errors are stored results
+    again = run_sweep(spec, tmp_path / "o", retry_errors=True)
+    assert again.computed == 2 and again.errors == 0
+
+
+def test_the_executor_never_holds_more_than_its_window(tmp_path, monkeypatch):
+    """Trials are submitted in a bounded window: at no time are more than ``window`` trials
+    submitted whose result is not stored yet (all-at-once submission would reach 4)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from study.sweep.store import SweepStore
+
+    spec = load_sweep(write(tmp_path, SMALL.replace("[-0.2, 0.2]", "[-0.2, -0.1, 0.0, 0.1]")))
+    counts = {"submitted": 0, "stored": 0, "peak": 0}
+
+    class Counting(ThreadPoolExecutor):
+        def submit(self, fn, *args, **kwargs):
+            counts["submitted"] += 1
+            counts["peak"] = max(counts["peak"], counts["submitted"] - counts["stored"])
+            return super().submit(fn, *args, **kwargs)
+
+    real_add = SweepStore.add
+
+    def add(self, result):
+        counts["stored"] += 1
+        real_add(self, result)
+
+    monkeypatch.setattr(SweepStore, "add", add)
+    outcome = run_sweep(spec, tmp_path / "o", lambda: Counting(1), window=2)
+    assert outcome.computed == 4 and counts["peak"] == 2

@@ -44,16 +44,17 @@ that raises is stored with status ``error`` and its message. Execution goes thro
 
 from study.sweep.execution import SweepOutcome, execute_trial, run_sweep
 from study.sweep.spec import SPECIAL_KEYS, SweepSpec, SweepTrial, load_sweep, plan_sweep
-from study.sweep.store import stored_keys
+from study.sweep.store import StoreError, SweepStore
 
 __all__ = [
     "SPECIAL_KEYS",
+    "StoreError",
     "SweepOutcome",
     "SweepSpec",
+    "SweepStore",
     "SweepTrial",
     "execute_trial",
     "load_sweep",
     "plan_sweep",
     "run_sweep",
-    "stored_keys",
 ]

@@ -6,19 +6,21 @@ finished trial is stored at once in its own transaction (:mod:`study.sweep.store
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import time
-from collections.abc import Callable, Iterable
-from concurrent.futures import Executor, as_completed
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Executor, wait
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from study.config import ConfigError, StudyConfig, apply_overrides
+from common.files import write_atomic
+from study.config import StudyConfig, apply_overrides
 from study.sweep.perturb import MeasurementModel, perturbed_models
-from study.sweep.spec import NOISE_CHANNELS, SPECIAL_KEYS, SweepSpec, SweepTrial, plan_sweep, to_set
-from study.sweep.store import connect, count_errors, store_result, stored_keys
+from study.sweep.spec import NOISE_CHANNELS, SPECIAL, SweepSpec, SweepTrial, definition, plan_sweep
+from study.sweep.store import SweepStore
 
 __all__ = ["SweepOutcome", "execute_trial", "run_sweep"]
 
@@ -47,19 +49,11 @@ def _run(trial: SweepTrial) -> dict[str, Any]:
     from study.runner import Trial as CompareTrial
     from study.runner import run_trial
 
-    params = dict(trial.params)
-    special = {k: v for k, v in params.items() if k in SPECIAL_KEYS}
-    settings = [
-        f"{k}={to_set(list(v) if isinstance(v, tuple) else v)}"
-        for k, v in params.items()
-        if k not in SPECIAL_KEYS and k != "_sample"
-    ]
-    config = apply_overrides(StudyConfig(), list(trial.base) + settings)
+    special = {k: v for k, v in trial.params if k in SPECIAL}
+    config = apply_overrides(StudyConfig(), trial.settings())
     true, own = perturbed_models(trial.scenario, special)
     noise = {c: float(special.get(f"noise.{c}", 0.0)) for c in NOISE_CHANNELS}
-    delay = int(special.get("delay.steps", 0))
-    if delay < 0:
-        raise ConfigError(f"delay.steps = {delay}; allowed: >= 0")
+    delay = int(special.get("delay.steps", 0))  # checked >= 0 when the sweep file was read
     observe = None
     if any(noise.values()) or delay or special.get("mismatch.toe_x"):
         observe = MeasurementModel(
@@ -92,59 +86,92 @@ def run_sweep(
     out_dir: str | Path,
     executor_factory: Callable[[], Executor] | None = None,
     progress: Callable[[int, int, int], None] | None = None,
+    *,
+    retry_errors: bool = False,
+    window: int | None = None,
 ) -> SweepOutcome:
     """Run every trial of ``spec`` not yet stored in ``out_dir/results.sqlite``.
 
-    ``executor_factory`` builds a ``concurrent.futures.Executor`` (process pool or a Dask
-    client's executor); None runs in this process. ``progress(done, total, failures)``.
+    Parameters
+    ----------
+    spec : SweepSpec
+        The parsed sweep file.
+    out_dir : path
+        The results folder; its store must hold this sweep's definition or nothing
+        (:class:`~study.sweep.store.StoreError` otherwise, before any trial runs).
+    executor_factory : callable, optional
+        Builds a ``concurrent.futures.Executor`` (process pool or a Dask client's executor);
+        None runs in this process.
+    progress : callable, optional
+        ``progress(done, total, failures)`` after each stored trial.
+    retry_errors : bool
+        Run the trials stored with status ``error`` again.
+    window : int, optional
+        Trials in flight at once on the executor (default: twice its workers); finished
+        futures are dropped as soon as their result is stored, so memory stays bounded.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    db = out / "results.sqlite"
     trials = plan_sweep(spec)
-    done = stored_keys(db)
-    todo = [t for t in trials if t.key not in done]
-    con = connect(db)
-    (out / "sweep.json").write_text(
-        json.dumps(
-            {
-                "scenario": spec.scenario,
-                "cells": spec.cells,
-                "grid": spec.grid,
-                "random": spec.random,
-                "samples": spec.samples,
-                "seeds": spec.seeds,
-                "base": spec.base,
-                "trials": len(trials),
-            },
-            indent=1,
-            default=list,
-        )
-    )
-    start = time.perf_counter()
-    finished = len(trials) - len(todo)
-    executor = executor_factory() if executor_factory is not None else None
+    store = SweepStore(out, definition(spec))
     try:
-        if executor is None:
-            results: Iterable[dict[str, Any]] = (execute_trial(t) for t in todo)
-        else:
-            futures = [executor.submit(execute_trial, t) for t in todo]
-            results = (f.result() for f in as_completed(futures))
-        _drain(results, con, progress, finished, len(trials))
-        errors = count_errors(con)
+        if retry_errors:
+            store.forget_errors()
+        done = store.keys()
+        todo = [t for t in trials if t.key not in done]
+        write_atomic(
+            out / "sweep.json",
+            json.dumps({**definition(spec), "trials": len(trials)}, indent=1, default=list),
+        )
+        start = time.perf_counter()
+        executor = executor_factory() if executor_factory is not None else None
+        try:
+            if executor is None:
+                results: Iterable[dict[str, Any]] = (execute_trial(t) for t in todo)
+            else:
+                results = _windowed(executor, todo, window or 2 * _workers(executor))
+            _drain(results, store, progress, len(trials) - len(todo), len(trials))
+        finally:
+            if executor is not None:
+                _shutdown(executor)
+        errors = store.count_errors()
     finally:
-        if executor is not None:
-            _shutdown(executor)
-        con.close()
+        store.close()
     return SweepOutcome(
         len(trials), len(trials) - len(todo), len(todo), errors, time.perf_counter() - start
     )
 
 
-def _drain(results, con, progress, finished, total) -> None:
+def _workers(executor: Executor) -> int:
+    """How many trials an executor runs at once (1 if it does not say)."""
+    return max(1, int(getattr(executor, "_max_workers", 0) or getattr(executor, "workers", 1)))
+
+
+def _windowed(
+    executor: Executor, trials: list[SweepTrial], window: int
+) -> Iterator[dict[str, Any]]:
+    """Results in completion order, with at most ``window`` trials submitted at a time."""
+    pending = iter(trials)
+    running = {executor.submit(execute_trial, t) for t in itertools.islice(pending, window)}
+    while running:
+        finished, running = wait(running, return_when=FIRST_COMPLETED)
+        for future in finished:
+            yield future.result()
+        running |= {
+            executor.submit(execute_trial, t) for t in itertools.islice(pending, len(finished))
+        }
+
+
+def _drain(
+    results: Iterable[dict[str, Any]],
+    store: SweepStore,
+    progress: Callable[[int, int, int], None] | None,
+    finished: int,
+    total: int,
+) -> None:
     failures = 0
     for result in results:
-        store_result(con, result)
+        store.add(result)
         finished += 1
         failures += result["status"] != "ok"
         if progress:

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,8 @@ __all__ = [
     "SpecialKey",
     "SweepSpec",
     "SweepTrial",
+    "code_stamp",
+    "definition",
     "load_sweep",
     "plan_sweep",
     "to_set",
@@ -112,7 +115,13 @@ class SweepSpec:
 
 @dataclass(frozen=True)
 class SweepTrial:
-    """One trial: a cell, a parameter point and a seed."""
+    """One trial: a cell, a parameter point and a seed, keyed by its resolved definition.
+
+    ``key`` is the store's primary key: a hash of the cell, the swept values, the seed, the
+    fully resolved study config the trial runs with (every default after the base and swept
+    overrides) and the code stamp (:func:`code_stamp`), so two trials share a key only if
+    they compute the same thing with the same code.
+    """
 
     scenario: str
     backend: str
@@ -121,12 +130,49 @@ class SweepTrial:
     params: tuple[tuple[str, Any], ...]
     seed: int
     base: tuple[str, ...]
+    key: str = field(default="", compare=False)
 
-    @property
-    def key(self) -> str:
-        """Hash of the fully resolved trial definition (the store's primary key)."""
-        blob = json.dumps(asdict(self), sort_keys=True, default=str)
-        return hashlib.sha256(blob.encode()).hexdigest()[:32]
+    def settings(self) -> list[str]:
+        """The ``--set`` overrides of this trial: the base, then the swept config keys."""
+        swept = [
+            f"{k}={to_set(list(v) if isinstance(v, tuple) else v)}"
+            for k, v in self.params
+            if k not in SPECIAL and k != "_sample"
+        ]
+        return [*self.base, *swept]
+
+    def keyed(self) -> SweepTrial:
+        """This trial with its ``key`` computed (module docstring)."""
+        from study.config import to_toml
+
+        config = apply_overrides(StudyConfig(), self.settings())
+        definition = {
+            "cell": [self.scenario, self.backend, self.solver, self.variant],
+            "params": [[k, list(v) if isinstance(v, tuple) else v] for k, v in self.params],
+            "seed": self.seed,
+            "config": to_toml(config),
+            "code": code_stamp(),
+        }
+        blob = json.dumps(definition, sort_keys=True, default=str)
+        return replace(self, key=hashlib.sha256(blob.encode()).hexdigest()[:32])
+
+
+@functools.cache
+def code_stamp() -> str:
+    """Hash of the source of every package a trial's result depends on (common, plants,
+    controllers, study): results computed by other code are never mixed with these."""
+    import common
+    import controllers
+    import plants
+    import study
+
+    digest = hashlib.sha256()
+    for package in (common, plants, controllers, study):
+        root = Path(package.__file__).resolve().parent
+        for path in sorted(root.rglob("*.py")):
+            digest.update(str(path.relative_to(root.parent)).encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def _check_key(key: str, config: StudyConfig) -> None:
@@ -324,6 +370,22 @@ def _draw(rng: np.random.Generator, spec: list[Any]) -> Any:
     return float(rng.uniform(spec[0], spec[1]))
 
 
+def definition(spec: SweepSpec) -> dict[str, Any]:
+    """What a results store is for: the resolved sweep file and the code stamp."""
+    return {
+        "sweep": {
+            "scenario": spec.scenario,
+            "cells": [list(c) for c in spec.cells],
+            "seeds": list(spec.seeds),
+            "grid": spec.grid,
+            "random": spec.random,
+            "samples": spec.samples,
+            "base": list(spec.base),
+        },
+        "code": code_stamp(),
+    }
+
+
 def _grid_points(spec: SweepSpec) -> list[dict[str, Any]]:
     keys = sorted(spec.grid)
     if not keys:
@@ -366,5 +428,6 @@ def plan_sweep(spec: SweepSpec) -> list[SweepTrial]:
             )
             for seed in spec.seeds if _uses_seed(point) else (0,):
                 trial = SweepTrial(spec.scenario, backend, solver, variant, params, seed, spec.base)
-                trials.setdefault(trial.key, trial)
+                keyed = trial.keyed()
+                trials.setdefault(keyed.key, keyed)
     return list(trials.values())
