@@ -1,7 +1,8 @@
 """State -> torques: template controllers and anchoring backends behind one interface.
 
 * :mod:`controllers.interface`: ``TemplateCommand``, ``ControlResult``, ``AnchoringBackend``.
-* :mod:`controllers.registry`: ``available_backends()``, ``make_backend(name, **options)``.
+* :mod:`controllers.registry`: ``available_backends()``, ``backend_class(name)``,
+  ``make_backend(name, **options)``.
 * :mod:`controllers.templates`: what the CoM should do (template controllers (30)-(36),
   the virtual CoM, template models).
 * :mod:`controllers.anchoring`: how the body does it (the backends).
@@ -18,6 +19,7 @@ from controllers.errors import (
 )
 from controllers.interface import (
     AnchoringBackend,
+    AnchoringTask,
     Capabilities,
     ControlResult,
     ProblemSize,
@@ -28,12 +30,18 @@ from controllers.interface import (
     TemplateReference,
     TemplateState,
 )
-from controllers.registry import available_backends, make_backend, register_backend
+from controllers.registry import (
+    available_backends,
+    backend_class,
+    make_backend,
+    register_backend,
+)
 from controllers.stack import ControlStack
 from controllers.templates.virtual_com import VirtualCoM, virtual_com
 
 __all__ = [
     "AnchoringBackend",
+    "AnchoringTask",
     "BackendUnavailable",
     "Capabilities",
     "ControlResult",
@@ -50,6 +58,7 @@ __all__ = [
     "UnsupportedPairing",
     "VirtualCoM",
     "available_backends",
+    "backend_class",
     "make_backend",
     "register_backend",
     "virtual_com",

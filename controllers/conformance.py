@@ -4,13 +4,16 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 
 import plants
 from controllers.interface import (
     AnchoringBackend,
+    AnchoringTask,
     Capabilities,
     ControlResult,
     ProblemSize,
@@ -21,7 +24,23 @@ from controllers.interface import (
 )
 from controllers.registry import make_backend
 
-__all__ = ["check_backend", "standard_case"]
+__all__ = ["check_backend", "check_declarations", "standard_case", "standard_task"]
+
+#: Control period [s] and pitch gains (k_p [N m/rad], k_d [N m s/rad]) of (15) of the
+#: standard task: the 1 kHz loop and moderate gains for the standard models.
+STANDARD_CONTROL_PERIOD = 1e-3
+STANDARD_PITCH_GAINS = (20.0, 1.6)
+
+_TOML_SCALARS = (bool, int, float, str)
+
+
+def standard_task(
+    legs: tuple[int, ...],
+    control_period: float = STANDARD_CONTROL_PERIOD,
+    pitch_gains: tuple[float, float] = STANDARD_PITCH_GAINS,
+) -> AnchoringTask:
+    """The :class:`AnchoringTask` of a stance on ``legs`` with the standard loop settings."""
+    return AnchoringTask(tuple(legs), control_period, pitch_gains)
 
 
 def standard_case(template: str = "CFA"):
@@ -53,10 +72,47 @@ def standard_case(template: str = "CFA"):
     return model, state, command
 
 
+def check_declarations(cls: type[AnchoringBackend]) -> None:
+    """Check what a backend class declares: a name, :class:`Capabilities`, an ``Options``
+    frozen dataclass whose every field has a TOML-representable default (bool, int, float,
+    str or a tuple of float / str) and builds with no arguments, and ``study_solvers`` among
+    ``solvers`` (both empty, or a ``solver`` option whose default is one of them)."""
+    assert isinstance(cls.name, str) and cls.name, "name must be a non-empty str"
+    caps = cls.capabilities
+    assert isinstance(caps, Capabilities), "capabilities must be a Capabilities"
+    assert caps.templates and caps.templates <= {"UA", "CFA", "FA"}, "bad template classes"
+    assert caps.max_contacts >= 1, "max_contacts must be >= 1"
+    assert caps.template_coordinates in ("virtual", "physical"), "bad template_coordinates"
+    opts = cls.Options
+    assert dataclasses.is_dataclass(opts) and isinstance(opts, type), "Options: a dataclass"
+    default: Any = opts()
+    fields = dataclasses.fields(opts)
+    if fields:
+        try:
+            setattr(default, fields[0].name, getattr(default, fields[0].name))
+        except dataclasses.FrozenInstanceError:
+            pass
+        else:
+            raise AssertionError(f"{cls.name}.Options must be frozen")
+    for f in fields:
+        value = getattr(default, f.name)
+        toml = isinstance(value, _TOML_SCALARS) or (
+            isinstance(value, tuple) and all(isinstance(v, float | str) for v in value)
+        )
+        assert toml, f"{cls.name}.Options.{f.name} = {value!r} is not TOML-representable"
+    assert set(cls.study_solvers) <= set(cls.solvers), "study_solvers must be among solvers"
+    names = {f.name for f in fields}
+    if cls.solvers:
+        assert "solver" in names and default.solver in cls.solvers, "solver option"
+    else:
+        assert "solver" not in names, "a solver option without declared solvers"
+
+
 def check_backend(backend: str | AnchoringBackend, **options) -> None:
     """Check one backend on every template class it declares it supports.
 
-    Checks: declared capabilities are well-formed; ``supports`` answers with a reason;
+    Checks: the class's declarations (:func:`check_declarations`); ``supports`` answers with
+    a reason;
     ``compute`` returns a :class:`ControlResult` with efforts of shape (m,), finite values,
     a :class:`Status`, non-negative times, and the same efforts for the same input
     (determinism, also on a fresh instance).
@@ -68,11 +124,9 @@ def check_backend(backend: str | AnchoringBackend, **options) -> None:
         )
 
     first = build()
+    check_declarations(type(first))
+    assert isinstance(first.options, type(first).Options), "options must be its Options"
     caps = first.capabilities
-    assert isinstance(caps, Capabilities), "capabilities must be a Capabilities"
-    assert caps.templates and caps.templates <= {"UA", "CFA", "FA"}, "bad template classes"
-    assert caps.max_contacts >= 1, "max_contacts must be >= 1"
-    assert caps.template_coordinates in ("virtual", "physical"), "bad template_coordinates"
     for template in sorted(caps.templates):
         model, state, command = standard_case(template)
         legs = state.stance_legs
@@ -83,7 +137,7 @@ def check_backend(backend: str | AnchoringBackend, **options) -> None:
             continue
         results = []
         for instance in (first, build()):
-            instance.reset(model, legs)
+            instance.reset(model, standard_task(legs))
             for _ in range(2):
                 res = instance.compute(0.0, state, command)
                 results.append(res)

@@ -22,14 +22,16 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import StrEnum
 from types import MappingProxyType
-from typing import ClassVar, Literal, NamedTuple
+from typing import Any, ClassVar, Literal, NamedTuple
 
 import numpy as np
 
+from controllers.errors import ControllerError, check_option_range
 from plants import FloatingTorsoModel, HybridState
 
 __all__ = [
     "AnchoringBackend",
+    "AnchoringTask",
     "Capabilities",
     "ControlResult",
     "ProblemSize",
@@ -39,6 +41,8 @@ __all__ = [
     "TemplateController",
     "TemplateReference",
     "TemplateState",
+    "prop1_structural",
+    "prop3_structural",
 ]
 
 TemplateClass = Literal["UA", "CFA", "FA"]
@@ -189,8 +193,46 @@ class ControlResult(NamedTuple):
 
 
 @dataclass(frozen=True)
+class AnchoringTask:
+    """What a backend is told at the start of every stance (:meth:`AnchoringBackend.reset`).
+
+    Attributes
+    ----------
+    legs : tuple of int
+        Stance legs of this stance (indices into the model's legs), at least one.
+    control_period : float
+        The loop's zero-order-hold period 1 / control_rate [s], > 0.
+    pitch_gains : tuple of float
+        (k_p [N m/rad], k_d [N m s/rad]) of the pitch-steadying law (15), both >= 0, chosen
+        by the scenario. Pointwise backends use them; the MPC has its own weights.
+    """
+
+    legs: tuple[int, ...]
+    control_period: float
+    pitch_gains: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        legs = tuple(self.legs)
+        if not legs or not all(isinstance(j, int) and j >= 0 for j in legs):
+            raise ControllerError(f"legs = {self.legs!r}; allowed: one or more leg indices >= 0")
+        object.__setattr__(self, "legs", legs)
+        period = check_option_range("control_period", self.control_period, low=0.0, unit="s")
+        object.__setattr__(self, "control_period", period)
+        gains = tuple(self.pitch_gains)
+        if len(gains) != 2:
+            raise ControllerError(f"pitch_gains = {gains!r}; allowed: (kp, kd)")
+        kp = check_option_range(
+            "pitch_gains: kp", gains[0], low=0.0, low_inclusive=True, unit="N m/rad"
+        )
+        kd = check_option_range(
+            "pitch_gains: kd", gains[1], low=0.0, low_inclusive=True, unit="N m s/rad"
+        )
+        object.__setattr__(self, "pitch_gains", (kp, kd))
+
+
+@dataclass(frozen=True)
 class Capabilities:
-    """What a backend can run.
+    """What a backend can run; :meth:`AnchoringBackend.supports` refuses from these alone.
 
     Attributes
     ----------
@@ -199,9 +241,13 @@ class Capabilities:
     max_contacts : int
         Largest number of simultaneous stance legs.
     needs_prop1 : bool
-        Requires Prop. 1's condition (input-decoupled anchoring).
+        Requires Prop. 1's condition (input-decoupled anchoring): refuses a stance whose
+        legs fail it structurally (:func:`prop1_structural`).
     needs_prop3 : bool
-        Requires Prop. 3's condition.
+        Requires Prop. 3's condition: refuses a stance without any actuator
+        (:func:`prop3_structural`).
+    needs_full_actuation : bool
+        Applies arbitrary toe forces: refuses a stance leg without both joints actuated.
     horizon : bool
         Uses ``TemplateCommand.reference`` over a horizon.
     template_coordinates : {"virtual", "physical"}
@@ -211,8 +257,9 @@ class Capabilities:
 
     templates: frozenset[str]
     max_contacts: int
-    needs_prop1: bool
-    needs_prop3: bool
+    needs_prop1: bool = False
+    needs_prop3: bool = False
+    needs_full_actuation: bool = False
     horizon: bool = False
     template_coordinates: Literal["virtual", "physical"] = "virtual"
 
@@ -228,18 +275,75 @@ class Support:
         return self.ok
 
 
+_SUPPORTED = Support(True)
+
+
+def prop1_structural(model: FloatingTorsoModel, legs: tuple[int, ...]) -> Support:
+    """Prop. 1 for RP-like legs without evaluating a configuration.
+
+    Fully actuated legs always satisfy it; a hip-only leg does iff its hip is at the CoM
+    (d = 0, (21)); a shank-only leg never does.
+    """
+    for j in legs:
+        leg = model.legs[j]
+        if all(leg.actuated):
+            continue
+        if leg.actuated == (False, True) and leg.hip_offset == (0.0, 0.0):
+            continue
+        return Support(
+            False,
+            f"Prop. 1 fails: leg {j} has actuated joints {list(leg.actuated)} and hip offset "
+            f"{list(leg.hip_offset)} m, so A_theta^T c_phi is not in Im B (eq. 21)",
+        )
+    return _SUPPORTED
+
+
+def prop3_structural(model: FloatingTorsoModel, legs: tuple[int, ...]) -> Support:
+    """Prop. 3 needs B^T A_theta^dagger c_phi != 0, impossible without any stance actuator."""
+    if not any(any(model.legs[j].actuated) for j in legs):
+        return Support(False, "Prop. 3 fails: no stance leg has an actuator")
+    return _SUPPORTED
+
+
 class AnchoringBackend(ABC):
     """Turns (state, template command) into efforts, from the controller's *own* model.
 
-    Lifecycle: construct with options, :meth:`reset` once per stance (the legs in contact),
-    :meth:`compute` each control step. Subclasses declare :attr:`capabilities`.
+    Lifecycle: construct with options (``cls(cls.Options(...))``), :meth:`reset` once per
+    stance with an :class:`AnchoringTask`, :meth:`compute` each control step.
+
+    Class attributes every backend declares
+    ---------------------------------------
+    name : str
+        Registered name.
+    capabilities : Capabilities
+        What it runs; :meth:`supports` derives its refusals from them.
+    Options : type
+        Frozen dataclass of its options (defined in the backend's module): every field has
+        a default, a documented unit and is validated in ``__post_init__``.
+    solvers : tuple of str
+        Accepted values of its ``solver`` option (``()`` without a solver).
+    study_solvers : tuple of str
+        The solvers the comparison runs by default.
     """
 
     name: ClassVar[str]
     capabilities: ClassVar[Capabilities]
+    Options: ClassVar[type[Any]]
+    solvers: ClassVar[tuple[str, ...]] = ()
+    study_solvers: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, options: Any = None) -> None:
+        if options is None:
+            options = self.Options()
+        elif not isinstance(options, self.Options):
+            raise ControllerError(
+                f"options = {options!r}; allowed: a {self.Options.__qualname__} or None"
+            )
+        self.options = options
 
     def supports(self, model: FloatingTorsoModel, legs: tuple[int, ...], template: str) -> Support:
-        """Whether this backend can anchor ``template`` on ``model`` in contact with ``legs``."""
+        """Whether this backend can anchor ``template`` on ``model`` in contact with ``legs``
+        (from :attr:`capabilities` only; the reason says why not)."""
         caps = self.capabilities
         if template not in caps.templates:
             allowed = ", ".join(sorted(caps.templates))
@@ -248,11 +352,26 @@ class AnchoringBackend(ABC):
             return Support(
                 False, f"{self.name} handles 1..{caps.max_contacts} stance legs, not {len(legs)}"
             )
-        return Support(True)
+        if caps.needs_full_actuation:
+            for j in legs:
+                if not all(model.legs[j].actuated):
+                    return Support(
+                        False,
+                        f"{self.name} applies arbitrary toe forces: stance leg {j} needs both "
+                        "joints actuated",
+                    )
+        if caps.needs_prop1:
+            prop1 = prop1_structural(model, legs)
+            if not prop1:
+                return prop1
+        if caps.needs_prop3:
+            return prop3_structural(model, legs)
+        return _SUPPORTED
 
     @abstractmethod
-    def reset(self, model: FloatingTorsoModel, legs: tuple[int, ...]) -> None:
-        """Start a stance: ``model`` is the controller's model, ``legs`` the stance legs."""
+    def reset(self, model: FloatingTorsoModel, task: AnchoringTask) -> None:
+        """Start a stance: ``model`` is the controller's model, ``task`` the stance legs,
+        the control period and the pitch gains."""
 
     @abstractmethod
     def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:

@@ -1,27 +1,42 @@
 """One cheap registry of anchoring backends: lazy imports, availability probed without import.
 
 ``available_backends()`` lists every registered name with whether it can be built here and
-why not; ``make_backend(name, **options)`` builds one. An unknown name raises
-:class:`~controllers.errors.UnknownBackend` with a close-match suggestion; a missing optional
-dependency raises :class:`~controllers.errors.BackendUnavailable` naming the extra to install.
+why not; ``backend_class(name)`` imports and returns the class (its ``Options``, ``solvers``,
+``capabilities`` describe it); ``make_backend(name, **options)`` builds one from its options.
+An unknown name raises :class:`~controllers.errors.UnknownBackend` with a close-match
+suggestion; a missing optional dependency raises
+:class:`~controllers.errors.BackendUnavailable` naming the extra to install; an unknown option
+raises :class:`~controllers.errors.ControllerError` listing the backend's options.
+
+Adding a backend is one module (an :class:`~controllers.interface.AnchoringBackend` subclass
+with its ``Options``) plus one :func:`register_backend` call.
 """
 
 from __future__ import annotations
 
-import difflib
+import dataclasses
 import importlib
 import importlib.util
 from dataclasses import dataclass
+from typing import Any
 
-from controllers.errors import BackendUnavailable, UnknownBackend
+from common.suggest import did_you_mean, unknown_choice
+from controllers.errors import BackendUnavailable, ControllerError, UnknownBackend
 from controllers.interface import AnchoringBackend
 
-__all__ = ["BackendInfo", "available_backends", "make_backend", "register_backend"]
+__all__ = [
+    "BackendInfo",
+    "Entry",
+    "available_backends",
+    "backend_class",
+    "make_backend",
+    "register_backend",
+]
 
 
 @dataclass(frozen=True)
-class BackendInfo:
-    """A registry entry.
+class Entry:
+    """A lazily imported plug-in (a backend here, a QP solver in ``controllers.solvers``).
 
     Attributes
     ----------
@@ -30,7 +45,7 @@ class BackendInfo:
     entry_point : str
         ``"module:Class"`` imported on first use.
     requires : tuple of str
-        Importable modules the backend needs (any one of ``any_of`` groups separately).
+        Importable modules it needs.
     extra : str
         The ``pip install 'anchoring-study[<extra>]'`` extra that provides them.
     summary : str
@@ -59,6 +74,17 @@ class BackendInfo:
             return ""
         return f"needs {', '.join(missing)}: pip install 'anchoring-study[{self.extra}]'"
 
+    def load(self, kind: str) -> Any:
+        """Import and return the entry point's object; ``kind`` names it in the error."""
+        if not self.available:
+            raise BackendUnavailable(f"{kind} {self.name!r} {self.reason}")
+        module, attr = self.entry_point.split(":")
+        return getattr(importlib.import_module(module), attr)
+
+
+class BackendInfo(Entry):
+    """A registry entry of an anchoring backend (fields of :class:`Entry`)."""
+
 
 _REGISTRY: dict[str, BackendInfo] = {}
 
@@ -68,29 +94,39 @@ def register_backend(info: BackendInfo) -> None:
     _REGISTRY[info.name] = info
 
 
-def _lookup(name: str) -> BackendInfo:
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        close = difflib.get_close_matches(str(name), list(_REGISTRY), n=1, cutoff=0.5)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise UnknownBackend(
-            f"unknown backend {name!r}{hint} (registered: {', '.join(sorted(_REGISTRY))})"
-        ) from None
-
-
 def available_backends() -> dict[str, BackendInfo]:
     """Every registered backend by name (check ``.available`` and ``.reason``)."""
     return dict(sorted(_REGISTRY.items()))
 
 
-def make_backend(name: str, **options) -> AnchoringBackend:
-    """Build backend ``name`` with keyword ``options`` (e.g. ``solver="daqp"``, ``kp=20``)."""
-    info = _lookup(name)
-    if not info.available:
-        raise BackendUnavailable(f"backend {name!r} {info.reason}")
-    module, cls = info.entry_point.split(":")
-    return getattr(importlib.import_module(module), cls)(**options)
+def backend_class(name: str) -> type[AnchoringBackend]:
+    """The class of backend ``name`` (imported on first use).
+
+    Raises
+    ------
+    UnknownBackend
+        No backend of that name (the message suggests a close match).
+    BackendUnavailable
+        A dependency is missing (the message names the extra to install).
+    """
+    info = _REGISTRY.get(name)
+    if info is None:
+        raise UnknownBackend(unknown_choice("backend", name, sorted(_REGISTRY)))
+    return info.load("backend")
+
+
+def make_backend(name: str, **options: Any) -> AnchoringBackend:
+    """Build backend ``name`` from keyword ``options``, the fields of its ``Options``
+    (e.g. ``solver="daqp"``, ``horizon=50``); an unknown key is a ControllerError."""
+    cls = backend_class(name)
+    fields = [f.name for f in dataclasses.fields(cls.Options)]
+    for key in options:
+        if key not in fields:
+            raise ControllerError(
+                f"{key} = {options[key]!r}: backend {name!r} has no option {key!r}"
+                f"{did_you_mean(key, fields)} (options: {', '.join(fields) or 'none'})"
+            )
+    return cls(cls.Options(**options))
 
 
 register_backend(

@@ -21,6 +21,7 @@ import numpy as np
 
 from controllers.interface import (
     AnchoringBackend,
+    AnchoringTask,
     ProblemSize,
     Status,
     TemplateController,
@@ -46,6 +47,10 @@ class ControlStack:
         The template layer.
     backend : AnchoringBackend
         The anchoring layer.
+    control_period : float
+        The loop's control period [s] (1 / control_rate), told to the backend every stance.
+    pitch_gains : tuple of float
+        (k_p [N m/rad], k_d [N m s/rad]) of (15), told to the backend every stance.
     virtual_method : {"exact", "series"}
         How the virtual CoM is computed (``controllers.templates.virtual_com``).
     series_order : int
@@ -57,11 +62,15 @@ class ControlStack:
         model: FloatingTorsoModel,
         template: TemplateController,
         backend: AnchoringBackend,
+        *,
+        control_period: float,
+        pitch_gains: tuple[float, float],
         virtual_method: str = "exact",
         series_order: int = 2,
     ) -> None:
         self.model, self.template, self.backend = model, template, backend
         self.virtual_method, self.series_order = virtual_method, series_order
+        self.control_period, self.pitch_gains = control_period, pitch_gains
         self.coordinates = backend.capabilities.template_coordinates
         self._legs: tuple[int, ...] = ()
         self._zero = np.zeros(model.m)
@@ -87,7 +96,8 @@ class ControlStack:
         )
         if legs != self._legs:
             self._legs = legs
-            self.backend.reset(self.model, legs)
+            task = AnchoringTask(legs, self.control_period, self.pitch_gains)
+            self.backend.reset(self.model, task)
             self.template.needs_reference = self.backend.capabilities.horizon
             self.template.touchdown(self.model, state, ts)
         cmd = self.template.stance(self.model, state, ts)

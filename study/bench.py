@@ -62,7 +62,7 @@ def _step_benchmarks(passes: int) -> list[Distribution]:
     for _ in range(passes):
         stacks = {}
         for backend, solver in names:
-            opts: dict[str, Any] = {"kp": cfg.kp, "kd": cfg.kd}
+            opts: dict[str, Any] = {}
             if solver:
                 opts["solver"] = solver
             template = CFALeap(
@@ -74,7 +74,13 @@ def _step_benchmarks(passes: int) -> list[Distribution]:
                 touchdown_angle=cfg.touchdown_angle,
                 pitch_gains=(cfg.kp, cfg.kd),
             )
-            stack = ControlStack(model, template, make_backend(backend, **opts))
+            stack = ControlStack(
+                model,
+                template,
+                make_backend(backend, **opts),
+                control_period=1.0 / cfg.control_rate,
+                pitch_gains=(cfg.kp, cfg.kd),
+            )
             stack(states[0])  # touchdown: reset + plan (not a steady 1 kHz step)
             stacks[(backend, solver)] = stack
         for state in states[1:]:

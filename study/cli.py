@@ -125,7 +125,7 @@ def _list(args: argparse.Namespace) -> int:
     import importlib.util
 
     from controllers import available_backends
-    from controllers.solvers.qp import SOLVERS
+    from controllers.solvers import available_solvers
     from study.config import MONOPED_VARIANTS, SCENARIOS
 
     print("scenarios:", ", ".join(SCENARIOS))
@@ -135,11 +135,10 @@ def _list(args: argparse.Namespace) -> int:
         state = "available" if info.available else f"unavailable ({info.reason})"
         print(f"  {name:22s} {state:12s} {info.summary}")
     print("solvers:")
-    for name, (_cls, module, extra) in SOLVERS.items():
-        have = importlib.util.find_spec(module) is not None
+    for name, solver in available_solvers().items():
         print(
             f"  {name:22s} "
-            + ("available" if have else f"unavailable (pip install 'anchoring-study[{extra}]')")
+            + ("available" if solver.available else f"unavailable ({solver.reason})")
         )
     have = importlib.util.find_spec("cvxpy") is not None
     print(

@@ -209,10 +209,8 @@ class MPCOptions:
             for k in ("horizon", "dt", "recompute_period", "friction", "form", "cone", "reference")
         }
         if tuned:
-            from controllers.anchoring.mpc import PAPER_WEIGHTS
-
             w = self.tuned_push_weights
-            opts["weights"] = {"wait": PAPER_WEIGHTS["wait"], "push": (w[:6], (*w[6:], 0.0))}
+            opts["q_push"], opts["r_push"] = w[:6], (*w[6:], 0.0)
         return opts
 
 

@@ -252,7 +252,7 @@ def write_summary(rows: list[dict[str, Any]], out: Path) -> None:
 def claims(config: StudyConfig) -> dict[str, Any]:
     """Numbers that are not trial rows: the MPC paper form's problem size at touchdown."""
     import plants
-    from controllers import TemplateCommand, TemplateReference
+    from controllers import AnchoringTask, TemplateCommand, TemplateReference
     from study.scenarios import monoped_initial_state
 
     out: dict[str, Any] = {}
@@ -262,7 +262,7 @@ def claims(config: StudyConfig) -> dict[str, Any]:
     cfg = replace(config.monoped_leap, time_before_touchdown=0.0)
     state = monoped_initial_state(model, cfg)
     backend = make_backend("mpc", **{**config.mpc.options(), "form": "paper"})
-    backend.reset(model, (0,))
+    backend.reset(model, AnchoringTask((0,), 1.0 / cfg.control_rate, (cfg.kp, cfg.kd)))
     target = np.array([0.0, float(state.x[1]), cfg.phi_target, 0.0, 0.0, 0.0])
     res = backend.compute(
         0.0,

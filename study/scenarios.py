@@ -91,11 +91,8 @@ class ScenarioRun:
         return events[0] if events else None
 
 
-def _backend(name: str, solver: str | None, kp: float, kd: float, options: dict | None):
+def _backend(name: str, solver: str | None, options: dict | None):
     opts = dict(options or {})
-    if name != "mpc":  # the pointwise backends take the pitch gains of (15)
-        opts.setdefault("kp", kp)
-        opts.setdefault("kd", kd)
     if solver is not None:
         opts["solver"] = solver
     return make_backend(name, **opts)
@@ -118,7 +115,13 @@ def _closed_loop(
 ) -> ScenarioRun:
     """Simulate ``template`` + ``backend`` (on the controller's model ``own``) on ``plant``;
     ``observe`` maps the true state to the measured one (noise, delay, estimate errors)."""
-    stack = ControlStack(own, template, _backend(backend, solver, *gains, backend_options))
+    stack = ControlStack(
+        own,
+        template,
+        _backend(backend, solver, backend_options),
+        control_period=1.0 / options.control_rate,
+        pitch_gains=gains,
+    )
     traj = plants.simulate(plant, state, stack, options, observe=observe)
     return ScenarioRun(
         scenario,

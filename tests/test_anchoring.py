@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 
 import numpy as np
 import pytest
@@ -12,7 +13,15 @@ from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
 import plants
-from controllers import TemplateCommand, UnsupportedPairing, make_backend, virtual_com
+from controllers import (
+    AnchoringTask,
+    ControllerError,
+    TemplateCommand,
+    UnsupportedPairing,
+    make_backend,
+    virtual_com,
+)
+from controllers.conformance import standard_task
 from controllers.templates.virtual_com import c_tilde
 
 RNG_SEED = 20221
@@ -55,8 +64,8 @@ def u_phi_response(model, state, command, method="exact", order=2):
     toes = state.toes[list(legs)]
     accs, us = [], []
     for kp in (10.0, 60.0):
-        backend = make_backend("decoupled", kp=kp, kd=1.0)
-        backend.reset(model, legs)
+        backend = make_backend("decoupled")
+        backend.reset(model, standard_task(legs, pitch_gains=(kp, 1.0)))
         res = backend.compute(0.0, state, command)
         accs.append(acceleration_from(model, state, res.tau))
         us.append(res.u_phi)
@@ -137,9 +146,10 @@ def test_series_converges_to_exact_and_is_identity_on_the_pitch_manifold():
     assert_allclose(on.r, [0.05, 0.28], atol=1e-15)  # property 2b: r = p - a on T
 
 
-def continuous_closed_loop(model, backend, command, y0, toes, t):
-    """The closed loop with the backend evaluated at every stage (no ZOH), DOP853."""
-    backend.reset(model, tuple(range(len(toes))))
+def continuous_closed_loop(model, backend, gains, command, y0, toes, t):
+    """The closed loop with the backend evaluated at every stage (no ZOH), DOP853; ``gains``
+    (k_p, k_d) of (15)."""
+    backend.reset(model, standard_task(tuple(range(len(toes))), pitch_gains=gains))
 
     def rhs(time, y):
         state = plants.HybridState(
@@ -186,7 +196,7 @@ def test_pitch_follows_eq17_under_pinned_toes(backend, robot):
     y0 = np.array([0.04, 0.28, -0.2, -0.8, -0.2, 0.5])
     t = np.linspace(0.0, 0.08, 41)
     sol = continuous_closed_loop(
-        model, make_backend(backend, kp=kp, kd=kd), command, y0, np.array([[0.0, 0.0]]), t
+        model, make_backend(backend), (kp, kd), command, y0, np.array([[0.0, 0.0]]), t
     )
     expected = closed_form_pitch(y0[2] - phi_t, y0[5], kp, kd, model.inertia, t)
     assert_allclose(sol.y[2] - phi_t, expected, atol=1e-8)
@@ -201,8 +211,8 @@ def test_without_compliance_cancellation_the_spring_disturbs_the_pitch():
     command = TemplateCommand("push", -0.5, "CFA", force=np.array([0.0, 30.0]))
     out = []
     for cancel in (True, False):
-        be = make_backend("decoupled", kp=30.0, kd=1.2, compliance_cancellation=cancel)
-        be.reset(model, (0,))
+        be = make_backend("decoupled", compliance_cancellation=cancel)
+        be.reset(model, standard_task((0,), pitch_gains=(30.0, 1.2)))
         out.append(acceleration_from(model, state, be.compute(0.0, state, command).tau)[2])
     e, edot = state.x[2] + 0.5, state.xdot[2]
     assert out[0] == pytest.approx(-(30.0 * e + 1.2 * edot) / model.inertia, rel=1e-10)
@@ -224,8 +234,8 @@ def test_prop1_pitch_input_makes_no_radial_toe_force():
         radial = state.toes[0] - state.x[:2]
         radial /= np.linalg.norm(radial)
         for name, coupled in (("decoupled", False), ("feedback_linearizing", True)):
-            be = make_backend(name, kp=40.0, kd=2.0)
-            be.reset(model, (0,))
+            be = make_backend(name)
+            be.reset(model, standard_task((0,), pitch_gains=(40.0, 2.0)))
             f = toe_forces_from(model, state, be.compute(0.0, state, command).tau)[0]
             if coupled:
                 assert abs(f @ radial) > 1e-3 * np.linalg.norm(f)
@@ -247,7 +257,8 @@ def test_decoupled_body_motion_does_not_depend_on_the_hip_offset():
     runs = [
         continuous_closed_loop(
             plants.offset_hip_monoped(hip_offsets=[d]),
-            make_backend("decoupled", kp=50.0, kd=2.45),
+            make_backend("decoupled"),
+            (50.0, 2.45),
             command,
             y0,
             toes,
@@ -269,8 +280,8 @@ def test_prop3_equals_prop1_for_a_leg_at_the_com():
         command = TemplateCommand("push", -0.8, "CFA", force=np.array([4.0, 50.0]))
         taus = []
         for name in ("decoupled", "feedback_linearizing"):
-            be = make_backend(name, kp=25.0, kd=1.5)
-            be.reset(model, (0,))
+            be = make_backend(name)
+            be.reset(model, standard_task((0,), pitch_gains=(25.0, 1.5)))
             taus.append(be.compute(0.0, state, command).tau)
         if same:
             assert_allclose(taus[1], taus[0], rtol=1e-12, atol=1e-12)
@@ -288,8 +299,8 @@ def test_scalar_fast_path_equals_general_path(backend):
         command = TemplateCommand("push", rng.uniform(-1, 0), "CFA", force=rng.uniform(-20, 60, 2))
         out = []
         for fast in (True, False):
-            be = make_backend(backend, kp=30.0, kd=1.5)
-            be.reset(model, (0,))
+            be = make_backend(backend)
+            be.reset(model, standard_task((0,), pitch_gains=(30.0, 1.5)))
             be.fast = fast
             out.append(be.compute(0.0, state, command))
         assert_allclose(out[0].tau, out[1].tau, rtol=1e-9, atol=1e-9)
@@ -302,7 +313,7 @@ def test_decoupled_refuses_a_model_that_fails_prop1():
     be = make_backend("decoupled")
     support = be.supports(model, (0,), "UA")
     assert not support and "Prop. 1 fails" in support.reason
-    be.reset(model, (0,))
+    be.reset(model, standard_task((0,)))
     state = plants.initial_state(model, [0.05, 0.27, 0.0], [0, 0, 0], toes=[[0.0, 0.0]])
     with pytest.raises(UnsupportedPairing, match=r"A_theta\^T c_phi in Im B"):
         be.compute(0.0, state, TemplateCommand("wait", -0.5, "UA"))
@@ -313,16 +324,64 @@ def test_pitch_target_nan_is_rejected():
     state = plants.initial_state(model, [0.05, 0.27, 0.0], [0, 0, 0], toes=[[0.0, 0.0]])
     for name in ("decoupled", "feedback_linearizing", "traction_qp"):
         be = make_backend(name)
-        be.reset(model, (0,))
+        be.reset(model, standard_task((0,)))
         with pytest.raises(ValueError, match="phi_target = nan"):
             be.compute(0.0, state, TemplateCommand("wait", math.nan, "CFA"))
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "match"),
-    [({"kp": math.nan}, "kp = nan"), ({"kd": -1.0}, "kd = -1"), ({"kp": -2.0}, "kp = -2")],
+    ("gains", "match"),
+    [
+        ((math.nan, 1.6), "pitch_gains: kp = nan N m/rad is out of range; allowed: >= 0 N m/rad"),
+        ((20.0, -1.0), "pitch_gains: kd = -1 N m s/rad is out of range; allowed: >= 0 N m s/rad"),
+        ((-2.0, 1.6), "pitch_gains: kp = -2 N m/rad is out of range; allowed: >= 0 N m/rad"),
+        ((20.0,), "pitch_gains = (20.0,); allowed: (kp, kd)"),
+    ],
 )
-def test_bad_gains_are_rejected(kwargs, match):
-    for name in ("decoupled", "feedback_linearizing", "traction_qp"):
-        with pytest.raises(ValueError, match=match):
-            make_backend(name, **kwargs)
+def test_bad_pitch_gains_are_rejected_by_the_task(gains, match):
+    """The pitch gains of (15) reach every pointwise backend through the task, validated
+    there: the message names the field, the value and the range."""
+    with pytest.raises(ControllerError, match=re.escape(match)):
+        AnchoringTask((0,), 1e-3, gains)
+
+
+@pytest.mark.parametrize(
+    ("legs", "period", "match"),
+    [
+        ((), 1e-3, "legs = (); allowed: one or more leg indices >= 0"),
+        ((-1,), 1e-3, "legs = (-1,); allowed: one or more leg indices >= 0"),
+        ((0,), 0.0, "control_period = 0 s is out of range; allowed: > 0 s"),
+    ],
+)
+def test_bad_task_is_rejected(legs, period, match):
+    with pytest.raises(ControllerError, match=re.escape(match)):
+        AnchoringTask(legs, period, (20.0, 1.6))
+
+
+def test_pitch_gains_are_the_tasks():
+    """The same backend instance anchors with the gains of each stance's task: (17) holds
+    with the new gains after the next reset."""
+    model = plants.offset_hip_monoped()
+    state = plants.initial_state(model, [0.05, 0.27, 0.2], [0, 0, 0.5], toes=[[0.0, 0.0]])
+    command = TemplateCommand("wait", -0.5, "CFA", force=np.zeros(2))
+    be = make_backend("decoupled")
+    for kp, kd in ((20.0, 1.6), (55.0, 3.0)):
+        be.reset(model, standard_task((0,), pitch_gains=(kp, kd)))
+        phi_dd = acceleration_from(model, state, be.compute(0.0, state, command).tau)[2]
+        assert phi_dd == pytest.approx(-(kp * 0.7 + kd * 0.5) / model.inertia, rel=1e-10)
+
+
+@pytest.mark.parametrize(
+    ("name", "option", "value", "match"),
+    [
+        ("decoupled", "compliance_cancellation", 1, "compliance_cancellation = 1; allowed"),
+        ("feedback_linearizing", "compliance_cancellation", "no", "= 'no'; allowed: true"),
+        ("decoupled", "kp", 20.0, "kp = 20.0: backend 'decoupled' has no option 'kp'"),
+        ("decoupled", "compliance", True, "did you mean 'compliance_cancellation'?"),
+    ],
+)
+def test_bad_pointwise_options_name_the_field(name, option, value, match):
+    """Option errors name the field and the value; unknown keys (the pitch gains are no
+    option: they come with the task) list the backend's options."""
+    with pytest.raises(ControllerError, match=re.escape(match)):
+        make_backend(name, **{option: value})

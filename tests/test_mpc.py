@@ -17,22 +17,21 @@ Tolerances (none copied from a run)
 * Round-off ``RTOL_ROUNDOFF = 1e-12``: rollouts / batch products / condensed sums of
   N <= 100 terms of O(1)-conditioned products accumulate ~N * eps ~ 2e-14 relative; 1e-12
   leaves a 50x margin for the inf-norm over entries of different size.
-* QP solutions (relative inf-norm of the planned forces; ``SOLVER_RTOL``):
-  daqp 1e-8 (exact active-set KKT solve: round-off cond(H) eps ~ 1e-13 and primal_tol
-  1e-9 N on forces of ~1e2 N); osqp 1e-6 (eps_abs = eps_rel = 1e-9 with polishing; an
-  unpolished ADMM iterate is cond(H) ~ 4e2 times its residual); clarabel 1e-5 (an interior
-  point with gap tol 1e-10 places x to ~sqrt(tol) near a binding constraint); the cvxpy
-  reference (Clarabel at gap/feasibility tol 1e-12) 1e-6 = sqrt(1e-12).
+* QP solutions (relative inf-norm of the planned forces) and friction-row feasibility:
+  the shared per-solver table ``tests/solver_tolerances.py`` (``plan_rtol``, ``primal``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
+from solver_tolerances import TOLERANCES, solver_params
 
+import plants
 import study.scenarios as scenarios
 from common.errors import ParameterError
 from controllers import (
@@ -52,28 +51,13 @@ from controllers.anchoring.mpc_model import (
     dynamics,
     linearize,
 )
-from controllers.conformance import standard_case
+from controllers.conformance import standard_case, standard_task
 from study.scenarios import MonopedLeapConfig, run_monoped_leap
-
-cp = pytest.importorskip("cvxpy")
 
 EPS = float(np.finfo(float).eps)
 DT = 1e-3  # App. D: 1 ms
 N = 100  # App. D: horizon 100
 RTOL_ROUNDOFF = 1e-12
-SOLVER_RTOL = {"daqp": 1e-8, "osqp": 1e-6, "clarabel": 1e-5, "cvxpy": 1e-6}
-#: Clarabel settings of the cvxpy reference: gap and feasibility at 1e-12 (module docstring),
-#: with the KKT static regularization (default 1e-8) lowered to 1e-10 so that Clarabel can
-#: reach that gap instead of stalling ("insufficient progress", raised by cvxpy).
-CVXPY_TIGHT = {
-    "tol_gap_abs": 1e-12,
-    "tol_gap_rel": 1e-12,
-    "tol_feas": 1e-12,
-    "static_regularization_constant": 1e-10,
-}
-#: Primal feasibility tolerance of each solver in force units [N] (controllers/qp.py
-#: settings): daqp primal_tol; osqp eps_abs + eps_rel * |A x| (|A x| <= (1 + mu) |U|).
-PRIMAL_TOL = {"daqp": lambda s: 1e-9, "osqp": lambda s: 1e-9 + 1e-9 * 2 * s}
 J = np.array([[0.0, -1.0], [1.0, 0.0]])
 UPS_NONZERO = np.array([12.0, -35.0])  # pushing down and forward on the ground [N]
 FORMS = {
@@ -82,10 +66,7 @@ FORMS = {
     "fast-rows": {"form": "fast", "cone": False},
 }
 #: Push weights of the tuned variant of the leap test (App. D's wait weights kept).
-TUNED_WEIGHTS = {
-    "wait": PAPER_WEIGHTS["wait"],
-    "push": ((0.0, 0.0, 50.0, 2000.0, 2000.0, 10.0), (0.002, 0.002, 0.0)),
-}
+TUNED_WEIGHTS = {"q_push": (0.0, 0.0, 50.0, 2000.0, 2000.0, 10.0), "r_push": (0.002, 0.002, 0.0)}
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -114,7 +95,7 @@ def rel_err(x, ref):
 
 def backend(model, state, **options) -> MPCBackend:
     b = make_backend("mpc", **options)
-    b.reset(model, state.stance_legs)
+    b.reset(model, standard_task(state.stance_legs))  # the 1 kHz loop
     return b
 
 
@@ -368,14 +349,15 @@ def test_forms_and_solvers_give_the_same_plan(case, name, relin, record_property
         assert active == 0 and np.all(ref[:, 1] < -1e-6 * scale)
     else:
         assert active >= N // 5  # at least 20 of the 200 rows bind
-    ref_cvx, _ = _plan(model, state, command, ups0, solver="cvxpy", solver_options=CVXPY_TIGHT)
+    pytest.importorskip("cvxpy")
+    ref_cvx, _ = _plan(model, state, command, ups0, solver="cvxpy")  # strict by default
     errors = {"cvxpy-reference": rel_err(ref_cvx, ref)}
-    assert errors["cvxpy-reference"] <= SOLVER_RTOL["cvxpy"]
+    assert errors["cvxpy-reference"] <= TOLERANCES["cvxpy"].plan_rtol
     for form, opts in FORMS.items():
         for solver in ("daqp", "osqp", "clarabel"):
             plan, _ = _plan(model, state, command, ups0, solver=solver, **opts)
             errors[f"{form}/{solver}"] = err = rel_err(plan, ref)
-            assert err <= SOLVER_RTOL[solver], (form, solver, err)
+            assert err <= TOLERANCES[solver].plan_rtol, (form, solver, err)
     record_property("max_rel_error_by_form_solver", errors)
 
 
@@ -383,24 +365,25 @@ def test_cvxpy_reference_is_strict_by_default(case):
     """The backend's test reference (``solver="cvxpy"``) at its default settings agrees with
     the exact daqp plan to the reference tolerance sqrt(1e-12) (DESIGN.md 6: strict by
     default)."""
+    pytest.importorskip("cvxpy")
     model, state, command = _instance(case, "hard")
     ref, _ = _plan(model, state, command)
     plan, _ = _plan(model, state, command, solver="cvxpy")
-    assert rel_err(plan, ref) <= SOLVER_RTOL["cvxpy"]
+    assert rel_err(plan, ref) <= TOLERANCES["cvxpy"].plan_rtol
 
 
 # ------------------------------------------------------------------- closed-loop helper
 class RecordingMPC(MPCBackend):
     """The MPC backend, keeping (t, result, plan, linearization force) of every replan."""
 
-    def __init__(self, **options):
-        super().__init__(**options)
+    def __init__(self, options):
+        super().__init__(options)
         self.log = []
 
     def replan(self, t, state, command):
         ups0 = (
             self.plan[0].copy()
-            if (self.relinearize_upsilon and self.plan is not None)
+            if (self.options.relinearize_upsilon and self.plan is not None)
             else np.zeros(2)
         )
         res = super().replan(t, state, command)
@@ -408,48 +391,59 @@ class RecordingMPC(MPCBackend):
         return res
 
 
-def _recorded_leap(monkeypatch, config, **options):
+def _recorded_leap(monkeypatch, config, controller_model=None, **options):
     made = []
 
     def factory(name, **opts):
         if name != "mpc":
             return make_backend(name, **opts)
-        made.append(RecordingMPC(**opts))
+        made.append(RecordingMPC(MPCBackend.Options(**opts)))
         return made[-1]
 
     monkeypatch.setattr(scenarios, "make_backend", factory)
-    run = run_monoped_leap(config, "mpc", backend_options=options)
+    run = run_monoped_leap(
+        config, "mpc", controller_model=controller_model, backend_options=options
+    )
     assert len(made) == 1
     return run, made[0]
 
 
 # ------------------------------------------------------------------- 6. friction cone
 @pytest.mark.parametrize(
-    ("solver", "options"),
-    [
-        ("daqp", {"form": "fast", "cone": True}),
-        ("daqp", {"form": "paper"}),
-        ("osqp", {"form": "fast", "cone": False}),
-        ("daqp", {"form": "fast", "cone": True, "mu": 0.3}),
-    ],
-    ids=["daqp-cone", "daqp-paper", "osqp-rows", "daqp-cone-mu0.3"],
+    ("solver", "options", "mu"),
+    solver_params(
+        [
+            ("daqp", {"form": "fast", "cone": True}, None),
+            ("daqp", {"form": "paper"}, None),
+            ("osqp", {"form": "fast", "cone": False}, None),
+            ("daqp", {"form": "fast", "cone": True}, 0.3),
+        ],
+        ids=["daqp-cone", "daqp-paper", "osqp-rows", "daqp-cone-mu0.3"],
+    ),
 )
-def test_every_planned_force_is_in_the_friction_cone(monkeypatch, solver, options):
+def test_every_planned_force_is_in_the_friction_cone(monkeypatch, solver, options, mu):
     """Along the closed-loop leap every replan's whole plan satisfies |f_x| <= -mu f_z + tol
     and f_z <= tol (lambda convention), tol from the solver's primal tolerance mapped through
     the cone coordinates (f_z = -(w_1 + w_2) / 2 mu) plus round-off; the cone binds in many
-    of them (asserted, so the check is not vacuous)."""
+    of them (asserted, so the check is not vacuous). ``mu``: the controller's model's
+    friction coefficient (the plant's, 1, by default), which the MPC's rows use."""
+    own = None if mu is None else dataclasses.replace(plants.offset_hip_monoped(), friction=mu)
     run, b = _recorded_leap(
-        monkeypatch, MonopedLeapConfig(variant="paper", momentum="total"), solver=solver, **options
+        monkeypatch,
+        MonopedLeapConfig(variant="paper", momentum="total"),
+        controller_model=own,
+        solver=solver,
+        **options,
     )
     assert run.trajectory.termination == "liftoff"
     assert len(b.log) >= 5
     mu = b.mu
+    assert mu == (1.0 if own is None else 0.3)
     binding = 0
     for t, res, plan, _ in b.log:
         assert res.status is Status.OK, (t, res.status)
         scale = float(np.abs(plan).max())
-        tol = PRIMAL_TOL[solver](scale) * (1 + 1 / mu) + 16 * EPS * scale
+        tol = TOLERANCES[solver].primal(scale) * (1 + 1 / mu) + 16 * EPS * scale
         assert np.all(np.abs(plan[:, 0]) <= -mu * plan[:, 1] + tol), t
         assert np.all(plan[:, 1] <= tol), t
         binding += int(np.any(cone_slack(plan, mu) <= 1e-6 * scale))
@@ -484,7 +478,7 @@ def test_mpc_leap_with_paper_weights(monkeypatch, record_property):
     stance = np.flatnonzero(tr.contact[:, 0])
     replans = np.flatnonzero(tr.diagnostics["replanned"] == 1)
     assert replans[0] == stance[0]
-    assert np.diff(replans).max() <= round(b.period / b.control_period)
+    assert np.diff(replans).max() <= round(b.options.recompute_period / b.task.control_period)
     assert len(b.log) == len(replans)
     for _, _, _, ups0 in b.log:
         assert not ups0.any()  # default: Upsilon0 = 0 at the measured state
@@ -506,7 +500,7 @@ def test_mpc_leap_tuned_push_weights_meets_the_target(record_property):
     weights kept) the MPC leap lifts off within 0.4 m/s of (-2, 2), in push, |phi - phi*|
     <= 0.1 rad."""
     cfg = MonopedLeapConfig(variant="paper", momentum="total")
-    run = run_monoped_leap(cfg, "mpc", backend_options={"weights": TUNED_WEIGHTS})
+    run = run_monoped_leap(cfg, "mpc", backend_options=TUNED_WEIGHTS)
     assert run.trajectory.termination == "liftoff"
     assert run.trajectory.diagnostics["template_mode"][-1] == 2
     v, v_err, phi_err = _liftoff(run)
@@ -530,26 +524,14 @@ def test_mpc_leap_paper_literal_alpha_guard_is_reported(record_property):
 
 
 # ------------------------------------------------------------------- 8. fallbacks
-ITERATION_LIMIT = [
-    pytest.param("daqp", {"iter_limit": 1}, id="daqp"),
-    pytest.param("osqp", {"max_iter": 1}, id="osqp"),
-    pytest.param("clarabel", {"max_iter": 1}, id="clarabel"),
-    pytest.param(
-        "cvxpy",
-        {"max_iter": 1},
-        id="cvxpy",
-        marks=[pytest.mark.filterwarnings("ignore:Solution may be inaccurate:UserWarning")],
-    ),
-]
-
-
-@pytest.mark.parametrize(("solver", "options"), ITERATION_LIMIT)
-def test_iteration_limit_without_previous_plan_falls_back_to_zero_force(case, solver, options):
-    """A solve stopped at one iteration on the hard instance (the cone binds, so no solver
-    finishes in one step) on the first replan: status TIME_LIMIT, fallback 'zero toe force',
-    the plan is zero and tau finite (zero)."""
+@pytest.mark.filterwarnings("ignore:Solution may be inaccurate:UserWarning")  # cvxpy's
+@pytest.mark.parametrize("solver", solver_params(MPCBackend.solvers))
+def test_iteration_limit_without_previous_plan_falls_back_to_zero_force(case, solver):
+    """A solve stopped at one iteration (``max_iter=1``) on the hard instance (the cone
+    binds, so no solver finishes in one step) on the first replan: status TIME_LIMIT,
+    fallback 'zero toe force', the plan is zero and tau finite (zero)."""
     model, state, command = _instance(case, "hard")
-    b = backend(model, state, solver=solver, solver_options=options)
+    b = backend(model, state, solver=solver, max_iter=1)
     res = b.compute(0.0, state, command)
     assert res.extras["replanned"] == 1.0
     assert res.fallback == "zero toe force"
@@ -558,14 +540,17 @@ def test_iteration_limit_without_previous_plan_falls_back_to_zero_force(case, so
     assert res.status is Status.TIME_LIMIT
 
 
-POISON = [
-    pytest.param("daqp", {}, id="daqp-cone"),
-    pytest.param("daqp", {"form": "paper"}, id="daqp-paper"),
-    pytest.param("daqp", {"cone": False}, id="daqp-rows"),
-    pytest.param("osqp", {}, id="osqp"),
-    pytest.param("clarabel", {}, id="clarabel"),
-    pytest.param("cvxpy", {}, id="cvxpy"),
-]
+POISON = solver_params(
+    [
+        ("daqp", {}),
+        ("daqp", {"form": "paper"}),
+        ("daqp", {"cone": False}),
+        ("osqp", {}),
+        ("clarabel", {}),
+        ("cvxpy", {}),
+    ],
+    ids=["daqp-cone", "daqp-paper", "daqp-rows", "osqp", "clarabel", "cvxpy"],
+)
 
 
 @pytest.mark.parametrize(("solver", "options"), POISON)
@@ -591,25 +576,26 @@ def test_failed_replan_keeps_the_previous_plan(case, solver, options):
 
 # ------------------------------------------------------------------- 9. bad input
 BAD_OPTIONS = [
-    ({"horizon": 0}, ParameterError, r"horizon = 0\b"),
-    ({"horizon": 2.5}, ParameterError, r"horizon = 2\.5"),
-    ({"dt": 0.0}, ParameterError, r"dt = 0 s"),
+    ({"horizon": 0}, ParameterError, r"horizon = 0; allowed: an integer from 1 to 1000$"),
+    ({"horizon": 2.5}, ParameterError, r"horizon = 2\.5; allowed: an integer from 1 to"),
+    ({"horizon": 1001}, ParameterError, r"horizon = 1001; allowed: an integer from 1 to 1000"),
+    ({"dt": 0.0}, ParameterError, r"dt = 0 s is out of range; allowed: > 0 s"),
     ({"dt": -1e-3}, ParameterError, r"dt = -0\.001 s"),
     (
-        {
-            "weights": {
-                "wait": ((0, -1, 2000, 0, 50, 2), (0.01, 0.01, 0)),
-                "push": PAPER_WEIGHTS["push"],
-            }
-        },
+        {"q_wait": (0, -1, 2000, 0, 50, 2)},
         ParameterError,
-        r"Q\[wait\] has eigenvalue -1\b",
+        r"q_wait = \(0\.0, -1\.0, 2000\.0, 0\.0, 50\.0, 2\.0\); allowed: 6 finite values >= 0",
     ),
-    ({"mu": -0.1}, ParameterError, r"mu = -0\.1"),
-    ({"recompute_period": 0.0105}, ParameterError, r"recompute_period = 0\.0105 s"),
-    ({"solver": "daqpp"}, UnknownBackend, r"'daqpp'.*did you mean 'daqp'"),
-    ({"form": "slow"}, ParameterError, r"form = 'slow'"),
-    ({"reference": "nope"}, ParameterError, r"reference = 'nope'"),
+    ({"r_push": (0.01, 0.01)}, ParameterError, r"r_push = \(0\.01, 0\.01\); allowed: 3 finite"),
+    ({"recompute_period": -0.01}, ParameterError, r"recompute_period = -0\.01 s is out of"),
+    ({"solver": "daqpp"}, UnknownBackend, r"^solver = 'daqpp': .*did you mean 'daqp'"),
+    ({"form": "slow"}, ParameterError, r"^form = 'slow': unknown form 'slow' \(allowed: fast"),
+    ({"reference": "nope"}, ParameterError, r"^reference = 'nope'"),
+    ({"friction": 1}, ParameterError, r"^friction = 1; allowed: true or false"),
+    ({"warm_start": True}, ParameterError, r"backend 'mpc' has no option 'warm_start'"),
+    ({"max_iter": -1}, ParameterError, r"^max_iter = -1; allowed: an integer from 0 to"),
+    ({"control_period": 1e-3}, ParameterError, r"backend 'mpc' has no option 'control_period'"),
+    ({"mu": 0.3}, ParameterError, r"backend 'mpc' has no option 'mu'"),
 ]
 
 
@@ -617,14 +603,63 @@ BAD_OPTIONS = [
     ("options", "error", "match"), BAD_OPTIONS, ids=[next(iter(o)) for o, _, _ in BAD_OPTIONS]
 )
 def test_bad_options_raise_naming_field_and_value(options, error, match):
-    """Each bad option raises the project's error naming the field and the bad value:
-    ParameterError (a ValueError; the backend's own checks raise its subclass
-    ControllerError, the shared range checks ParameterError itself) or, for an unknown
-    solver, UnknownBackend with a close-match suggestion."""
+    """Each bad option raises the project's error naming the field, the bad value and the
+    allowed range: ControllerError (a ParameterError, a ValueError) or, for an unknown
+    solver, UnknownSolver (a ControllerError and an UnknownBackend) with a close-match
+    suggestion. The control period and mu are no options: the task and the controller's
+    model carry them."""
     with pytest.raises(error, match=match) as info:
-        make_backend("mpc", control_period=1e-3, **options)
-    if error is ParameterError:
-        assert isinstance(info.value, ValueError)
+        make_backend("mpc", **options)
+    assert isinstance(info.value, ControllerError)
+
+
+@pytest.mark.parametrize(
+    ("period", "recompute", "ok"),
+    [(1e-3, 0.0105, False), (3e-3, 0.01, False), (2e-3, 0.01, True), (1e-2, 1e-3, False)],
+)
+def test_recompute_period_must_be_a_multiple_of_the_tasks_control_period(
+    case, period, recompute, ok
+):
+    """The loop's control period reaches the MPC with the task; a re-plan period that is no
+    positive multiple of it is refused at reset, naming both periods."""
+    model, state, command, *_ = case
+    b = make_backend("mpc", recompute_period=recompute)
+    task = standard_task(state.stance_legs, control_period=period)
+    if not ok:
+        with pytest.raises(
+            ControllerError,
+            match=rf"recompute_period = {recompute:g} s is not a positive multiple of the "
+            rf"control period {period:g} s",
+        ):
+            b.reset(model, task)
+        return
+    b.reset(model, task)
+    replanned = [
+        b.compute(i * period, state, command).extras["replanned"] for i in range(11)
+    ]  # a 500 Hz loop: every 5th step re-plans
+    assert replanned == [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+
+
+@pytest.mark.parametrize("on", [True, False])
+def test_recompute_on_mode_change(case, on):
+    """With ``recompute_on_mode_change`` a wait -> push switch between re-plan times
+    re-plans at once (with the push weights); without it the wait plan is kept until the
+    period is due."""
+    model, state, command, *_ = case
+    b = backend(model, state, recompute_on_mode_change=on)
+    wait = command._replace(mode="wait")
+    assert b.compute(0.0, state, wait).extras["replanned"] == 1.0
+    assert b.compute(1e-3, state, wait).extras["replanned"] == 0.0
+    wait_plan = b.plan
+    res = b.compute(2e-3, state, command)  # push, 8 ms before the period is due
+    assert res.extras["replanned"] == float(on)
+    assert (b.plan is not wait_plan) == on
+    if on:  # the push plan from this state
+        push = backend(model, state).compute(2e-3, state, command)
+        assert_array_equal(res.u_T, push.u_T)
+    due = (2e-3 if on else 0.0) + 0.01
+    assert b.compute(due - 1e-3, state, command).extras["replanned"] == 0.0
+    assert b.compute(due, state, command).extras["replanned"] == 1.0
 
 
 def test_compute_without_reference_raises(case):

@@ -2,14 +2,24 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
+import re
 
 import pytest
+from solver_tolerances import solver_params
 
 import controllers
-from controllers import BackendUnavailable, UnknownBackend, available_backends, make_backend
-from controllers.conformance import check_backend
-from controllers.solvers.qp import SOLVERS
+from controllers import (
+    BackendUnavailable,
+    ControllerError,
+    UnknownBackend,
+    available_backends,
+    backend_class,
+    make_backend,
+)
+from controllers.conformance import check_backend, check_declarations
+from controllers.solvers import SOLVERS, make_solver
 
 
 def test_registry_lists_the_pointwise_backends():
@@ -26,7 +36,7 @@ def test_unknown_backend_suggests_a_close_name():
         make_backend("decoupld")
     with pytest.raises(UnknownBackend) as info:
         make_backend("zzz")
-    assert "did you mean" not in str(info.value) and "registered:" in str(info.value)
+    assert "did you mean" not in str(info.value) and "(allowed: decoupled, " in str(info.value)
 
 
 def test_missing_dependency_names_the_extra(monkeypatch):
@@ -56,9 +66,61 @@ def test_every_registered_backend_conforms(name):
     check_backend(name)
 
 
-@pytest.mark.parametrize("solver", sorted(SOLVERS))
+@pytest.mark.parametrize("solver", solver_params(backend_class("traction_qp").solvers))
 def test_traction_qp_conforms_with_every_solver(solver):
     check_backend("traction_qp", solver=solver)
+
+
+@pytest.mark.parametrize("solver", solver_params(backend_class("mpc").solvers))
+def test_mpc_conforms_with_every_solver(solver):
+    check_backend("mpc", solver=solver)
+
+
+@pytest.mark.parametrize("name", sorted(available_backends()))
+def test_every_backend_declares_options_and_solvers(name):
+    """Each backend owns its description: Options (frozen, defaults, TOML types), the
+    solvers it accepts and the study's default solvers (the registry only points at it)."""
+    if not available_backends()[name].available:
+        pytest.skip(available_backends()[name].reason)
+    cls = backend_class(name)
+    check_declarations(cls)
+    assert cls.name == name
+    expected = {"traction_qp": ("daqp", "osqp", "clarabel"), "mpc": ("daqp",)}
+    assert cls.study_solvers == expected.get(name, ())
+
+
+def test_unknown_option_names_backend_key_suggestion_and_options():
+    fields = [f.name for f in dataclasses.fields(backend_class("mpc").Options)]
+    with pytest.raises(ControllerError) as info:
+        make_backend("mpc", horizn=50)
+    msg = str(info.value)
+    assert msg.startswith("horizn = 50: backend 'mpc' has no option 'horizn'")
+    assert "did you mean 'horizon'?" in msg and f"(options: {', '.join(fields)})" in msg
+
+
+def test_backend_class_unknown_and_unavailable(monkeypatch):
+    with pytest.raises(UnknownBackend, match=re.escape("did you mean 'mpc'?")):
+        backend_class("mcp")
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda n, *a, **k: None if n == "daqp" else real(n, *a, **k)
+    )
+    with pytest.raises(BackendUnavailable, match=re.escape("pip install 'anchoring-study[qp]'")):
+        backend_class("mpc")
+
+
+def test_solver_registry_unknown_and_unavailable(monkeypatch):
+    with pytest.raises(UnknownBackend, match=re.escape("unknown solver 'osqpp'; did you mean")):
+        make_solver("osqpp")
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda n, *a, **k: None if n == "osqp" else real(n, *a, **k)
+    )
+    with pytest.raises(
+        BackendUnavailable, match=re.escape("solver 'osqp' needs osqp: pip install")
+    ):
+        make_solver("osqp")
+    assert not SOLVERS["osqp"].available and SOLVERS["daqp"].available
 
 
 def test_conformance_check_can_fail():

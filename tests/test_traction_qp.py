@@ -19,7 +19,8 @@ with u_des = k_p (phi - phi*) + k_d phidot + c_phi . f_0 (15) and, for an undera
 
 Tolerances (never numbers copied from runs)
 -------------------------------------------
-* Solver accuracy ``SOLVER_TOL``: the settings in controllers/qp.py, per returned status.
+* Solver accuracy: the shared table ``tests/solver_tolerances.py`` (``TOLERANCES[s].accuracy``,
+  from the settings in controllers/tolerances.py), per returned status.
 * Where a solution is unique and the QP reduces to an equality-constrained one (no friction
   row active), it is the Tikhonov-regularised Prop. 1 solution; ``RTOL_EXACT`` below.
 * Otherwise solutions are compared in the objective's own metric |d|_H = sqrt(d^T H d): for
@@ -33,6 +34,7 @@ Tolerances (never numbers copied from runs)
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from functools import cache
@@ -41,35 +43,24 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from solver_tolerances import TOLERANCES, solver_params
 
 import controllers
 import plants
 from controllers import ControllerError, Status, TemplateCommand, UnknownBackend
-from controllers.conformance import standard_case
+from controllers.conformance import standard_case, standard_task
 
-cp = pytest.importorskip("cvxpy")
-
-SOLVERS = ("daqp", "osqp", "clarabel")
+SOLVERS = controllers.backend_class("traction_qp").solvers  # daqp, osqp, clarabel
+SOLVER_PARAMS = solver_params(SOLVERS)
 TEMPLATES = ("UA", "CFA", "FA")  # hopper (hip only, spring), offset monoped, biped
 
-KP, KD = 20.0, 1.6  # (15) pitch gains (the backends' defaults)
+KP, KD = 20.0, 1.6  # (15) pitch gains of the task
 Q_PHI, Q_V = 100.0, 1.0  # (27) weights (the backend's defaults)
 REG_DEFAULT = 1e-6  # eps of (27), the backend's default, used where friction binds
 REG_SMALL = 1e-9  # eps for the comparisons with Prop. 1 (decoupled)
 SAFETY = 10.0  # margin over a solver's stated tolerance (inf- vs 2-norms, row scaling)
 EPS_MACH = float(np.finfo(float).eps)
 
-#: Accuracy of a returned solution by status, from controllers/qp.py's settings:
-#: daqp is an active-set method, exact for its final working set, primal_tol = 1e-9;
-#: OSQP runs with eps_abs = eps_rel = 1e-9 (and polishes); Clarabel with tol_gap_abs =
-#: tol_gap_rel = tol_feas = 1e-10, and its "AlmostSolved" (our INACCURATE) only meets
-#: Clarabel's reduced tolerances (reduced_tol_feas = 1e-4, reduced_tol_gap_* = 5e-5), which
-#: qp.py leaves at their defaults. A status not listed here fails the tests.
-SOLVER_TOL = {
-    "daqp": {Status.OK: 1e-9},
-    "osqp": {Status.OK: 1e-9},
-    "clarabel": {Status.OK: 1e-10, Status.INACCURATE: 1e-4},
-}
 REF_TOL = 1e-9  # tolerances of the cvxpy (Clarabel) reference solve
 
 #: Relative agreement with Prop. 1 when no friction row is active. Budget: the eps bias is
@@ -88,18 +79,23 @@ INSIDE_MARGIN = 1.0
 
 # ---------------------------------------------------------------------- helpers
 def make_qp(solver: str, **options):
-    opts = dict(kp=KP, kd=KD, q_phi=Q_PHI, q_v=Q_V)
+    opts = dict(q_phi=Q_PHI, q_v=Q_V)
     opts.update(options)
     return controllers.make_backend("traction_qp", solver=solver, **opts)
 
 
 def make_decoupled():
-    return controllers.make_backend("decoupled", kp=KP, kd=KD)
+    return controllers.make_backend("decoupled")
 
 
 def started(backend, model, legs):
-    backend.reset(model, legs)
+    backend.reset(model, standard_task(legs, pitch_gains=(KP, KD)))
     return backend
+
+
+def with_friction(model: plants.FloatingTorsoModel, mu: float) -> plants.FloatingTorsoModel:
+    """The controller's model with friction coefficient ``mu`` (the QP's rows use it)."""
+    return dataclasses.replace(model, friction=mu)
 
 
 class Instance(NamedTuple):
@@ -202,7 +198,8 @@ class PaperQP:
         )
 
     def solve_reference(self) -> np.ndarray | None:
-        """cvxpy solve of (27)-(29); None if not 'optimal'."""
+        """cvxpy solve of (27)-(29); None if not 'optimal' (skips the test without cvxpy)."""
+        cp = pytest.importorskip("cvxpy")
         u = cp.Variable()
         v = cp.Variable(2 * self.k)
         lam = self.c_dag * u + v
@@ -244,8 +241,9 @@ class PaperQP:
 
 
 def solver_tol(solver: str, status: Status) -> float:
-    assert status in SOLVER_TOL[solver], f"{solver} returned status {status!r}"
-    return SOLVER_TOL[solver][status]
+    accuracy = TOLERANCES[solver].accuracy
+    assert status in accuracy, f"{solver} returned status {status!r}"
+    return accuracy[status]
 
 
 def feasibility_tol(solver: str, status: Status, res) -> float:
@@ -328,7 +326,7 @@ def random_instances(template: str, n: int, seed: int) -> list[Instance]:
 
 # ---------------------------------------------------------------------- 1. no friction = Prop. 1
 @pytest.mark.parametrize("template", TEMPLATES)
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
 def test_without_friction_rows_the_qp_is_prop1(solver, template):
     """(27)-(28) alone: u_phi = u_des and I_bar v~ = -v_des projected, i.e. exactly (14)."""
     instances = random_instances(template, 10, seed=100 + TEMPLATES.index(template))
@@ -360,7 +358,7 @@ REG_LARGE = 0.1  # an eps large enough for its effect to be measured
 
 
 @pytest.mark.parametrize("template", TEMPLATES)
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
 def test_regularization_is_eps_q_v_times_v_squared(solver, template):
     """With a large eps, (27)-(28) still has the closed form of its KKT system
     [[H, E^T], [E, 0]] [x; y] = [-g; 0] (E: (28) and realizability rows), and for one leg
@@ -391,7 +389,7 @@ def test_regularization_is_eps_q_v_times_v_squared(solver, template):
 
 # ---------------------------------------------------------------------- 2. friction respected
 @pytest.mark.parametrize("template", TEMPLATES)
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
 def test_friction_cone_holds_on_hard_instances_and_matches_reference(solver, template):
     p = pool(template)
     model, legs = p.hard[0][0].model, p.hard[0][0].legs
@@ -422,6 +420,8 @@ def test_friction_cone_holds_on_hard_instances_and_matches_reference(solver, tem
 
 @pytest.mark.parametrize("template", TEMPLATES)
 def test_solvers_agree_with_each_other_when_friction_binds(template):
+    for solver in SOLVERS:
+        pytest.importorskip(solver)
     p = pool(template)
     model, legs = p.hard[0][0].model, p.hard[0][0].legs
     backends = {s: started(make_qp(s, reg=REG_DEFAULT), model, legs) for s in SOLVERS}
@@ -437,11 +437,11 @@ def test_solvers_agree_with_each_other_when_friction_binds(template):
                 assert dist <= radius, f"{a} vs {b}: |dx|_H = {dist:.3g} > {radius:.3g}"
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
 def test_zero_friction_means_no_tangential_toe_force(solver):
     """mu = 0: the rows only fix f_x = 0, so the unilateral row -f_z <= 0 is added."""
     inst, _, _ = pool("FA").hard[0]
-    qp = started(make_qp(solver, mu=0.0), inst.model, inst.legs)
+    qp = started(make_qp(solver), with_friction(inst.model, 0.0), inst.legs)
     for inst, _, _ in pool("FA").hard[:4]:
         res = qp.compute(0.0, inst.state, inst.command)
         ftol = feasibility_tol(solver, res.status, res)
@@ -452,7 +452,7 @@ def test_zero_friction_means_no_tangential_toe_force(solver):
 
 # ---------------------------------------------------------------------- 3. what binding trades
 @pytest.mark.parametrize("template", TEMPLATES)
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
 def test_binding_friction_trades_pitch_or_com_force_not_the_cone(solver, template):
     """If Prop. 1's net toe force is outside the cone, no toe-force split inside the cones
     (a convex cone: sums stay inside) can give it, so the QP must give up u_phi or F_T.
@@ -482,7 +482,7 @@ def test_binding_friction_trades_pitch_or_com_force_not_the_cone(solver, templat
 
 
 @pytest.mark.parametrize("template", TEMPLATES)
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
 def test_friction_rows_change_nothing_when_prop1_is_inside_the_cone(solver, template):
     """With no row active the QP is (27)-(28), i.e. Prop. 1 (test 1). daqp (empty working set)
     and OSQP (polished on the empty active set) then solve the same equality-constrained KKT
@@ -528,10 +528,9 @@ def test_problem_size(template, friction, mu, limits):
     k = len(legs)
     sub = model.restrict(legs)
     n_passive = sub.n - sub.m
-    torque_limits = np.full(model.m, 1e3) if limits else None
-    qp = started(
-        make_qp("daqp", friction=friction, mu=mu, torque_limits=torque_limits), model, legs
-    )
+    torque_limits = np.full(model.m, 1e3) if limits else ()
+    own = model if mu is None else with_friction(model, mu)
+    qp = started(make_qp("daqp", friction=friction, torque_limits=torque_limits), own, legs)
     size = qp.compute(0.0, state, command).problem
     assert size.variables == 1 + 2 * k
     # Hessian upper triangle: Q_phi, then Q_v (I_bar^T I_bar + eps I): 2k diagonal entries and
@@ -555,7 +554,7 @@ def test_problem_size(template, friction, mu, limits):
 
 # ---------------------------------------------------------------------- 5. torque limits
 @pytest.mark.parametrize("template", TEMPLATES)
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
 def test_torque_limits_are_respected(solver, template):
     instances = random_instances(template, 4, seed=300 + TEMPLATES.index(template))
     model, legs = instances[0].model, instances[0].legs
@@ -598,7 +597,7 @@ def assert_zero_force_fallback(res, model, state, legs):
 
 
 @pytest.mark.parametrize("template", TEMPLATES)
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
 def test_nan_template_force_is_rejected_before_the_solver(solver, template):
     """A non-finite template force is a clear ControllerError (field, value), never a silent
     NaN and never handed to the solver: on a fresh and on a warm solver."""
@@ -613,7 +612,7 @@ def test_nan_template_force_is_rejected_before_the_solver(solver, template):
 
 
 @pytest.mark.parametrize("template", TEMPLATES)
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
 def test_backend_recovers_after_a_nan_command(solver, template):
     """After a rejected NaN command the persistent solver still answers like a fresh one."""
     model, state, command = standard_case(template)
@@ -632,7 +631,7 @@ def test_backend_recovers_after_a_nan_command(solver, template):
 
 def test_osqp_warm_start_is_not_poisoned_by_a_non_finite_solve():
     """If OSQP ever returns a non-finite iterate, the next solve does not warm-start from it."""
-    from controllers.solvers.qp import make_solver
+    from controllers.solvers import make_solver
 
     h = np.diag([2.0, 2.0])
     a = np.eye(2)
@@ -646,25 +645,22 @@ def test_osqp_warm_start_is_not_poisoned_by_a_non_finite_solve():
     np.testing.assert_allclose(sol.x, [-0.5, 0.5], atol=1e-7)
 
 
-ITERATION_LIMIT = {"daqp": {"iter_limit": 1}, "osqp": {"max_iter": 1}, "clarabel": {"max_iter": 1}}
-
-
 @pytest.mark.parametrize("template", TEMPLATES)
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
 def test_iteration_limit_falls_back_to_zero_toe_force(solver, template):
     model, state, command = standard_case(template)
     legs = state.stance_legs
-    qp = started(make_qp(solver, solver_options=ITERATION_LIMIT[solver]), model, legs)
+    qp = started(make_qp(solver, max_iter=1), model, legs)
     for _ in range(2):  # setup call and warm call
         assert_zero_force_fallback(qp.compute(0.0, state, command), model, state, legs)
 
 
-@pytest.mark.parametrize("solver", ["daqp", "osqp", "clarabel"])
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
 def test_iteration_limit_is_reported_as_time_limit(solver):
-    """Our vocabulary: iteration and time limits are TIME_LIMIT (as qp.py maps OSQP's
-    'maximum iterations reached' and Clarabel's MaxIterations)."""
+    """Our vocabulary: iteration and time limits are TIME_LIMIT (as the adapters map daqp's
+    EXIT_ITERLIMIT, OSQP's OSQP_MAX_ITER_REACHED and Clarabel's MaxIterations)."""
     model, state, command = standard_case("FA")
-    qp = started(make_qp(solver, solver_options=ITERATION_LIMIT[solver]), model, state.stance_legs)
+    qp = started(make_qp(solver, max_iter=1), model, state.stance_legs)
     assert qp.compute(0.0, state, command).status is Status.TIME_LIMIT
 
 
@@ -677,32 +673,38 @@ def test_misspelled_solver_suggests_the_close_match():
 @pytest.mark.parametrize(
     "field, value, shown",
     [
-        ("q_phi", -1.0, "q_phi = -1"),
-        ("q_v", 0.0, "q_v = 0"),
-        ("kp", math.nan, "kp = nan"),
-        ("kd", -2.0, "kd = -2"),
-        ("reg", -1e-3, "reg = -0.001"),
-        ("mu", -0.5, "mu = -0.5"),
-        ("torque_limits", [1.0, 0.0], "torque_limits = [1.0, 0.0]"),
+        ("q_phi", -1.0, "q_phi = -1 1/(N m)^2 is out of range; allowed: > 0 1/(N m)^2"),
+        ("q_v", 0.0, "q_v = 0 1/N^2 is out of range; allowed: > 0 1/N^2"),
+        ("reg", -1e-3, "reg = -0.001 is out of range; allowed: >= 0"),
+        ("friction", "yes", "friction = 'yes'; allowed: true or false"),
+        (
+            "torque_limits",
+            [1.0, 0.0],
+            "torque_limits = (1.0, 0.0); allowed: any number of finite values > 0 N or N m",
+        ),
+        ("max_iter", -1, "max_iter = -1; allowed: an integer from 0 to 1000000"),
+        ("max_iter", 2.5, "max_iter = 2.5; allowed: an integer from 0 to 1000000"),
+        ("solver", "xyz", "solver = 'xyz': unknown solver 'xyz' (allowed: daqp, osqp, clarabel)"),
     ],
 )
 def test_bad_option_names_the_field(field, value, shown):
-    with pytest.raises(ValueError, match=re.escape(shown)) as info:
-        make_qp("daqp", **{field: value})
-    assert type(info.value) is not ValueError  # the project's own subclass
+    """Each option error starts with the field, shows the value and the allowed range."""
+    with pytest.raises(ControllerError) as info:
+        controllers.make_backend("traction_qp", **{field: value})
+    assert str(info.value).startswith(shown), str(info.value)
 
 
 def test_torque_limits_of_the_wrong_length_are_refused_at_reset():
     model, state, _ = standard_case("FA")
     qp = make_qp("daqp", torque_limits=[10.0, 10.0])
     with pytest.raises(
-        ValueError, match=re.escape(f"torque_limits has 2 entries; expected {model.m}")
+        ControllerError, match=re.escape(f"torque_limits has 2 entries; expected {model.m}")
     ):
-        qp.reset(model, state.stance_legs)
+        qp.reset(model, standard_task(state.stance_legs))
 
 
 # ---------------------------------------------------------------------- 8. persistent solver
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
 def test_one_persistent_solver_per_stance(solver):
     hard = pool("FA").hard
     model, legs = hard[0][0].model, hard[0][0].legs
@@ -719,7 +721,7 @@ def test_one_persistent_solver_per_stance(solver):
         )
         assert ref.h_norm(x_of(res) - x_of(fresh)) <= radius
     # a new stance rebuilds (the old object is kept alive, so ids cannot be recycled)
-    qp.reset(model, legs)
+    started(qp, model, legs)
     inst = hard[0][0]
     qp.compute(0.0, inst.state, inst.command)
     assert qp.solver is not None and qp.solver is not first
@@ -727,7 +729,7 @@ def test_one_persistent_solver_per_stance(solver):
     second = qp.solver
     x, xdot, toes = inst.state.x, inst.state.xdot, inst.state.toes
     one = plants.initial_state(model, x, xdot, toes=toes, contact=(False, True))
-    qp.reset(model, one.stance_legs)
+    started(qp, model, one.stance_legs)
     res = qp.compute(0.0, one, inst.command)
     assert qp.solver is not second and qp.solver is not first
     assert res.problem.variables == 3 and res.problem.nnz_paper == 5

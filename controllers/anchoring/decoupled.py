@@ -9,50 +9,33 @@ raises :class:`~controllers.errors.UnsupportedPairing` naming the condition.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
-from controllers.anchoring.pointwise import PointwiseBackend
+from controllers.anchoring.pointwise import PointwiseBackend, PointwiseOptions
 from controllers.errors import UnsupportedPairing
-from controllers.interface import Capabilities, ControlResult, Support, TemplateCommand
-from plants import FloatingTorsoModel, HybridState
+from controllers.interface import Capabilities, ControlResult, TemplateCommand
+from plants import HybridState
 
-__all__ = ["DecoupledBackend"]
+__all__ = ["DecoupledBackend", "DecoupledOptions"]
 
 
-def structural_prop1(model: FloatingTorsoModel, legs: tuple[int, ...]) -> Support:
-    """Prop. 1 for RP-like legs without evaluating a configuration.
-
-    Fully actuated legs always satisfy it; a hip-only leg does iff its hip is at the CoM
-    (d = 0, (21)); a shank-only leg never does.
-    """
-    for j in legs:
-        leg = model.legs[j]
-        if all(leg.actuated):
-            continue
-        if leg.actuated == (False, True) and leg.hip_offset == (0.0, 0.0):
-            continue
-        return Support(
-            False,
-            f"Prop. 1 fails: leg {j} has actuated joints {list(leg.actuated)} and hip offset "
-            f"{list(leg.hip_offset)} m, so A_theta^T c_phi is not in Im B (eq. 21)",
-        )
-    return Support(True)
+@dataclass(frozen=True)
+class DecoupledOptions(PointwiseOptions):
+    """Options of ``decoupled``: those of every pointwise backend
+    (:class:`~controllers.anchoring.pointwise.PointwiseOptions`)."""
 
 
 class DecoupledBackend(PointwiseBackend):
-    """Prop. 1 anchoring. Options: ``kp``, ``kd`` (15), ``compliance_cancellation``."""
+    """Prop. 1 anchoring; the pitch gains of (15) come with the task."""
 
     name = "decoupled"
     capabilities = Capabilities(
         templates=frozenset({"UA", "CFA", "FA"}),
         max_contacts=4,
         needs_prop1=True,
-        needs_prop3=False,
         template_coordinates="virtual",
     )
-
-    def supports(self, model: FloatingTorsoModel, legs: tuple[int, ...], template: str) -> Support:
-        base = super().supports(model, legs, template)
-        return base if not base else structural_prop1(model, legs)
+    Options = DecoupledOptions
 
     def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         start = time.perf_counter()

@@ -13,36 +13,36 @@ For a leg at the CoM (d = 0) (42) coincides with Prop. 1's c_phi^dagger u_phi (R
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.anchoring.pointwise import PointwiseBackend
+from controllers.anchoring.pointwise import PointwiseBackend, PointwiseOptions
 from controllers.errors import UnsupportedPairing
-from controllers.interface import Capabilities, ControlResult, Support, TemplateCommand
-from plants import FloatingTorsoModel, HybridState
+from controllers.interface import Capabilities, ControlResult, TemplateCommand
+from controllers.tolerances import PROP3_MIN_RTOL
+from plants import HybridState
 
-__all__ = ["FeedbackLinearizingBackend"]
+__all__ = ["FeedbackLinearizingBackend", "FeedbackLinearizingOptions"]
+
+
+@dataclass(frozen=True)
+class FeedbackLinearizingOptions(PointwiseOptions):
+    """Options of ``feedback_linearizing``: those of every pointwise backend
+    (:class:`~controllers.anchoring.pointwise.PointwiseOptions`)."""
 
 
 class FeedbackLinearizingBackend(PointwiseBackend):
-    """Prop. 3 anchoring. Options: ``kp``, ``kd`` (15), ``compliance_cancellation``."""
+    """Prop. 3 anchoring; the pitch gains of (15) come with the task."""
 
     name = "feedback_linearizing"
     capabilities = Capabilities(
         templates=frozenset({"UA", "CFA", "FA"}),
         max_contacts=4,
-        needs_prop1=False,
         needs_prop3=True,
         template_coordinates="physical",
     )
-
-    def supports(self, model: FloatingTorsoModel, legs: tuple[int, ...], template: str) -> Support:
-        base = super().supports(model, legs, template)
-        if not base:
-            return base
-        if not any(any(model.legs[j].actuated) for j in legs):
-            return Support(False, "Prop. 3 fails: no stance leg has an actuator")
-        return Support(True)
+    Options = FeedbackLinearizingOptions
 
     def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         start = time.perf_counter()
@@ -57,7 +57,7 @@ class FeedbackLinearizingBackend(PointwiseBackend):
         )
         b_t = a_dag_c[self.actuated]
         norm2 = float(b_t @ b_t)
-        if norm2 < 1e-12 * max(1.0, geo.c_sq):
+        if norm2 < PROP3_MIN_RTOL * max(1.0, geo.c_sq):
             raise UnsupportedPairing(
                 f"Prop. 3 fails here: |B^T A_theta^dagger c_phi|^2 = {norm2:.3g}; allowed: > 0"
             )
@@ -82,7 +82,7 @@ class FeedbackLinearizingBackend(PointwiseBackend):
         b = [(leg.a11 * cx - leg.a01 * cz) / det, (leg.a00 * cz - leg.a10 * cx) / det]  # A^-1 c
         act = self.actuated.tolist()
         norm2 = sum(b[i] * b[i] for i in act)
-        if norm2 < 1e-12 * max(1.0, leg.c_sq):
+        if norm2 < PROP3_MIN_RTOL * max(1.0, leg.c_sq):
             raise UnsupportedPairing(
                 f"Prop. 3 fails here: |B^T A_theta^dagger c_phi|^2 = {norm2:.3g}; allowed: > 0"
             )

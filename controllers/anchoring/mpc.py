@@ -18,32 +18,55 @@ Mode weights Q = P and R for ``wait`` and ``push`` are App. D's; the target y* c
 template controller's command: a constant per-mode target (``reference="constant"``) or the
 template's own rollout over the horizon (``reference="rollout"``). On a solver failure the
 previous plan, shifted, is used (``fallback="previous plan"``) or zero force if none.
+
+The control period comes with every stance's :class:`~controllers.interface.AnchoringTask`;
+the re-plan period must be a multiple of it. The friction coefficient mu of the rows is the
+controller's model's. The pitch gains of the task are not used (the weights steer the pitch).
 """
 
 from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
 
-from common.errors import check_range
-from controllers.anchoring.mpc_model import LinearModel, condensed_cost, discretize, linearize
-from controllers.errors import ControllerError, UnknownBackend
+from controllers.anchoring.mpc_model import (
+    CondensedCost,
+    LinearModel,
+    condensed_cost,
+    discretize,
+    linearize,
+    prepare,
+)
+from controllers.anchoring.mpc_reference import CVXPY, solve_reference
+from controllers.errors import (
+    ControllerError,
+    UnknownSolver,
+    check_option_bool,
+    check_option_choice,
+    check_option_floats,
+    check_option_int,
+    check_option_range,
+)
 from controllers.interface import (
     AnchoringBackend,
+    AnchoringTask,
     Capabilities,
     ControlResult,
     ProblemSize,
     Status,
-    Support,
     TemplateCommand,
 )
-from controllers.solvers.qp import DaqpBoxSolver, make_solver
+from controllers.solvers import QPSolver, make_solver, solver_class
+from controllers.solvers.daqp_ import DaqpBoxSolver
+from controllers.tolerances import PERIOD_MULTIPLE_RTOL, REPLAN_DUE_RTOL
 from plants import FloatingTorsoModel, HybridState
 
-__all__ = ["PAPER_WEIGHTS", "MPCBackend"]
+__all__ = ["MAX_HORIZON", "PAPER_WEIGHTS", "SOLVERS", "MPCBackend", "MPCOptions"]
 
 #: App. D's diagonal weights (Q = P) on y = (p_x, p_z, phi, pdot_x, pdot_z, phidot) and R on
 #: u = (f_x, f_z, 1), for the wait and push modes of Fig. 4.
@@ -52,11 +75,20 @@ PAPER_WEIGHTS = {
     "push": ((0.0, 0.0, 10.0, 500.0, 500.0, 10.0), (0.01, 0.01, 0.0)),
 }
 
-_SOLVERS = ("daqp", "osqp", "clarabel", "cvxpy")
+#: Accepted values of the ``solver`` option: the QP solvers and the cvxpy reference.
+SOLVERS = ("daqp", "osqp", "clarabel", CVXPY.name)
+
+#: Largest horizon N: the condensed H is (3N)^2 doubles in the paper form (72 MB at
+#: N = 1000), the double-integrator condensing keeps an (N^2, 8) coefficient table (64 MB)
+#: and a dense Cholesky of H costs (2N)^3 / 3 flops (~3 Gflop, seconds per re-plan): 10x the
+#: paper's N = 100 fits a 2-core laptop, more does not run at any useful rate.
+MAX_HORIZON = 1000
+#: Largest ``max_iter`` accepted (0 keeps the solver's default).
+MAX_ITER_LIMIT = 1_000_000
+
 #: Codes of ``qp_path`` in the diagnostics: which way the QP was solved.
 _QP_PATHS = {
     "unconstrained": 0.0,
-    "warm": 1.0,
     "ldp": 2.0,
     "daqp": 3.0,
     "osqp": 4.0,
@@ -65,173 +97,156 @@ _QP_PATHS = {
 }
 
 
-def _check_psd(name: str, m: np.ndarray) -> np.ndarray:
-    if m.ndim != 2 or m.shape[0] != m.shape[1] or not np.allclose(m, m.T, atol=1e-12):
-        raise ControllerError(f"{name} must be a symmetric square matrix; got shape {m.shape}")
-    low = float(np.linalg.eigvalsh(m).min())
-    if low < -1e-12 * max(1.0, float(np.abs(m).max())):
-        raise ControllerError(f"{name} has eigenvalue {low:.3g}; allowed: >= 0 (PSD)")
-    return m
+@dataclass(frozen=True)
+class MPCOptions:
+    """Options of ``mpc`` (App. D).
 
-
-class MPCBackend(AnchoringBackend):
-    """App. D batch MPC. See the module docstring.
-
-    Parameters
+    Attributes
     ----------
     horizon : int
-        N >= 1 (paper: 100).
+        N, 1 to 1000 (:data:`MAX_HORIZON`; paper: 100).
     dt : float
         MPC time step [s], > 0 (paper: 1 ms).
     recompute_period : float
-        Re-solve every this long [s]; a positive multiple of ``control_period`` (paper: 10 ms).
-    control_period : float
-        The loop's control period [s] (1 kHz: 1e-3).
+        Re-solve every this long [s], > 0; a multiple of the control period (paper: 10 ms).
     friction : bool
-        Include the friction rows (paper: on).
-    mu : float, optional
-        Friction coefficient; the controller's model's by default.
+        Include the friction rows (paper: on), with the controller's model's mu.
     form : {"fast", "paper"}
         QP form (module docstring).
     cone : bool
         Fast form in cone coordinates (bound-constrained); needs mu > 0.
     solver : {"daqp", "osqp", "clarabel", "cvxpy"}
         QP solver; ``cvxpy`` solves the non-condensed problem (states as variables) - slow,
-        the reference in tests.
+        the reference in tests (:mod:`controllers.anchoring.mpc_reference`).
     reference : {"constant", "rollout"}
         Reading of y* (module docstring).
-    weights : dict, optional
-        ``{"wait": (Q_diag, R_diag), "push": (...)}`` or full matrices; App. D's by default.
+    q_wait, q_push : tuple of 6 float
+        Diagonal of Q = P in the wait / push mode on (p_x [1/m^2], p_z [1/m^2], phi
+        [1/rad^2], pdot_x, pdot_z [s^2/m^2], phidot [s^2/rad^2]), each >= 0; App. D's.
+    r_wait, r_push : tuple of 3 float
+        Diagonal of R on (f_x, f_z [1/N^2], u_3 [-]), each >= 0; App. D's.
     relinearize_upsilon : bool
         Linearize about the previous plan's first force instead of Upsilon0 = 0.
     recompute_on_mode_change : bool
         Also re-solve when the template mode changes (new weights at once).
-    warm_start : bool
-        daqp (fast form): start from the previous active set shifted by one recompute
-        period; OSQP warm-starts from its own previous iterate (``warm_starting``).
-    solver_options : dict, optional
-        Passed to the solver.
+    max_iter : int
+        Iteration limit of the solver, 0 to 1000000; 0 keeps the solver's default.
     """
+
+    horizon: int = 100
+    dt: float = 1e-3
+    recompute_period: float = 0.01
+    friction: bool = True
+    form: str = "fast"
+    cone: bool = True
+    solver: str = "daqp"
+    reference: str = "constant"
+    q_wait: tuple[float, ...] = PAPER_WEIGHTS["wait"][0]
+    r_wait: tuple[float, ...] = PAPER_WEIGHTS["wait"][1]
+    q_push: tuple[float, ...] = PAPER_WEIGHTS["push"][0]
+    r_push: tuple[float, ...] = PAPER_WEIGHTS["push"][1]
+    relinearize_upsilon: bool = False
+    recompute_on_mode_change: bool = True
+    max_iter: int = 0
+
+    def __post_init__(self) -> None:
+        check_option_int("horizon", self.horizon, 1, MAX_HORIZON)
+        check_option_range("dt", self.dt, low=0.0, unit="s")
+        check_option_range("recompute_period", self.recompute_period, low=0.0, unit="s")
+        for name in ("friction", "cone", "relinearize_upsilon", "recompute_on_mode_change"):
+            check_option_bool(name, getattr(self, name))
+        check_option_choice("form", self.form, ("fast", "paper"))
+        check_option_choice("solver", self.solver, SOLVERS, UnknownSolver)
+        check_option_choice("reference", self.reference, ("constant", "rollout"))
+        for name, size in (("q_wait", 6), ("r_wait", 3), ("q_push", 6), ("r_push", 3)):
+            object.__setattr__(
+                self, name, check_option_floats(name, getattr(self, name), size=size)
+            )
+        check_option_int("max_iter", self.max_iter, 0, MAX_ITER_LIMIT)
+
+
+class _Plan(NamedTuple):
+    """One re-plan's outcome: forces (N, 2) [N], status, iterations, build and solve times
+    [s], problem size, the QP path taken and a solver error message ('' if none)."""
+
+    forces: np.ndarray
+    status: Status
+    iterations: int
+    build_time_s: float
+    solve_time_s: float
+    size: ProblemSize
+    path: str
+    error: str = ""
+
+
+class MPCBackend(AnchoringBackend):
+    """App. D batch MPC. See the module docstring and :class:`MPCOptions`."""
 
     name = "mpc"
     capabilities = Capabilities(
         templates=frozenset({"CFA"}),
         max_contacts=1,
-        needs_prop1=False,
-        needs_prop3=False,
+        needs_full_actuation=True,
         horizon=True,
         template_coordinates="physical",
     )
+    Options = MPCOptions
+    solvers = SOLVERS
+    study_solvers = ("daqp",)
+    options: MPCOptions
 
-    def __init__(
-        self,
-        horizon: int = 100,
-        dt: float = 1e-3,
-        recompute_period: float = 0.01,
-        control_period: float = 1e-3,
-        friction: bool = True,
-        mu: float | None = None,
-        form: str = "fast",
-        cone: bool = True,
-        solver: str = "daqp",
-        reference: str = "constant",
-        weights: dict | None = None,
-        relinearize_upsilon: bool = False,
-        recompute_on_mode_change: bool = True,
-        warm_start: bool = True,
-        solver_options: dict | None = None,
-    ) -> None:
-        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-            raise ControllerError(f"horizon = {horizon!r}; allowed: an integer N >= 1")
-        self.N = horizon
-        self.dt = check_range("dt", dt, low=0.0, unit="s")
-        self.control_period = check_range("control_period", control_period, low=0.0, unit="s")
-        self.period = check_range("recompute_period", recompute_period, low=0.0, unit="s")
-        ratio = self.period / self.control_period
-        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
-            raise ControllerError(
-                f"recompute_period = {recompute_period:g} s is not a positive multiple of the "
-                f"control period {control_period:g} s"
-            )
-        self.friction = bool(friction)
-        self.mu_option = None if mu is None else check_range("mu", mu, low=0.0, low_inclusive=True)
-        if form not in ("fast", "paper"):
-            raise ControllerError(f"form = {form!r}; allowed: fast, paper")
-        self.form = form
-        self.cone = bool(cone)
-        if solver not in _SOLVERS:
-            import difflib
-
-            close = difflib.get_close_matches(str(solver), _SOLVERS, n=1, cutoff=0.5)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise UnknownBackend(
-                f"unknown solver {solver!r}{hint} (allowed: {', '.join(_SOLVERS)})"
-            )
-        self.solver_name = solver
-        self.solver_options = dict(solver_options or {})
-        if solver != "cvxpy":
-            make_solver(solver, **self.solver_options)  # availability now, not mid-trial
-        if reference not in ("constant", "rollout"):
-            raise ControllerError(f"reference = {reference!r}; allowed: constant, rollout")
-        self.reference_kind = reference
-        self.weights = {}
-        for mode, (q, r) in (weights or PAPER_WEIGHTS).items():
-            qm = np.diag(q) if np.ndim(q) == 1 else np.asarray(q, float)
-            rm = np.diag(r) if np.ndim(r) == 1 else np.asarray(r, float)
-            if qm.shape != (6, 6) or rm.shape != (3, 3):
-                raise ControllerError(
-                    f"weights[{mode!r}]: Q must be 6x6 and R 3x3; got {qm.shape}, {rm.shape}"
-                )
-            self.weights[mode] = (_check_psd(f"Q[{mode}]", qm), _check_psd(f"R[{mode}]", rm))
-        if "wait" not in self.weights or "push" not in self.weights:
-            raise ControllerError("weights need both 'wait' and 'push' entries")
-        self.relinearize_upsilon = bool(relinearize_upsilon)
-        self.recompute_on_mode_change = bool(recompute_on_mode_change)
-        self.warm = bool(warm_start)
+    def __init__(self, options: MPCOptions | None = None) -> None:
+        super().__init__(options)
+        opts = self.options
+        if opts.solver == CVXPY.name:
+            CVXPY.load("solver")  # availability now, not mid-trial
+        else:
+            solver_class(opts.solver)
+        self._solver_settings = {"max_iter": opts.max_iter} if opts.max_iter else {}
+        self.N, self.dt, self.period = opts.horizon, opts.dt, opts.recompute_period
+        self.on_mode_change = opts.recompute_on_mode_change
+        self.friction, self.form, self.cone = opts.friction, opts.form, opts.cone
+        self.weights = {
+            "wait": (np.diag(opts.q_wait), np.diag(opts.r_wait)),
+            "push": (np.diag(opts.q_push), np.diag(opts.r_push)),
+        }
         self.model: FloatingTorsoModel | None = None
-        from controllers.anchoring.mpc_model import _symbolic
-
-        _symbolic()  # build the CasADi model once, outside the control loop
+        prepare()  # build the CasADi model once, outside the control loop
 
     # ------------------------------------------------------------------ lifecycle
-    def supports(self, model: FloatingTorsoModel, legs: tuple[int, ...], template: str) -> Support:
-        base = super().supports(model, legs, template)
-        if not base:
-            return base
-        leg = model.legs[legs[0]]
-        if not all(leg.actuated):
-            return Support(
-                False, "mpc applies arbitrary toe forces: the stance leg needs both joints actuated"
-            )
-        return Support(True)
-
-    def reset(self, model: FloatingTorsoModel, legs: tuple[int, ...]) -> None:
+    def reset(self, model: FloatingTorsoModel, task: AnchoringTask) -> None:
+        legs = task.legs
         if len(legs) != 1:
             raise ControllerError(f"mpc is a single-toe MPC (App. D); stance legs: {list(legs)}")
+        ratio = self.period / task.control_period
+        if abs(ratio - round(ratio)) > PERIOD_MULTIPLE_RTOL * max(1.0, ratio) or round(ratio) < 1:
+            raise ControllerError(
+                f"recompute_period = {self.period:g} s is not a positive multiple of the "
+                f"control period {task.control_period:g} s"
+            )
+        self.task = task
         self.full_model = model
         self.model = model.restrict(legs)
-        self.legs = tuple(legs)
+        self.legs = legs
         self.actuators = model.actuator_slice(legs)
-        self.mu = self.model.friction if self.mu_option is None else self.mu_option
+        self.mu = self.model.friction
         if self.form == "fast" and self.cone and self.friction and self.mu <= 0:
             raise ControllerError("cone coordinates need mu > 0; use cone=False for mu = 0")
         self.params = (self.model.mass, self.model.inertia, self.model.gravity)
         self.plan: np.ndarray | None = None  # (N, 2) toe forces Upsilon
         self.t_plan = -math.inf
         self.mode: str | None = None
-        self.solver = None
-        self.active: np.ndarray | None = None
+        self.solver: QPSolver | None = None
+        self.box: DaqpBoxSolver | None = None
         self.size: ProblemSize | None = None
         self.sizes: dict[str, ProblemSize] = {}
-        self.solver_error = ""  # an exception message from the cvxpy reference, if any
-        self.solves = 0
 
     # ------------------------------------------------------------------ QP assembly
     def _reference(self, command: TemplateCommand, y0: np.ndarray) -> np.ndarray:
         ref = command.reference
         if ref is None:
             raise ControllerError("mpc needs TemplateCommand.reference (a horizon target)")
-        if self.reference_kind == "rollout" and ref.rollout_fn is not None:
+        if self.options.reference == "rollout" and ref.rollout_fn is not None:
             return np.asarray(ref.rollout_fn(y0, self.N, self.dt), float)
         return np.tile(np.asarray(ref.target, float), (self.N + 1, 1))
 
@@ -268,8 +283,8 @@ class MPCBackend(AnchoringBackend):
         """Solve the QP; returns (x, status, iterations, update time, solve time, path).
 
         Bounds-only problems (cone coordinates) with daqp go through
-        :class:`~controllers.solvers.qp.DaqpBoxSolver`; other solvers get A = I for the bounds. The
-        solver update (new H, f, bounds) is timed apart from the solve.
+        :class:`~controllers.solvers.daqp_.DaqpBoxSolver`; other solvers get A = I for the
+        bounds. The solver update (new H, f, bounds) is timed apart from the solve.
         """
         nv = h.shape[0]
         bounds_only = a.shape[0] == 0 and np.any(np.isfinite(lower) | np.isfinite(upper))
@@ -278,155 +293,131 @@ class MPCBackend(AnchoringBackend):
             x = scipy.linalg.cho_solve(scipy.linalg.cho_factor(h), -f)
             status = Status.OK if np.all(np.isfinite(x)) else Status.ERROR
             return x, status, 0, 0.0, time.perf_counter() - start, "unconstrained"
-        if bounds_only and self.solver_name == "daqp":
-            if self.solver is None:
-                self.solver = DaqpBoxSolver(**self.solver_options)
-            guess = None
-            if self.warm and self.solver.active is not None:
-                guess = self._shift(self.solver.active)
-            sol, path = self.solver.solve(h, f, lower, guess)
+        if bounds_only and self.options.solver == "daqp":
+            if self.box is None:
+                self.box = DaqpBoxSolver(**self._solver_settings)
+            sol, path = self.box.solve(h, f, lower)
             return sol.x, sol.status, sol.iterations, 0.0, sol.solve_time_s, path
         if bounds_only:
             a = np.eye(nv)
         start = time.perf_counter()
         if self.solver is None:
-            self.solver = make_solver(self.solver_name, **self.solver_options)
+            self.solver = make_solver(self.options.solver, **self._solver_settings)
             self.solver.setup(h, f, a, lower, upper, pattern=a != 0)
         else:
             self.solver.update(H=h, f=f, lower=lower, upper=upper)
         update = time.perf_counter() - start
         sol = self.solver.solve()
-        return sol.x, sol.status, sol.iterations, update, sol.solve_time_s, self.solver_name
+        return sol.x, sol.status, sol.iterations, update, sol.solve_time_s, self.options.solver
 
-    def _solve_cvxpy(self, lin: LinearModel, y0: np.ndarray, ref: np.ndarray, q, p, r):
-        """Non-condensed reference: states as variables, the same cost and constraints."""
-        import cvxpy as cp
+    def _condense(self, lin: LinearModel, y0, ref, q, r) -> CondensedCost:
+        """The condensed cost of the form: the paper's 3 inputs, or u_3 = 1 substituted (an
+        affine column), in cone coordinates w_k = T Upsilon_k condensed with B T^-1 and
+        R' = T^-T R T^-1 directly."""
+        if self.form == "paper":
+            return condensed_cost(lin, self.N, y0, ref, q, q, r)
+        b_u, r_u = lin.B[:, :2], r[:2, :2]
+        if self.friction and self.cone:
+            tinv = self._transform()
+            b_u, r_u = b_u @ tinv, tinv.T @ r_u @ tinv
+        return condensed_cost(
+            LinearModel(lin.A, b_u), self.N, y0, ref, q, q, r_u, affine=lin.B[:, 2]
+        )
 
+    def _forces(self, x: np.ndarray) -> np.ndarray:
+        """The planned toe forces Upsilon (N, 2) [N] from the QP's decision vector."""
+        if self.form == "paper":
+            return x.reshape(self.N, 3)[:, :2]
+        if self.friction and self.cone:
+            return x.reshape(self.N, 2) @ self._transform().T  # Upsilon = T^-1 w
+        return x.reshape(self.N, 2)
+
+    def _structural_size(self, mode: str, cost: CondensedCost, h, a) -> ProblemSize:
+        """Problem size, counted once per mode and stance (the pattern does not change)."""
+        cached = self.sizes.get(mode)
+        if cached is not None:
+            return cached
+        bounds = h.shape[0] if (self.friction and a.shape[0] == 0) else 0
+        size = self.sizes[mode] = self._size(
+            h.shape[0],
+            a.shape[0] + bounds,
+            int(np.count_nonzero(np.triu(cost.H))),
+            int(np.count_nonzero(a)) + bounds,
+            int(np.count_nonzero(cost.H)),
+        )
+        return size
+
+    def _plan_condensed(self, start: float, lin, y0, ref, q, r, mode: str) -> _Plan:
+        """Condense, assemble and solve the QP of the form."""
+        cost = self._condense(lin, y0, ref, q, r)
+        h, f, a, lower, upper = self._qp(cost)
+        build = time.perf_counter() - start
+        x, status, iters, update, solve_time, path = self._solve_dense(h, f, a, lower, upper)
+        size = self._structural_size(mode, cost, h, a)
+        return _Plan(self._forces(x), status, iters, build + update, solve_time, size, path)
+
+    def _plan_reference(self, start: float, lin, y0, ref, q, r) -> _Plan:
+        """The non-condensed cvxpy reference (:mod:`controllers.anchoring.mpc_reference`)."""
+        build = time.perf_counter() - start
+        sol = solve_reference(
+            lin, y0, ref, q, r, self.mu if self.friction else None, self.options.max_iter
+        )
         n = self.N
-        a, b = lin
-        ny = cp.Variable((n + 1, 6))
-        nu = cp.Variable((n, 2))
-        cons = [ny[0] == y0]
-        for k in range(n):
-            cons.append(ny[k + 1] == a @ ny[k] + b[:, :2] @ nu[k] + b[:, 2])
-        if self.friction:
-            cons += [
-                -nu[:, 0] + self.mu * nu[:, 1] <= 0,
-                nu[:, 0] + self.mu * nu[:, 1] <= 0,
-                nu[:, 1] <= 0,
-            ]
-        err = ny - ref
-        cost = sum(cp.quad_form(err[k], q) for k in range(n)) + cp.quad_form(err[n], p)
-        cost += sum(cp.quad_form(nu[k], r[:2, :2]) for k in range(n))
-        prob = cp.Problem(cp.Minimize(cost), cons)
-        # a reference must be strict: Clarabel's default 1e-8 leaves ~1e-4 force errors here
-        settings = {
-            "tol_gap_abs": 1e-12,
-            "tol_gap_rel": 1e-12,
-            "tol_feas": 1e-12,
-            "static_regularization_constant": 1e-10,
-            **self.solver_options,
-        }
-        start = time.perf_counter()
-        try:
-            prob.solve(solver=cp.CLARABEL, **settings)
-        except (cp.error.SolverError, ValueError) as err:  # NaN data, solver breakdown
-            self.solver_error = f"{type(err).__name__}: {err}"
-            return np.full(2 * n, np.nan), Status.ERROR, 0, time.perf_counter() - start
-        elapsed = time.perf_counter() - start
-        status = {
-            "optimal": Status.OK,
-            "optimal_inaccurate": Status.INACCURATE,
-            "user_limit": Status.TIME_LIMIT,
-            "infeasible": Status.INFEASIBLE,
-            "infeasible_inaccurate": Status.INFEASIBLE,
-        }.get(prob.status, Status.ERROR)
-        x = np.asarray(nu.value).ravel() if nu.value is not None else np.full(2 * n, np.nan)
-        return x, status, int(prob.solver_stats.num_iters or 0), elapsed
+        size = self._size(8 * n + 6, 9 * n + 6, 8 * n, 0, 0)
+        return _Plan(
+            sol.forces,
+            sol.status,
+            sol.iterations,
+            build,
+            sol.solve_time_s,
+            size,
+            "cvxpy",
+            sol.error,
+        )
+
+    def _store(self, t: float, plan: _Plan) -> str:
+        """Keep a successful plan; otherwise keep the previous one (or zero force) and
+        return the fallback taken."""
+        ok = plan.status in (Status.OK, Status.INACCURATE) and np.all(np.isfinite(plan.forces))
+        if ok:
+            self.plan = plan.forces
+            self.t_plan = t
+            return ""
+        fallback = "previous plan" if self.plan is not None else "zero toe force"
+        if plan.error:
+            fallback += f" ({plan.error})"
+        if self.plan is None:
+            self.plan = np.zeros((self.N, 2))
+            self.t_plan = t
+        return fallback
 
     def replan(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         """Relinearize, condense, solve; store the plan. Returns the timing/status record."""
         start = time.perf_counter()
         y0 = np.concatenate((state.x, state.xdot))
         toe = state.toes[self.legs[0]]
-        ups0 = self.plan[0] if (self.relinearize_upsilon and self.plan is not None) else np.zeros(2)
+        previous = self.plan if self.options.relinearize_upsilon else None
+        ups0 = previous[0] if previous is not None else np.zeros(2)
         lin = discretize(linearize(y0, ups0, toe, self.params), self.dt)
         mode = command.mode if command.mode in self.weights else "push"
         q, r = self.weights[mode]
         ref = self._reference(command, y0)
-        if self.solver_name == "cvxpy":
-            build = time.perf_counter() - start
-            x, status, iters, solve_time = self._solve_cvxpy(lin, y0, ref, q, q, r)
-            path = "cvxpy"
-            ups = x.reshape(self.N, 2)
-            size = self._size(8 * self.N + 6, 9 * self.N + 6, 8 * self.N, 0, 0)
+        if self.options.solver == CVXPY.name:
+            plan = self._plan_reference(start, lin, y0, ref, q, r)
         else:
-            if self.form == "paper":
-                cost = condensed_cost(lin, self.N, y0, ref, q, q, r)
-            else:
-                # third input substituted (affine column); in cone coordinates the inputs are
-                # w_k = T Upsilon_k, so condense with B T^-1 and R' = T^-T R T^-1 directly
-                b_u, r_u = lin.B[:, :2], r[:2, :2]
-                if self.friction and self.cone:
-                    tinv = self._transform()
-                    b_u, r_u = b_u @ tinv, tinv.T @ r_u @ tinv
-                cost = condensed_cost(
-                    LinearModel(lin.A, b_u), self.N, y0, ref, q, q, r_u, affine=lin.B[:, 2]
-                )
-            h, f, a, lower, upper = self._qp(cost)
-            build = time.perf_counter() - start
-            x, status, iters, update, solve_time, path = self._solve_dense(h, f, a, lower, upper)
-            build += update
-            if self.form == "paper":
-                ups = x.reshape(self.N, 3)[:, :2]
-            elif self.friction and self.cone:
-                ups = x.reshape(self.N, 2) @ self._transform().T  # Upsilon = T^-1 w
-            else:
-                ups = x.reshape(self.N, 2)
-            cached = self.sizes.get(mode)
-            if cached is not None:
-                size = cached
-            else:  # structural: count once per mode and stance
-                bounds = h.shape[0] if (self.friction and a.shape[0] == 0) else 0
-                size = self.sizes[mode] = self._size(
-                    h.shape[0],
-                    a.shape[0] + bounds,
-                    int(np.count_nonzero(np.triu(cost.H))),
-                    int(np.count_nonzero(a)) + bounds,
-                    int(np.count_nonzero(cost.H)),
-                )
-        fallback = ""
-        ok = status in (Status.OK, Status.INACCURATE) and np.all(np.isfinite(ups))
-        if ok:
-            self.plan = ups
-            self.t_plan = t
-        else:
-            fallback = "previous plan" if self.plan is not None else "zero toe force"
-            if self.solver_error:
-                fallback += f" ({self.solver_error})"
-                self.solver_error = ""
-            if self.plan is None:
-                self.plan = np.zeros((self.N, 2))
-                self.t_plan = t
-        self.size = size
-        self.solves += 1
+            plan = self._plan_condensed(start, lin, y0, ref, q, r, mode)
+        fallback = self._store(t, plan)
+        self.size = plan.size
         return ControlResult(
             tau=np.zeros(0),
-            status=status,
-            build_time_s=build,
-            solve_time_s=solve_time,
-            problem=size,
-            iterations=iters,
+            status=plan.status,
+            build_time_s=plan.build_time_s,
+            solve_time_s=plan.solve_time_s,
+            problem=plan.size,
+            iterations=plan.iterations,
             fallback=fallback,
-            extras={"qp_path": _QP_PATHS.get(path, -1.0)},
+            extras={"qp_path": _QP_PATHS.get(plan.path, -1.0)},
         )
-
-    def _shift(self, x: np.ndarray) -> np.ndarray:
-        """Per-input data (e.g. the active set) shifted by one recompute period, the last
-        input repeated: the warm start of the next solve."""
-        per = 3 if self.form == "paper" else 2
-        s = min(round(self.period / self.dt), self.N - 1) * per
-        return np.concatenate((x[s:], np.repeat(x[-per:], s // per)))
 
     @staticmethod
     def _size(nv, nc, nnz_upper, nnz_a, nnz_full) -> ProblemSize:
@@ -448,8 +439,8 @@ class MPCBackend(AnchoringBackend):
             raise ControllerError(
                 f"phi_target = {command.phi_target} is not finite; allowed: a finite angle"
             )
-        due = t - self.t_plan >= self.period - 1e-9 * self.period
-        changed = self.recompute_on_mode_change and command.mode != self.mode
+        due = t - self.t_plan >= self.period - REPLAN_DUE_RTOL * self.period
+        changed = self.on_mode_change and command.mode != self.mode
         record = None
         if self.plan is None or due or changed:
             record = self.replan(t, state, command)

@@ -38,6 +38,7 @@ __all__ = [
     "condensed_cost",
     "discretize",
     "linearize",
+    "prepare",
 ]
 
 
@@ -67,6 +68,11 @@ def _symbolic():
     return ca.Function(
         "mpc_dynamics", [y, ups, a, par], [f, ca.jacobian(f, y), ca.jacobian(f, ups)]
     )
+
+
+def prepare() -> None:
+    """Build the CasADi functions now (once per process), outside any control loop."""
+    _symbolic()
 
 
 def dynamics(y: np.ndarray, upsilon: np.ndarray, toe: np.ndarray, params) -> np.ndarray:

@@ -23,24 +23,46 @@ from typing import NamedTuple
 
 import numpy as np
 
-from common.errors import check_range
-from controllers.errors import ControllerError, UnsupportedPairing
-from controllers.interface import AnchoringBackend, ControlResult, Status, TemplateCommand
-from plants import FloatingTorsoModel, HybridState
+from controllers.errors import ControllerError, UnsupportedPairing, check_option_bool
+from controllers.interface import (
+    AnchoringBackend,
+    AnchoringTask,
+    ControlResult,
+    Status,
+    TemplateCommand,
+)
+from controllers.tolerances import BASIS_RANK_RTOL, PASSIVE_EFFORT_RTOL
+from plants import FloatingTorsoModel, HybridState, SingularConfiguration
+from plants.model import C_PHI_MIN_SQ
 
-__all__ = ["PitchGains", "PointwiseBackend", "SingleLeg", "StanceGeometry"]
+__all__ = ["PointwiseBackend", "PointwiseOptions", "SingleLeg", "StanceGeometry"]
 
 
 @dataclass(frozen=True)
-class PitchGains:
-    """Gains of (15)/(17): k_p [N m/rad], k_d [N m s/rad], both >= 0 and finite."""
+class PointwiseOptions:
+    """Options every pointwise backend has.
 
-    kp: float = 20.0
-    kd: float = 1.6
+    Attributes
+    ----------
+    compliance_cancellation : bool
+        Include the c_phi^T A_theta^{dagger T} G_theta term of (15) [-] (cancels the pitch
+        moment of the leg springs and dampers).
+    """
+
+    compliance_cancellation: bool = True
 
     def __post_init__(self) -> None:
-        check_range("kp", self.kp, low=0.0, low_inclusive=True, unit="N m/rad")
-        check_range("kd", self.kd, low=0.0, low_inclusive=True, unit="N m s/rad")
+        check_option_bool("compliance_cancellation", self.compliance_cancellation)
+
+
+def check_c_phi(c_sq: float) -> None:
+    """Raise :class:`plants.SingularConfiguration` when |c_phi|^2 [m^2] is below the plant's
+    C_PHI_MIN_SQ: every toe at the CoM, (14) undefined (footnote 5)."""
+    if c_sq < C_PHI_MIN_SQ:
+        raise SingularConfiguration(
+            f"|c_phi|^2 = {c_sq:.3g} m^2: the toes coincide with the CoM; "
+            f"allowed: > {C_PHI_MIN_SQ:g} m^2 (footnote 5)"
+        )
 
 
 class StanceGeometry(NamedTuple):
@@ -86,23 +108,23 @@ class PointwiseBackend(AnchoringBackend):
 
     Parameters
     ----------
-    kp, kd : float
-        Pitch gains of (15) [N m/rad, N m s/rad].
-    compliance_cancellation : bool
-        Include the c_phi^T A_theta^{dagger T} G_theta term of (15).
+    options : PointwiseOptions (or a subclass), optional
+        The backend's ``Options``; its defaults if None. The pitch gains k_p [N m/rad] and
+        k_d [N m s/rad] of (15) come with every stance's :class:`AnchoringTask`.
     """
 
-    def __init__(
-        self, kp: float = 20.0, kd: float = 1.6, compliance_cancellation: bool = True
-    ) -> None:
-        self.gains = PitchGains(kp, kd)
-        self.compliance_cancellation = bool(compliance_cancellation)
+    options: PointwiseOptions
+
+    def __init__(self, options: PointwiseOptions | None = None) -> None:
+        super().__init__(options)
         self.legs: tuple[int, ...] = ()
+        self.kp = self.kd = math.nan
         self._ready = False
 
     # ------------------------------------------------------------------ lifecycle
-    def reset(self, model: FloatingTorsoModel, legs: tuple[int, ...]) -> None:
-        legs = tuple(legs)
+    def reset(self, model: FloatingTorsoModel, task: AnchoringTask) -> None:
+        legs = task.legs
+        self.kp, self.kd = task.pitch_gains
         self.full_model = model
         self.model: FloatingTorsoModel = model.restrict(legs)
         self._ready = True
@@ -138,10 +160,7 @@ class PointwiseBackend(AnchoringBackend):
         kin.check_regular(t0, t1, leg=j)
         d00, d01, d10, d11 = kin.jacobian_entries(t0, t1)
         c_sq = rx * rx + rz * rz
-        if c_sq < 1e-12:
-            raise UnsupportedPairing(
-                f"|c_phi|^2 = {c_sq:.3g} m^2: toes coincide with the CoM; allowed: > 1e-12"
-            )
+        check_c_phi(c_sq)
         return SingleLeg(
             rx,
             rz,
@@ -171,7 +190,7 @@ class PointwiseBackend(AnchoringBackend):
         phi_t = command.phi_target
         if not math.isfinite(phi_t):
             raise ControllerError(f"phi_target = {phi_t} is not finite; allowed: a finite angle")
-        return self.gains.kp * (leg.phi - phi_t) + self.gains.kd * leg.phidot
+        return self.kp * (leg.phi - phi_t) + self.kd * leg.phidot
 
     def single_efforts(self, g0: float, g1: float, why: str) -> np.ndarray:
         """Actuator efforts of one leg from its two generalized joint forces."""
@@ -227,10 +246,7 @@ class PointwiseBackend(AnchoringBackend):
             c = np.column_stack((-rel[:, 1], rel[:, 0])).ravel()  # J (a_j - p)
             c_sq = float(c @ c)
             dx, dz = (-rel.sum(axis=0) / len(self.legs)).tolist()  # p - abar
-        if c_sq < 1e-12:
-            raise UnsupportedPairing(
-                f"|c_phi|^2 = {c_sq:.3g} m^2: toes coincide with the CoM; allowed: > 1e-12"
-            )
+        check_c_phi(c_sq)
         norm = math.hypot(dx, dz)
         return StanceGeometry(jac, passive, c, c_sq, np.array([dx / norm, dz / norm]))
 
@@ -242,8 +258,8 @@ class PointwiseBackend(AnchoringBackend):
         if not math.isfinite(phi_t):
             raise ControllerError(f"phi_target = {phi_t} is not finite; allowed: a finite angle")
         e = float(state.x[2]) - phi_t
-        u = self.gains.kp * e + self.gains.kd * float(state.xdot[2])
-        if self.compliance_cancellation:
+        u = self.kp * e + self.kd * float(state.xdot[2])
+        if self.options.compliance_cancellation:
             u += float(geo.c @ geo.passive.ravel())
         return u
 
@@ -288,7 +304,7 @@ class PointwiseBackend(AnchoringBackend):
         c_hat = geo.c / math.sqrt(geo.c_sq)
         proj = reach - np.outer(c_hat, c_hat @ reach)
         u, s, _ = np.linalg.svd(proj, full_matrices=False)
-        return u[:, s > 1e-9 * max(1.0, s[0] if s.size else 1.0)]
+        return u[:, s > BASIS_RANK_RTOL * max(1.0, s[0] if s.size else 1.0)]
 
     def joint_forces(self, geo: StanceGeometry, lam: np.ndarray) -> np.ndarray:
         """B tau = A_theta^T lambda_cmd, stacked over the stance legs' joints, shape (n,)."""
@@ -301,7 +317,7 @@ class PointwiseBackend(AnchoringBackend):
         """Actuator efforts from generalized joint forces; refuse what passive joints must carry."""
         if self.passive.size:
             bad = np.abs(gen[self.passive])
-            if bad.max() > 1e-8 * (1.0 + np.abs(gen).max()):
+            if bad.max() > PASSIVE_EFFORT_RTOL * (1.0 + np.abs(gen).max()):
                 raise UnsupportedPairing(
                     f"{self.name}: {why} needs {gen[self.passive].tolist()} on unactuated "
                     f"joints {self.passive.tolist()} of the stance legs; allowed: 0"

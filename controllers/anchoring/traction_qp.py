@@ -28,144 +28,187 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
-from common.errors import check_range
-from controllers.anchoring.pointwise import PointwiseBackend, StanceGeometry
-from controllers.errors import ControllerError
+from controllers.anchoring.pointwise import PointwiseBackend, PointwiseOptions, StanceGeometry
+from controllers.errors import (
+    ControllerError,
+    UnknownSolver,
+    check_option_bool,
+    check_option_choice,
+    check_option_floats,
+    check_option_int,
+    check_option_range,
+)
 from controllers.interface import (
+    AnchoringTask,
     Capabilities,
     ControlResult,
     ProblemSize,
     Status,
-    Support,
     TemplateCommand,
 )
-from controllers.solvers.qp import SOLVERS, QPSolver, make_solver
+from controllers.solvers import QPSolution, QPSolver, make_solver, solver_class
+from controllers.tolerances import ACTIVE_ROW_ATOL
 from plants import FloatingTorsoModel, HybridState
 
-__all__ = ["TractionQPBackend"]
+__all__ = ["SOLVERS", "TractionQPBackend", "TractionQPOptions"]
+
+#: Accepted values of the ``solver`` option (``controllers.solvers``).
+SOLVERS = ("daqp", "osqp", "clarabel")
+#: Largest ``max_iter`` accepted (far above any solver's need here; 0 keeps the default).
+MAX_ITER_LIMIT = 1_000_000
+
+
+@dataclass(frozen=True)
+class TractionQPOptions(PointwiseOptions):
+    """Options of ``traction_qp`` (and ``compliance_cancellation`` of every pointwise backend).
+
+    Attributes
+    ----------
+    solver : {"daqp", "osqp", "clarabel"}
+        QP solver (``controllers.solvers``); daqp is the fast default, OSQP the paper's.
+    q_phi : float
+        Weight Q_phi on the pitch input error of (27) [1/(N m)^2], > 0.
+    q_v : float
+        Weight Q_v on the template force error of (27) [1/N^2], > 0.
+    reg : float
+        eps of (27), relative regularization of v~ [-], >= 0.
+    friction : bool
+        Include the friction rows (29), with the controller's model's mu.
+    torque_limits : tuple of float
+        |tau_i| bounds per actuator of the whole model [N or N m], each > 0; empty: none.
+    max_iter : int
+        Iteration limit of the solver, 0 to 1000000; 0 keeps the solver's default.
+    """
+
+    solver: str = "daqp"
+    q_phi: float = 100.0
+    q_v: float = 1.0
+    reg: float = 1e-6
+    friction: bool = True
+    torque_limits: tuple[float, ...] = ()
+    max_iter: int = 0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_option_choice("solver", self.solver, SOLVERS, UnknownSolver)
+        check_option_range("q_phi", self.q_phi, low=0.0, unit="1/(N m)^2")
+        check_option_range("q_v", self.q_v, low=0.0, unit="1/N^2")
+        check_option_range("reg", self.reg, low=0.0, low_inclusive=True)
+        check_option_bool("friction", self.friction)
+        limits = check_option_floats(
+            "torque_limits", self.torque_limits, low=0.0, low_inclusive=False, unit="N or N m"
+        )
+        object.__setattr__(self, "torque_limits", limits)
+        check_option_int("max_iter", self.max_iter, 0, MAX_ITER_LIMIT)
 
 
 class TractionQPBackend(PointwiseBackend):
-    """Sec. III-B QP with a persistent solver updated in place every step.
-
-    Parameters
-    ----------
-    solver : {"daqp", "osqp", "clarabel"}
-        QP solver (``controllers.solvers.qp``); daqp is the fast default, OSQP the paper's.
-    kp, kd : float
-        Pitch gains of (15) for u_phi^des.
-    q_phi : float
-        Weight Q_phi on the pitch input error [1/(N m)^2], > 0.
-    q_v : float
-        Weight Q_v on the template force error [1/N^2], > 0.
-    reg : float
-        eps, relative regularization of v~, >= 0.
-    friction : bool
-        Include the friction rows (29).
-    mu : float, optional
-        Friction coefficient of the rows; the controller's model's by default.
-    torque_limits : sequence of float, optional
-        |tau_i| bounds per actuator of the whole model [N or N m].
-    solver_options : dict, optional
-        Passed to the solver's constructor (e.g. ``eps_abs`` for OSQP).
-    """
+    """Sec. III-B QP with a persistent solver updated in place every step."""
 
     name = "traction_qp"
     capabilities = Capabilities(
         templates=frozenset({"UA", "CFA", "FA"}),
         max_contacts=4,
         needs_prop1=True,
-        needs_prop3=False,
         template_coordinates="virtual",
     )
+    Options = TractionQPOptions
+    solvers = SOLVERS
+    study_solvers = SOLVERS
+    options: TractionQPOptions
 
-    def __init__(
-        self,
-        solver: str = "daqp",
-        kp: float = 20.0,
-        kd: float = 1.6,
-        q_phi: float = 100.0,
-        q_v: float = 1.0,
-        reg: float = 1e-6,
-        friction: bool = True,
-        mu: float | None = None,
-        torque_limits=None,
-        compliance_cancellation: bool = True,
-        solver_options: dict | None = None,
-    ) -> None:
-        super().__init__(kp, kd, compliance_cancellation)
-        if solver not in SOLVERS:
-            make_solver(solver)  # raises UnknownBackend with a suggestion
-        self.solver_name = solver
-        self.solver_options = dict(solver_options or {})
-        make_solver(solver, **self.solver_options)  # availability check now, not mid-trial
-        self.q_phi = check_range("q_phi", q_phi, low=0.0, unit="1/(N m)^2")
-        self.q_v = check_range("q_v", q_v, low=0.0, unit="1/N^2")
-        self.reg = check_range("reg", reg, low=0.0, low_inclusive=True)
-        self.use_friction = bool(friction)
-        self.mu_option = None if mu is None else check_range("mu", mu, low=0.0, low_inclusive=True)
-        self.torque_limits = None if torque_limits is None else np.asarray(torque_limits, float)
-        if self.torque_limits is not None and np.any(~(self.torque_limits > 0)):
-            raise ControllerError(
-                f"torque_limits = {self.torque_limits.tolist()}; allowed: positive values"
-            )
-
-    def supports(self, model: FloatingTorsoModel, legs: tuple[int, ...], template: str) -> Support:
-        from controllers.anchoring.decoupled import structural_prop1
-
-        base = super().supports(model, legs, template)
-        return base if not base else structural_prop1(model, legs)
+    def __init__(self, options: TractionQPOptions | None = None) -> None:
+        super().__init__(options)
+        opts = self.options
+        solver_class(opts.solver)  # availability check now, not mid-trial
+        self._solver_settings = {"max_iter": opts.max_iter} if opts.max_iter else {}
+        self.torque_limits = np.array(opts.torque_limits) if opts.torque_limits else None
+        # plain attributes of the options the 1 kHz path reads
+        self.q_phi, self.q_v, self.use_friction = opts.q_phi, opts.q_v, opts.friction
 
     # ------------------------------------------------------------------ problem layout
-    def reset(self, model: FloatingTorsoModel, legs: tuple[int, ...]) -> None:
-        super().reset(model, legs)
-        k = len(legs)
-        nv = 1 + 2 * k
-        self.mu = self.model.friction if self.mu_option is None else self.mu_option
-        limits = None
-        if self.torque_limits is not None:
-            if self.torque_limits.shape != (model.m,):
-                raise ControllerError(
-                    f"torque_limits has {self.torque_limits.size} entries; expected {model.m}"
-                )
-            limits = self.torque_limits[self.actuators]
-        self.limits = limits
+    def reset(self, model: FloatingTorsoModel, task: AnchoringTask) -> None:
+        super().reset(model, task)
+        k = len(self.legs)
+        self.mu = self.model.friction
+        self.limits = self._stance_limits(model)
+        self._layout(k)
+        self.H, self.i_bar = self._hessian(k)
+        self.pattern = self._pattern(k)
+        self._constant_rows(k)
+        self.f = np.zeros(self.nv)
+        self.solver: QPSolver | None = None  # set up on the first compute (needs real data)
+        nnz_h = int(np.count_nonzero(np.triu(self.H)))
+        self.size = ProblemSize(
+            variables=self.nv,
+            constraints=self.n_rows,
+            nnz_objective=nnz_h,
+            nnz_constraints=int(self.pattern.sum()),
+            nnz_paper=nnz_h + 2 * k,
+        )
+
+    def _stance_limits(self, model: FloatingTorsoModel) -> np.ndarray | None:
+        """The torque limits of the stance legs' actuators (None without limits)."""
+        if self.torque_limits is None:
+            return None
+        if self.torque_limits.shape != (model.m,):
+            raise ControllerError(
+                f"torque_limits has {self.torque_limits.size} entries; expected {model.m}"
+            )
+        return self.torque_limits[self.actuators]
+
+    def _layout(self, k: int) -> None:
+        """Row blocks: (28), Prop. 1 realizability per passive joint, (29) (plus -f_z <= 0
+        per leg when mu = 0), torque limits."""
         rows = 1 + len(self.passive)
         self.fric_row = rows
         if self.use_friction:
             rows += 2 * k + (k if self.mu == 0 else 0)
         self.tau_row = rows
-        if limits is not None:
-            rows += len(limits)
-        self.n_rows, self.nv = rows, nv
-        # constant Hessian of (27): H = 2 blockdiag(Q_phi, Q_v (I_bar^T I_bar + eps I))
-        h = np.zeros((nv, nv))
+        if self.limits is not None:
+            rows += len(self.limits)
+        self.n_rows, self.nv = rows, 1 + 2 * k
+
+    def _hessian(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Constant Hessian of (27), H = 2 blockdiag(Q_phi, Q_v (I_bar^T I_bar + eps I)),
+        and I_bar."""
+        h = np.zeros((self.nv, self.nv))
         h[0, 0] = 2 * self.q_phi
         i_bar = np.tile(np.eye(2), (1, k))
-        h[1:, 1:] = 2 * self.q_v * (i_bar.T @ i_bar + self.reg * np.eye(2 * k))
-        self.H = h
-        self.i_bar = i_bar
-        pattern = np.zeros((rows, nv), dtype=bool)
+        h[1:, 1:] = 2 * self.q_v * (i_bar.T @ i_bar + self.options.reg * np.eye(2 * k))
+        return h, i_bar
+
+    def _pattern(self, k: int) -> np.ndarray:
+        """Entries of A that may ever be nonzero: (28) touches v~; every other row one leg's
+        (u_phi, v~_j)."""
+        pattern = np.zeros((self.n_rows, self.nv), dtype=bool)
         pattern[0, 1:] = True
+
+        def leg_row(row: int, j: int) -> None:
+            pattern[row, [0, 1 + 2 * j, 2 + 2 * j]] = True
+
         for i, q in enumerate(self.passive):
-            j = q // 2
-            pattern[1 + i, [0, 1 + 2 * j, 2 + 2 * j]] = True
+            leg_row(1 + i, q // 2)
         if self.use_friction:
             for j in range(k):
-                pattern[
-                    self.fric_row + 2 * j : self.fric_row + 2 * j + 2, [0, 1 + 2 * j, 2 + 2 * j]
-                ] = True
+                leg_row(self.fric_row + 2 * j, j)
+                leg_row(self.fric_row + 2 * j + 1, j)
             if self.mu == 0:
                 for j in range(k):
-                    pattern[self.fric_row + 2 * k + j, [0, 1 + 2 * j, 2 + 2 * j]] = True
-        for i, q in enumerate(self.actuated[: 0 if limits is None else len(limits)]):
-            j = q // 2
-            pattern[self.tau_row + i, [0, 1 + 2 * j, 2 + 2 * j]] = True
-        self.pattern = pattern
-        self.A = np.zeros((rows, nv))
+                    leg_row(self.fric_row + 2 * k + j, j)
+        for i, q in enumerate(self.actuated[: 0 if self.limits is None else len(self.limits)]):
+            leg_row(self.tau_row + i, q // 2)
+        return pattern
+
+    def _constant_rows(self, k: int) -> None:
+        """A and the bounds, with the entries that never move filled in: equalities, torque
+        bounds and the v~ columns of (29) (bounds f_0 = 0 without springs)."""
+        rows, limits = self.n_rows, self.limits
+        self.A = np.zeros((rows, self.nv))
         self.lower = np.full(rows, -np.inf)
         self.upper = np.full(rows, np.inf)
         self.lower[: 1 + len(self.passive)] = 0.0
@@ -182,15 +225,6 @@ class TractionQPBackend(PointwiseBackend):
                 if self.mu == 0:
                     self.A[r + 2 * k + j, 1 + 2 * j : 3 + 2 * j] = (0.0, 1.0)
                     self.upper[r + 2 * k + j] = 0.0
-        self.f = np.zeros(nv)
-        self.solver: QPSolver | None = None  # set up on the first compute (needs real data)
-        self.size = ProblemSize(
-            variables=nv,
-            constraints=rows,
-            nnz_objective=int(np.count_nonzero(np.triu(h))),
-            nnz_constraints=int(pattern.sum()),
-            nnz_paper=int(np.count_nonzero(np.triu(h))) + 2 * k,
-        )
 
     def _assemble(self, geo: StanceGeometry, u_des: float, v_des: np.ndarray) -> None:
         """Fill f, A, bounds for this step (H is constant)."""
@@ -261,7 +295,7 @@ class TractionQPBackend(PointwiseBackend):
         active = math.nan
         if not fallback or sol.status is Status.INACCURATE:
             rows = self.A[self.fric_row :] @ sol.x
-            active = float(np.sum(rows >= self.upper[self.fric_row :] - 1e-7))
+            active = float(np.sum(rows >= self.upper[self.fric_row :] - ACTIVE_ROW_ATOL))
         return self.result(
             start,
             geo,
@@ -278,10 +312,12 @@ class TractionQPBackend(PointwiseBackend):
             extras={"u_phi_des": u_des, "active_constraints": active},
         )
 
-    def _solve(self, start: float) -> tuple:
+    def _solve(self, start: float) -> tuple[float, QPSolution]:
+        """Set up the solver (first call of a stance) or write f and A; solve. Returns the
+        build time since ``start`` [s] and the solution."""
         solver = self.solver
         if solver is None:
-            solver = self.solver = make_solver(self.solver_name, **self.solver_options)
+            solver = self.solver = make_solver(self.options.solver, **self._solver_settings)
             solver.setup(self.H, self.f, self.A, self.lower, self.upper, self.pattern)
         else:
             solver.update(f=self.f, A=self.A)

@@ -1,0 +1,109 @@
+"""The MPC's test reference: App. D's problem *not* condensed (states as variables), in cvxpy.
+
+Same cost and constraints as the condensed QP of :mod:`controllers.anchoring.mpc`: dynamics
+y_{k+1} = A y_k + B_U Upsilon_k + c (c the third, constant input column), friction rows
+|f_x| <= -mu f_z, f_z <= 0 in the lambda convention of App. D's A_mu. Solved by Clarabel at
+strict tolerances (:data:`~controllers.tolerances.CVXPY_REFERENCE_TOL`); 20-50 ms per solve,
+so a reference for tests, not a solver for the loop.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from controllers.anchoring.mpc_model import LinearModel
+from controllers.interface import Status
+from controllers.registry import Entry
+from controllers.tolerances import CVXPY_REFERENCE_STATIC_REG, CVXPY_REFERENCE_TOL
+
+__all__ = ["CVXPY", "ReferenceSolution", "solve_reference"]
+
+#: The optional dependency (``solver="cvxpy"`` of the MPC).
+CVXPY = Entry("cvxpy", "cvxpy:Problem", ("cvxpy",), "mpc", "non-condensed MPC reference")
+
+
+class ReferenceSolution(NamedTuple):
+    """Planned forces (N, 2) [N] (NaN on failure), status, iterations, solve time [s] and the
+    error message of a solver breakdown ('' otherwise)."""
+
+    forces: np.ndarray
+    status: Status
+    iterations: int
+    solve_time_s: float
+    error: str
+
+
+def solve_reference(
+    lin: LinearModel,
+    y0: np.ndarray,
+    reference: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    friction_mu: float | None,
+    max_iter: int = 0,
+) -> ReferenceSolution:
+    """Solve App. D's problem over the horizon N = len(reference) - 1.
+
+    Parameters
+    ----------
+    lin : LinearModel
+        Discrete (A, B) with B's third column the constant input.
+    y0 : ndarray, shape (6,)
+        Initial state.
+    reference : ndarray, shape (N + 1, 6)
+        y*_k.
+    Q, R : ndarray
+        State weight (also the terminal P = Q) and input weight (its f_x, f_z block is used).
+    friction_mu : float or None
+        Friction coefficient of the rows; None: no friction rows.
+    max_iter : int
+        Clarabel's iteration limit; 0 keeps its default.
+    """
+    import cvxpy as cp
+
+    n = len(reference) - 1
+    a, b = lin
+    ny = cp.Variable((n + 1, 6))
+    nu = cp.Variable((n, 2))
+    cons = [ny[0] == y0]
+    for k in range(n):
+        cons.append(ny[k + 1] == a @ ny[k] + b[:, :2] @ nu[k] + b[:, 2])
+    if friction_mu is not None:
+        cons += [
+            -nu[:, 0] + friction_mu * nu[:, 1] <= 0,
+            nu[:, 0] + friction_mu * nu[:, 1] <= 0,
+            nu[:, 1] <= 0,
+        ]
+    err = ny - reference
+    cost = sum(cp.quad_form(err[k], Q) for k in range(n)) + cp.quad_form(err[n], Q)
+    cost += sum(cp.quad_form(nu[k], R[:2, :2]) for k in range(n))
+    prob = cp.Problem(cp.Minimize(cost), cons)
+    settings: dict[str, float | int] = {
+        "tol_gap_abs": CVXPY_REFERENCE_TOL,
+        "tol_gap_rel": CVXPY_REFERENCE_TOL,
+        "tol_feas": CVXPY_REFERENCE_TOL,
+        "static_regularization_constant": CVXPY_REFERENCE_STATIC_REG,
+    }
+    if max_iter:
+        settings["max_iter"] = max_iter
+    nan = np.full((n, 2), np.nan)
+    start = time.perf_counter()
+    try:
+        prob.solve(solver=cp.CLARABEL, **settings)
+    except (cp.error.SolverError, ValueError) as err:  # NaN data, solver breakdown
+        return ReferenceSolution(
+            nan, Status.ERROR, 0, time.perf_counter() - start, f"{type(err).__name__}: {err}"
+        )
+    elapsed = time.perf_counter() - start
+    status = {
+        cp.OPTIMAL: Status.OK,
+        cp.OPTIMAL_INACCURATE: Status.INACCURATE,
+        cp.USER_LIMIT: Status.TIME_LIMIT,
+        cp.INFEASIBLE: Status.INFEASIBLE,
+        cp.INFEASIBLE_INACCURATE: Status.INFEASIBLE,
+    }.get(prob.status, Status.ERROR)
+    forces = np.asarray(nu.value).reshape(n, 2) if nu.value is not None else nan
+    return ReferenceSolution(forces, status, int(prob.solver_stats.num_iters or 0), elapsed, "")

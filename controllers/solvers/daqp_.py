@@ -1,0 +1,189 @@
+"""daqp adapters: the dense active-set solver with a persistent ``daqp.Model`` (fast for the
+small pointwise QP), and the bound-constrained solver of the MPC in cone coordinates.
+
+Status map keyed on daqp's exit flags (``EXIT_*`` of daqp's ``constants.h``; the Python
+package exports no enum).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from controllers.errors import SolverError
+from controllers.interface import Status
+from controllers.solvers.base import QPSolution, QPSolver, finite
+from controllers.tolerances import DAQP_PRIMAL_TOL
+
+__all__ = ["DaqpBoxSolver", "DaqpSolver"]
+
+#: What "no bound" becomes for daqp (its DAQP_INF).
+DAQP_INF = 1e30
+#: Default iteration limit (daqp's own DEFAULT_ITER_LIMIT).
+DAQP_ITER_LIMIT = 1000
+#: daqp's ``sense`` code of an equality row.
+_EQUALITY = 5
+
+# daqp exit flags (constants.h)
+EXIT_OPTIMAL = 1
+EXIT_SOFT_OPTIMAL = 2
+EXIT_INFEASIBLE = -1
+EXIT_CYCLE = -2
+EXIT_UNBOUNDED = -3
+EXIT_ITERLIMIT = -4
+EXIT_NONCONVEX = -5
+EXIT_OVERDETERMINED_INITIAL = -6
+EXIT_TIMELIMIT = -7
+
+#: Exit flag -> our status; a flag not listed (cycling, unbounded, nonconvex, ...) is ERROR.
+STATUS: dict[int, Status] = {
+    EXIT_OPTIMAL: Status.OK,
+    EXIT_SOFT_OPTIMAL: Status.OK,
+    EXIT_INFEASIBLE: Status.INFEASIBLE,
+    EXIT_ITERLIMIT: Status.TIME_LIMIT,
+    EXIT_TIMELIMIT: Status.TIME_LIMIT,
+}
+
+
+def _settings(model: Any, primal_tol: float, max_iter: int) -> None:
+    """Write the settings onto a daqp.Model (one key per call, as daqp's setter wants)."""
+    for key, value in (("primal_tol", primal_tol), ("iter_limit", max_iter)):
+        model.settings = {key: value}
+
+
+def _contiguous(a: object) -> bool:
+    return isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
+
+
+class DaqpSolver(QPSolver):
+    """daqp's dense active-set solver with a persistent ``daqp.Model``.
+
+    Parameters
+    ----------
+    primal_tol : float
+        Primal feasibility tolerance [problem units].
+    max_iter : int
+        Iteration limit (daqp's ``iter_limit``).
+    """
+
+    name = "daqp"
+
+    def __init__(self, primal_tol: float = DAQP_PRIMAL_TOL, max_iter: int = DAQP_ITER_LIMIT):
+        import daqp
+
+        self._daqp = daqp
+        self.primal_tol, self.max_iter = primal_tol, max_iter
+
+    @staticmethod
+    def _bounds(lower: np.ndarray, upper: np.ndarray):
+        lo = np.where(np.isfinite(lower), lower, -DAQP_INF)
+        up = np.where(np.isfinite(upper), upper, DAQP_INF)
+        sense = np.where(lower == upper, _EQUALITY, 0).astype(np.int32)
+        return lo, up, sense
+
+    def setup(self, H, f, A, lower, upper, pattern=None) -> None:
+        self.model = self._daqp.Model()
+        lo, up, self.sense = self._bounds(lower, upper)
+        # keep the caller's arrays when they fit (callers that update in place pass them back)
+        self.A = A if _contiguous(A) else np.array(A, dtype=float, order="C")
+        self.H = H if _contiguous(H) else np.array(H, dtype=float, order="C")
+        self.f = f if _contiguous(f) else np.array(f, dtype=float)
+        self.lo, self.up = lo, up
+        flag = self.model.setup(self.H, self.f, self.A, self.up, self.lo, self.sense)
+        exitflag = flag[0] if isinstance(flag, tuple) else flag
+        if exitflag < 0:
+            raise SolverError(f"daqp setup failed with exit flag {exitflag}")
+        _settings(self.model, self.primal_tol, self.max_iter)
+
+    def update(self, H=None, f=None, A=None, lower=None, upper=None) -> None:
+        kw = {}
+        for key, new, own in (("H", H, self.H), ("f", f, self.f), ("A", A, self.A)):
+            if new is not None:
+                if new is not own:
+                    own[...] = new
+                kw[key] = own
+        if lower is not None or upper is not None:
+            lo, up, _ = self._bounds(
+                lower if lower is not None else self.lo, upper if upper is not None else self.up
+            )
+            self.lo[...] = lo
+            self.up[...] = up
+            kw["bupper"] = self.up
+            kw["blower"] = self.lo
+            kw["sense"] = self.sense
+        if kw:
+            self.model.update(**kw)
+
+    def solve(self) -> QPSolution:
+        start = time.perf_counter()
+        x, _fval, exitflag, info = self.model.solve()
+        elapsed = time.perf_counter() - start
+        status = STATUS.get(exitflag, Status.ERROR)
+        if status is Status.OK and not math.isfinite(sum(x.tolist())):
+            status = Status.ERROR
+        return QPSolution(x, status, info["iterations"], elapsed)
+
+
+class DaqpBoxSolver:
+    """Bound-constrained QP  min 1/2 w^T H w + f^T w  s.t. w >= lower, for a dense H that
+    changes every solve (the MPC in cone coordinates), built on daqp.
+
+    daqp refactorizes H in its own (unblocked) dense code on every ``update(H=...)``, ~8 ms at
+    n = 200 here. Instead: (1) factor H = L L^T with LAPACK (dpotrf) and take the
+    unconstrained minimizer; if it satisfies the bounds (to ``primal_tol``) it is the QP
+    optimum (KKT with no active bound) and daqp is not called; (2) otherwise daqp solves the
+    equivalent least-distance problem min 1/2 |z|^2 + (L^{-1} f)^T z s.t. L^{-T} z >= lower
+    (w = L^{-T} z), with a persistent model whose Hessian (I) never changes.
+
+    Parameters
+    ----------
+    primal_tol : float
+        Primal feasibility tolerance [problem units], also of the check (1).
+    max_iter : int
+        daqp's iteration limit.
+    """
+
+    name = "daqp"
+
+    def __init__(self, primal_tol: float = DAQP_PRIMAL_TOL, max_iter: int = DAQP_ITER_LIMIT):
+        import daqp
+        from scipy.linalg import lapack
+
+        self._daqp, self._lapack = daqp, lapack
+        self.primal_tol, self.max_iter = primal_tol, max_iter
+        self.model: Any = None  # a daqp.Model once the first LDP is set up
+
+    def solve(self, H: np.ndarray, f: np.ndarray, lower: np.ndarray) -> tuple[QPSolution, str]:
+        """Solve; returns the solution and the path taken: ``unconstrained`` (no bound
+        active) or ``ldp`` (daqp)."""
+        start = time.perf_counter()
+        lp = self._lapack
+        tol = self.primal_tol
+        lower = np.asarray(lower, dtype=float)
+        chol, info = lp.dpotrf(H, lower=1, clean=1)
+        if info != 0:
+            nan = np.full(len(f), np.nan)
+            return QPSolution(nan, Status.ERROR, 0, time.perf_counter() - start), "factorization"
+        x, _ = lp.dpotrs(chol, -f, lower=1)
+        if np.all(x >= lower - tol):
+            return QPSolution(x, Status.OK, 0, time.perf_counter() - start), "unconstrained"
+        linv, _ = lp.dtrtri(chol, lower=1)
+        a = np.ascontiguousarray(linv.T)  # w = L^{-T} z
+        q = linv @ f
+        n = len(f)
+        up = np.full(n, DAQP_INF)
+        if self.model is None:
+            self.model = self._daqp.Model()
+            self.model.setup(np.eye(n), q, a, up, lower.copy(), np.zeros(n, dtype=np.int32))
+            _settings(self.model, self.primal_tol, self.max_iter)
+        else:
+            self.model.update(f=q, A=a, bupper=up, blower=lower.copy())
+        z, _fval, exitflag, info = self.model.solve()
+        status = STATUS.get(exitflag, Status.ERROR)
+        w = a @ z
+        if status is Status.OK and not finite(w):
+            status = Status.ERROR
+        return QPSolution(w, status, info["iterations"], time.perf_counter() - start), "ldp"

@@ -1,0 +1,76 @@
+"""Named numerical tolerances of the controller layer, each with its reason.
+
+Strict by default (DESIGN.md 6): a solver's stopping tolerance is set far below the force
+errors that would change a trial (newtons), and every check compares against a named value
+here, never an inline literal. The |c_phi|^2 threshold of (14) is the plant's
+(``plants.model.C_PHI_MIN_SQ``): the same condition raises the same error in both layers.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ACTIVE_ROW_ATOL",
+    "BASIS_RANK_RTOL",
+    "CLARABEL_REDUCED_TOL",
+    "CLARABEL_TOL",
+    "CVXPY_REFERENCE_STATIC_REG",
+    "CVXPY_REFERENCE_TOL",
+    "DAQP_PRIMAL_TOL",
+    "OSQP_EPS",
+    "PASSIVE_EFFORT_RTOL",
+    "PERIOD_MULTIPLE_RTOL",
+    "PROP3_MIN_RTOL",
+    "REPLAN_DUE_RTOL",
+]
+
+# ----------------------------------------------------------------------------- anchoring
+#: A generalized force on an unactuated joint counts as zero below this, relative to
+#: 1 + the largest joint force [-]: the pointwise laws produce exact zeros there up to the
+#: round-off of a 2 x 2 solve (~1e-15 relative), so 1e-8 refuses only a real violation of
+#: Prop. 1's realizability.
+PASSIVE_EFFORT_RTOL = 1e-8
+
+#: Singular values of the reachable, pitch-neutral toe-force map below this, relative to the
+#: largest (or 1), span no template direction (rank cut of Prop. 2's basis) [-].
+BASIS_RANK_RTOL = 1e-9
+
+#: Prop. 3 fails at this configuration when |B^T A_theta^dagger c_phi|^2 is below this
+#: times max(1, |c_phi|^2) [-]: (42) would divide by round-off.
+PROP3_MIN_RTOL = 1e-12
+
+#: A friction or torque row of the traction QP counts as active within this of its bound
+#: [N or N m] (diagnostic ``active_constraints`` only; 100x the solvers' primal tolerances).
+ACTIVE_ROW_ATOL = 1e-7
+
+#: The MPC re-plans when the time since the last plan reaches the re-plan period up to this
+#: relative slack [-]: the loop's clock accumulates one rounding per step (~1e-16 relative).
+REPLAN_DUE_RTOL = 1e-9
+
+#: The MPC's re-plan period must be a multiple of the control period up to this relative
+#: error [-] (decimal periods such as 0.01 / 0.001 are not exact in binary).
+PERIOD_MULTIPLE_RTOL = 1e-9
+
+# ----------------------------------------------------------------------------- QP solvers
+#: OSQP eps_abs = eps_rel [-]: its default 1e-3 gives newton-sized force errors here
+#: (DESIGN.md 5); with polishing the active-set solution is exact anyway.
+OSQP_EPS = 1e-9
+
+#: Clarabel tol_gap_abs = tol_gap_rel = tol_feas [-] (its default 1e-8 leaves ~1e-4 N).
+CLARABEL_TOL = 1e-10
+
+#: Clarabel's "almost solved" (our INACCURATE) is judged at these reduced tolerances [-]; its
+#: defaults (1e-4 feasibility, 5e-5 gap) would accept newton-sized force errors.
+CLARABEL_REDUCED_TOL = 1e-6
+
+#: daqp primal feasibility tolerance [N] (an exact active-set method otherwise). The MPC's
+#: bound-constrained path uses it too: "the unconstrained minimizer satisfies the bounds
+#: w >= lower - tol" makes it the QP's optimum (KKT with no active bound).
+DAQP_PRIMAL_TOL = 1e-9
+
+#: Gap and feasibility tolerance of the MPC's cvxpy (Clarabel) reference [-]: a reference
+#: must be stricter than every solver it checks; plans agree to ~sqrt(tol) = 1e-6.
+CVXPY_REFERENCE_TOL = 1e-12
+
+#: Clarabel's KKT static regularization in the cvxpy reference [-] (default 1e-8), lowered so
+#: that the reference reaches CVXPY_REFERENCE_TOL instead of stalling ("insufficient progress").
+CVXPY_REFERENCE_STATIC_REG = 1e-10
