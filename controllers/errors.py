@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 from common.errors import ParameterError, StudyError, check_range
 from common.suggest import unknown_choice
@@ -63,18 +64,11 @@ class SolverError(StudyError, RuntimeError):
 # the field name, shows the bad value and says what is allowed.
 
 
-def check_option_range(
-    name: str,
-    value: float,
-    *,
-    low: float | None = None,
-    high: float | None = None,
-    low_inclusive: bool = False,
-    unit: str = "",
-) -> float:
-    """:func:`common.errors.check_range` raising :class:`ControllerError`."""
+def check_option_range(name: str, value: float, **bounds: Any) -> float:
+    """:func:`common.errors.check_range` (same keywords: low, high, low_inclusive, unit)
+    raising :class:`ControllerError`."""
     try:
-        return check_range(name, value, low=low, high=high, low_inclusive=low_inclusive, unit=unit)
+        return check_range(name, value, **bounds)
     except ParameterError as err:
         raise ControllerError(str(err)) from None
 

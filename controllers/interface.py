@@ -1,4 +1,4 @@
-"""The one interface between template controllers and anchoring backends (DESIGN.md 2).
+"""The one interface between template controllers and anchoring backends.
 
 A template controller turns the measured state into a :class:`TemplateCommand` (what the
 CoM should do and the pitch target); an :class:`AnchoringBackend` turns (state, command)

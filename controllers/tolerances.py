@@ -1,6 +1,6 @@
 """Named numerical tolerances of the controller layer, each with its reason.
 
-Strict by default (DESIGN.md 6): a solver's stopping tolerance is set far below the force
+Strict by default: a solver's stopping tolerance is set far below the force
 errors that would change a trial (newtons), and every check compares against a named value
 here, never an inline literal. The |c_phi|^2 threshold of (14) is the plant's
 (``plants.model.C_PHI_MIN_SQ``): the same condition raises the same error in both layers.
@@ -52,7 +52,7 @@ PERIOD_MULTIPLE_RTOL = 1e-9
 
 # ----------------------------------------------------------------------------- QP solvers
 #: OSQP eps_abs = eps_rel [-]: its default 1e-3 gives newton-sized force errors here
-#: (DESIGN.md 5); with polishing the active-set solution is exact anyway.
+#: (measured on the traction QP); with polishing the active-set solution is exact anyway.
 OSQP_EPS = 1e-9
 
 #: Clarabel tol_gap_abs = tol_gap_rel = tol_feas [-] (its default 1e-8 leaves ~1e-4 N).

@@ -14,6 +14,7 @@ from scipy.integrate import solve_ivp
 
 import plants
 from controllers import (
+    AnchoringBackend,
     AnchoringTask,
     ControllerError,
     TemplateCommand,
@@ -385,3 +386,26 @@ def test_bad_pointwise_options_name_the_field(name, option, value, match):
     option: they come with the task) list the backend's options."""
     with pytest.raises(ControllerError, match=re.escape(match)):
         make_backend(name, **{option: value})
+
+
+@pytest.mark.parametrize(
+    ("name", "actuated", "legs", "template", "reason"),
+    [
+        ("decoupled", (False, True), (0,), "UA", "Prop. 1 fails: leg 0 has actuated joints"),
+        ("traction_qp", (False, True), (0,), "UA", "Prop. 1 fails: leg 0 has actuated joints"),
+        ("feedback_linearizing", (False, False), (0,), "UA", "Prop. 3 fails: no stance leg"),
+        ("mpc", (False, True), (0,), "CFA", "mpc applies arbitrary toe forces: stance leg 0"),
+        ("mpc", (True, True), (0,), "FA", "mpc anchors CFA templates, not FA"),
+        ("decoupled", (True, True), (0, 0, 0, 0, 0), "CFA", "handles 1..4 stance legs, not 5"),
+    ],
+)
+def test_refusals_follow_the_declared_capabilities(name, actuated, legs, template, reason):
+    """``supports`` is the base class's, derived from each backend's capabilities
+    (needs_prop1, needs_prop3, needs_full_actuation, templates, max_contacts), with the
+    reason; the same models are accepted with both joints actuated."""
+    be = make_backend(name)
+    assert type(be).supports is AnchoringBackend.supports  # no backend overrides it
+    model = plants.offset_hip_monoped(actuated=actuated)
+    support = be.supports(model, legs, template)
+    assert not support and reason in support.reason, support.reason
+    assert be.supports(plants.offset_hip_monoped(), (0,), "CFA")

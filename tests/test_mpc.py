@@ -1,6 +1,6 @@
 """The batch MPC of App. D, (43)-(44): ``controllers.anchoring.mpc_model``, ``make_backend("mpc")``.
 
-Conventions (controllers/mpc_model.py, DESIGN.md 3, 4.2, 4.7): MPC state
+Conventions (controllers/anchoring/mpc_model.py): MPC state
 y = (p_x, p_z, phi, pdot_x, pdot_z, phidot); Upsilon = (f_x, f_z) is the toe force of the
 ROBOT ON THE GROUND (lambda), so App. D's friction rows A_mu u <= 0 read
 |f_x| <= -mu f_z, f_z <= 0. The model (App. D, one toe at a) is
@@ -191,7 +191,7 @@ def test_linearization_matches_finite_differences_and_corrected_affine_term(case
     (ii) A_c = df/dy and B_U = df/dUpsilon equal central differences; (iii) A_c has App. D's
     form [[0, I], [-M^{-1} Gamma0, 0]], Gamma0 = [[0, 0], [(J Upsilon0)^T, 0]]; (iv) the
     affine column equals f(y0, U0) - A_c y0 - B_U U0 = -M^{-1}(G - Gamma0 x0), the corrected
-    sign (DESIGN.md 4.7), and not App. D's printed -M^{-1}(G + Gamma0 x0).
+    sign, and not App. D's printed -M^{-1}(G + Gamma0 x0).
 
     FD tolerance: f is linear in the velocities and at most bilinear in (p, Upsilon), so
     central differences have no truncation error (third derivatives vanish) and only the
@@ -363,8 +363,7 @@ def test_forms_and_solvers_give_the_same_plan(case, name, relin, record_property
 
 def test_cvxpy_reference_is_strict_by_default(case):
     """The backend's test reference (``solver="cvxpy"``) at its default settings agrees with
-    the exact daqp plan to the reference tolerance sqrt(1e-12) (DESIGN.md 6: strict by
-    default)."""
+    the exact daqp plan to the reference tolerance sqrt(1e-12) (strict by default)."""
     pytest.importorskip("cvxpy")
     model, state, command = _instance(case, "hard")
     ref, _ = _plan(model, state, command)
@@ -513,7 +512,8 @@ def test_mpc_leap_tuned_push_weights_meets_the_target(record_property):
 
 def test_mpc_leap_paper_literal_alpha_guard_is_reported(record_property):
     """App. D's literal guard (alpha about psi = angle(p - a), momentum="alpha") runs to
-    liftoff; its errors are recorded, not asserted (DESIGN.md 4.9)."""
+    liftoff; its errors are recorded, not asserted (the alpha of (31) is shifted by the
+    pitch transient)."""
     run = run_monoped_leap(MonopedLeapConfig(variant="paper", momentum="alpha"), "mpc")
     record_property("mpc_alpha_guard_termination", run.trajectory.termination)
     v, v_err, phi_err = _liftoff(run)

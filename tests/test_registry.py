@@ -18,6 +18,8 @@ from controllers import (
     backend_class,
     make_backend,
 )
+from controllers.anchoring.mpc import MPCBackend
+from controllers.anchoring.traction_qp import TractionQPBackend
 from controllers.conformance import check_backend, check_declarations
 from controllers.solvers import SOLVERS, make_solver
 
@@ -39,13 +41,18 @@ def test_unknown_backend_suggests_a_close_name():
     assert "did you mean" not in str(info.value) and "(allowed: decoupled, " in str(info.value)
 
 
-def test_missing_dependency_names_the_extra(monkeypatch):
+def hide_module(monkeypatch, module: str) -> None:
+    """Make ``module`` look not installed to the registries' availability probes."""
     real = importlib.util.find_spec
 
     def fake(name, *args, **kwargs):
-        return None if name == "daqp" else real(name, *args, **kwargs)
+        return None if name == module else real(name, *args, **kwargs)
 
     monkeypatch.setattr(importlib.util, "find_spec", fake)
+
+
+def test_missing_dependency_names_the_extra(monkeypatch):
+    hide_module(monkeypatch, "daqp")
     info = available_backends()["traction_qp"]
     assert not info.available and "anchoring-study[qp]" in info.reason
     with pytest.raises(BackendUnavailable, match=r"pip install 'anchoring-study\[qp\]'"):
@@ -66,12 +73,12 @@ def test_every_registered_backend_conforms(name):
     check_backend(name)
 
 
-@pytest.mark.parametrize("solver", solver_params(backend_class("traction_qp").solvers))
+@pytest.mark.parametrize("solver", solver_params(TractionQPBackend.solvers))
 def test_traction_qp_conforms_with_every_solver(solver):
     check_backend("traction_qp", solver=solver)
 
 
-@pytest.mark.parametrize("solver", solver_params(backend_class("mpc").solvers))
+@pytest.mark.parametrize("solver", solver_params(MPCBackend.solvers))
 def test_mpc_conforms_with_every_solver(solver):
     check_backend("mpc", solver=solver)
 
@@ -101,10 +108,7 @@ def test_unknown_option_names_backend_key_suggestion_and_options():
 def test_backend_class_unknown_and_unavailable(monkeypatch):
     with pytest.raises(UnknownBackend, match=re.escape("did you mean 'mpc'?")):
         backend_class("mcp")
-    real = importlib.util.find_spec
-    monkeypatch.setattr(
-        importlib.util, "find_spec", lambda n, *a, **k: None if n == "daqp" else real(n, *a, **k)
-    )
+    hide_module(monkeypatch, "daqp")
     with pytest.raises(BackendUnavailable, match=re.escape("pip install 'anchoring-study[qp]'")):
         backend_class("mpc")
 
@@ -112,10 +116,7 @@ def test_backend_class_unknown_and_unavailable(monkeypatch):
 def test_solver_registry_unknown_and_unavailable(monkeypatch):
     with pytest.raises(UnknownBackend, match=re.escape("unknown solver 'osqpp'; did you mean")):
         make_solver("osqpp")
-    real = importlib.util.find_spec
-    monkeypatch.setattr(
-        importlib.util, "find_spec", lambda n, *a, **k: None if n == "osqp" else real(n, *a, **k)
-    )
+    hide_module(monkeypatch, "osqp")
     with pytest.raises(
         BackendUnavailable, match=re.escape("solver 'osqp' needs osqp: pip install")
     ):

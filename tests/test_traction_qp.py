@@ -1,6 +1,6 @@
 """The traction-aware QP of Sec. III-B, (27)-(29): ``make_backend("traction_qp", ...)``.
 
-Sign conventions (plants/model.py, DESIGN.md 4.2): ``toe_forces`` is the force of the ground
+Sign conventions (plants/model.py): ``toe_forces`` is the force of the ground
 ON the robot, f; lambda = c_phi^dagger u_phi + v~ (14) is the commanded force of the robot on
 the ground, so f = f_0 - lambda with f_0 the toe force at zero effort (springs, damping). The
 friction rows (29), F(mu) f_j <= 0, i.e. |f_jx| <= mu f_jz, are written on f.
@@ -28,8 +28,8 @@ Tolerances (never numbers copied from runs)
   optimality of x*), and each solver stops when its gap / residuals are below tol x (size of
   the objective's terms). This is tight in the directions the objective cares about (pitch
   input, net CoM force) and, correctly, loose in the internal squeezing direction between two
-  toes, whose only curvature is 2 eps Q_v (DESIGN.md 5: "regularize slightly or solvers
-  disagree").
+  toes, whose only curvature is 2 eps Q_v (regularize slightly or solvers
+  disagree).
 """
 
 from __future__ import annotations
@@ -48,9 +48,9 @@ from solver_tolerances import TOLERANCES, solver_params
 import controllers
 import plants
 from controllers import ControllerError, Status, TemplateCommand, UnknownBackend
+from controllers.anchoring.traction_qp import SOLVERS  # daqp, osqp, clarabel
 from controllers.conformance import standard_case, standard_task
 
-SOLVERS = controllers.backend_class("traction_qp").solvers  # daqp, osqp, clarabel
 SOLVER_PARAMS = solver_params(SOLVERS)
 TEMPLATES = ("UA", "CFA", "FA")  # hopper (hip only, spring), offset monoped, biped
 

@@ -1,7 +1,7 @@
 """The batch MPC model of App. D: single-toe dynamics, linearization, ZOH, condensing.
 
 Model (App. D, (9) for one toe at a): with the toe force Upsilon = (f_x, f_z) *of the robot on
-the ground* (the lambda of (5); DESIGN.md 4.2),
+the ground* (the lambda of (5), not the ground reaction Table 1 names),
 
     M_x xddot + G(x) = -A_x^T Upsilon,   A_x^T = [I_2; (J (a - p))^T],
 
@@ -9,7 +9,7 @@ state y = (p_x, p_z, phi, pdot_x, pdot_z, phidot) (positions first) and input
 u = (Upsilon, 1), the constant third input carrying gravity. CasADi differentiates
 f(y, Upsilon) at an operating point (y0, Upsilon0): A_c = df/dy, B_c = [df/dUpsilon, c] with
 c = f(y0, U0) - A_c y0 - (df/dU) U0 (App. D prints the last column as -M^{-1}(G + Gamma0 x0);
-the affine term has -Gamma0 x0, DESIGN.md 4.7). With Upsilon0 = 0 the model is three double
+the affine term has -Gamma0 x0, a sign slip of App. D). With Upsilon0 = 0 the model is three double
 integrators. ZOH discretization: [A_d B_d; 0 I] = expm([A_c B_c; 0 0] dt), in closed form
 (I + A_c dt, (dt I + A_c dt^2/2) B_c) when A_c^2 = 0.
 

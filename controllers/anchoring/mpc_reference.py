@@ -64,6 +64,39 @@ def solve_reference(
     """
     import cvxpy as cp
 
+    prob, forces = _problem(lin, y0, reference, Q, R, friction_mu)
+    settings: dict[str, float | int] = {
+        "tol_gap_abs": CVXPY_REFERENCE_TOL,
+        "tol_gap_rel": CVXPY_REFERENCE_TOL,
+        "tol_feas": CVXPY_REFERENCE_TOL,
+        "static_regularization_constant": CVXPY_REFERENCE_STATIC_REG,
+    }
+    if max_iter:
+        settings["max_iter"] = max_iter
+    nan = np.full(forces.shape, np.nan)
+    start = time.perf_counter()
+    try:
+        prob.solve(solver=cp.CLARABEL, **settings)
+    except (cp.error.SolverError, ValueError) as err:  # NaN data, solver breakdown
+        return ReferenceSolution(
+            nan, Status.ERROR, 0, time.perf_counter() - start, f"{type(err).__name__}: {err}"
+        )
+    elapsed = time.perf_counter() - start
+    status = {
+        cp.OPTIMAL: Status.OK,
+        cp.OPTIMAL_INACCURATE: Status.INACCURATE,
+        cp.USER_LIMIT: Status.TIME_LIMIT,
+        cp.INFEASIBLE: Status.INFEASIBLE,
+        cp.INFEASIBLE_INACCURATE: Status.INFEASIBLE,
+    }.get(prob.status, Status.ERROR)
+    plan = np.asarray(forces.value).reshape(forces.shape) if forces.value is not None else nan
+    return ReferenceSolution(plan, status, int(prob.solver_stats.num_iters or 0), elapsed, "")
+
+
+def _problem(lin: LinearModel, y0, reference, Q, R, friction_mu):
+    """The cvxpy problem (states and forces as variables) and its force variable (N, 2)."""
+    import cvxpy as cp
+
     n = len(reference) - 1
     a, b = lin
     ny = cp.Variable((n + 1, 6))
@@ -80,30 +113,4 @@ def solve_reference(
     err = ny - reference
     cost = sum(cp.quad_form(err[k], Q) for k in range(n)) + cp.quad_form(err[n], Q)
     cost += sum(cp.quad_form(nu[k], R[:2, :2]) for k in range(n))
-    prob = cp.Problem(cp.Minimize(cost), cons)
-    settings: dict[str, float | int] = {
-        "tol_gap_abs": CVXPY_REFERENCE_TOL,
-        "tol_gap_rel": CVXPY_REFERENCE_TOL,
-        "tol_feas": CVXPY_REFERENCE_TOL,
-        "static_regularization_constant": CVXPY_REFERENCE_STATIC_REG,
-    }
-    if max_iter:
-        settings["max_iter"] = max_iter
-    nan = np.full((n, 2), np.nan)
-    start = time.perf_counter()
-    try:
-        prob.solve(solver=cp.CLARABEL, **settings)
-    except (cp.error.SolverError, ValueError) as err:  # NaN data, solver breakdown
-        return ReferenceSolution(
-            nan, Status.ERROR, 0, time.perf_counter() - start, f"{type(err).__name__}: {err}"
-        )
-    elapsed = time.perf_counter() - start
-    status = {
-        cp.OPTIMAL: Status.OK,
-        cp.OPTIMAL_INACCURATE: Status.INACCURATE,
-        cp.USER_LIMIT: Status.TIME_LIMIT,
-        cp.INFEASIBLE: Status.INFEASIBLE,
-        cp.INFEASIBLE_INACCURATE: Status.INFEASIBLE,
-    }.get(prob.status, Status.ERROR)
-    forces = np.asarray(nu.value).reshape(n, 2) if nu.value is not None else nan
-    return ReferenceSolution(forces, status, int(prob.solver_stats.num_iters or 0), elapsed, "")
+    return cp.Problem(cp.Minimize(cost), cons), nu

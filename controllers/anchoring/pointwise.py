@@ -1,13 +1,15 @@
 """Shared machinery of the pointwise-in-time anchoring backends (Sec. III, App. C).
 
-Sign convention (DESIGN.md 4.2): lambda is the force the robot exerts on the ground, so
-(5) reads A_theta^T lambda = B tau - G_theta; the ground pushes the robot with f = -lambda.
+Sign convention (Table 1 calls lambda the ground reaction, but (5) needs the other sign):
+lambda is the force the robot exerts on the ground, so (5) reads
+A_theta^T lambda = B tau - G_theta; the ground pushes the robot with f = -lambda.
 A backend chooses a *commanded* lambda_cmd (stacked, 2k) and applies B tau = A_theta^T lambda_cmd;
 the compliance and damping forces of the legs then add lambda_0 = -A_theta^{dagger T}
 (G_theta + C theta_dot), i.e. the predicted toe force on the robot is f = f_0 - lambda_cmd
 with f_0 the toe force at zero effort.
 
-Pitch-steadying law (15) with grad zeta := e (DESIGN.md 4.1):
+Pitch-steadying law (15) with grad zeta := e (literally grad zeta = 2e for
+zeta = e^2, but (18), footnote 4 and Lemma 2 need e):
 u_phi = k_p e + k_d phidot + c_phi^T f_0, which with i_b phiddot = c_phi^T f = c_phi^T f_0 -
 c_phi^T lambda_cmd and c_phi^T lambda_cmd = u_phi gives the closed loop (17):
 i_b phiddot = -k_p e - k_d phidot. (Here c_phi^T A_theta^{dagger T} G_theta of (15) is

@@ -11,10 +11,11 @@ ground on the robot (``controllers.anchoring.pointwise``):
                |tau_i| <= tau_max_i (optional torque limits)
 
 u_phi^des is (15) and v^des the template force F_T. Sign convention: (29) as printed holds
-for the force *on the robot* (DESIGN.md 4.2), so it is written in f, not in lambda. For
-mu = 0 the rows only fix f_x = 0, so a unilateral row -f_z <= 0 is added. eps (``reg``)
-regularizes the otherwise free internal squeezing force between two toes (the objective is
-only PSD without it). Without (29) the minimizer is Prop. 1's anchoring exactly (u_phi =
+for the force *on the robot* (not App. D's lambda convention), so it is written in f, not
+in lambda; mu is the controller's model's friction coefficient. For mu = 0 the rows only
+fix f_x = 0, so a unilateral row -f_z <= 0 is added. eps (``reg``) regularizes the
+otherwise free internal squeezing force between two toes (the objective is only PSD
+without it). Without (29) the minimizer is Prop. 1's anchoring exactly (u_phi =
 u_phi^des, I_bar v~ = -v^des projected) up to O(eps).
 
 If the solver fails, the fallback is zero commanded toe force (lambda = 0, always feasible);

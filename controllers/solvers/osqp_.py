@@ -1,7 +1,7 @@
 """OSQP adapter: ADMM with a persistent workspace, tight tolerances, polishing, warm start.
 
 OSQP 1.x writes into the matrices passed to ``setup`` on later updates, so copies are passed
-(DESIGN.md 5). Status map keyed on ``osqp.SolverStatus``.
+(osqp 1.x behaviour). Status map keyed on ``osqp.SolverStatus``.
 """
 
 from __future__ import annotations
