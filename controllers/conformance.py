@@ -30,6 +30,10 @@ __all__ = ["check_backend", "check_declarations", "standard_case", "standard_tas
 #: standard task: the 1 kHz loop and moderate gains for the standard models.
 STANDARD_CONTROL_PERIOD = 1e-3
 STANDARD_PITCH_GAINS = (20.0, 1.6)
+#: Determinism: repeated calls (warm solvers) and fresh instances must give the same efforts
+#: to these relative / absolute [N or N m] tolerances, far above a warm-started solver's
+#: stopping tolerance (<= 1e-9) and far below any physical effect.
+DETERMINISM_RTOL, DETERMINISM_ATOL = 1e-7, 1e-9
 
 _TOML_SCALARS = (bool, int, float, str)
 
@@ -157,7 +161,7 @@ def check_backend(backend: str | AnchoringBackend, **options) -> None:
             np.testing.assert_allclose(
                 res.tau,
                 results[0].tau,
-                rtol=1e-7,
-                atol=1e-9,
+                rtol=DETERMINISM_RTOL,
+                atol=DETERMINISM_ATOL,
                 err_msg=f"{first.name}: compute() is not deterministic ({template})",
             )
