@@ -1,63 +1,38 @@
 """One cheap registry of anchoring backends: lazy imports, availability probed without import.
 
 ``available_backends()`` lists every registered name with whether it can be built here and
-why not; ``make_backend(name, **options)`` builds one. An unknown name raises
-:class:`~controllers.errors.UnknownBackend` with a close-match suggestion; a missing optional
-dependency raises :class:`~controllers.errors.BackendUnavailable` naming the extra to install.
+why not; ``backend_class(name)`` imports and returns the class (its ``Options``, ``solvers``,
+``capabilities`` describe it); ``make_backend(name, **options)`` builds one from its options.
+An unknown name raises :class:`~controllers.errors.UnknownBackend` with a close-match
+suggestion; a missing optional dependency raises
+:class:`~controllers.errors.BackendUnavailable` naming the extra to install; an unknown option
+raises :class:`~controllers.errors.ControllerError` listing the backend's options.
+
+Adding a backend is one module (an :class:`~controllers.interface.AnchoringBackend` subclass
+with its ``Options``) plus one :func:`register_backend` call.
 """
 
 from __future__ import annotations
 
-import difflib
-import importlib
-import importlib.util
-from dataclasses import dataclass
+import dataclasses
+from typing import Any
 
-from controllers.errors import BackendUnavailable, UnknownBackend
+from common.suggest import did_you_mean, unknown_choice
+from controllers.errors import ControllerError, UnknownBackend
 from controllers.interface import AnchoringBackend
+from controllers.plugins import Entry
 
-__all__ = ["BackendInfo", "available_backends", "make_backend", "register_backend"]
+__all__ = [
+    "BackendInfo",
+    "available_backends",
+    "backend_class",
+    "make_backend",
+    "register_backend",
+]
 
 
-@dataclass(frozen=True)
-class BackendInfo:
-    """A registry entry.
-
-    Attributes
-    ----------
-    name : str
-        Registered name.
-    entry_point : str
-        ``"module:Class"`` imported on first use.
-    requires : tuple of str
-        Importable modules the backend needs (any one of ``any_of`` groups separately).
-    extra : str
-        The ``pip install 'anchoring-study[<extra>]'`` extra that provides them.
-    summary : str
-        One line for ``python -m study list``.
-    """
-
-    name: str
-    entry_point: str
-    requires: tuple[str, ...] = ()
-    extra: str = ""
-    summary: str = ""
-
-    def missing(self) -> list[str]:
-        """Required modules that are not importable here."""
-        return [m for m in self.requires if importlib.util.find_spec(m) is None]
-
-    @property
-    def available(self) -> bool:
-        return not self.missing()
-
-    @property
-    def reason(self) -> str:
-        """Why it is unavailable ('' when available)."""
-        missing = self.missing()
-        if not missing:
-            return ""
-        return f"needs {', '.join(missing)}: pip install 'anchoring-study[{self.extra}]'"
+class BackendInfo(Entry):
+    """A registry entry of an anchoring backend (fields of :class:`Entry`)."""
 
 
 _REGISTRY: dict[str, BackendInfo] = {}
@@ -68,29 +43,39 @@ def register_backend(info: BackendInfo) -> None:
     _REGISTRY[info.name] = info
 
 
-def _lookup(name: str) -> BackendInfo:
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        close = difflib.get_close_matches(str(name), list(_REGISTRY), n=1, cutoff=0.5)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise UnknownBackend(
-            f"unknown backend {name!r}{hint} (registered: {', '.join(sorted(_REGISTRY))})"
-        ) from None
-
-
 def available_backends() -> dict[str, BackendInfo]:
     """Every registered backend by name (check ``.available`` and ``.reason``)."""
     return dict(sorted(_REGISTRY.items()))
 
 
-def make_backend(name: str, **options) -> AnchoringBackend:
-    """Build backend ``name`` with keyword ``options`` (e.g. ``solver="daqp"``, ``kp=20``)."""
-    info = _lookup(name)
-    if not info.available:
-        raise BackendUnavailable(f"backend {name!r} {info.reason}")
-    module, cls = info.entry_point.split(":")
-    return getattr(importlib.import_module(module), cls)(**options)
+def backend_class(name: str) -> type[AnchoringBackend]:
+    """The class of backend ``name`` (imported on first use).
+
+    Raises
+    ------
+    UnknownBackend
+        No backend of that name (the message suggests a close match).
+    BackendUnavailable
+        A dependency is missing (the message names the extra to install).
+    """
+    info = _REGISTRY.get(name)
+    if info is None:
+        raise UnknownBackend(unknown_choice("backend", name, sorted(_REGISTRY)))
+    return info.load("backend")
+
+
+def make_backend(name: str, **options: Any) -> AnchoringBackend:
+    """Build backend ``name`` from keyword ``options``, the fields of its ``Options``
+    (e.g. ``solver="daqp"``, ``horizon=50``); an unknown key is a ControllerError."""
+    cls = backend_class(name)
+    fields = [f.name for f in dataclasses.fields(cls.Options)]
+    for key in options:
+        if key not in fields:
+            raise ControllerError(
+                f"{key} = {options[key]!r}: backend {name!r} has no option {key!r}"
+                f"{did_you_mean(key, fields)} (options: {', '.join(fields) or 'none'})"
+            )
+    return cls(cls.Options(**options))
 
 
 register_backend(

@@ -61,7 +61,7 @@ def _step_benchmarks(passes: int) -> list[Distribution]:
     for _ in range(passes):
         stacks = {}
         for backend, solver in names:
-            opts: dict[str, Any] = {"kp": cfg.kp, "kd": cfg.kd}
+            opts: dict[str, Any] = {}
             if solver:
                 opts["solver"] = solver
             template = monoped_leap_template(cfg)

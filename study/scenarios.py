@@ -92,11 +92,8 @@ class ScenarioRun:
         return events[0] if events else None
 
 
-def _backend(name: str, solver: str | None, kp: float, kd: float, options: dict | None):
+def _backend(name: str, solver: str | None, options: dict | None):
     opts = dict(options or {})
-    if name != "mpc":  # the pointwise backends take the pitch gains of (15)
-        opts.setdefault("kp", kp)
-        opts.setdefault("kd", kd)
     if solver is not None:
         opts["solver"] = solver
     return make_backend(name, **opts)
@@ -122,7 +119,7 @@ def _closed_loop(
     stack = ControlStack(
         own,
         template,
-        _backend(backend, solver, *gains, backend_options),
+        _backend(backend, solver, backend_options),
         control_period=1.0 / options.control_rate,
         pitch_gains=gains,
     )

@@ -23,6 +23,7 @@ _CONTROLLERS_CORE = (
     "controllers.interface",
     "controllers.errors",
     "controllers.tolerances",
+    "controllers.plugins",
 )
 RULES: list[tuple[str, tuple[str, ...]]] = [
     ("common", ("common",)),
@@ -30,6 +31,7 @@ RULES: list[tuple[str, tuple[str, ...]]] = [
     ("controllers.interface", ("common", "plants", *_CONTROLLERS_CORE)),
     ("controllers.errors", ("common", "plants", *_CONTROLLERS_CORE)),
     ("controllers.tolerances", ("common", "plants", *_CONTROLLERS_CORE)),
+    ("controllers.plugins", ("common", "plants", *_CONTROLLERS_CORE)),
     ("controllers.solvers", ("common", "plants", *_CONTROLLERS_CORE, "controllers.solvers")),
     (
         "controllers.templates",
