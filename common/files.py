@@ -38,4 +38,8 @@ def write_atomic_with(path: str | Path, write: Callable[[Path], None]) -> Path:
 def write_atomic(path: str | Path, data: str | bytes) -> Path:
     """Write ``data`` (text as UTF-8) to ``path`` atomically (module docstring)."""
     raw = data.encode("utf-8") if isinstance(data, str) else data
-    return write_atomic_with(path, lambda tmp: tmp.write_bytes(raw))
+
+    def write(tmp: Path) -> None:
+        tmp.write_bytes(raw)
+
+    return write_atomic_with(path, write)

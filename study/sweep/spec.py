@@ -168,7 +168,7 @@ def code_stamp() -> str:
 
     digest = hashlib.sha256()
     for package in (common, plants, controllers, study):
-        root = Path(package.__file__).resolve().parent
+        root = Path(str(package.__file__)).resolve().parent
         for path in sorted(root.rglob("*.py")):
             digest.update(str(path.relative_to(root.parent)).encode())
             digest.update(path.read_bytes())
@@ -233,7 +233,7 @@ def _cells(sweep: dict[str, Any]) -> tuple[str, tuple[tuple[str, str, str], ...]
             names = ", ".join(repr(x) for x in variants_allowed)
             raise ConfigError(f"sweep.variants contains {v!r}; allowed for {scenario}: {names}")
     backends = registered_backends()
-    cells = []
+    cells: list[tuple[str, str, str]] = []
     for entry in sweep.get("backends", ["decoupled"]):
         backend, _, solver = str(entry).partition(":")
         if backend not in backends:
