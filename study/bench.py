@@ -2,13 +2,14 @@
 
 * ``plants.*``: one call of (11) for one leg; a whole 0.2 s stance at 1 kHz (zero torque).
 * ``step.<backend>[.<solver>]``: one 1 kHz control step (template + anchoring, one leg) of the
-  improved CFA leap, replaying the states of a recorded ``monoped_leap`` stance; backends are
-  interleaved state by state so they see the same machine load. ``qp.<solver>``: the traction
-  QP's solver time inside those steps.
-* ``mpc.recompute.<form>.<solver>``: one MPC re-plan at N = 100 in the closed loop of
-  ``monoped_leap`` (relinearize at the measured state, condense, update, warm-started solve),
-  over the stance; ``mpc.cold.*``: the first re-plan at touchdown, setup included;
-  ``step.mpc``: the MPC's control steps between re-plans.
+  improved CFA leap, replaying the states of a recorded ``monoped_leap`` stance, for every
+  registered backend without a horizon that anchors CFA, with each of its study solvers;
+  backends are interleaved state by state so they see the same machine load.
+  ``qp.<solver>``: the solver time inside those steps.
+* ``mpc.recompute.<form>.<solver>`` (:data:`HORIZON_CASES`): one MPC re-plan at N = 100 in
+  the closed loop of ``monoped_leap`` (relinearize at the measured state, condense, update,
+  warm-started solve), over the stance; ``mpc.cold.*``: the first re-plan at touchdown, setup
+  included; ``step.mpc.daqp``: the MPC's control steps between re-plans.
 
 Ratios are medians relative to ``step.decoupled``. Run with ``OPENBLAS_NUM_THREADS=1``
 (``python -m study`` pins it before numpy loads).
@@ -22,18 +23,32 @@ from typing import Any
 
 import numpy as np
 
+import plants
+from controllers import ControlStack, available_backends
+from study._premerge import backend_class, make_backend
+from study.scenarios import get_scenario
 from study.timing import Distribution
 
-__all__ = ["print_table", "run_benchmarks"]
+__all__ = ["HORIZON_CASES", "print_table", "run_benchmarks"]
+
+#: The scenario whose recorded stance the benchmarks replay, and the variants of its
+#: template controller for the pointwise steps and for the horizon re-plans.
+SCENARIO, STEP_VARIANT, HORIZON_VARIANT = "monoped_leap", "improved", "paper"
+#: The backend whose median control step the ratios are relative to.
+REFERENCE = "decoupled"
+#: The horizon backend re-plans timed: (backend, options, solver); the options' values name
+#: the benchmark (``<backend>.recompute.<values>.<solver>``); the first also times the
+#: steps between re-plans.
+HORIZON_CASES: tuple[tuple[str, dict[str, Any], str], ...] = (
+    ("mpc", {"form": "fast"}, "daqp"),
+    ("mpc", {"form": "paper"}, "osqp"),
+    ("mpc", {"form": "paper"}, "clarabel"),
+)
 
 
-def _stance_states():
-    from study.scenarios import run_monoped_leap
-
-    run = run_monoped_leap(backend="decoupled")
+def _stance_states() -> tuple[plants.FloatingTorsoModel, list[plants.HybridState]]:
+    run = get_scenario(SCENARIO).run(backend="decoupled")
     tr = run.trajectory
-    import plants
-
     states = [
         plants.HybridState(t, x, xd, tuple(c), toes, np.zeros((1, 2)))
         for t, x, xd, c, toes in zip(tr.t, tr.x, tr.xdot, tr.contact, tr.toes)
@@ -42,39 +57,35 @@ def _stance_states():
     return run.controller_model, states
 
 
-def _step_benchmarks(passes: int) -> list[Distribution]:
-    from controllers import ControlStack, make_backend
-    from controllers.templates.leap import CFALeap
-    from study.scenarios import MonopedLeapConfig
+def _pointwise_cells(model: plants.FloatingTorsoModel) -> list[tuple[str, str | None]]:
+    """(backend, solver) of every available backend without a horizon that anchors the
+    scenario's template on ``model``, with each of its study solvers."""
+    spec = get_scenario(SCENARIO)
+    cells: list[tuple[str, str | None]] = []
+    for name, info in available_backends().items():
+        cls = backend_class(name)
+        if not info.available or cls.capabilities.horizon:
+            continue
+        if spec.template_class not in cls.capabilities.templates:
+            continue
+        cells += [(name, solver) for solver in cls.study_solvers or (None,)]
+    return cells
 
+
+def _step_benchmarks(passes: int) -> list[Distribution]:
+    spec = get_scenario(SCENARIO)
+    cfg = spec.default_config()
     model, states = _stance_states()
-    cfg = MonopedLeapConfig()
-    names = [
-        ("decoupled", None),
-        ("feedback_linearizing", None),
-        ("traction_qp", "daqp"),
-        ("traction_qp", "osqp"),
-        ("traction_qp", "clarabel"),
-    ]
+    cells = _pointwise_cells(model)
     steps: dict[str, list[float]] = {}
     solves: dict[str, list[float]] = {}
     clock = time.perf_counter
     for _ in range(passes):
         stacks = {}
-        for backend, solver in names:
-            opts: dict[str, Any] = {"kp": cfg.kp, "kd": cfg.kd}
-            if solver:
-                opts["solver"] = solver
-            template = CFALeap(
-                cfg.target_velocity,
-                cfg.phi_target,
-                "improved",
-                cfg.k_v,
-                rho_liftoff=cfg.rho_liftoff,
-                touchdown_angle=cfg.touchdown_angle,
-                pitch_gains=(cfg.kp, cfg.kd),
-            )
-            stack = ControlStack(model, template, make_backend(backend, **opts))
+        for backend, solver in cells:
+            opts = {"solver": solver} if solver else {}
+            template = spec.template(cfg, spec.variant(STEP_VARIANT), model)
+            stack = ControlStack(model, template, make_backend(backend, cfg.pitch_gains, **opts))
             stack(states[0])  # touchdown: reset + plan (not a steady 1 kHz step)
             stacks[(backend, solver)] = stack
         for state in states[1:]:
@@ -91,29 +102,32 @@ def _step_benchmarks(passes: int) -> list[Distribution]:
     return out
 
 
-def _mpc_benchmarks(runs: int) -> list[Distribution]:
-    from study.scenarios import MonopedLeapConfig, run_monoped_leap
-
-    cfg = MonopedLeapConfig(variant="paper", momentum="total")
-    variants = [("fast", "daqp"), ("paper", "osqp"), ("paper", "clarabel")]
+def _horizon_benchmarks(runs: int) -> list[Distribution]:
+    spec = get_scenario(SCENARIO)
     recompute: dict[str, list[float]] = {}
     cold: dict[str, list[float]] = {}
     steps: list[float] = []
+    cases = [c for c in HORIZON_CASES if available_backends()[c[0]].available]
     for _ in range(runs):
-        for form, solver in variants:  # interleaved run by run
-            run = run_monoped_leap(cfg, "mpc", solver, backend_options={"form": form})
+        for i, (backend, options, solver) in enumerate(cases):  # interleaved run by run
+            run = spec.run(
+                backend=backend, solver=solver, variant=HORIZON_VARIANT, backend_options=options
+            )
             d = run.trajectory.diagnostics
             sel = np.flatnonzero(d["replanned"] == 1)
             total = d["backend_time_s"][sel]
-            key = f"{form}.{solver}"
-            cold.setdefault(f"mpc.cold.{key}", []).append(float(total[0]))
-            recompute.setdefault(f"mpc.recompute.{key}", []).extend(total[1:].tolist())
-            if (form, solver) == ("fast", "daqp"):
+            key = ".".join([*map(str, options.values()), solver])
+            cold.setdefault(f"{backend}.cold.{key}", []).append(float(total[0]))
+            recompute.setdefault(f"{backend}.recompute.{key}", []).extend(total[1:].tolist())
+            if i == 0:
                 other = np.isfinite(d["replanned"]) & (d["replanned"] == 0)
                 steps.extend(d["controller_time_s"][other].tolist())
     out = [Distribution.of(k, np.array(v)) for k, v in recompute.items()]
     out += [Distribution.of(k, np.array(v)) for k, v in cold.items()]
-    out.append(Distribution.of("step.mpc.daqp (between re-plans)", np.array(steps)))
+    if cases:
+        backend, _, solver = cases[0]
+        label = f"step.{backend}.{solver} (between re-plans)"
+        out.append(Distribution.of(label, np.array(steps)))
     return out
 
 
@@ -128,8 +142,8 @@ def run_benchmarks(repeats: int = 2000, quick: bool = False) -> dict[str, Any]:
     passes, runs, stance = (1, 1, 3) if quick else (6, 5, 20)
     results = _plant_benchmarks(repeats if not quick else 200, stance)
     results += _step_benchmarks(passes)
-    results += _mpc_benchmarks(runs)
-    base = next(r for r in results if r.name == "step.decoupled").median_us
+    results += _horizon_benchmarks(runs)
+    base = next(r for r in results if r.name == f"step.{REFERENCE}").median_us
     rows = []
     for r in results:
         d: dict[str, Any] = r.as_dict()

@@ -7,7 +7,8 @@ compare
     results, figures, ``report.html`` and ``report.pdf`` to ``--out`` (default
     ``./study-output``).
 list
-    Scenarios, backends and solvers, and whether each is available (and why not).
+    Scenarios and their variants, backends and their solvers, and whether each is available
+    (and why not).
 report DIR
     Re-render the report from stored results, without simulating (a sweep directory gets
     the sweep report).
@@ -16,9 +17,15 @@ sweep --config FILE.toml
 bench
     Timing benchmarks in one process (``OPENBLAS_NUM_THREADS=1``), interleaved; prints a
     table of median / p90 / p99 / max [us] and, with ``--out DIR``, writes ``DIR/bench.json``.
+diff DIR_A DIR_B [--tol T]
+    The config keys and the non-timing summary values that differ between two ``compare``
+    outputs (:mod:`study.diff`); exit code 0 when equal, 1 when not.
 
-User errors (unknown names, bad config keys or values, malformed TOML, unwritable paths)
-print one line ``error: ...`` to stderr and exit with code 2; there is no traceback.
+The choices of ``--scenario``, ``--backend`` and ``--solver`` come from the registries
+(:data:`study.scenarios.SCENARIOS`, :func:`controllers.available_backends` and each
+backend's ``solvers``). User errors (unknown names, bad config keys or values, malformed
+TOML, unwritable paths) print one line ``error: ...`` to stderr and exit with code 2, before
+any work; there is no traceback.
 """
 
 from __future__ import annotations
@@ -28,12 +35,18 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
+from common.errors import StudyError
+from common.suggest import unknown_choice
 from study.errors import UsageError
-from study.timing import pin_blas_threads
 
-__all__ = ["main"]
+if TYPE_CHECKING:
+    from study.config import StudyConfig
+
+__all__ = ["build_parser", "main"]
 
 
 def _writable_dir(path: str) -> Path:
@@ -48,65 +61,101 @@ def _writable_dir(path: str) -> Path:
     return out
 
 
-def _progress(total_label: str):
-    """A tqdm progress callback on a terminal (quiet when not a tty or under CI)."""
+def _bar(desc: str) -> Any:
+    """A tqdm progress bar on a terminal; None when not a tty, under CI or without tqdm."""
     if not sys.stderr.isatty() or os.environ.get("CI"):
-        return None, lambda: None
+        return None
     try:
         from tqdm import tqdm
     except ImportError:
-        return None, lambda: None
-    bar = None
-
-    def update(done: int, total: int) -> None:
-        nonlocal bar
-        if bar is None:
-            bar = tqdm(total=total, desc=total_label, unit="trial", file=sys.stderr)
-        bar.update(done - bar.n)
-
-    return update, lambda: bar.close() if bar is not None else None
+        return None
+    return tqdm(desc=desc, unit="trial", file=sys.stderr)
 
 
-def _quick(config):
-    """Short defaults for smoke tests: one variant per scenario, daqp only."""
-    from dataclasses import replace
+def _solvers() -> dict[str, tuple[str, ...]]:
+    """The accepted solvers of every available backend that has any."""
+    from controllers import available_backends
+    from study._premerge import backend_class
 
-    s = replace(
-        config.study,
-        traction_qp_solvers=("daqp",),
-        mpc_solvers=("daqp",),
-        monoped_variants=("improved", "paper"),
-        biped_cases=("unlevel",),
-    )
-    return replace(config, study=s)
+    return {
+        name: backend_class(name).solvers
+        for name, info in available_backends().items()
+        if info.available and backend_class(name).solvers
+    }
+
+
+def _quick(config: StudyConfig) -> StudyConfig:
+    """Short defaults for smoke tests: the first solver of every backend and the first two
+    variants of every scenario."""
+    from study.scenarios import SCENARIOS
+
+    for name, section in config.sections.items():
+        if section.select_key:
+            keep = 2 if name in SCENARIOS else 1
+            config = config.replace(name, **{section.select_key: section.selected[:keep]})
+    return config
+
+
+def _with_solvers(config: StudyConfig, requested: Iterable[str]) -> StudyConfig:
+    """``--solver``: every selected backend that accepts a requested solver runs those it
+    accepts (the others keep their ``solvers``); a solver that no selected backend accepts is
+    an error naming the backends that do."""
+    accepted = _solvers()
+    requested = tuple(requested)
+    selected = [b for b in config.study.backends if b in accepted]
+    for solver in requested:
+        if not any(solver in accepted[b] for b in selected):
+            takers = [b for b, s in accepted.items() if solver in s]
+            where = ", ".join(takers) if takers else "no backend"
+            chosen = ", ".join(config.study.backends)
+            raise UsageError(
+                f"--solver {solver}: no selected backend ({chosen}) accepts it; "
+                f"accepted by: {where}"
+            )
+    for backend in selected:
+        mine = tuple(s for s in requested if s in accepted[backend])
+        if mine:
+            config = config.replace(backend, solvers=mine)
+    return config
+
+
+def _compare_config(args: argparse.Namespace) -> StudyConfig:
+    """The config of ``compare``: file, ``--set``, ``--quick`` and the selection options."""
+    from study.config import load_config
+
+    config = load_config(args.config, list(args.set or []))
+    if args.quick:
+        config = _quick(config)
+    if args.scenario:
+        config = config.replace("study", scenarios=tuple(args.scenario))
+    if args.backend:
+        config = config.replace("study", backends=tuple(args.backend))
+    if args.seed is not None:
+        config = config.replace("study", seed=args.seed)
+    if args.solver:
+        config = _with_solvers(config, args.solver)
+    return config
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
     from reports import render_report
-    from study.config import load_config
     from study.runner import run_study
 
-    overrides = list(args.set or [])
-    config = load_config(args.config, overrides)
-    if args.quick:
-        config = _quick(config)
-    s = config.study
-    if args.scenario:
-        s = replace(s, scenarios=tuple(args.scenario))
-    if args.backend:
-        s = replace(s, backends=tuple(args.backend))
-    if args.solver:
-        s = replace(s, traction_qp_solvers=tuple(args.solver), mpc_solvers=tuple(args.solver))
-    if args.seed is not None:
-        s = replace(s, seed=args.seed)
-    config = replace(config, study=s)
+    config = _compare_config(args)
     out = _writable_dir(args.out)
-    update, close = _progress("compare")
+    bar = _bar("compare")
+
+    def progress(done: int, total: int) -> None:
+        if bar is not None:
+            bar.total = total
+            bar.update(done - bar.n)
+
     start = time.perf_counter()
-    rows = run_study(config, out, jobs=args.jobs, progress=update, argv=sys.argv)
-    close()
+    try:
+        rows = run_study(config, out, jobs=args.jobs, progress=progress, argv=sys.argv)
+    finally:
+        if bar is not None:
+            bar.close()
     render_report(out, pdf=not args.no_pdf)
     ok = sum(r["status"] == "ok" for r in rows)
     met = sum(bool(r["success"]) for r in rows if r["status"] == "ok")
@@ -122,34 +171,31 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _list(args: argparse.Namespace) -> int:
-    import importlib.util
-
     from controllers import available_backends
     from controllers.solvers.qp import SOLVERS
-    from study.config import MONOPED_VARIANTS, SCENARIOS
+    from study.scenarios import SCENARIOS
 
-    print("scenarios:", ", ".join(SCENARIOS))
-    print("monoped_leap variants:", ", ".join(MONOPED_VARIANTS))
+    print("scenarios:")
+    for name, spec in SCENARIOS.items():
+        print(f"  {name:22s} {spec.template_class:4s} {spec.summary}")
+        for v in spec.variants:
+            if v.name:
+                print(f"    {v.name:20s} {v.summary}")
+    accepted = _solvers()
     print("backends:")
     for name, info in available_backends().items():
         state = "available" if info.available else f"unavailable ({info.reason})"
         print(f"  {name:22s} {state:12s} {info.summary}")
+        if name in accepted:
+            print(f"    solvers: {', '.join(accepted[name])}")
     print("solvers:")
+    import importlib.util
+
     for name, (_cls, module, extra) in SOLVERS.items():
         have = importlib.util.find_spec(module) is not None
-        print(
-            f"  {name:22s} "
-            + ("available" if have else f"unavailable (pip install 'anchoring-study[{extra}]')")
-        )
-    have = importlib.util.find_spec("cvxpy") is not None
-    print(
-        f"  {'cvxpy':22s} "
-        + (
-            "available (mpc reference only)"
-            if have
-            else "unavailable (pip install 'anchoring-study[mpc]')"
-        )
-    )
+        state = "available" if have else f"unavailable (pip install 'anchoring-study[{extra}]')"
+        takers = ", ".join(b for b, s in accepted.items() if name in s)
+        print(f"  {name:22s} {state:12s} accepted by {takers or 'no backend'}")
     return 0
 
 
@@ -167,37 +213,38 @@ def _report(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     from study.bench import print_table, run_benchmarks
 
+    out = _writable_dir(args.out) if args.out is not None else None
     results = run_benchmarks(repeats=args.repeats, quick=args.quick)
     print_table(results)
-    if args.out is not None:
-        out = _writable_dir(args.out)
+    if out is not None:
         (out / "bench.json").write_text(json.dumps(results, indent=1))
         print(f"wrote {out / 'bench.json'}")
     return 0
 
 
+def _diff(args: argparse.Namespace) -> int:
+    from study.diff import diff_outputs
+
+    result = diff_outputs(args.a, args.b, tol=args.tol, config=not args.no_config)
+    print(result.table())
+    return 0 if result.equal else 1
+
+
 def _sweep(args: argparse.Namespace) -> int:
+    from concurrent.futures.process import BrokenProcessPool
+
     from study.sweep import load_sweep, run_sweep
 
     spec = load_sweep(args.config)
     factory = _executor_factory(args)
     out = _writable_dir(args.out)
-    bar = None
-    if sys.stderr.isatty() and not os.environ.get("CI"):
-        try:
-            from tqdm import tqdm
-        except ImportError:
-            tqdm = None
-        if tqdm is not None:
-            bar = tqdm(desc="sweep", unit="trial", file=sys.stderr)
+    bar = _bar("sweep")
 
     def progress(done: int, total: int, failures: int) -> None:
         if bar is not None:
             bar.total = total
             bar.update(done - bar.n)
             bar.set_postfix(failures=failures)
-
-    from concurrent.futures.process import BrokenProcessPool
 
     try:
         outcome = run_sweep(spec, out, factory, progress)
@@ -219,7 +266,7 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-def _executor_factory(args: argparse.Namespace):
+def _executor_factory(args: argparse.Namespace) -> Callable[[], Any] | None:
     """A concurrent.futures executor factory: process pool, local Dask or a Dask scheduler."""
     if args.scheduler or args.dask:
         try:
@@ -241,7 +288,7 @@ def _executor_factory(args: argparse.Namespace):
             )
             client = Client(cluster)
 
-        def factory():
+        def factory() -> _DaskExecutor:
             return _DaskExecutor(client)
 
         return factory
@@ -255,11 +302,11 @@ def _executor_factory(args: argparse.Namespace):
 class _DaskExecutor:
     """A Dask client's concurrent.futures executor that also closes the client."""
 
-    def __init__(self, client) -> None:
+    def __init__(self, client: Any) -> None:
         self.client = client
         self.executor = client.get_executor(pure=False)
 
-    def submit(self, fn, *args):
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         return self.executor.submit(fn, *args)
 
     def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
@@ -280,6 +327,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _nonnegative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"{value:g} is out of range; allowed: >= 0")
+    return value
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit code 2, no usage dump)."""
 
@@ -287,32 +344,31 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {self.prog}: {message}\n")
 
 
-def _choice(kind: str, allowed: tuple[str, ...]):
+def _choice(kind: str, allowed: Iterable[str]) -> Callable[[str], str]:
     """An argparse type accepting one of ``allowed``, suggesting a close match otherwise."""
-    import difflib
+    choices = tuple(allowed)
 
     def parse(text: str) -> str:
-        if text in allowed:
+        if text in choices:
             return text
-        close = difflib.get_close_matches(text, list(allowed), n=1, cutoff=0.5)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise argparse.ArgumentTypeError(
-            f"unknown {kind} {text!r}{hint} (allowed: {', '.join(allowed)})"
-        )
+        raise argparse.ArgumentTypeError(unknown_choice(kind, text, choices))
 
     return parse
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from study.config import SCENARIOS, registered_backends
+def _add_jobs(parser: argparse.ArgumentParser, jobs: int, text: str) -> None:
+    parser.add_argument(
+        "--jobs", type=_positive_int, default=jobs, help=f"{text} (default: {jobs})"
+    )
+
+
+def _add_compare(sub: Any, jobs: int) -> None:
+    from study.config import registered_backends
+    from study.scenarios import SCENARIOS
 
     backends = registered_backends()
-
-    parser = _Parser(prog="python -m study", description=__doc__.split("\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-
+    solvers = tuple(dict.fromkeys(s for names in _solvers().values() for s in names))
     cmp_ = sub.add_parser("compare", help="run the study and write results + report")
-    solvers = ("daqp", "osqp", "clarabel", "cvxpy")
     cmp_.add_argument(
         "--scenario",
         action="append",
@@ -329,7 +385,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--solver",
         action="append",
         type=_choice("solver", solvers),
-        help=f"QP solver for traction_qp and mpc (repeatable): {', '.join(solvers)}",
+        help="run only this solver (repeatable) with each selected backend that accepts it: "
+        + "; ".join(f"{b}: {', '.join(s)}" for b, s in _solvers().items()),
     )
     cmp_.add_argument("--out", default="study-output", help="output directory")
     cmp_.add_argument("--config", help="TOML file with config sections")
@@ -339,34 +396,18 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a config key, e.g. monoped_leap.phi_target=-0.8",
     )
-    cmp_.add_argument("--seed", type=int, help="seed recorded with the results")
+    cmp_.add_argument("--seed", type=int, help="root seed of the study's random draws")
     cmp_.add_argument("--quick", action="store_true", help="short study for smoke tests")
     cmp_.add_argument("--no-pdf", action="store_true", help="skip report.pdf")
-    cmp_.add_argument(
-        "--jobs",
-        type=_positive_int,
-        default=min(2, os.cpu_count() or 1),
-        help="parallel worker processes (default: 2 on this 2-core class)",
-    )
+    _add_jobs(cmp_, jobs, "parallel worker processes")
     cmp_.set_defaults(func=_compare)
 
-    lst = sub.add_parser("list", help="scenarios, backends, solvers and their availability")
-    lst.set_defaults(func=_list)
 
-    rep = sub.add_parser("report", help="re-render the report of an output directory")
-    rep.add_argument("directory")
-    rep.add_argument("--no-pdf", action="store_true", help="skip report.pdf")
-    rep.set_defaults(func=_report)
-
+def _add_sweep(sub: Any, jobs: int) -> None:
     sw = sub.add_parser("sweep", help="robustness sweep (resumable; local pool or Dask)")
     sw.add_argument("--config", required=True, help="sweep TOML file (see sweeps/example.toml)")
     sw.add_argument("--out", default="sweep-output", help="output directory")
-    sw.add_argument(
-        "--jobs",
-        type=_positive_int,
-        default=min(2, os.cpu_count() or 1),
-        help="worker processes (local pool or local Dask cluster)",
-    )
+    _add_jobs(sw, jobs, "worker processes (local pool or local Dask cluster)")
     sw.add_argument("--dask", choices=("local",), help="run on a local Dask cluster")
     sw.add_argument("--scheduler", help="address of an existing Dask scheduler, tcp://host:port")
     sw.add_argument(
@@ -376,6 +417,24 @@ def build_parser() -> argparse.ArgumentParser:
         help="seconds to wait for the Dask scheduler (default 10)",
     )
     sw.set_defaults(func=_sweep)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of every command (choices from the registries)."""
+    parser = _Parser(prog="python -m study", description=(__doc__ or "").split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    jobs = min(2, os.cpu_count() or 1)
+    _add_compare(sub, jobs)
+
+    lst = sub.add_parser("list", help="scenarios, backends, solvers and their availability")
+    lst.set_defaults(func=_list)
+
+    rep = sub.add_parser("report", help="re-render the report of an output directory")
+    rep.add_argument("directory")
+    rep.add_argument("--no-pdf", action="store_true", help="skip report.pdf")
+    rep.set_defaults(func=_report)
+
+    _add_sweep(sub, jobs)
 
     bench = sub.add_parser("bench", help="timing benchmarks (OPENBLAS_NUM_THREADS=1)")
     bench.add_argument("--out", help="write DIR/bench.json")
@@ -387,16 +446,30 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument("--quick", action="store_true", help="fewer samples (smoke test)")
     bench.set_defaults(func=_bench)
+
+    dif = sub.add_parser("diff", help="what differs between two compare outputs")
+    dif.add_argument("a", metavar="DIR_A")
+    dif.add_argument("b", metavar="DIR_B")
+    dif.add_argument(
+        "--tol",
+        type=_nonnegative_float,
+        default=0.0,
+        help="numbers differ when |a - b| > tol * max(1, |a|, |b|) (default 0: exactly)",
+    )
+    dif.add_argument(
+        "--no-config", action="store_true", help="compare the summaries only, not config.toml"
+    )
+    dif.set_defaults(func=_diff)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the process exit code (2 for user errors)."""
-    pin_blas_threads()
     parser = build_parser()
-    args = parser.parse_args(argv)  # argparse itself exits with code 2 on bad options
-    from common.errors import StudyError
-
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # argparse: --help (0) or a bad option (2, one line)
+        return int(stop.code or 0)
     try:
         return int(args.func(args))
     except StudyError as err:

@@ -1,309 +1,397 @@
-"""Study configuration: frozen dataclasses loaded from TOML, with ``--set`` overrides.
+"""Study configuration: the owners' frozen dataclasses, loaded from TOML, with ``--set``
+overrides.
 
-A config file has one table per section; every key is a field of that section's dataclass
-(units in each dataclass's docstring). Unknown sections and keys are errors with a close-match
-suggestion; bad values are errors naming ``section.key``, the value and the allowed range::
+The config has one table per section and every section belongs to its owner:
 
-    [monoped_leap]
-    target_velocity = [-1.5, 2.5]   # m/s
-    phi_target = -0.8               # rad
+* ``[study]``: :class:`StudySettings` (what ``compare`` runs and how it is scored);
+* ``[<scenario>]`` for every scenario of :data:`study.scenarios.SCENARIOS`: the fields of the
+  scenario's ``Config`` (units in its docstring), plus, for a scenario with variants, the
+  study-level key ``variants`` (which of them ``compare`` runs; default: the scenario's
+  default variants);
+* ``[<backend>]`` for every backend of the controllers' registry: the fields of the
+  backend's ``Options`` (its own module), plus, for a backend with solvers, the study-level
+  key ``solvers`` (which solvers ``compare`` runs; default: the backend's
+  ``study_solvers``). The per-trial ``solver`` option is set from it.
+
+::
 
     [study]
     backends = ["decoupled", "mpc"]
 
-``--set monoped_leap.target_velocity=-1.5,2.5`` does the same from the command line.
+    [monoped_leap]
+    target_velocity = [-1.5, 2.5]   # m/s
+    variants = ["improved"]
+
+    [mpc]
+    solvers = ["daqp", "osqp"]
+    horizon = 50
+
+``--set monoped_leap.target_velocity=-1.5,2.5`` does the same from the command line. Values
+are checked against the field's type (a bool is not a number, 1.5 is not an integer) and then
+by the owner's dataclass; unknown sections and keys are errors with a close-match
+suggestion, bad values name ``section.key``, the value and the allowed range.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import difflib
-import tomllib
-from dataclasses import dataclass, field, fields, replace
+import re
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
+
+import numpy as np
 
 from common.errors import ParameterError, check_range
-from study.errors import ConfigError
-from study.scenarios import BipedLeapConfig, HopperSlipConfig, MonopedLeapConfig
+from common.suggest import did_you_mean, unknown_choice
+from common.toml import read_toml, toml_value
+from controllers import available_backends
+from controllers.errors import BackendUnavailable
+from study._premerge import backend_class
+from study.errors import ConfigError, check_choices
+from study.scenarios import SCENARIOS
 
 __all__ = [
     "ConfigError",
-    "MPCOptions",
+    "Section",
     "StudyConfig",
     "StudySettings",
-    "TractionQPOptions",
     "apply_overrides",
+    "known_key",
     "load_config",
     "to_toml",
 ]
 
-SCENARIOS = ("hopper_slip", "monoped_leap", "biped_leap")
-#: The default backends of the study; any backend in the registry may be named.
+#: The default backends of the study; any registered backend may be named.
 BACKENDS = ("decoupled", "feedback_linearizing", "traction_qp", "mpc")
+
+#: Keys of earlier versions and where they went (for the unknown-key message).
+MOVED = {
+    "study.traction_qp_solvers": "traction_qp.solvers",
+    "study.mpc_solvers": "mpc.solvers",
+    "study.monoped_variants": "monoped_leap.variants",
+    "study.biped_cases": "biped_leap.variants",
+    "monoped_leap.variant": "monoped_leap.variants",
+    "monoped_leap.momentum": "monoped_leap.variants (paper_alpha: the literal alpha)",
+    "biped_leap.case": "biped_leap.variants",
+    "mpc.tuned_push_weights": "monoped_leap.tuned_q_push and monoped_leap.tuned_r_push",
+}
 
 
 def registered_backends() -> tuple[str, ...]:
-    """Every backend name in ``controllers``' registry (new backends join the study here)."""
-    from controllers import available_backends
-
+    """Every backend name in the controllers' registry (new backends join the study here)."""
     return tuple(available_backends())
-
-
-MONOPED_VARIANTS = ("improved", "paper", "paper_alpha", "paper_tuned")
-BIPED_CASES = ("unlevel", "uneven")
-
-
-def _choices(name: str, values, allowed) -> tuple[str, ...]:
-    values = tuple(values)
-    for v in values:
-        if v not in allowed:
-            close = difflib.get_close_matches(str(v), list(allowed), n=1, cutoff=0.5)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise ParameterError(f"{name} contains {v!r}{hint} (allowed: {', '.join(allowed)})")
-    if not values:
-        raise ParameterError(f"{name} is empty; allowed: one or more of {', '.join(allowed)}")
-    return values
 
 
 @dataclass(frozen=True)
 class StudySettings:
-    """What ``python -m study compare`` runs.
+    """``[study]``: what ``python -m study compare`` runs and how a trial is scored.
 
     Attributes
     ----------
-    scenarios : list of str
-        Scenarios to run (hopper_slip, monoped_leap, biped_leap).
-    backends : list of str
-        Anchoring backends (decoupled, feedback_linearizing, traction_qp, mpc).
-    traction_qp_solvers : list of str
-        Solvers the traction QP is run with (daqp, osqp, clarabel).
-    mpc_solvers : list of str
-        Solvers the MPC is run with (daqp, osqp, clarabel, cvxpy).
-    monoped_variants : list of str
-        Template variants of monoped_leap: improved, paper (total momentum guard),
-        paper_alpha (paper-literal alpha (31) guard), paper_tuned (paper guard, MPC with
-        tuned push weights; MPC only).
-    biped_cases : list of str
-        biped_leap cases (unlevel, uneven).
+    scenarios : tuple of str
+        Scenarios to run (any of :data:`study.scenarios.SCENARIOS`).
+    backends : tuple of str
+        Anchoring backends (any registered backend).
     success_velocity_tol : float
-        A leap succeeds when the liftoff velocity is within this of the target [m/s].
+        A leap succeeds when the liftoff velocity is within this of the target [m/s], > 0.
     success_pitch_tol : float
-        ... and the pitch within this of phi* [rad] (also the hopper's criterion).
+        ... and the pitch within this of phi* [rad], > 0 (also the hopper's criterion).
     deadline : float
-        Control deadline for ``deadline_misses`` [s] (the 1 kHz period).
+        Control deadline for ``deadline_misses`` [s], > 0 (the 1 kHz period).
     seed : int
-        Seed recorded with the results (the nominal study is deterministic).
+        Root seed of every random draw of the study, >= 0 (:meth:`rng`); the nominal
+        comparison draws none and records it in ``provenance.json``.
     """
 
-    scenarios: tuple[str, ...] = SCENARIOS
+    scenarios: tuple[str, ...] = tuple(SCENARIOS)
     backends: tuple[str, ...] = BACKENDS
-    traction_qp_solvers: tuple[str, ...] = ("daqp", "osqp", "clarabel")
-    mpc_solvers: tuple[str, ...] = ("daqp",)
-    monoped_variants: tuple[str, ...] = MONOPED_VARIANTS
-    biped_cases: tuple[str, ...] = BIPED_CASES
     success_velocity_tol: float = 0.1
     success_pitch_tol: float = 0.05
     deadline: float = 1e-3
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name, allowed in (
-            ("scenarios", SCENARIOS),
-            ("backends", registered_backends()),
-            ("traction_qp_solvers", ("daqp", "osqp", "clarabel")),
-            ("mpc_solvers", ("daqp", "osqp", "clarabel", "cvxpy")),
-            ("monoped_variants", MONOPED_VARIANTS),
-            ("biped_cases", BIPED_CASES),
-        ):
-            object.__setattr__(self, name, _choices(name, getattr(self, name), allowed))
+        object.__setattr__(self, "scenarios", check_choices("scenarios", self.scenarios, SCENARIOS))
+        object.__setattr__(
+            self, "backends", check_choices("backends", self.backends, registered_backends())
+        )
         check_range("success_velocity_tol", self.success_velocity_tol, low=0.0, unit="m/s")
         check_range("success_pitch_tol", self.success_pitch_tol, low=0.0, unit="rad")
         check_range("deadline", self.deadline, low=0.0, unit="s")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ParameterError(f"seed = {self.seed!r}; allowed: an integer >= 0")
 
-
-@dataclass(frozen=True)
-class TractionQPOptions:
-    """Options of the ``traction_qp`` backend (Sec. III-B).
-
-    Attributes
-    ----------
-    q_phi : float
-        Pitch weight Q_phi [1/(N m)^2].
-    q_v : float
-        Template force weight Q_v [1/N^2].
-    reg : float
-        Relative regularization of the internal force [-].
-    friction : bool
-        Friction rows (29) on.
-    """
-
-    q_phi: float = 100.0
-    q_v: float = 1.0
-    reg: float = 1e-6
-    friction: bool = True
-
-    def __post_init__(self) -> None:
-        check_range("q_phi", self.q_phi, low=0.0)
-        check_range("q_v", self.q_v, low=0.0)
-        check_range("reg", self.reg, low=0.0, low_inclusive=True)
-
-    def options(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+    def rng(self, *stream: int) -> np.random.Generator:
+        """The generator of one random stream of the study (e.g. a sweep trial's draws),
+        seeded by (``seed``, ``*stream``): the same stream gives the same draws."""
+        return np.random.default_rng([self.seed, *stream])
 
 
 @dataclass(frozen=True)
-class MPCOptions:
-    """Options of the ``mpc`` backend (App. D).
+class Section:
+    """One ``[table]`` of the config: its owner's dataclass and a study-level selection.
 
     Attributes
     ----------
-    horizon : int
-        N (paper: 100).
-    dt : float
-        MPC step [s] (paper: 1 ms).
-    recompute_period : float
-        Re-solve period [s] (paper: 10 ms).
-    friction : bool
-        Friction rows on (paper: on).
-    form : {"fast", "paper"}
-        QP form.
-    cone : bool
-        Cone coordinates (bound-constrained fast form).
-    reference : {"constant", "rollout"}
-        Reading of y*.
-    tuned_push_weights : list of float
-        Diagonal Q of the push mode for the ``paper_tuned`` variant, then R's (f_x, f_z).
+    params : dataclass instance
+        :class:`StudySettings`, a scenario's ``Config`` or a backend's ``Options``.
+    select_key : str
+        The study-level key of the section (``variants``, ``solvers``), '' if none.
+    selected : tuple of str
+        Its value: what ``compare`` runs.
+    allowed : tuple of str
+        What it may contain (the scenario's variants, the backend's solvers).
+    hidden : tuple of str
+        Fields of ``params`` the study sets per trial (a backend's ``solver``).
     """
 
-    horizon: int = 100
-    dt: float = 1e-3
-    recompute_period: float = 0.01
-    friction: bool = True
-    form: str = "fast"
-    cone: bool = True
-    reference: str = "constant"
-    tuned_push_weights: tuple[float, ...] = (0.0, 0.0, 50.0, 2000.0, 2000.0, 10.0, 0.002, 0.002)
+    params: Any
+    select_key: str = ""
+    selected: tuple[str, ...] = ()
+    allowed: tuple[str, ...] = ()
+    hidden: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 1:
-            raise ParameterError(f"horizon = {self.horizon!r}; allowed: an integer >= 1")
-        check_range("dt", self.dt, low=0.0, unit="s")
-        check_range("recompute_period", self.recompute_period, low=0.0, unit="s")
-        if self.form not in ("fast", "paper"):
-            raise ParameterError(f"form = {self.form!r}; allowed: fast, paper")
-        if self.reference not in ("constant", "rollout"):
-            raise ParameterError(f"reference = {self.reference!r}; allowed: constant, rollout")
-        w = tuple(float(v) for v in self.tuned_push_weights)
-        if len(w) != 8 or any(v < 0 for v in w):
-            raise ParameterError(
-                f"tuned_push_weights = {list(w)}; allowed: 8 values >= 0 (Q diagonal, R f_x, f_z)"
-            )
-        object.__setattr__(self, "tuned_push_weights", w)
+        if self.select_key:
+            chosen = check_choices(self.select_key, self.selected, self.allowed)
+            object.__setattr__(self, "selected", chosen)
 
-    def options(self, tuned: bool = False) -> dict[str, Any]:
-        opts = {
-            k: getattr(self, k)
-            for k in ("horizon", "dt", "recompute_period", "friction", "form", "cone", "reference")
+    def keys(self) -> dict[str, Any]:
+        """Every key of the section and its value (the selection last)."""
+        out = {
+            f.name: getattr(self.params, f.name)
+            for f in fields(self.params)
+            if f.init and f.name not in self.hidden and _representable(_hints(self.params)[f.name])
         }
-        if tuned:
-            from controllers.anchoring.mpc import PAPER_WEIGHTS
+        if self.select_key:
+            out[self.select_key] = self.selected
+        return out
 
-            w = self.tuned_push_weights
-            opts["weights"] = {"wait": PAPER_WEIGHTS["wait"], "push": (w[:6], (*w[6:], 0.0))}
-        return opts
+    def hint(self, key: str) -> Any:
+        """The type of ``key``."""
+        return tuple[str, ...] if key == self.select_key else _hints(self.params)[key]
+
+    def with_values(self, values: Mapping[str, Any]) -> Section:
+        """A copy with ``values`` (already of the keys' types), validated by the owner."""
+        changes = {k: v for k, v in values.items() if k != self.select_key}
+        selected = values.get(self.select_key, self.selected) if self.select_key else ()
+        params = dataclasses.replace(self.params, **changes) if changes else self.params
+        return dataclasses.replace(self, params=params, selected=tuple(selected))
+
+
+def _scenario_section(name: str) -> Section:
+    spec = SCENARIOS[name]
+    if not spec.has_variants:
+        return Section(spec.default_config())
+    allowed = tuple(v.name for v in spec.variants)
+    return Section(spec.default_config(), "variants", spec.default_variants, allowed)
+
+
+def _backend_section(name: str) -> Section | None:
+    try:
+        cls = backend_class(name)
+    except BackendUnavailable:
+        return None
+    if not cls.solvers:
+        return Section(cls.Options())
+    return Section(cls.Options(), "solvers", cls.study_solvers, cls.solvers, ("solver",))
+
+
+def default_sections() -> dict[str, Section]:
+    """Every section at its defaults: study, the scenarios, the available backends."""
+    out = {"study": Section(StudySettings())}
+    out.update((name, _scenario_section(name)) for name in SCENARIOS)
+    for name in registered_backends():
+        section = _backend_section(name)
+        if section is not None:
+            out[name] = section
+    return out
 
 
 @dataclass(frozen=True)
 class StudyConfig:
-    """The fully resolved study config (saved as ``config.toml`` with the results)."""
+    """The fully resolved study config (saved as ``config.toml`` with the results).
 
-    study: StudySettings = field(default_factory=StudySettings)
-    hopper_slip: HopperSlipConfig = field(default_factory=HopperSlipConfig)
-    monoped_leap: MonopedLeapConfig = field(default_factory=MonopedLeapConfig)
-    biped_leap: BipedLeapConfig = field(default_factory=BipedLeapConfig)
-    traction_qp: TractionQPOptions = field(default_factory=TractionQPOptions)
-    mpc: MPCOptions = field(default_factory=MPCOptions)
+    Attributes
+    ----------
+    sections : dict of str to Section
+        ``study``, every scenario and every available backend, in that order (module
+        docstring); read them with :meth:`section`, :meth:`selected` and
+        :meth:`backend_options`.
+    """
+
+    sections: dict[str, Section] = field(default_factory=default_sections)
+
+    @property
+    def study(self) -> StudySettings:
+        """The ``[study]`` settings."""
+        return self.sections["study"].params  # type: ignore[no-any-return]
+
+    def _get(self, name: str) -> Section:
+        try:
+            return self.sections[name]
+        except KeyError:
+            info = available_backends().get(name)
+            if info is not None and not info.available:
+                raise ConfigError(f"[{name}]: backend {name!r} {info.reason}") from None
+            raise ConfigError(unknown_choice("config section", name, self.sections)) from None
+
+    def section(self, name: str) -> Any:
+        """The dataclass of section ``name`` (:class:`StudySettings`, a scenario's
+        ``Config``, a backend's ``Options``); :class:`ConfigError` if unknown."""
+        return self._get(name).params
+
+    def selected(self, name: str) -> tuple[str, ...]:
+        """What ``compare`` runs of section ``name``: a scenario's variants, a backend's
+        solvers; ``("",)`` for one without (or a backend not available here)."""
+        section = self.sections.get(name)
+        if section is None or not section.select_key:
+            return ("",)
+        return section.selected
+
+    def backend_options(self, name: str) -> dict[str, Any]:
+        """Keyword options of backend ``name`` for ``make_backend`` (the per-trial
+        ``solver`` aside)."""
+        section = self._get(name)
+        return {
+            f.name: getattr(section.params, f.name)
+            for f in fields(section.params)
+            if f.name not in section.hidden
+        }
+
+    def replace(self, name: str, **values: Any) -> StudyConfig:
+        """A copy with keys of section ``name`` changed (values already typed; checked by
+        the section's owner)."""
+        section = self._get(name)
+        unknown = set(values) - set(section.keys())
+        if unknown:
+            known_key(self, f"{name}.{sorted(unknown)[0]}")
+        try:
+            new = section.with_values(values)
+        except ParameterError as err:
+            raise ConfigError(f"{name}.{err}") from None
+        return StudyConfig({**self.sections, name: new})
 
 
-def _coerce(section: str, key: str, value: Any, default: Any) -> Any:
-    """Convert a TOML / --set value to the type of the field's default."""
-    where = f"{section}.{key}"
-    if isinstance(default, bool):
+# ----------------------------------------------------------------------------- keys
+def known_key(config: StudyConfig, key: str) -> None:
+    """Check that ``section.key`` is a key of ``config``; :class:`ConfigError` naming a close
+    match (or where a key of an earlier version went) otherwise."""
+    if key in MOVED:
+        raise ConfigError(f"unknown key {key}: it moved to {MOVED[key]}")
+    if "." not in key:
+        raise ConfigError(f"{key!r}: expected section.key")
+    section, name = key.split(".", 1)
+    keys = config._get(section).keys()
+    if name not in keys:
+        # a key is a path, written unquoted
+        hint = did_you_mean(key, [f"{section}.{k}" for k in keys]).replace("'", "")
+        raise ConfigError(f"unknown key {key}{hint}")
+
+
+def _hints(params: Any) -> dict[str, Any]:
+    """The field types of a dataclass instance (resolved annotations)."""
+    return typing.get_type_hints(type(params))
+
+
+def _members(hint: Any) -> tuple[Any, ...]:
+    """The members of a union type (``X | None``), or ``(hint,)``."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        return typing.get_args(hint)
+    return (hint,)
+
+
+def _representable(hint: Any) -> bool:
+    """Whether values of ``hint`` can be written in TOML (scalars, strings, tuples of them)."""
+    for member in _members(hint):
+        if member is type(None):
+            continue
+        origin = typing.get_origin(member)
+        if origin is tuple:
+            if not all(a is Ellipsis or _representable(a) for a in typing.get_args(member)):
+                return False
+        elif origin is not Literal and member not in (bool, int, float, str):
+            return False
+    return True
+
+
+_INT = re.compile(r"[+-]?\d+")
+
+
+def _scalar(where: str, value: Any, hint: Any, text: bool) -> Any:
+    """``value`` as a ``hint`` scalar; from ``--set`` text when ``text``, else a TOML value."""
+    if typing.get_origin(hint) is Literal or hint is str:
+        if isinstance(value, str):
+            return value.strip().strip("\"'") if text else value
+        raise ConfigError(f"{where} = {value!r}; allowed: a string")
+    if hint is bool:
+        if text and str(value).strip().lower() in ("true", "false"):
+            return str(value).strip().lower() == "true"
         if isinstance(value, bool):
             return value
-        if isinstance(value, str) and value.lower() in ("true", "false"):
-            return value.lower() == "true"
         raise ConfigError(f"{where} = {value!r}; allowed: true or false")
-    if isinstance(default, tuple):
-        items = value if isinstance(value, list | tuple) else [value]
-        inner = default[0] if default else ""
-        return tuple(_coerce(section, key, v, inner) for v in items)
-    if isinstance(default, int) and not isinstance(default, bool):
+    if hint is int:
+        if text and _INT.fullmatch(str(value).strip()):
+            return int(value)
         if isinstance(value, int) and not isinstance(value, bool):
             return value
-        if isinstance(value, float) and value.is_integer():
-            return int(value)
         raise ConfigError(f"{where} = {value!r}; allowed: an integer")
-    if isinstance(default, float):
-        if isinstance(value, int | float) and not isinstance(value, bool):
+    if hint is float:
+        if text:
+            try:
+                return float(value)
+            except ValueError:
+                pass
+        elif isinstance(value, int | float) and not isinstance(value, bool):
             return float(value)
         raise ConfigError(f"{where} = {value!r}; allowed: a number")
-    if isinstance(default, str):
-        if isinstance(value, str):
-            return value
-        raise ConfigError(f"{where} = {value!r}; allowed: a string")
-    return value
+    raise ConfigError(f"{where}: values of type {hint} cannot be set from a config")
 
 
-def _with(config: StudyConfig, section: str, values: dict[str, Any]) -> StudyConfig:
-    sections = {f.name for f in fields(StudyConfig)}
-    if section not in sections:
-        close = difflib.get_close_matches(section, sorted(sections), n=1, cutoff=0.5)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise ConfigError(
-            f"unknown config section {section!r}{hint} (allowed: {', '.join(sorted(sections))})"
-        )
-    current = getattr(config, section)
-    known = {f.name: getattr(current, f.name) for f in fields(current) if f.init}
-    changes = {}
+def _typed(where: str, value: Any, hint: Any, text: bool) -> Any:
+    """``value`` (a TOML value, or ``--set`` text when ``text``) as a value of ``hint``."""
+    members = [m for m in _members(hint) if m is not type(None)]
+    if len(members) > 1:
+        raise ConfigError(f"{where}: values of type {hint} cannot be set from a config")
+    hint = members[0]
+    if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        if text:
+            items: Any = [] if value.strip() == "" else value.split(",")
+        else:
+            items = value if isinstance(value, list) else None
+        if items is None:
+            raise ConfigError(f"{where} = {value!r}; allowed: a list")
+        inner = args[0]
+        if len(args) != 2 or args[1] is not Ellipsis:
+            if len(items) != len(args):
+                raise ConfigError(f"{where} = {value!r}; allowed: {len(args)} values")
+        return tuple(_scalar(where, v, inner, text) for v in items)
+    return _scalar(where, value, hint, text)
+
+
+def _set(config: StudyConfig, section: str, values: Mapping[str, Any], text: bool) -> StudyConfig:
+    current = config._get(section)
+    typed = {}
     for key, value in values.items():
-        if key not in known:
-            close = difflib.get_close_matches(key, sorted(known), n=1, cutoff=0.5)
-            hint = f"; did you mean {section}.{close[0]}?" if close else ""
-            raise ConfigError(f"unknown key {section}.{key}{hint}")
-        changes[key] = _coerce(section, key, value, known[key])
-    try:
-        return replace(config, **{section: replace(current, **changes)})
-    except ParameterError as err:
-        raise ConfigError(f"{section}.{err}") from None
-
-
-def _parse_scalar(text: str) -> Any:
-    t = text.strip()
-    if t.lower() in ("true", "false"):
-        return t.lower() == "true"
-    for conv in (int, float):
-        try:
-            return conv(t)
-        except ValueError:
-            pass
-    return t.strip("\"'")
+        known_key(config, f"{section}.{key}")
+        typed[key] = _typed(f"{section}.{key}", value, current.hint(key), text)
+    return config.replace(section, **typed)
 
 
 def apply_overrides(config: StudyConfig, overrides: list[str]) -> StudyConfig:
     """Apply ``section.key=value`` strings (values: numbers, true/false, strings; lists are
-    comma-separated)."""
+    comma-separated), each checked against the key's type and its owner's validation."""
     for item in overrides:
-        if "=" not in item or "." not in item.split("=", 1)[0]:
+        path, eq, raw = item.partition("=")
+        if not eq or "." not in path:
             raise ConfigError(f"--set {item!r}: expected section.key=value")
-        path, raw = item.split("=", 1)
-        section, key = path.split(".", 1)
-        parts = [p for p in raw.split(",")] if "," in raw else None
-        value = [_parse_scalar(p) for p in parts] if parts is not None else _parse_scalar(raw)
-        config = _with(config, section.strip(), {key.strip(): value})
+        section, key = (p.strip() for p in path.split(".", 1))
+        config = _set(config, section, {key: raw}, text=True)
     return config
 
 
@@ -311,41 +399,24 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     """Defaults, then the TOML file at ``path`` (if any), then ``overrides``."""
     config = StudyConfig()
     if path is not None:
-        p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"--config {p}: no such file") from None
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"--config {p}: malformed TOML: {err}") from None
-        except OSError as err:
-            raise ConfigError(f"--config {p}: {err.strerror}") from None
+        data = read_toml(path, "--config", error=ConfigError)
         for section, values in data.items():
             if not isinstance(values, dict):
-                raise ConfigError(f"{p}: top-level key {section!r} must be a [section] table")
-            config = _with(config, section, values)
+                raise ConfigError(f"{path}: top-level key {section!r} must be a [section] table")
+            config = _set(config, section, values, text=False)
     return apply_overrides(config, list(overrides or []))
 
 
 def to_toml(config: StudyConfig) -> str:
-    """The resolved config as TOML (every field, defaults included)."""
+    """The resolved config as TOML (every key, defaults included; a key without a value,
+    such as an optional option left unset, as a comment)."""
     lines = ["# anchoring-study: fully resolved configuration", ""]
-    for f in fields(StudyConfig):
-        section = getattr(config, f.name)
-        lines.append(f"[{f.name}]")
-        for sf in fields(section):
-            if not sf.init:
-                continue
-            lines.append(f"{sf.name} = {_toml_value(getattr(section, sf.name))}")
+    for name, section in config.sections.items():
+        lines.append(f"[{name}]")
+        for key, value in section.keys().items():
+            if value is None:
+                lines.append(f"# {key}: not set")
+            else:
+                lines.append(f"{key} = {toml_value(value)}")
         lines.append("")
     return "\n".join(lines)
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int | float):
-        return repr(float(v)) if isinstance(v, float) else str(v)
-    if isinstance(v, tuple | list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'

@@ -44,9 +44,10 @@ from typing import Any
 import numpy as np
 
 from controllers.stack import MODE_CODES
+from controllers.templates.models import Rollout
 from controllers.templates.state import template_state
 from plants import HybridState
-from study.scenarios import ScenarioRun
+from study.scenarios import ScenarioRun, get_scenario
 
 __all__ = ["SUMMARY_COLUMNS", "summary_row", "trajectory_table", "virtual_com_series"]
 
@@ -98,8 +99,9 @@ def virtual_com_series(run: ScenarioRun) -> dict[str, np.ndarray]:
 def trajectory_table(run: ScenarioRun, virtual: dict[str, np.ndarray] | None = None):
     """The per-step trajectory (pandas DataFrame): the ``Trajectory`` columns plus ``mode``
     (template mode), ``rx, rz, rvx, rvz`` (virtual CoM rel. to the toe centroid),
-    ``u_phi``, ``u_c``, ``step_time_us``, hip positions ``hip{j}_x, hip{j}_z`` and, for
-    ``hopper_slip``, the SLIP reference ``slip_x, slip_z`` (rel. to the toe)."""
+    ``u_phi``, ``u_c``, ``step_time_us``, hip positions ``hip{j}_x, hip{j}_z`` and, when the
+    scenario has a template reference (``hopper_slip``: SLIP), ``<name>_x, <name>_z``
+    (rel. to the toe; ``reference_name`` of the scenario)."""
     df = run.trajectory.to_dataframe()
     diag = run.trajectory.diagnostics
     codes = diag.get("template_mode", np.full(len(df), NAN))
@@ -115,50 +117,60 @@ def trajectory_table(run: ScenarioRun, virtual: dict[str, np.ndarray] | None = N
         dx, dz = leg.hip_offset
         df[f"hip{j}_x"] = tr.x[:, 0] + c * dx - s * dz
         df[f"hip{j}_z"] = tr.x[:, 1] + s * dx + c * dz
-    if "slip" in run.extras:  # the SLIP reference of hopper_slip, relative to the toe
-        slip = run.extras["slip"].r
-        k = min(len(slip), len(df))
-        df["slip_x"], df["slip_z"] = np.nan, np.nan
-        df.loc[: k - 1, "slip_x"] = slip[:k, 0]
-        df.loc[: k - 1, "slip_z"] = slip[:k, 1]
+    if run.reference is not None:
+        name = get_scenario(run.scenario).reference_name
+        ref = run.reference.r
+        k = min(len(ref), len(df))
+        df[f"{name}_x"], df[f"{name}_z"] = np.nan, np.nan
+        df.loc[: k - 1, f"{name}_x"] = ref[:k, 0]
+        df.loc[: k - 1, f"{name}_z"] = ref[:k, 1]
     drop = [c for c in ("template_mode", "controller_time_s") if c in df.columns]
     return df.drop(columns=drop)
 
 
-def _template_rms(run: ScenarioRun, virtual: dict[str, np.ndarray]) -> float:
-    """RMS gap between the virtual CoM and its template rolled out from touchdown."""
+def _reference_rms(run: ScenarioRun, reference: Rollout, virtual: dict[str, np.ndarray]) -> float:
+    """RMS gap between the virtual CoM and the scenario's template reference [m]."""
+    k = min(len(reference.r), len(run.trajectory.t))
+    gap = np.column_stack((virtual["rx"][:k], virtual["rz"][:k])) - reference.r[:k]
+    return float(np.sqrt(np.nanmean(np.sum(gap**2, axis=1))))
+
+
+def _point_mass_rms(run: ScenarioRun, virtual: dict[str, np.ndarray]) -> float:
+    """RMS gap between the virtual CoM and the template point mass m rddot = -m g e_z + F_T
+    rolled out from the first stance step under the same held (ZOH) template forces,
+    propagated exactly interval by interval [m]."""
     tr = run.trajectory
-    stance = np.flatnonzero(tr.contact.any(axis=1))
-    if stance.size < 3:
-        return NAN
-    i0 = stance[0]
-    idx = stance[stance >= i0]
-    r0 = np.array([virtual["rx"][i0], virtual["rz"][i0]])
-    v0 = np.array([virtual["rvx"][i0], virtual["rvz"][i0]])
-    t = tr.t[idx]
-    model = run.controller_model
-    if run.scenario == "hopper_slip":
-        ref = run.extras["slip"]
-        k = min(len(ref.r), len(tr.t))
-        gap = np.column_stack((virtual["rx"][:k], virtual["rz"][:k])) - ref.r[:k]
-        return float(np.sqrt(np.nanmean(np.sum(gap**2, axis=1))))
+    idx = np.flatnonzero(tr.contact.any(axis=1))
     fx = tr.diagnostics.get("force_x")
     fz = tr.diagnostics.get("force_z")
     if fx is None or fz is None:
         return NAN
-    # the template point mass m rddot = -m g e_z + F_T under the same held (ZOH) template
-    # forces, propagated exactly interval by interval
+    i0 = idx[0]
+    r0 = np.array([virtual["rx"][i0], virtual["rz"][i0]])
+    v = np.array([virtual["rvx"][i0], virtual["rvz"][i0]])
+    model = run.controller_model
     acc = np.column_stack((fx[idx], fz[idx])) / model.mass - np.array([0.0, model.gravity])
     acc = np.nan_to_num(acc)
+    t = tr.t[idx]
     h = np.diff(t, append=t[-1])
     r = np.empty((len(idx), 2))
-    v = v0.copy()
     r[0] = r0
     for i in range(len(idx) - 1):
         r[i + 1] = r[i] + v * h[i] + 0.5 * acc[i] * h[i] ** 2
         v = v + acc[i] * h[i]
     gap = np.column_stack((virtual["rx"][idx], virtual["rz"][idx])) - r
     return float(np.sqrt(np.mean(np.sum(gap**2, axis=1))))
+
+
+def _template_rms(run: ScenarioRun, virtual: dict[str, np.ndarray]) -> float:
+    """``virtual_vs_template_rms_m``: against the scenario's template reference if it has
+    one, else against the point mass under the commanded template forces (NaN for fewer
+    than 3 stance steps)."""
+    if np.count_nonzero(run.trajectory.contact.any(axis=1)) < 3:
+        return NAN
+    if run.reference is not None:
+        return _reference_rms(run, run.reference, virtual)
+    return _point_mass_rms(run, virtual)
 
 
 def _percentiles(values: np.ndarray) -> tuple[float, float, float, float]:
@@ -168,6 +180,116 @@ def _percentiles(values: np.ndarray) -> tuple[float, float, float, float]:
     return float(p50), float(p90), float(p99), float(values.max())
 
 
+def _blank_row(scenario: str, backend: str, solver: str, variant: str) -> dict[str, Any]:
+    row: dict[str, Any] = dict.fromkeys(SUMMARY_COLUMNS, NAN)
+    row.update(scenario=scenario, backend=backend, solver=solver, variant=variant)
+    return row
+
+
+def _liftoff_metrics(run: ScenarioRun) -> dict[str, Any]:
+    """The body state at the first liftoff (nothing without one)."""
+    lo = run.liftoff
+    if lo is None or lo.x is None or lo.xdot is None:
+        return {}
+    return {
+        "liftoff_time_s": lo.t,
+        "liftoff_vx": lo.xdot[0],
+        "liftoff_vz": lo.xdot[1],
+        "pitch_at_liftoff": lo.x[2],
+        "pitch_rate_at_liftoff": lo.xdot[2],
+        "pitch_error_at_liftoff": abs(lo.x[2] - run.phi_target),
+    }
+
+
+def _outcome(
+    run: ScenarioRun, row: dict[str, Any], velocity_tol: float, pitch_tol: float
+) -> dict[str, Any]:
+    """``status``, ``success`` and ``failure_reason`` from the events and the liftoff
+    metrics already in ``row``."""
+    tr = run.trajectory
+    status = "ok"
+    reasons = []
+    terminal = [e for e in tr.events if e.terminal and e.name != "liftoff"]
+    if terminal:
+        reasons.append(f"{terminal[0].name}: {terminal[0].cause}")
+        if terminal[0].name in ("controller_error", "invalid_input", "singular"):
+            status = "failed"
+    lo = run.liftoff
+    if (lo is None or lo.x is None or lo.xdot is None) and not terminal:
+        reasons.append(f"no liftoff before t = {tr.t[-1] if len(tr.t) else 0:.3f} s")
+    if lo is not None:
+        if row["pitch_error_at_liftoff"] > pitch_tol:
+            reasons.append(f"pitch error {row['pitch_error_at_liftoff']:.3f} rad > {pitch_tol:g}")
+        v_err = row["liftoff_velocity_error"]
+        if math.isfinite(v_err) and v_err > velocity_tol:
+            reasons.append(f"liftoff velocity error {v_err:.3f} m/s > {velocity_tol:g}")
+    return {"status": status, "success": not reasons, "failure_reason": "; ".join(reasons)}
+
+
+def _stance_metrics(run: ScenarioRun, virtual: dict[str, np.ndarray]) -> dict[str, Any]:
+    """alpha (31) over the stance and the virtual CoM's gap to its template."""
+    out: dict[str, Any] = {}
+    alpha = virtual["alpha"][run.trajectory.contact.any(axis=1)]
+    if alpha.size:
+        out["alpha_touchdown"], out["alpha_liftoff"] = float(alpha[0]), float(alpha[-1])
+        out["alpha_std"] = float(np.std(alpha))
+    out["virtual_vs_template_rms_m"] = _template_rms(run, virtual)
+    return out
+
+
+def _traction_metrics(run: ScenarioRun) -> dict[str, Any]:
+    """Normal force, friction ratio and cone violations over the stance toe samples."""
+    tr = run.trajectory
+    f = tr.toe_forces[tr.contact]  # (stance toe samples, 2)
+    if not f.size:
+        return {}
+    fz, fx = f[:, 1], np.abs(f[:, 0])
+    pos = fz > 0
+    bad = (fz < 0) | (fx > run.plant.friction * fz + 1e-9)
+    return {
+        "min_normal_force": float(fz.min()),
+        "max_friction_ratio": float((fx[pos] / fz[pos]).max()) if pos.any() else NAN,
+        "cone_violations": int(bad.sum()),
+    }
+
+
+def _timing_metrics(run: ScenarioRun, deadline: float) -> dict[str, Any]:
+    """Controller time per step (percentiles) and deadline misses."""
+    times = run.trajectory.diagnostics["controller_time_s"]
+    p50, p90, p99, pmax = _percentiles(times * 1e6)
+    return {
+        "step_time_median_us": p50,
+        "step_time_p90_us": p90,
+        "step_time_p99_us": p99,
+        "step_time_max_us": pmax,
+        "deadline_misses": int(np.sum(times > deadline)),
+    }
+
+
+def _solver_metrics(run: ScenarioRun) -> dict[str, Any]:
+    """Solves (a horizon backend's re-plans, else the steps with a solver time), the median
+    solver time and the problem size; ``solves = 0`` for a backend without a solver."""
+    tr = run.trajectory
+    out: dict[str, Any] = {}
+    solve = tr.diagnostics.get("solve_time_s")
+    if run.capabilities.horizon:
+        mask = tr.diagnostics.get("replanned", np.zeros(len(tr))) == 1
+    elif solve is not None:
+        mask = np.isfinite(solve) & (solve > 0)
+    else:
+        mask = np.zeros(len(tr), dtype=bool)
+    if mask.any() and solve is not None:
+        out["solves"] = int(mask.sum())
+        out["solve_time_median_us"] = float(np.median(solve[mask]) * 1e6)
+    elif not run.solver:
+        out["solves"] = 0
+    if run.problem is not None:
+        out["qp_variables"] = run.problem.variables
+        out["qp_constraints"] = run.problem.constraints
+        out["qp_nnz"] = run.problem.nnz_paper
+    return out
+
+
 def summary_row(
     run: ScenarioRun,
     success_velocity_tol: float,
@@ -175,88 +297,20 @@ def summary_row(
     deadline: float,
     virtual: dict[str, np.ndarray] | None = None,
 ) -> dict[str, Any]:
-    """One ``summary.csv`` row for a simulated trial (see the module docstring)."""
-    tr = run.trajectory
+    """One ``summary.csv`` row for a simulated trial (see the module docstring): the
+    liftoff state, the scenario's own metrics (:meth:`Scenario.metrics`), the outcome
+    against the tolerances [m/s, rad], stance, traction, timing (``deadline`` [s]) and
+    solver metrics."""
     virtual = virtual if virtual is not None else virtual_com_series(run)
-    row: dict[str, Any] = dict.fromkeys(SUMMARY_COLUMNS, NAN)
-    row.update(
-        scenario=run.scenario,
-        backend=run.backend,
-        solver=run.solver,
-        variant=run.variant,
-        status="ok",
-        failure_reason="",
-    )
-    lo = run.liftoff
+    row = _blank_row(run.scenario, run.backend, run.solver, run.variant)
     row["pitch_target"] = run.phi_target
-    if run.target_velocity is not None:
-        row["target_vx"], row["target_vz"] = run.target_velocity
-    reasons = []
-    terminal = [e for e in tr.events if e.terminal and e.name != "liftoff"]
-    if terminal:
-        reasons.append(f"{terminal[0].name}: {terminal[0].cause}")
-        if terminal[0].name in ("controller_error", "invalid_input", "singular"):
-            row["status"] = "failed"
-    if lo is not None and lo.x is not None and lo.xdot is not None:
-        row["liftoff_time_s"] = lo.t
-        row["liftoff_vx"], row["liftoff_vz"] = lo.xdot[0], lo.xdot[1]
-        row["pitch_at_liftoff"] = lo.x[2]
-        row["pitch_rate_at_liftoff"] = lo.xdot[2]
-        row["pitch_error_at_liftoff"] = abs(lo.x[2] - run.phi_target)
-        if run.target_velocity is not None:
-            row["liftoff_velocity_error"] = math.hypot(
-                lo.xdot[0] - run.target_velocity[0], lo.xdot[1] - run.target_velocity[1]
-            )
-    elif not terminal:
-        reasons.append(f"no liftoff before t = {tr.t[-1] if len(tr.t) else 0:.3f} s")
-    if lo is not None:
-        if row["pitch_error_at_liftoff"] > success_pitch_tol:
-            reasons.append(
-                f"pitch error {row['pitch_error_at_liftoff']:.3f} rad > {success_pitch_tol:g}"
-            )
-        v_err = row["liftoff_velocity_error"]
-        if math.isfinite(v_err) and v_err > success_velocity_tol:
-            reasons.append(f"liftoff velocity error {v_err:.3f} m/s > {success_velocity_tol:g}")
-    row["success"] = not reasons
-    row["failure_reason"] = "; ".join(reasons)
-
-    stance = tr.contact.any(axis=1)
-    alpha = virtual["alpha"][stance]
-    if alpha.size:
-        row["alpha_touchdown"], row["alpha_liftoff"] = float(alpha[0]), float(alpha[-1])
-        row["alpha_std"] = float(np.std(alpha))
-    row["virtual_vs_template_rms_m"] = _template_rms(run, virtual)
-    f = tr.toe_forces[tr.contact]  # (stance toe samples, 2)
-    if f.size:
-        fz, fx = f[:, 1], np.abs(f[:, 0])
-        row["min_normal_force"] = float(fz.min())
-        pos = fz > 0
-        row["max_friction_ratio"] = float((fx[pos] / fz[pos]).max()) if pos.any() else NAN
-        mu = run.plant.friction
-        bad = (fz < 0) | (fx > mu * fz + 1e-9)
-        row["cone_violations"] = int(bad.sum())
-    times = tr.diagnostics["controller_time_s"]
-    p50, p90, p99, pmax = _percentiles(times * 1e6)
-    row.update(
-        step_time_median_us=p50, step_time_p90_us=p90, step_time_p99_us=p99, step_time_max_us=pmax
-    )
-    row["deadline_misses"] = int(np.sum(times > deadline))
-    solve = tr.diagnostics.get("solve_time_s")
-    if run.backend == "mpc":
-        mask = tr.diagnostics.get("replanned", np.zeros(len(tr))) == 1
-    elif solve is not None:
-        mask = np.isfinite(solve) & (solve > 0)
-    else:
-        mask = np.zeros(len(tr), dtype=bool)
-    if mask.any() and solve is not None:
-        row["solves"] = int(mask.sum())
-        row["solve_time_median_us"] = float(np.median(solve[mask]) * 1e6)
-    elif run.backend in ("decoupled", "feedback_linearizing"):
-        row["solves"] = 0
-    if run.problem is not None:
-        row["qp_variables"] = run.problem.variables
-        row["qp_constraints"] = run.problem.constraints
-        row["qp_nnz"] = run.problem.nnz_paper
+    row.update(_liftoff_metrics(run))
+    row.update(get_scenario(run.scenario).metrics(run))
+    row.update(_outcome(run, row, success_velocity_tol, success_pitch_tol))
+    row.update(_stance_metrics(run, virtual))
+    row.update(_traction_metrics(run))
+    row.update(_timing_metrics(run, deadline))
+    row.update(_solver_metrics(run))
     return row
 
 
@@ -264,14 +318,6 @@ def skipped_row(
     scenario: str, backend: str, solver: str, variant: str, reason: str, status: str = "skipped"
 ) -> dict[str, Any]:
     """A row for a pairing that did not run (unsupported) or failed before simulating."""
-    row: dict[str, Any] = dict.fromkeys(SUMMARY_COLUMNS, NAN)
-    row.update(
-        scenario=scenario,
-        backend=backend,
-        solver=solver,
-        variant=variant,
-        status=status,
-        success=False,
-        failure_reason=reason,
-    )
+    row = _blank_row(scenario, backend, solver, variant)
+    row.update(status=status, success=False, failure_reason=reason)
     return row

@@ -4,7 +4,8 @@ Output directory layout (stable; tests and downstream users parse it):
 ``summary.csv``, ``summary.json`` (rows of :data:`study.metrics.SUMMARY_COLUMNS`),
 ``trajectories/<scenario>__<backend>[__<solver>][__<variant>].csv``, ``claims.json`` (the
 numbers behind the paper-vs-study table), ``config.toml`` (resolved), ``provenance.json``,
-and what :mod:`reports` renders: ``figures/``, ``report.html``, ``report.pdf``.
+``scenarios.json`` (what each scenario declares: template, variants, report figures), and
+what :mod:`reports` renders: ``figures/``, ``report.html``, ``report.pdf``.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import subprocess
 import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
@@ -26,7 +27,10 @@ from typing import Any
 import numpy as np
 
 from common.errors import StudyError
-from controllers import available_backends, make_backend
+from common.suggest import unknown_choice
+from controllers import available_backends
+from plants import FloatingTorsoModel, HybridState
+from study._premerge import make_backend
 from study.config import StudyConfig, to_toml
 from study.metrics import (
     SUMMARY_COLUMNS,
@@ -35,11 +39,7 @@ from study.metrics import (
     trajectory_table,
     virtual_com_series,
 )
-from study.scenarios import (
-    run_biped_leap,
-    run_hopper_slip,
-    run_monoped_leap,
-)
+from study.scenarios import ScenarioRun, get_scenario
 
 __all__ = ["Trial", "plan_trials", "provenance", "run_study", "trial_name"]
 
@@ -75,104 +75,80 @@ def trial_name(t: Trial) -> str:
 
 
 def plan_trials(config: StudyConfig) -> list[Trial]:
-    """Every cell the config asks for, in a deterministic order."""
+    """Every cell the config asks for, in a deterministic order: scenarios, backends,
+    solvers (the backend's section), variants (the scenario's section)."""
     s = config.study
-    out = []
-    for scenario in s.scenarios:
-        variants = {
-            "hopper_slip": ("",),
-            "monoped_leap": s.monoped_variants,
-            "biped_leap": s.biped_cases,
-        }[scenario]
-        for backend in s.backends:
-            solvers = {"traction_qp": s.traction_qp_solvers, "mpc": s.mpc_solvers}.get(
-                backend, ("",)
-            )
-            for solver in solvers:
-                for variant in variants:
-                    out.append(Trial(scenario, backend, solver, variant))
-    return out
-
-
-def _model_and_template(scenario: str):
-    import plants
-
-    if scenario == "hopper_slip":
-        return plants.raibert_hopper(), "UA"
-    if scenario == "monoped_leap":
-        return plants.offset_hip_monoped(), "CFA"
-    return plants.sagittal_biped(), "FA"
+    return [
+        Trial(scenario, backend, solver, variant)
+        for scenario in s.scenarios
+        for backend in s.backends
+        for solver in config.selected(backend)
+        for variant in config.selected(scenario)
+    ]
 
 
 def support_reason(config: StudyConfig, trial: Trial) -> str:
-    """Why a pairing cannot run ('' when it can)."""
+    """Why a pairing cannot run ('' when it can): the backend is not available here, the
+    variant does not apply to it, or the backend refuses the scenario's robot or template."""
     info = available_backends().get(trial.backend)
     if info is None:
-        return f"unknown backend {trial.backend!r}"
+        return unknown_choice("backend", trial.backend, available_backends())
     if not info.available:
         return info.reason
-    if trial.variant == "paper_tuned" and trial.backend != "mpc":
-        return "the tuned MPC push weights apply to mpc only (same as 'paper' here)"
-    model, template = _model_and_template(trial.scenario)
-    legs = tuple(range(model.k))
-    options = _backend_options(config, trial)
-    backend = make_backend(trial.backend, **options)
-    support = backend.supports(model, legs, template)
+    spec = get_scenario(trial.scenario)
+    reason = spec.variant(trial.variant).refusal(trial.backend)
+    if reason:
+        return reason
+    model = spec.robot()
+    backend = make_backend(trial.backend, **backend_options(config, trial))
+    support = backend.supports(model, tuple(range(model.k)), spec.template_class)
     return "" if support else support.reason
 
 
-def _backend_options(config: StudyConfig, trial: Trial) -> dict[str, Any]:
-    opts: dict[str, Any] = {}
-    if trial.backend == "traction_qp":
-        opts.update(config.traction_qp.options())
-    if trial.backend == "mpc":
-        opts.update(config.mpc.options(tuned=trial.variant == "paper_tuned"))
+def backend_options(config: StudyConfig, trial: Trial) -> dict[str, Any]:
+    """The backend's options of ``config`` with the trial's solver."""
+    opts = config.backend_options(trial.backend) if trial.backend in config.sections else {}
     if trial.solver:
         opts["solver"] = trial.solver
     return opts
 
 
-def run_trial(config: StudyConfig, trial: Trial, **models):
-    """Simulate one trial; returns the ScenarioRun. ``models``: optional ``plant``,
-    ``controller_model`` and ``observe`` passed to the scenario (sweeps use them)."""
-    opts = _backend_options(config, trial)
+def run_trial(
+    config: StudyConfig,
+    trial: Trial,
+    *,
+    plant: FloatingTorsoModel | None = None,
+    controller_model: FloatingTorsoModel | None = None,
+    observe: Callable[[HybridState], HybridState] | None = None,
+) -> ScenarioRun:
+    """Simulate one trial (:meth:`study.scenarios.base.Scenario.run`); sweeps pass a
+    mismatched ``plant`` / ``controller_model`` and a measurement model ``observe``."""
+    spec = get_scenario(trial.scenario)
+    opts = backend_options(config, trial)
     solver = opts.pop("solver", None)
-    if trial.scenario == "hopper_slip":
-        return run_hopper_slip(
-            config.hopper_slip, trial.backend, solver, backend_options=opts, **models
-        )
-    if trial.scenario == "monoped_leap":
-        variant, momentum = {
-            "improved": ("improved", "total"),
-            "paper": ("paper", "total"),
-            "paper_alpha": ("paper", "alpha"),
-            "paper_tuned": ("paper", "total"),
-        }[trial.variant]
-        cfg = replace(config.monoped_leap, variant=variant, momentum=momentum)
-        run = run_monoped_leap(cfg, trial.backend, solver, backend_options=opts, **models)
-        return replace(run, variant=trial.variant)
-    biped = replace(config.biped_leap, case=trial.variant)
-    return run_biped_leap(biped, trial.backend, solver, backend_options=opts, **models)
+    return spec.run(
+        config.section(trial.scenario),
+        trial.backend,
+        solver,
+        variant=trial.variant,
+        backend_options=opts,
+        plant=plant,
+        controller_model=controller_model,
+        observe=observe,
+    )
 
 
 def execute(config: StudyConfig, trial: Trial, out_dir: str | None) -> dict[str, Any]:
     """Run a trial (or record why not) and write its trajectory; returns its summary row."""
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     s = config.study
+    identity = (trial.scenario, trial.backend, trial.solver, trial.variant)
     reason = support_reason(config, trial)
     if reason:
-        return skipped_row(trial.scenario, trial.backend, trial.solver, trial.variant, reason)
+        return skipped_row(*identity, reason)
     try:
         run = run_trial(config, trial)
     except StudyError as err:  # a refusal or bad input found while building the trial
-        return skipped_row(
-            trial.scenario,
-            trial.backend,
-            trial.solver,
-            trial.variant,
-            f"{type(err).__name__}: {err}",
-            status="failed",
-        )
+        return skipped_row(*identity, f"{type(err).__name__}: {err}", status="failed")
     virtual = virtual_com_series(run)
     row = summary_row(run, s.success_velocity_tol, s.success_pitch_tol, s.deadline, virtual)
     if out_dir is not None:
@@ -250,34 +226,26 @@ def write_summary(rows: list[dict[str, Any]], out: Path) -> None:
 
 
 def claims(config: StudyConfig) -> dict[str, Any]:
-    """Numbers that are not trial rows: the MPC paper form's problem size at touchdown."""
-    import plants
-    from controllers import TemplateCommand, TemplateReference
-    from study.scenarios import monoped_initial_state
-
+    """Numbers that are not trial rows, from every scenario of the study
+    (:meth:`study.scenarios.base.Scenario.claims`)."""
     out: dict[str, Any] = {}
-    if not available_backends()["mpc"].available:
-        return out
-    model = plants.offset_hip_monoped()
-    cfg = replace(config.monoped_leap, time_before_touchdown=0.0)
-    state = monoped_initial_state(model, cfg)
-    backend = make_backend("mpc", **{**config.mpc.options(), "form": "paper"})
-    backend.reset(model, (0,))
-    target = np.array([0.0, float(state.x[1]), cfg.phi_target, 0.0, 0.0, 0.0])
-    res = backend.compute(
-        0.0,
-        state,
-        TemplateCommand("wait", cfg.phi_target, "CFA", reference=TemplateReference(target)),
-    )
-    size = res.problem
-    if size is None:
-        return out
-    out["mpc_paper_form"] = {
-        "variables": size.variables,
-        "constraints": size.constraints,
-        "nnz_H": size.nnz_paper,
-        "horizon": config.mpc.horizon,
-    }
+    for name in config.study.scenarios:
+        out.update(get_scenario(name).claims(config))
+    return out
+
+
+def scenario_manifest(config: StudyConfig) -> dict[str, Any]:
+    """What each scenario of the study declares (``scenarios.json``): summary, template
+    class, variants run, report figures."""
+    out = {}
+    for name in config.study.scenarios:
+        spec = get_scenario(name)
+        out[name] = {
+            "summary": spec.summary,
+            "template": spec.template_class,
+            "variants": [v for v in config.selected(name) if v],
+            "figures": list(spec.figures),
+        }
     return out
 
 
@@ -293,6 +261,7 @@ def run_study(
     (out / "trajectories").mkdir(parents=True, exist_ok=True)
     (out / "config.toml").write_text(to_toml(config))
     (out / "provenance.json").write_text(json.dumps(provenance(config, argv), indent=1))
+    (out / "scenarios.json").write_text(json.dumps(scenario_manifest(config), indent=1))
     trials = plan_trials(config)
     args = [(config, t, str(out)) for t in trials]
     rows: list[dict[str, Any]] = []

@@ -2,25 +2,13 @@
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["Distribution", "pin_blas_threads", "sample"]
-
-
-def pin_blas_threads() -> None:
-    """Ask for one BLAS thread (two threads make tail latency worse at these sizes).
-
-    Effective only before numpy's BLAS loads: ``python -m study`` sets the variables in its
-    ``__main__`` before any import; this call covers ``study.cli.main`` used as a library
-    (worker processes started afterwards inherit the setting).
-    """
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+__all__ = ["Distribution", "sample"]
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,6 @@
-"""The CLI and its outputs: ``python -m study compare / list / report``, config errors."""
+"""The CLI and its outputs: ``python -m study compare / list / report / bench / diff``, and
+bad input. One subprocess smoke test per command; everything else calls
+:func:`study.cli.main` in this process."""
 
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from study.cli import main
 from study.metrics import SUMMARY_COLUMNS, TIMING_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,6 +32,21 @@ def study(*args: str, cwd: Path | None = None, timeout: int = 300) -> subprocess
         env=ENV,
         cwd=cwd or ROOT,
     )
+
+
+def run_main(capsys, *args: str) -> tuple[int, str, str]:
+    """``study.cli.main(args)`` in this process: (exit code, stdout, stderr)."""
+    code = main(list(args))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def one_line_error(code: int, err: str) -> str:
+    """The single stderr line of a user error (exit code 2, no traceback)."""
+    assert code == 2, err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
 
 
 def pdf_pages(data: bytes) -> int:
@@ -132,23 +150,26 @@ def test_report_rerenders_stored_results_without_simulating(quick_run, tmp_path)
     assert table.findall(new) == table.findall(old)
 
 
-def test_set_override_reaches_the_scenario(tmp_path):
+def test_set_override_reaches_the_scenario(tmp_path, capsys):
     out = tmp_path / "o"
-    proc = study(
+    code, _, err = run_main(
+        capsys,
         "compare",
         "--scenario",
         "monoped_leap",
         "--backend",
         "decoupled",
         "--set",
-        "study.monoped_variants=improved",
+        "monoped_leap.variants=improved",
         "--set",
         "monoped_leap.target_velocity=-1.5,2.5",
         "--no-pdf",
+        "--jobs",
+        "1",
         "--out",
         str(out),
     )
-    assert proc.returncode == 0, proc.stderr
+    assert code == 0, err
     df = pd.read_csv(out / "summary.csv")
     assert len(df) == 1
     assert df["target_vx"][0] == -1.5 and df["target_vz"][0] == 2.5
@@ -156,7 +177,7 @@ def test_set_override_reaches_the_scenario(tmp_path):
     assert "target_velocity = [-1.5, 2.5]" in (out / "config.toml").read_text()
 
 
-def test_same_config_gives_the_same_summary_apart_from_timing(tmp_path):
+def test_same_config_gives_the_same_summary_apart_from_timing(tmp_path, capsys):
     args = [
         "compare",
         "--scenario",
@@ -168,17 +189,22 @@ def test_same_config_gives_the_same_summary_apart_from_timing(tmp_path):
         "--solver",
         "daqp",
         "--set",
-        "study.monoped_variants=paper",
+        "monoped_leap.variants=paper",
         "--no-pdf",
         "--seed",
         "7",
+        "--jobs",
+        "1",
     ]
     frames = []
     for name in ("a", "b"):
-        proc = study(*args, "--out", str(tmp_path / name))
-        assert proc.returncode == 0, proc.stderr
+        code, _, err = run_main(capsys, *args, "--out", str(tmp_path / name))
+        assert code == 0, err
         frames.append(pd.read_csv(tmp_path / name / "summary.csv").drop(columns=TIMING_COLUMNS))
     pd.testing.assert_frame_equal(frames[0], frames[1])
+    assert json.loads((tmp_path / "a" / "provenance.json").read_text())["seed"] == 7
+    code, out, _ = run_main(capsys, "diff", str(tmp_path / "a"), str(tmp_path / "b"))
+    assert code == 0 and "summary: 0 values differ" in out  # the diff tool agrees
 
 
 @pytest.mark.parametrize(
@@ -199,37 +225,77 @@ def test_same_config_gives_the_same_summary_apart_from_timing(tmp_path):
         (["compare", "--set", "nokey"], "expected section.key=value"),
         (["report", "/nonexistent/dir"], "has no summary.json"),
         (["compare", "--jobs", "0"], "0 is out of range"),
+        (["compare", "--set", "mpc.horizon=1.5"], "mpc.horizon = '1.5'; allowed: an integer"),
+        (["compare", "--set", "mpc.friction=1"], "mpc.friction = '1'; allowed: true or false"),
+        (["compare", "--set", "mpc.solvers=cvxpi"], "did you mean 'cvxpy'"),
+        (["compare", "--set", "monoped_leap.variants=papr"], "did you mean 'paper'"),
+        (["compare", "--set", "hopper_slip.control_rate=0"], "hopper_slip.control_rate = 0 Hz"),
+        (
+            ["compare", "--set", "study.traction_qp_solvers=daqp"],
+            "it moved to traction_qp.solvers",
+        ),
+        (
+            ["compare", "--backend", "traction_qp", "--solver", "cvxpy"],
+            "--solver cvxpy: no selected backend (traction_qp) accepts it; accepted by: mpc",
+        ),
+        (["compare", "--solver", "qpoases"], "unknown solver 'qpoases'"),
+        (["diff", "/nonexistent/a", "/nonexistent/b"], "no such file"),
+        (["diff", "a", "b", "--tol", "-1"], "-1 is out of range"),
     ],
 )
-def test_bad_input_is_one_line_and_exit_code_2(args, message, tmp_path):
-    proc = study(*args, "--out", str(tmp_path / "o")) if args[0] == "compare" else study(*args)
-    assert proc.returncode == 2, proc.stdout + proc.stderr
-    lines = [line for line in proc.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and "Traceback" not in proc.stderr
-    assert message in lines[0]
+def test_bad_input_is_one_line_and_exit_code_2(args, message, tmp_path, capsys):
+    out = ["--out", str(tmp_path / "o")] if args[0] == "compare" else []
+    code, _, err = run_main(capsys, *args, *out)
+    assert message in one_line_error(code, err)
+    assert not (tmp_path / "o" / "summary.csv").exists()  # before any work
 
 
-def test_malformed_toml_and_unwritable_out(tmp_path):
+def test_malformed_toml_and_unwritable_out(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text("[monoped_leap\nphi_target = -1\n")
-    proc = study("compare", "--config", str(bad), "--out", str(tmp_path / "o"))
-    assert proc.returncode == 2 and "malformed TOML" in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
+    code, _, err = run_main(capsys, "compare", "--config", str(bad), "--out", str(tmp_path / "o"))
+    assert "malformed TOML" in one_line_error(code, err)
     blocker = tmp_path / "file"
     blocker.write_text("")
-    proc = study("compare", "--quick", "--out", str(blocker / "sub"))
-    assert proc.returncode == 2 and "cannot write there" in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
+    code, _, err = run_main(capsys, "compare", "--quick", "--out", str(blocker / "sub"))
+    assert "cannot write there" in one_line_error(code, err)
 
 
-def test_config_file_sets_keys(tmp_path):
+def test_config_file_values_are_checked_against_the_field_types(tmp_path, capsys):
+    """TOML values are not coerced: a bool is not a number, 1.5 is not an integer."""
+    for text, message in (
+        ("[mpc]\nhorizon = 1.5\n", "mpc.horizon = 1.5; allowed: an integer"),
+        ("[mpc]\nhorizon = true\n", "mpc.horizon = True; allowed: an integer"),
+        ("[hopper_slip]\nkp = true\n", "hopper_slip.kp = True; allowed: a number"),
+        ("[study]\nbackends = 3\n", "study.backends = 3; allowed: a list"),
+        ("study = 1\n", "top-level key 'study' must be a [section] table"),
+    ):
+        cfg = tmp_path / "c.toml"
+        cfg.write_text(text)
+        code, _, err = run_main(
+            capsys, "compare", "--config", str(cfg), "--out", str(tmp_path / "o")
+        )
+        assert message in one_line_error(code, err)
+
+
+def test_config_file_sets_keys(tmp_path, capsys):
     cfg = tmp_path / "c.toml"
     cfg.write_text(
         '[study]\nscenarios = ["hopper_slip"]\nbackends = ["decoupled"]\n'
         "[hopper_slip]\nphi_target = -0.8\n"
     )
-    proc = study("compare", "--config", str(cfg), "--no-pdf", "--out", str(tmp_path / "o"))
-    assert proc.returncode == 0, proc.stderr
+    code, _, err = run_main(
+        capsys,
+        "compare",
+        "--config",
+        str(cfg),
+        "--no-pdf",
+        "--jobs",
+        "1",
+        "--out",
+        str(tmp_path / "o"),
+    )
+    assert code == 0, err
     df = pd.read_csv(tmp_path / "o" / "summary.csv")
     assert list(df["scenario"]) == ["hopper_slip"] and df["pitch_target"][0] == -0.8
 
@@ -276,3 +342,47 @@ def test_bench_writes_distributions_and_ratios(tmp_path):
     base = next(r for r in payload["results"] if r["name"] == "step.decoupled")
     assert base["ratio_to_decoupled"] == pytest.approx(1.0)
     assert "median" in proc.stdout and "x decoupled" in proc.stdout
+
+
+def test_diff_names_what_differs_and_exits_1(quick_run, tmp_path):
+    """``diff`` (subprocess smoke): a directory against itself is equal (exit 0); a changed
+    physics value, a changed config key and a missing row are each reported (exit 1), a
+    changed timing value is not, and ``--tol`` absorbs a small change."""
+    same = study("diff", str(quick_run), str(quick_run))
+    assert same.returncode == 0, same.stdout + same.stderr
+    copy = tmp_path / "copy"
+    shutil.copytree(quick_run, copy, ignore=shutil.ignore_patterns("trajectories", "figures"))
+    df = pd.read_csv(copy / "summary.csv", keep_default_na=False)
+    first = df.index[df["status"] == "ok"][0]
+    df.loc[first, "liftoff_vx"] = repr(float(df.loc[first, "liftoff_vx"]) * (1 + 1e-9))
+    df.loc[first, "step_time_max_us"] = "1e9"
+    df = df.drop(index=df.index[-1])
+    df.to_csv(copy / "summary.csv", index=False)
+    config = (copy / "config.toml").read_text().replace("deadline = 0.001", "deadline = 0.002")
+    (copy / "config.toml").write_text(config)
+    proc = study("diff", str(quick_run), str(copy))
+    assert proc.returncode == 1, proc.stderr
+    name = "/".join(str(df.loc[first, c]) for c in ("scenario", "backend", "solver", "variant"))
+    assert f"{name}: liftoff_vx" in proc.stdout
+    assert "step_time_max_us  " not in proc.stdout and "study.deadline" in proc.stdout
+    assert "summary: 2 values differ" in proc.stdout  # the changed value and the lost row
+    loose = study("diff", str(quick_run), str(copy), "--tol", "1e-6", "--no-config")
+    assert loose.returncode == 1 and "summary: 1 values differ" in loose.stdout
+
+
+def test_solver_option_is_checked_per_selected_backend():
+    """``--solver`` applies to each selected backend that accepts it; the others keep
+    their solvers."""
+    from study.cli import _compare_config, build_parser
+
+    def config(*args: str):
+        return _compare_config(build_parser().parse_args(["compare", *args]))
+
+    cvx = config("--backend", "mpc", "--solver", "cvxpy")
+    assert cvx.study.backends == ("mpc",) and cvx.selected("mpc") == ("cvxpy",)
+    both = config("--solver", "osqp")
+    assert both.selected("mpc") == both.selected("traction_qp") == ("osqp",)
+    mixed = config("--solver", "cvxpy", "--solver", "clarabel")
+    assert mixed.selected("mpc") == ("cvxpy", "clarabel")
+    assert mixed.selected("traction_qp") == ("clarabel",)
+    assert config("--solver", "cvxpy").selected("traction_qp") == ("daqp", "osqp", "clarabel")

@@ -1,0 +1,433 @@
+"""The scenario spec: everything the study knows about one experiment, declared in one place.
+
+A :class:`Scenario` owns its config dataclass (every parameter documented with its unit and
+validated when the config is built), the template class it anchors, its study variants, the
+robot it runs on, the template controller and the initial state it builds, the metrics and
+report figures it adds, and :meth:`Scenario.run`, which simulates one trial and returns a
+:class:`ScenarioRun`. The runner, the metrics, the CLI, the benchmarks and the sweep read the
+spec; none of them knows a scenario by name.
+
+Adding a scenario: a module in :mod:`study.scenarios` with a :class:`ScenarioConfig` subclass
+and a :class:`Scenario` subclass, and one line in :data:`study.scenarios.SCENARIOS`.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any, ClassVar, Generic, TypeVar, cast
+
+import plants
+from common.errors import ParameterError, check_array, check_range
+from controllers import Capabilities, ControlStack, ProblemSize, TemplateController
+from controllers.errors import UnsupportedPairing
+from controllers.templates.models import Rollout
+from plants import FloatingTorsoModel, HybridState, Trajectory
+from study.errors import check_choice
+
+if TYPE_CHECKING:
+    from study.config import StudyConfig
+
+__all__ = [
+    "ONE_RUN",
+    "Scenario",
+    "ScenarioConfig",
+    "ScenarioRun",
+    "TouchdownConfig",
+    "Variant",
+    "nonnegative",
+    "pair",
+    "target_metrics",
+]
+
+
+def pair(name: str, value: object) -> tuple[float, float]:
+    """``value`` as a finite (x, z) pair, or :class:`ParameterError` naming ``name``."""
+    arr = check_array(name, value, (2,))
+    return float(arr[0]), float(arr[1])
+
+
+def nonnegative(name: str, value: object, n: int) -> tuple[float, ...]:
+    """``value`` as ``n`` finite values >= 0 (e.g. diagonal weights), or
+    :class:`ParameterError` naming ``name``."""
+    arr = check_array(name, value, (n,))
+    if (arr < 0).any():
+        raise ParameterError(f"{name} = {arr.tolist()}; allowed: {n} values >= 0")
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScenarioConfig:
+    """What every scenario sets: the pitch loop (15) and the simulated closed loop.
+
+    Each scenario's config subclass gives the first four their defaults.
+
+    Attributes
+    ----------
+    phi_target : float
+        Pitch target phi* [rad], within +-``PHI_LIMIT``.
+    kp, kd : float
+        Pitch gains of (15) [N m/rad, N m s/rad], kp > 0, kd >= 0; every backend and the
+        improved leap planner receive them.
+    t_final : float
+        Longest simulated time [s], > 0; the trial ends at the first liftoff.
+    control_rate : float
+        Control (zero-order hold) rate [Hz], > 0 (the paper: 1 kHz); its period reaches the
+        backend.
+    substeps : int
+        RK4 steps per control period, >= 1.
+    contact_model : {"pinned", "unilateral"}
+        Toe contact model (the paper's simulations: pinned).
+    """
+
+    #: Largest |phi_target| and |phi_initial| the scenario accepts [rad].
+    PHI_LIMIT: ClassVar[float] = 1.5
+
+    phi_target: float
+    kp: float
+    kd: float
+    t_final: float
+    control_rate: float = 1000.0
+    substeps: int = 1
+    contact_model: str = "pinned"
+
+    def __post_init__(self) -> None:
+        lim = self.PHI_LIMIT
+        check_range("phi_target", self.phi_target, low=-lim, high=lim, unit="rad")
+        check_range("kp", self.kp, low=0.0, unit="N m/rad")
+        check_range("kd", self.kd, low=0.0, low_inclusive=True, unit="N m s/rad")
+        check_range("t_final", self.t_final, low=0.0, unit="s")
+        check_range("control_rate", self.control_rate, low=0.0, unit="Hz")
+        steps = self.substeps
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+            raise ParameterError(f"substeps = {steps!r}; allowed: an integer >= 1")
+        check_choice("contact_model", self.contact_model, [m.value for m in plants.ContactModel])
+
+    @property
+    def pitch_gains(self) -> tuple[float, float]:
+        """(kp, kd) of (15)."""
+        return (self.kp, self.kd)
+
+    @property
+    def control_period(self) -> float:
+        """1 / control_rate [s]."""
+        return 1.0 / self.control_rate
+
+
+@dataclass(frozen=True, kw_only=True)
+class TouchdownConfig(ScenarioConfig):
+    """A scenario around one touchdown: its body state there (fields of
+    :class:`ScenarioConfig` too; the subclass gives the defaults).
+
+    Attributes
+    ----------
+    touchdown_velocity : (float, float)
+        CoM velocity at touchdown [m/s].
+    touchdown_angle : float
+        CoM-to-toe angle from straight down at touchdown [rad], within +-1.2 (negative: the
+        toe ahead in -x).
+    phi_initial : float
+        Pitch at touchdown [rad], within +-``PHI_LIMIT``.
+    """
+
+    touchdown_velocity: tuple[float, float]
+    touchdown_angle: float
+    phi_initial: float
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        velocity = pair("touchdown_velocity", self.touchdown_velocity)
+        object.__setattr__(self, "touchdown_velocity", velocity)
+        check_range("touchdown_angle", self.touchdown_angle, low=-1.2, high=1.2, unit="rad")
+        lim = self.PHI_LIMIT
+        check_range("phi_initial", self.phi_initial, low=-lim, high=lim, unit="rad")
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A way of running a scenario that the study compares (one value of ``variant``).
+
+    Attributes
+    ----------
+    name : str
+        The ``variant`` column of the results ('' for the one run of a scenario without
+        variants).
+    summary : str
+        One line for ``python -m study list``.
+    backend_options : mapping
+        ``{backend: {option: config field}}``: with that backend the variant sets the
+        backend option to the value of the scenario config's field.
+    other_backends : str
+        If not empty, the variant runs only with the backends of ``backend_options``; with
+        any other the trial is skipped with this reason.
+    default : bool
+        ``compare`` runs it by default (the scenario's ``variants`` key).
+    """
+
+    name: str
+    summary: str
+    backend_options: Mapping[str, Mapping[str, str]] = field(default_factory=dict)
+    other_backends: str = ""
+    default: bool = True
+
+    def refusal(self, backend: str) -> str:
+        """Why the variant does not run with ``backend`` ('' when it does)."""
+        if self.other_backends and backend not in self.backend_options:
+            return self.other_backends
+        return ""
+
+    def options(self, config: ScenarioConfig, backend: str) -> dict[str, Any]:
+        """The backend options this variant sets for ``backend``."""
+        fields = self.backend_options.get(backend, {})
+        return {option: getattr(config, name) for option, name in fields.items()}
+
+
+@dataclass(frozen=True)
+class ScenarioRun:
+    """One simulated trial and what it needs for metrics and reports.
+
+    Attributes
+    ----------
+    scenario, backend, solver, variant : str
+        What ran (solver '' for a backend without one).
+    trajectory : Trajectory
+        The closed-loop simulation.
+    plant, controller_model : FloatingTorsoModel
+        The true plant and the controller's own model.
+    phi_target : float
+        phi* [rad].
+    target_velocity : tuple of float or None
+        Liftoff target [m/s] (None when the scenario has none).
+    template : str
+        Template class anchored.
+    capabilities : Capabilities
+        What the backend declared (horizon, template coordinates, ...).
+    reference : Rollout or None
+        The scenario's template model rolled out from the touchdown state and sampled at the
+        trajectory's times, when it has one in closed form (``hopper_slip``: SLIP (26)).
+    problem : ProblemSize or None
+        The last problem size the backend reported (solver-based backends).
+    """
+
+    scenario: str
+    backend: str
+    solver: str
+    variant: str
+    trajectory: Trajectory
+    plant: FloatingTorsoModel
+    controller_model: FloatingTorsoModel
+    phi_target: float
+    target_velocity: tuple[float, float] | None
+    template: str
+    capabilities: Capabilities
+    reference: Rollout | None = None
+    problem: ProblemSize | None = None
+
+    @property
+    def liftoff(self) -> plants.Event | None:
+        """The first liftoff event, if any."""
+        events = self.trajectory.events_named("liftoff")
+        return events[0] if events else None
+
+
+#: The variant of a scenario without variants: its one run, variant ''.
+ONE_RUN = Variant("", "the scenario's one run")
+
+C = TypeVar("C", bound=ScenarioConfig)
+V = TypeVar("V", bound=Variant)
+
+
+class Scenario(ABC, Generic[C, V]):
+    """The spec of one scenario (module docstring).
+
+    Attributes
+    ----------
+    name : str
+        Registered name (``study.scenarios``, the ``scenario`` column, the config section).
+    summary : str
+        One line for ``python -m study list``.
+    Config : type
+        Its frozen config dataclass (a :class:`ScenarioConfig`), the ``[name]`` section.
+    template_class : {"UA", "CFA", "FA"}
+        The template class it anchors (backends that do not anchor it are skipped).
+    variants : tuple of Variant
+        Its study variants; :data:`ONE_RUN` alone when it has none.
+    figures : tuple of str
+        Names of the report figures (:mod:`reports.figures`) drawn from its results.
+    reference_name : str
+        Column prefix of :attr:`ScenarioRun.reference` in the trajectory table.
+    simulation_settings : mapping
+        :class:`plants.SimulationOptions` fields beyond those of the config.
+    """
+
+    name: ClassVar[str]
+    summary: ClassVar[str]
+    Config: type[C]
+    template_class: ClassVar[str]
+    variants: tuple[V, ...]
+    figures: ClassVar[tuple[str, ...]] = ()
+    reference_name: ClassVar[str] = ""
+    simulation_settings: ClassVar[Mapping[str, Any]] = MappingProxyType({})
+
+    def default_config(self) -> C:
+        """The scenario's config at its defaults (every subclass field has one)."""
+        return cast(Callable[[], C], self.Config)()
+
+    # ---------------------------------------------------------------- what it is built of
+    @abstractmethod
+    def robot(self, **params: Any) -> FloatingTorsoModel:
+        """The robot catalog entry (``plants``) with keyword ``params`` (e.g. ``friction``):
+        called once for the true plant and once for the controller's model."""
+
+    @abstractmethod
+    def template(self, config: C, variant: V, model: FloatingTorsoModel) -> TemplateController:
+        """The template controller, built from the controller's ``model``."""
+
+    @abstractmethod
+    def initial_state(self, plant: FloatingTorsoModel, config: C, variant: V) -> HybridState:
+        """The state the trial starts from, on the true ``plant``."""
+
+    def simulation_options(self, config: C) -> plants.SimulationOptions:
+        """Simulator settings: the config's loop, stop at the first liftoff."""
+        return plants.SimulationOptions(
+            t_final=config.t_final,
+            control_rate=config.control_rate,
+            substeps=config.substeps,
+            contact_model=config.contact_model,
+            stop_on=("liftoff",),
+            **self.simulation_settings,
+        )
+
+    def template_reference(
+        self, model: FloatingTorsoModel, state: HybridState, trajectory: Trajectory, config: C
+    ) -> Rollout | None:
+        """The template model rolled out from ``state`` (see :attr:`ScenarioRun.reference`);
+        None by default."""
+        return None
+
+    def target_velocity(self, config: C) -> tuple[float, float] | None:
+        """The liftoff velocity target [m/s], None by default."""
+        return None
+
+    def metrics(self, run: ScenarioRun) -> dict[str, float]:
+        """Summary columns the scenario adds to the common ones ({} by default)."""
+        return {}
+
+    def claims(self, config: StudyConfig) -> dict[str, Any]:
+        """Numbers for the paper-vs-study table that are not trial rows ({} by default)."""
+        return {}
+
+    # ---------------------------------------------------------------- variants
+    @property
+    def default_variants(self) -> tuple[str, ...]:
+        """The variants ``compare`` runs by default."""
+        return tuple(v.name for v in self.variants if v.default)
+
+    @property
+    def has_variants(self) -> bool:
+        """Whether the scenario has named variants (then its config section has the key
+        ``variants``: which of them ``compare`` runs)."""
+        return any(v.name for v in self.variants)
+
+    def variant(self, name: str | None = None) -> V:
+        """The variant ``name`` (None: the first default one); raises
+        :class:`ParameterError` with a close match if unknown."""
+        chosen = self.default_variants[0] if name is None else name
+        by_name = {v.name: v for v in self.variants}
+        return by_name[check_choice("variant", chosen, by_name)]
+
+    # ---------------------------------------------------------------- one trial
+    def run(
+        self,
+        config: C | None = None,
+        backend: str = "decoupled",
+        solver: str | None = None,
+        *,
+        variant: str | None = None,
+        backend_options: Mapping[str, Any] | None = None,
+        plant: FloatingTorsoModel | None = None,
+        controller_model: FloatingTorsoModel | None = None,
+        observe: Callable[[HybridState], HybridState] | None = None,
+    ) -> ScenarioRun:
+        """Simulate one trial.
+
+        Parameters
+        ----------
+        config : Config, optional
+            The scenario's config (defaults if None).
+        backend, solver : str
+            The anchoring backend and its solver (None: the backend's default).
+        variant : str, optional
+            One of :attr:`variants` (None: the first default).
+        backend_options : mapping, optional
+            Backend options (the config's backend section); the variant's own options go on
+            top (:class:`Variant`).
+        plant, controller_model : FloatingTorsoModel, optional
+            The true plant and the controller's model (:meth:`robot` each by default; sweeps
+            make them differ).
+        observe : callable, optional
+            Maps the true state to the measured one (noise, delay, estimate errors).
+
+        Raises
+        ------
+        UnsupportedPairing
+            The variant does not run with ``backend``.
+        """
+        cfg = config if config is not None else self.default_config()
+        var = self.variant(variant)
+        reason = var.refusal(backend)
+        if reason:
+            raise UnsupportedPairing(reason)
+        true = plant if plant is not None else self.robot()
+        own = controller_model if controller_model is not None else self.robot()
+        options = {**(backend_options or {}), **var.options(cfg, backend)}
+        if solver is not None:
+            options["solver"] = solver
+        template = self.template(cfg, var, own)
+        state = self.initial_state(true, cfg, var)
+        stack = _control_stack(own, template, backend, options, cfg)
+        traj = plants.simulate(true, state, stack, self.simulation_options(cfg), observe=observe)
+        return ScenarioRun(
+            scenario=self.name,
+            backend=backend,
+            solver=solver or "",
+            variant=var.name,
+            trajectory=traj,
+            plant=true,
+            controller_model=own,
+            phi_target=cfg.phi_target,
+            target_velocity=self.target_velocity(cfg),
+            template=template.template,
+            capabilities=stack.backend.capabilities,
+            reference=self.template_reference(own, state, traj, cfg),
+            problem=stack.last_problem,
+        )
+
+
+def target_metrics(run: ScenarioRun) -> dict[str, float]:
+    """The columns of a leap with a liftoff velocity target: ``target_vx``, ``target_vz``
+    [m/s] and, after a liftoff, ``liftoff_velocity_error`` |v - v*| [m/s]."""
+    if run.target_velocity is None:
+        return {}
+    vx, vz = run.target_velocity
+    out = {"target_vx": vx, "target_vz": vz}
+    lo = run.liftoff
+    if lo is not None and lo.x is not None and lo.xdot is not None:
+        out["liftoff_velocity_error"] = math.hypot(lo.xdot[0] - vx, lo.xdot[1] - vz)
+    return out
+
+
+def _control_stack(
+    model: FloatingTorsoModel,
+    template: TemplateController,
+    backend: str,
+    options: dict[str, Any],
+    config: ScenarioConfig,
+) -> ControlStack:
+    """The template + backend stack on the controller's ``model``."""
+    from study._premerge import make_backend
+
+    return ControlStack(model, template, make_backend(backend, config.pitch_gains, **options))

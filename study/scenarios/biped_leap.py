@@ -1,0 +1,153 @@
+"""``biped_leap`` (Sec. V-B, Fig. 6): FA leap of the sagittal biped from double stance.
+
+The biped servoes its CoM velocity to a takeoff target with the FA template while the pitch
+goes to level. Two variants (the two cases of Fig. 6): ``unlevel``, the pitch initially
+``phi_initial`` with both toes on level ground, and ``uneven``, a level body with the front
+toe ``step_height`` above the back one. The trial starts at rest and ends at liftoff.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+import plants
+from common.errors import check_range
+from controllers.templates.servo import FAServo
+from plants import FloatingTorsoModel, HybridState
+from study.scenarios.base import (
+    Scenario,
+    ScenarioConfig,
+    ScenarioRun,
+    Variant,
+    pair,
+    target_metrics,
+)
+
+__all__ = ["VARIANTS", "BipedCase", "BipedLeap", "BipedLeapConfig"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class BipedLeapConfig(ScenarioConfig):
+    """``[biped_leap]`` (fields of :class:`~study.scenarios.base.ScenarioConfig` too).
+
+    Attributes
+    ----------
+    phi_target : float
+        phi* [rad] (level: 0), within +-``PHI_LIMIT`` = 0.8 (beyond it a hip of the nominal
+        stance nears the ground).
+    kp, kd : float
+        Pitch gains (15) [N m/rad, N m s/rad] (biped inertia 0.08 kg m^2; 30 rad/s critically
+        damped).
+    t_final : float
+        Longest simulated time [s]; the trial ends at liftoff.
+    phi_initial : float
+        Initial pitch [rad] of ``unlevel``, within +-``PHI_LIMIT``.
+    step_height : float
+        Height of the front toe above the back toe of ``uneven`` [m], within +-0.15.
+    stance_height : float
+        Initial CoM height above the back toe [m], in [0.05, 0.3].
+    target_velocity : (float, float)
+        Takeoff velocity [m/s] (Fig. 6: (-0.5, 1.75)).
+    k_v : float
+        FA velocity servo bandwidth [1/s], > 0.
+    tolerance : float
+        Release when the velocity error is below this [m/s], > 0.
+    max_leg_length : float
+        Release when a leg extends past this [m], > 0.
+    """
+
+    PHI_LIMIT = 0.8
+
+    phi_target: float = 0.0
+    kp: float = 72.0
+    kd: float = 4.8
+    t_final: float = 0.6
+    phi_initial: float = 0.15
+    step_height: float = 0.05
+    stance_height: float = 0.17
+    target_velocity: tuple[float, float] = (-0.5, 1.75)
+    k_v: float = 25.0
+    tolerance: float = 0.02
+    max_leg_length: float = 0.34
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "target_velocity", pair("target_velocity", self.target_velocity))
+        lim = self.PHI_LIMIT
+        check_range("phi_initial", self.phi_initial, low=-lim, high=lim, unit="rad")
+        check_range("step_height", self.step_height, low=-0.15, high=0.15, unit="m")
+        check_range("stance_height", self.stance_height, low=0.05, high=0.3, unit="m")
+        check_range("k_v", self.k_v, low=0.0, unit="1/s")
+        check_range("tolerance", self.tolerance, low=0.0, unit="m/s")
+        check_range("max_leg_length", self.max_leg_length, low=0.0, unit="m")
+
+
+@dataclass(frozen=True)
+class BipedCase(Variant):
+    """A biped case.
+
+    Attributes
+    ----------
+    uneven_footing : bool
+        Level body, front toe ``step_height`` up (else pitched ``phi_initial``, level toes).
+    """
+
+    uneven_footing: bool = False
+
+
+VARIANTS = (
+    BipedCase("unlevel", "pitch initially phi_initial, toes level"),
+    BipedCase("uneven", "level pitch, front toe step_height up", uneven_footing=True),
+)
+
+
+class BipedLeap(Scenario[BipedLeapConfig, BipedCase]):
+    """The ``biped_leap`` spec (module docstring)."""
+
+    name = "biped_leap"
+    summary = "sagittal biped leap from double stance, FA template, two cases (Fig. 6)"
+    Config = BipedLeapConfig
+    template_class = "FA"
+    variants = VARIANTS
+    figures = ("fig6",)
+
+    def robot(self, **params: Any) -> FloatingTorsoModel:
+        """:func:`plants.sagittal_biped`."""
+        return plants.sagittal_biped(**params)
+
+    def template(
+        self, config: BipedLeapConfig, variant: BipedCase, model: FloatingTorsoModel
+    ) -> FAServo:
+        """The FA velocity servo; the legs hold their rest length in flight."""
+        return FAServo(
+            config.target_velocity,
+            config.phi_target,
+            config.k_v,
+            config.tolerance,
+            config.max_leg_length,
+            flight_length=model.legs[0].rest_length,
+        )
+
+    def initial_state(
+        self, plant: FloatingTorsoModel, config: BipedLeapConfig, variant: BipedCase
+    ) -> HybridState:
+        """Double stance at rest: toes below the hips of the level (or pitched) body."""
+        if variant.uneven_footing:
+            phi, front_z = 0.0, config.step_height
+        else:
+            phi, front_z = config.phi_initial, 0.0
+        x0 = np.array([0.0, config.stance_height, phi])
+        hips = [x0[:2] + plants.rotation(phi) @ np.asarray(leg.hip_offset) for leg in plant.legs]
+        toes = np.array([[hips[0][0], front_z], [hips[1][0], 0.0]])
+        return plants.initial_state(plant, x0, np.zeros(3), toes=toes)
+
+    def target_velocity(self, config: BipedLeapConfig) -> tuple[float, float]:
+        """``target_velocity`` [m/s]."""
+        return config.target_velocity
+
+    def metrics(self, run: ScenarioRun) -> dict[str, float]:
+        """:func:`~study.scenarios.base.target_metrics`."""
+        return target_metrics(run)
