@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 
 import plants
-from controllers import ControlStack, available_backends
-from study._premerge import backend_class, make_backend
+from controllers import available_backends
+from study._premerge import backend_class
 from study.scenarios import get_scenario
 from study.timing import Distribution
 
@@ -84,8 +84,7 @@ def _step_benchmarks(passes: int) -> list[Distribution]:
         stacks = {}
         for backend, solver in cells:
             opts = {"solver": solver} if solver else {}
-            template = spec.template(cfg, spec.variant(STEP_VARIANT), model)
-            stack = ControlStack(model, template, make_backend(backend, cfg.pitch_gains, **opts))
+            stack = spec.control_stack(cfg, spec.variant(STEP_VARIANT), model, backend, opts)
             stack(states[0])  # touchdown: reset + plan (not a steady 1 kHz step)
             stacks[(backend, solver)] = stack
         for state in states[1:]:

@@ -10,17 +10,13 @@ from numpy.testing import assert_allclose
 
 import plants
 from controllers import TemplateCommand
-from controllers.templates.leap import CFALeap, paper_plan
+from controllers.templates.leap import CFALeap, ImprovedLeap, PaperLeap
+from controllers.templates.leap_planner import paper_plan
 from controllers.templates.models import rollout, slip_force
 from controllers.templates.waitpush import WaitPush, raibert_angle
-from study.scenarios import (
-    BipedLeapConfig,
-    HopperSlipConfig,
-    MonopedLeapConfig,
-    run_biped_leap,
-    run_hopper_slip,
-    run_monoped_leap,
-)
+from study.scenarios import HopperSlipConfig, MonopedLeapConfig, get_scenario
+
+HOPPER, MONOPED, BIPED = (get_scenario(n) for n in ("hopper_slip", "monoped_leap", "biped_leap"))
 
 
 def liftoff_errors(run):
@@ -52,7 +48,7 @@ LEAP_CASES = [
 def test_improved_leap_hits_the_target(case, record_property):
     """Improved CFA controller + decoupled, nominal model, pinned toes: liftoff velocity
     within 0.1 m/s of the target and |phi - phi*| within 0.05 rad (issue bounds)."""
-    run = run_monoped_leap(MonopedLeapConfig(**case), "decoupled")
+    run = MONOPED.run(MonopedLeapConfig(**case), "decoupled")
     v_err, phi_err = liftoff_errors(run)
     fn_min, ratio = traction_report(run)
     record_property("liftoff_velocity_error", v_err)
@@ -65,7 +61,7 @@ def test_improved_leap_hits_the_target(case, record_property):
 def test_paper_leap_runs_and_its_error_is_reported(record_property):
     """The paper-faithful (30)-(34) variant lifts off with a larger error (reported, not
     asserted away: DESIGN.md 4.9); only that it completes the leap is asserted."""
-    run = run_monoped_leap(MonopedLeapConfig(variant="paper"), "decoupled")
+    run = MONOPED.run(backend="decoupled", variant="paper")
     v_err, phi_err = liftoff_errors(run)
     record_property("paper_liftoff_velocity_error", v_err)
     record_property("paper_pitch_error", phi_err)
@@ -88,17 +84,84 @@ def test_paper_plan_satisfies_eqs_32_to_34():
     )
 
 
-def test_leap_controller_rejects_bad_input():
+@pytest.mark.parametrize("cls", [PaperLeap, ImprovedLeap])
+def test_leap_controller_rejects_bad_input(cls):
     with pytest.raises(ValueError, match="phi_target = nan"):
-        CFALeap(phi_target=math.nan)
+        cls(phi_target=math.nan)
     with pytest.raises(ValueError, match="k_v = -1"):
-        CFALeap(k_v=-1.0)
-    with pytest.raises(ValueError, match="variant = 'fancy'"):
-        CFALeap(variant="fancy")  # type: ignore[arg-type]
+        cls(k_v=-1.0)
     with pytest.raises(ValueError, match=r"target_velocity = \[0, 0\]"):
-        CFALeap(target_velocity=(0.0, 0.0))
+        cls(target_velocity=(0.0, 0.0))
+
+
+def test_each_leap_controller_rejects_its_own_bad_options():
+    with pytest.raises(ValueError, match="momentum = 'fancy'"):
+        PaperLeap(momentum="fancy")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"alpha_filter = -0\.1"):
+        PaperLeap(alpha_filter=-0.1)
     with pytest.raises(ValueError, match=r"pitch_gains = \[nan, 1.0\]"):
-        CFALeap(pitch_gains=(math.nan, 1.0))
+        ImprovedLeap(pitch_gains=(math.nan, 1.0))
+    with pytest.raises(ValueError, match=r"replan_period = -0\.01"):
+        ImprovedLeap(replan_period=-0.01)
+    with pytest.raises(TypeError):  # each class takes only the options it uses
+        PaperLeap(pitch_gains=(20.0, 1.6))  # type: ignore[call-arg]
+    with pytest.raises(TypeError):
+        ImprovedLeap(switch_sharpness=50.0)  # type: ignore[call-arg]
+    with pytest.raises(TypeError):  # the shared base is abstract
+        CFALeap()  # type: ignore[abstract]
+
+
+def run_improved_leap(replan_period: float):
+    """The nominal monoped leap (decoupled) with an ImprovedLeap that re-plans every period."""
+    from controllers import ControlStack, make_backend
+    from study.scenarios.monoped_leap import initial_state
+
+    cfg = MonopedLeapConfig()
+    model = plants.offset_hip_monoped()
+    gains = (cfg.kp, cfg.kd)
+    template = ImprovedLeap(
+        target_velocity=cfg.target_velocity,
+        phi_target=cfg.phi_target,
+        rho_liftoff=cfg.rho_liftoff,
+        touchdown_angle=cfg.touchdown_angle,
+        touchdown_length=cfg.touchdown_length,
+        pitch_gains=gains,
+        replan_period=replan_period,
+    )
+    backend = make_backend("decoupled", kp=cfg.kp, kd=cfg.kd)
+    stack = ControlStack(model, template, backend, control_period=1e-3, pitch_gains=gains)
+    options = plants.SimulationOptions(t_final=cfg.t_final, stop_on=("liftoff",))
+    traj = plants.simulate(model, initial_state(model, cfg), stack, options)
+    lo = traj.events_named("liftoff")[0]
+    return traj, math.hypot(
+        lo.xdot[0] - cfg.target_velocity[0], lo.xdot[1] - cfg.target_velocity[1]
+    )
+
+
+def test_replan_period_replans_during_wait_and_keeps_the_nominal_result():
+    """replan_period = 10 ms: a new plan (psi_switch) on every 10th wait step and none in
+    push; in the nominal case the re-plans only absorb the ZOH error, so the liftoff error
+    stays within 1 mm/s of the plan-once run (both far inside the 0.1 m/s bound)."""
+    once, err_once = run_improved_leap(0.0)
+    traj, err = run_improved_leap(0.01)
+    for tr, plans in ((once, lambda n: 1), (traj, lambda n: 1 + (n - 1) // 10)):
+        mode, psi_switch = tr.diagnostics["template_mode"], tr.diagnostics["psi_p"]
+        wait, push = mode == 1, mode == 2
+        assert np.unique(psi_switch[wait]).size == plans(int(wait.sum()))
+        assert np.unique(psi_switch[push]).size == 1  # no re-plan after the switch
+    assert err_once < 0.01 and abs(err - err_once) < 1e-3
+
+
+def test_planner_tolerances_are_consistent_and_the_nominal_plan_meets_both():
+    """Newton iterates to NEWTON_TOL; a plan counts as converged below the looser
+    TARGET_TOL, so every Newton success is a converged plan."""
+    from controllers.templates import leap_planner
+
+    assert leap_planner.NEWTON_TOL < leap_planner.TARGET_TOL
+    traj, _ = run_improved_leap(0.0)
+    stance = traj.diagnostics["template_mode"] >= 1
+    assert np.all(traj.diagnostics["plan_residual"][stance] < leap_planner.NEWTON_TOL)
+    assert np.all(traj.diagnostics["plan_converged"][stance] == 1.0)
 
 
 # ---------------------------------------------------------------------- hopper / SLIP
@@ -107,8 +170,8 @@ def test_level_hopper_is_exactly_slip():
     simulator's RK4 at 1 kHz x 8 substeps has error ~(h w)^4 rho ~ 1e-11 m, far below the
     1e-8 m bound; the SLIP reference is DOP853 at rtol 1e-12."""
     cfg = HopperSlipConfig(phi_initial=-1.0, phi_target=-1.0, substeps=8)
-    run = run_hopper_slip(cfg, "decoupled")
-    tr, slip = run.trajectory, run.extras["slip"]
+    run = HOPPER.run(cfg, "decoupled")
+    tr, slip = run.trajectory, run.reference
     assert tr.termination == "liftoff"
     com = tr.x[:, :2] - tr.toes[:, 0]
     assert_allclose(com, slip.r[: len(com)], atol=1e-8)
@@ -119,8 +182,8 @@ def test_hopper_virtual_com_is_closer_to_slip_than_the_physical_com(record_prope
     closely than its physical CoM does, while the pitch converges; both RMS gaps reported."""
     from controllers.templates.state import template_state
 
-    run = run_hopper_slip(HopperSlipConfig(), "decoupled")
-    tr, slip = run.trajectory, run.extras["slip"]
+    run = HOPPER.run(HopperSlipConfig(), "decoupled")
+    tr, slip = run.trajectory, run.reference
     virt = np.array(
         [
             template_state(
@@ -163,7 +226,7 @@ def test_slip_rollout_conserves_energy():
 @pytest.mark.parametrize("backend", ["decoupled", "traction_qp"])
 def test_biped_levels_the_pitch_while_servoing_the_com(case, backend):
     """Sec. V-B: the pitch goes to level and the CoM velocity to the takeoff target."""
-    run = run_biped_leap(BipedLeapConfig(case=case), backend)
+    run = BIPED.run(backend=backend, variant=case)
     lo = run.liftoff
     assert lo is not None
     assert abs(lo.x[2]) < 0.03
@@ -203,7 +266,7 @@ def test_template_command_force_is_along_the_virtual_leg_for_cfa():
 
     model = plants.offset_hip_monoped()
     state = plants.initial_state(model, [0.05, 0.28, -0.4], [-1.5, -0.3, 1.0], toes=[[0.0, 0.0]])
-    ctrl = CFALeap(variant="paper")
+    ctrl = PaperLeap()
     ts = template_state(model, state, ctrl.phi_target)
     ctrl.touchdown(model, state, ts)
     cmd: TemplateCommand = ctrl.stance(model, state, ts)

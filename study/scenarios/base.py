@@ -340,6 +340,26 @@ class Scenario(ABC, Generic[C, V]):
         return by_name[check_choice("variant", chosen, by_name)]
 
     # ---------------------------------------------------------------- one trial
+    def control_stack(
+        self,
+        config: C,
+        variant: V,
+        model: FloatingTorsoModel,
+        backend: str,
+        options: Mapping[str, Any],
+    ) -> ControlStack:
+        """The variant's template controller and ``backend`` (built with ``options``) on
+        the controller's ``model``, at the config's control period and pitch gains."""
+        from study._premerge import make_backend
+
+        return ControlStack(
+            model,
+            self.template(config, variant, model),
+            make_backend(backend, config.pitch_gains, **options),
+            control_period=config.control_period,
+            pitch_gains=config.pitch_gains,
+        )
+
     def run(
         self,
         config: C | None = None,
@@ -386,9 +406,8 @@ class Scenario(ABC, Generic[C, V]):
         options = {**(backend_options or {}), **var.options(cfg, backend)}
         if solver is not None:
             options["solver"] = solver
-        template = self.template(cfg, var, own)
         state = self.initial_state(true, cfg, var)
-        stack = _control_stack(own, template, backend, options, cfg)
+        stack = self.control_stack(cfg, var, own, backend, options)
         traj = plants.simulate(true, state, stack, self.simulation_options(cfg), observe=observe)
         return ScenarioRun(
             scenario=self.name,
@@ -400,7 +419,7 @@ class Scenario(ABC, Generic[C, V]):
             controller_model=own,
             phi_target=cfg.phi_target,
             target_velocity=self.target_velocity(cfg),
-            template=template.template,
+            template=stack.template.template,
             capabilities=stack.backend.capabilities,
             reference=self.template_reference(own, state, traj, cfg),
             problem=stack.last_problem,
@@ -418,16 +437,3 @@ def target_metrics(run: ScenarioRun) -> dict[str, float]:
     if lo is not None and lo.x is not None and lo.xdot is not None:
         out["liftoff_velocity_error"] = math.hypot(lo.xdot[0] - vx, lo.xdot[1] - vz)
     return out
-
-
-def _control_stack(
-    model: FloatingTorsoModel,
-    template: TemplateController,
-    backend: str,
-    options: dict[str, Any],
-    config: ScenarioConfig,
-) -> ControlStack:
-    """The template + backend stack on the controller's ``model``."""
-    from study._premerge import make_backend
-
-    return ControlStack(model, template, make_backend(backend, config.pitch_gains, **options))

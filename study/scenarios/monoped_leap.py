@@ -18,14 +18,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 import plants
 from common.errors import check_range
 from controllers import TemplateCommand, TemplateReference, available_backends
-from controllers.templates.leap import CFALeap
+from controllers.templates.leap import CFALeap, ImprovedLeap, LeapOptions, PaperLeap
 from plants import FloatingTorsoModel, HybridState
 from study.scenarios.base import (
     Scenario,
@@ -130,13 +130,13 @@ class LeapVariant(Variant):
     Attributes
     ----------
     paper : bool
-        The paper's (30)-(34) (else the improved planned leap).
+        The paper's (30)-(34), :class:`PaperLeap` (else the planned :class:`ImprovedLeap`).
     momentum : {"total", "alpha"}
         Paper variants: the total momentum about the toe or the literal alpha (31).
     """
 
     paper: bool = False
-    momentum: str = "total"
+    momentum: Literal["total", "alpha"] = "total"
 
 
 VARIANTS = (
@@ -192,20 +192,23 @@ class MonopedLeap(Scenario[MonopedLeapConfig, LeapVariant]):
     def template(
         self, config: MonopedLeapConfig, variant: LeapVariant, model: FloatingTorsoModel
     ) -> CFALeap:
-        """The CFA leap controller of the variant."""
-        return CFALeap(
-            target_velocity=config.target_velocity,
-            phi_target=config.phi_target,
-            variant="paper" if variant.paper else "improved",
-            k_v=config.k_v,
-            switch_sharpness=config.switch_sharpness,
-            rho_liftoff=config.rho_liftoff,
-            alpha_filter=config.alpha_filter,
-            touchdown_angle=config.touchdown_angle,
-            touchdown_length=config.touchdown_length,
-            pitch_gains=config.pitch_gains,
-            momentum=variant.momentum,  # type: ignore[arg-type]
-        )
+        """The leap controller of the variant: :class:`PaperLeap` or :class:`ImprovedLeap`."""
+        shared: LeapOptions = {
+            "target_velocity": config.target_velocity,
+            "phi_target": config.phi_target,
+            "k_v": config.k_v,
+            "rho_liftoff": config.rho_liftoff,
+            "touchdown_angle": config.touchdown_angle,
+            "touchdown_length": config.touchdown_length,
+        }
+        if variant.paper:
+            return PaperLeap(
+                switch_sharpness=config.switch_sharpness,
+                alpha_filter=config.alpha_filter,
+                momentum=variant.momentum,
+                **shared,
+            )
+        return ImprovedLeap(pitch_gains=config.pitch_gains, **shared)
 
     def initial_state(
         self, plant: FloatingTorsoModel, config: MonopedLeapConfig, variant: LeapVariant
