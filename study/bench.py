@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import platform
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -46,15 +46,22 @@ HORIZON_CASES: tuple[tuple[str, dict[str, Any], str], ...] = (
 )
 
 
-def _stance_states() -> tuple[plants.FloatingTorsoModel, list[plants.HybridState]]:
-    run = get_scenario(SCENARIO).run(backend="decoupled")
+class _Stance(NamedTuple):
+    """A recorded stance: the controller's model and the stance states in time order."""
+
+    model: plants.FloatingTorsoModel
+    states: list[plants.HybridState]
+
+
+def _stance_states() -> _Stance:
+    run = get_scenario(SCENARIO).run(backend=REFERENCE)
     tr = run.trajectory
     states = [
         plants.HybridState(t, x, xd, tuple(c), toes, np.zeros((1, 2)))
         for t, x, xd, c, toes in zip(tr.t, tr.x, tr.xdot, tr.contact, tr.toes)
         if c.any()
     ]
-    return run.controller_model, states
+    return _Stance(run.controller_model, states)
 
 
 def _pointwise_cells(model: plants.FloatingTorsoModel) -> list[tuple[str, str | None]]:

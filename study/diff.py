@@ -147,7 +147,15 @@ def _flat_claims(directory: Path) -> dict[str, Any]:
     return out
 
 
-def _summary(directory: Path) -> tuple[dict[tuple[str, ...], dict[str, str]], list[str]]:
+@dataclass(frozen=True)
+class _Summary:
+    """The rows of a ``summary.csv`` by their key, and its columns in file order."""
+
+    rows: dict[tuple[str, ...], dict[str, str]]
+    columns: list[str]
+
+
+def _summary(directory: Path) -> _Summary:
     path = directory / "summary.csv"
     try:
         with path.open(newline="") as fh:
@@ -159,7 +167,7 @@ def _summary(directory: Path) -> tuple[dict[tuple[str, ...], dict[str, str]], li
     missing = [c for c in ROW_KEY if c not in columns]
     if missing:
         raise UsageError(f"diff {path}: not a study summary (no column {missing[0]})")
-    return {tuple(r[c] for c in ROW_KEY): r for r in rows}, columns
+    return _Summary({tuple(r[c] for c in ROW_KEY): r for r in rows}, columns)
 
 
 def _compare(
@@ -186,9 +194,12 @@ def diff_outputs(
         ca, cb = _flat_config(a), _flat_config(b)
         config_diffs = _compare(ca, cb, tol, str)
         keys = len(set(ca) | set(cb))
-    (rows_a, cols_a), (rows_b, cols_b) = _summary(a), _summary(b)
+    sa, sb = _summary(a), _summary(b)
+    rows_a, rows_b = sa.rows, sb.rows
     columns = [
-        c for c in dict.fromkeys(cols_a + cols_b) if c not in TIMING_COLUMNS and c not in ROW_KEY
+        c
+        for c in dict.fromkeys(sa.columns + sb.columns)
+        if c not in TIMING_COLUMNS and c not in ROW_KEY
     ]
     summary: list[Difference] = []
     for row in sorted(set(rows_a) | set(rows_b)):

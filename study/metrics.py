@@ -39,7 +39,7 @@ qp_nnz                         (QP: objective upper triangle + orthogonality row
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -49,7 +49,17 @@ from controllers.templates.state import template_state
 from plants import HybridState
 from study.scenarios import ScenarioRun, get_scenario
 
-__all__ = ["SUMMARY_COLUMNS", "summary_row", "trajectory_table", "virtual_com_series"]
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = [
+    "SUMMARY_COLUMNS",
+    "TIMING_COLUMNS",
+    "skipped_row",
+    "summary_row",
+    "trajectory_table",
+    "virtual_com_series",
+]
 
 SUMMARY_COLUMNS = [
     "scenario", "backend", "solver", "variant", "status", "success", "failure_reason",
@@ -96,7 +106,9 @@ def virtual_com_series(run: ScenarioRun) -> dict[str, np.ndarray]:
     return out
 
 
-def trajectory_table(run: ScenarioRun, virtual: dict[str, np.ndarray] | None = None):
+def trajectory_table(
+    run: ScenarioRun, virtual: dict[str, np.ndarray] | None = None
+) -> pd.DataFrame:
     """The per-step trajectory (pandas DataFrame): the ``Trajectory`` columns plus ``mode``
     (template mode), ``rx, rz, rvx, rvz`` (virtual CoM rel. to the toe centroid),
     ``u_phi``, ``u_c``, ``step_time_us``, hip positions ``hip{j}_x, hip{j}_z`` and, when the
