@@ -123,7 +123,7 @@ class ControlStack:
         if legs != self._legs:
             self._legs = legs
             self.task = AnchoringTask(legs, self.control_period, self.pitch_gains)
-            self.backend.reset(self.model, self.task.legs)
+            self.backend.reset(self.model, self.task)
             self.template.touchdown(self.model, state, ts)
         cmd = self.template.stance(self.model, state, ts, reference=self._horizon)
         res = self.backend.compute(state.t, state, cmd)

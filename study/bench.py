@@ -25,7 +25,7 @@ import numpy as np
 
 import plants
 from controllers import available_backends
-from study._premerge import backend_class
+from controllers.registry import backend_class
 from study.scenarios import get_scenario
 from study.timing import Distribution
 

@@ -75,7 +75,7 @@ def _bar(desc: str) -> Any:
 def _solvers() -> dict[str, tuple[str, ...]]:
     """The accepted solvers of every available backend that has any."""
     from controllers import available_backends
-    from study._premerge import backend_class
+    from controllers.registry import backend_class
 
     return {
         name: backend_class(name).solvers
@@ -172,7 +172,7 @@ def _compare(args: argparse.Namespace) -> int:
 
 def _list(args: argparse.Namespace) -> int:
     from controllers import available_backends
-    from controllers.solvers.qp import SOLVERS
+    from controllers.solvers import available_solvers
     from study.scenarios import SCENARIOS
 
     print("scenarios:")
@@ -189,13 +189,15 @@ def _list(args: argparse.Namespace) -> int:
         if name in accepted:
             print(f"    solvers: {', '.join(accepted[name])}")
     print("solvers:")
-    import importlib.util
-
-    for name, (_cls, module, extra) in SOLVERS.items():
-        have = importlib.util.find_spec(module) is not None
-        state = "available" if have else f"unavailable (pip install 'anchoring-study[{extra}]')"
-        takers = ", ".join(b for b, s in accepted.items() if name in s)
-        print(f"  {name:22s} {state:12s} accepted by {takers or 'no backend'}")
+    registered = available_solvers()
+    for name in dict.fromkeys([*registered, *(s for names in accepted.values() for s in names)]):
+        takers = ", ".join(b for b, names in accepted.items() if name in names) or "no backend"
+        entry = registered.get(name)
+        if entry is None:
+            print(f"  {name:22s} {'':12s} the backend's own (accepted by {takers})")
+            continue
+        state = "available" if entry.available else f"unavailable ({entry.reason})"
+        print(f"  {name:22s} {state:12s} {entry.summary} (accepted by {takers})")
     return 0
 
 

@@ -50,7 +50,7 @@ from common.suggest import did_you_mean, unknown_choice
 from common.toml import read_toml, toml_value
 from controllers import available_backends
 from controllers.errors import BackendUnavailable
-from study._premerge import backend_class
+from controllers.registry import backend_class
 from study.errors import ConfigError, check_choices
 from study.scenarios import SCENARIOS
 

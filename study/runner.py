@@ -28,9 +28,8 @@ import numpy as np
 
 from common.errors import StudyError
 from common.suggest import unknown_choice
-from controllers import available_backends
+from controllers import available_backends, make_backend
 from plants import FloatingTorsoModel, HybridState
-from study._premerge import make_backend
 from study.config import StudyConfig, to_toml
 from study.metrics import (
     SUMMARY_COLUMNS,

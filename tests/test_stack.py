@@ -55,8 +55,8 @@ class RecordingBackend(AnchoringBackend):
     def __init__(self) -> None:
         self.resets: list[tuple[int, ...]] = []
 
-    def reset(self, model, legs):
-        self.resets.append(legs)
+    def reset(self, model, task):
+        self.resets.append(task.legs)
         self.m = model.m
 
     def compute(self, t, state, command):
@@ -144,7 +144,7 @@ def test_pointwise_backend_gets_no_reference_from_the_leap(monkeypatch):
     from controllers.templates.leap import PaperLeap
 
     model, state = stance_state()
-    backend = make_backend("decoupled", kp=50.0, kd=2.45)
+    backend = make_backend("decoupled")
     compute, seen = backend.compute, []
 
     def recording_compute(t, s, command):

@@ -128,7 +128,7 @@ def run_improved_leap(replan_period: float):
         pitch_gains=gains,
         replan_period=replan_period,
     )
-    backend = make_backend("decoupled", kp=cfg.kp, kd=cfg.kd)
+    backend = make_backend("decoupled")
     stack = ControlStack(model, template, backend, control_period=1e-3, pitch_gains=gains)
     options = plants.SimulationOptions(t_final=cfg.t_final, stop_on=("liftoff",))
     traj = plants.simulate(model, initial_state(model, cfg), stack, options)

@@ -24,6 +24,7 @@ import plants
 from common.errors import ParameterError, check_array, check_range
 from controllers import Capabilities, ControlStack, ProblemSize, TemplateController
 from controllers.errors import UnsupportedPairing
+from controllers.registry import make_backend
 from controllers.templates.models import Rollout
 from plants import FloatingTorsoModel, HybridState, Trajectory
 from study.errors import check_choice
@@ -350,12 +351,10 @@ class Scenario(ABC, Generic[C, V]):
     ) -> ControlStack:
         """The variant's template controller and ``backend`` (built with ``options``) on
         the controller's ``model``, at the config's control period and pitch gains."""
-        from study._premerge import make_backend
-
         return ControlStack(
             model,
             self.template(config, variant, model),
-            make_backend(backend, config.pitch_gains, **options),
+            make_backend(backend, **options),
             control_period=config.control_period,
             pitch_gains=config.pitch_gains,
         )

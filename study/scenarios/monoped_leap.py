@@ -24,7 +24,13 @@ import numpy as np
 
 import plants
 from common.errors import check_range
-from controllers import TemplateCommand, TemplateReference, available_backends
+from controllers import (
+    AnchoringTask,
+    TemplateCommand,
+    TemplateReference,
+    available_backends,
+    make_backend,
+)
 from controllers.templates.leap import CFALeap, ImprovedLeap, LeapOptions, PaperLeap
 from plants import FloatingTorsoModel, HybridState
 from study.scenarios.base import (
@@ -232,10 +238,8 @@ class MonopedLeap(Scenario[MonopedLeapConfig, LeapVariant]):
         cfg = replace(config.section(self.name), time_before_touchdown=0.0)
         state = initial_state(model, cfg)
         options = {**config.backend_options("mpc"), "form": "paper"}
-        from study._premerge import make_backend
-
         backend = make_backend("mpc", **options)
-        backend.reset(model, (0,))
+        backend.reset(model, AnchoringTask((0,), cfg.control_period, cfg.pitch_gains))
         target = np.array([0.0, float(state.x[1]), cfg.phi_target, 0.0, 0.0, 0.0])
         command = TemplateCommand(
             "wait", cfg.phi_target, "CFA", reference=TemplateReference(target)
