@@ -1,4 +1,11 @@
 """Experiments: scenarios, the closed loop, metrics, benchmarks and the CLI.
 
-Run ``python -m study --help``.
+* :mod:`study.scenarios`: one module per scenario, each a spec (config, template, variants,
+  robot, initial state, metrics, figures) in the registry ``SCENARIOS``;
+* :mod:`study.config`: the config built from its owners' dataclasses (``[study]``, one
+  section per scenario and per backend), TOML and ``--set``;
+* :mod:`study.runner`: the comparison (trials, output directory); :mod:`study.metrics`:
+  the summary row and the trajectory table; :mod:`study.diff`: two outputs compared;
+* :mod:`study.sweep`: robustness sweeps; :mod:`study.bench`: timing benchmarks;
+* :mod:`study.cli`: ``python -m study --help``.
 """

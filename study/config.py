@@ -36,12 +36,11 @@ from __future__ import annotations
 
 import dataclasses
 import re
-import types
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
@@ -165,7 +164,7 @@ class Section:
         out = {
             f.name: getattr(self.params, f.name)
             for f in fields(self.params)
-            if f.init and f.name not in self.hidden and _representable(_hints(self.params)[f.name])
+            if f.init and f.name not in self.hidden
         }
         if self.select_key:
             out[self.select_key] = self.selected
@@ -298,33 +297,12 @@ def _hints(params: Any) -> dict[str, Any]:
     return typing.get_type_hints(type(params))
 
 
-def _members(hint: Any) -> tuple[Any, ...]:
-    """The members of a union type (``X | None``), or ``(hint,)``."""
-    if typing.get_origin(hint) in (typing.Union, types.UnionType):
-        return typing.get_args(hint)
-    return (hint,)
-
-
-def _representable(hint: Any) -> bool:
-    """Whether values of ``hint`` can be written in TOML (scalars, strings, tuples of them)."""
-    for member in _members(hint):
-        if member is type(None):
-            continue
-        origin = typing.get_origin(member)
-        if origin is tuple:
-            if not all(a is Ellipsis or _representable(a) for a in typing.get_args(member)):
-                return False
-        elif origin is not Literal and member not in (bool, int, float, str):
-            return False
-    return True
-
-
 _INT = re.compile(r"[+-]?\d+")
 
 
 def _scalar(where: str, value: Any, hint: Any, text: bool) -> Any:
     """``value`` as a ``hint`` scalar; from ``--set`` text when ``text``, else a TOML value."""
-    if typing.get_origin(hint) is Literal or hint is str:
+    if hint is str:
         if isinstance(value, str):
             return value.strip().strip("\"'") if text else value
         raise ConfigError(f"{where} = {value!r}; allowed: a string")
@@ -354,10 +332,6 @@ def _scalar(where: str, value: Any, hint: Any, text: bool) -> Any:
 
 def _typed(where: str, value: Any, hint: Any, text: bool) -> Any:
     """``value`` (a TOML value, or ``--set`` text when ``text``) as a value of ``hint``."""
-    members = [m for m in _members(hint) if m is not type(None)]
-    if len(members) > 1:
-        raise ConfigError(f"{where}: values of type {hint} cannot be set from a config")
-    hint = members[0]
     if typing.get_origin(hint) is tuple:
         args = typing.get_args(hint)
         if text:
@@ -366,11 +340,11 @@ def _typed(where: str, value: Any, hint: Any, text: bool) -> Any:
             items = value if isinstance(value, list) else None
         if items is None:
             raise ConfigError(f"{where} = {value!r}; allowed: a list")
-        inner = args[0]
-        if len(args) != 2 or args[1] is not Ellipsis:
-            if len(items) != len(args):
-                raise ConfigError(f"{where} = {value!r}; allowed: {len(args)} values")
-        return tuple(_scalar(where, v, inner, text) for v in items)
+        if len(args) == 2 and args[1] is Ellipsis:  # tuple[X, ...]
+            args = (args[0],) * len(items)
+        elif len(items) != len(args):
+            raise ConfigError(f"{where} = {value!r}; allowed: {len(args)} values")
+        return tuple(_scalar(where, v, a, text) for v, a in zip(items, args))
     return _scalar(where, value, hint, text)
 
 
@@ -408,15 +382,10 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
 
 
 def to_toml(config: StudyConfig) -> str:
-    """The resolved config as TOML (every key, defaults included; a key without a value,
-    such as an optional option left unset, as a comment)."""
+    """The resolved config as TOML (every key, defaults included)."""
     lines = ["# anchoring-study: fully resolved configuration", ""]
     for name, section in config.sections.items():
         lines.append(f"[{name}]")
-        for key, value in section.keys().items():
-            if value is None:
-                lines.append(f"# {key}: not set")
-            else:
-                lines.append(f"{key} = {toml_value(value)}")
+        lines += [f"{key} = {toml_value(value)}" for key, value in section.keys().items()]
         lines.append("")
     return "\n".join(lines)

@@ -7,6 +7,7 @@ import dataclasses
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from controllers import available_backends
@@ -79,3 +80,14 @@ def test_nothing_outside_its_owner_branches_on_a_scenario_or_backend_name():
                 hits += [k for key in node.value.keys if key for k in _literal_names(key, names)]
             found += [f"{path.relative_to(ROOT)}:{node.lineno}: {h}" for h in hits]
     assert not found, found
+
+
+def test_the_scenario_control_period_reaches_the_mpc():
+    """At control_rate = 500 Hz the MPC re-plans every 10 ms = 5 control steps (when it
+    assumed 1 kHz it waited 10 steps, 20 ms)."""
+    spec = get_scenario("monoped_leap")
+    cfg = dataclasses.replace(spec.default_config(), control_rate=500.0)
+    run = spec.run(cfg, "mpc", variant="paper")
+    replans = np.flatnonzero(run.trajectory.diagnostics["replanned"] == 1)
+    assert run.trajectory.termination == "liftoff" and len(replans) >= 5
+    assert np.diff(replans).max() == 5

@@ -145,6 +145,10 @@ class LeapVariant(Variant):
     momentum: Literal["total", "alpha"] = "total"
 
 
+#: The backend of App. D: ``paper_tuned`` tunes its push weights, and its paper-form problem
+#: size at touchdown is the paper's nnz(H) ~ 70000 claim (:meth:`MonopedLeap.claims`).
+MPC = "mpc"
+
 VARIANTS = (
     LeapVariant("improved", "planned leap on the exact reduced dynamics"),
     LeapVariant("paper", "(30)-(34) with the total momentum about the toe", paper=True),
@@ -154,7 +158,7 @@ VARIANTS = (
     LeapVariant(
         "paper_tuned",
         "paper, with the MPC's push weights tuned (MPC only)",
-        backend_options={"mpc": {"q_push": "tuned_q_push", "r_push": "tuned_r_push"}},
+        backend_options={MPC: {"q_push": "tuned_q_push", "r_push": "tuned_r_push"}},
         other_backends="the tuned MPC push weights apply to mpc only (same as 'paper' here)",
         paper=True,
     ),
@@ -232,13 +236,13 @@ class MonopedLeap(Scenario[MonopedLeapConfig, LeapVariant]):
 
     def claims(self, config: StudyConfig) -> dict[str, Any]:
         """The MPC paper form's problem size at touchdown (the paper: nnz(H) ~ 70000)."""
-        if not available_backends()["mpc"].available:
+        if not available_backends()[MPC].available:
             return {}
         model = self.robot()
         cfg = replace(config.section(self.name), time_before_touchdown=0.0)
         state = initial_state(model, cfg)
-        options = {**config.backend_options("mpc"), "form": "paper"}
-        backend = make_backend("mpc", **options)
+        options = {**config.backend_options(MPC), "form": "paper"}
+        backend = make_backend(MPC, **options)
         backend.reset(model, AnchoringTask((0,), cfg.control_period, cfg.pitch_gains))
         target = np.array([0.0, float(state.x[1]), cfg.phi_target, 0.0, 0.0, 0.0])
         command = TemplateCommand(
