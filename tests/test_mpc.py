@@ -32,7 +32,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from solver_tolerances import TOLERANCES, solver_params
 
 import plants
-import study.scenarios as scenarios
+import study.scenarios.base as scenario_base
 from common.errors import ParameterError
 from controllers import (
     ControllerError,
@@ -52,7 +52,7 @@ from controllers.anchoring.mpc_model import (
     linearize,
 )
 from controllers.conformance import standard_case, standard_task
-from study.scenarios import MonopedLeapConfig, run_monoped_leap
+from study.scenarios import get_scenario
 
 EPS = float(np.finfo(float).eps)
 DT = 1e-3  # App. D: 1 ms
@@ -65,6 +65,8 @@ FORMS = {
     "fast-cone": {"form": "fast", "cone": True},
     "fast-rows": {"form": "fast", "cone": False},
 }
+MONOPED = get_scenario("monoped_leap")
+
 #: Push weights of the tuned variant of the leap test (App. D's wait weights kept).
 TUNED_WEIGHTS = {"q_push": (0.0, 0.0, 50.0, 2000.0, 2000.0, 10.0), "r_push": (0.002, 0.002, 0.0)}
 
@@ -390,7 +392,7 @@ class RecordingMPC(MPCBackend):
         return res
 
 
-def _recorded_leap(monkeypatch, config, controller_model=None, **options):
+def _recorded_leap(monkeypatch, variant, controller_model=None, **options):
     made = []
 
     def factory(name, **opts):
@@ -399,9 +401,9 @@ def _recorded_leap(monkeypatch, config, controller_model=None, **options):
         made.append(RecordingMPC(MPCBackend.Options(**opts)))
         return made[-1]
 
-    monkeypatch.setattr(scenarios, "make_backend", factory)
-    run = run_monoped_leap(
-        config, "mpc", controller_model=controller_model, backend_options=options
+    monkeypatch.setattr(scenario_base, "make_backend", factory)
+    run = MONOPED.run(
+        backend="mpc", variant=variant, controller_model=controller_model, backend_options=options
     )
     assert len(made) == 1
     return run, made[0]
@@ -429,7 +431,7 @@ def test_every_planned_force_is_in_the_friction_cone(monkeypatch, solver, option
     own = None if mu is None else dataclasses.replace(plants.offset_hip_monoped(), friction=mu)
     run, b = _recorded_leap(
         monkeypatch,
-        MonopedLeapConfig(variant="paper", momentum="total"),
+        "paper",
         controller_model=own,
         solver=solver,
         **options,
@@ -469,8 +471,7 @@ def test_mpc_leap_with_paper_weights(monkeypatch, record_property):
     within 0.4 m/s of the target (issue bounds). The wait target is the template's wait
     height over the toe (``CFALeap._reference``); with the touchdown height instead the
     target error was 0.41 m/s."""
-    cfg = MonopedLeapConfig(variant="paper", momentum="total")
-    run, b = _recorded_leap(monkeypatch, cfg)
+    run, b = _recorded_leap(monkeypatch, "paper")
     tr = run.trajectory
     assert tr.termination == "liftoff"
     assert tr.diagnostics["template_mode"][-1] == 2
@@ -482,7 +483,7 @@ def test_mpc_leap_with_paper_weights(monkeypatch, record_property):
     for _, _, _, ups0 in b.log:
         assert not ups0.any()  # default: Upsilon0 = 0 at the measured state
     v, v_err, phi_err = _liftoff(run)
-    v_dec, v_err_dec, _ = _liftoff(run_monoped_leap(cfg, "decoupled"))
+    v_dec, v_err_dec, _ = _liftoff(MONOPED.run(backend="decoupled", variant="paper"))
     record_property("mpc_paper_weights_liftoff_velocity", v.tolist())
     record_property("mpc_paper_weights_target_error", v_err)
     record_property("mpc_paper_weights_pitch_error", phi_err)
@@ -498,8 +499,9 @@ def test_mpc_leap_tuned_push_weights_meets_the_target(record_property):
     """With push weights (0, 0, 50, 2000, 2000, 10), R = (0.002, 0.002, 0) (App. D's wait
     weights kept) the MPC leap lifts off within 0.4 m/s of (-2, 2), in push, |phi - phi*|
     <= 0.1 rad."""
-    cfg = MonopedLeapConfig(variant="paper", momentum="total")
-    run = run_monoped_leap(cfg, "mpc", backend_options=TUNED_WEIGHTS)
+    tuned = MONOPED.variant("paper_tuned").options(MONOPED.default_config(), "mpc")
+    assert tuned == TUNED_WEIGHTS  # the study's paper_tuned variant runs these weights
+    run = MONOPED.run(backend="mpc", variant="paper", backend_options=TUNED_WEIGHTS)
     assert run.trajectory.termination == "liftoff"
     assert run.trajectory.diagnostics["template_mode"][-1] == 2
     v, v_err, phi_err = _liftoff(run)
@@ -514,7 +516,7 @@ def test_mpc_leap_paper_literal_alpha_guard_is_reported(record_property):
     """App. D's literal guard (alpha about psi = angle(p - a), momentum="alpha") runs to
     liftoff; its errors are recorded, not asserted (the alpha of (31) is shifted by the
     pitch transient)."""
-    run = run_monoped_leap(MonopedLeapConfig(variant="paper", momentum="alpha"), "mpc")
+    run = MONOPED.run(backend="mpc", variant="paper_alpha")
     record_property("mpc_alpha_guard_termination", run.trajectory.termination)
     v, v_err, phi_err = _liftoff(run)
     record_property("mpc_alpha_guard_liftoff_velocity", v.tolist())
@@ -720,7 +722,5 @@ def test_rollout_reference_starts_at_the_state_and_drives_a_leap():
     assert np.all(ref[:, 2] == leap.phi_target) and np.all(ref[:, 5] == 0.0)
     # the template falls under gravity: its vertical speed changes along the horizon
     assert abs(ref[-1, 4] - ref[0, 4]) > 1e-3
-    run = run_monoped_leap(
-        MonopedLeapConfig(variant="paper"), "mpc", backend_options={"reference": "rollout"}
-    )
+    run = MONOPED.run(backend="mpc", variant="paper", backend_options={"reference": "rollout"})
     assert run.trajectory.termination == "liftoff"

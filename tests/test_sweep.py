@@ -206,7 +206,7 @@ samples = 2
         (SMALL + '[sweep.random]\n"noise.phi" = [0.3, 0.1]\n', "low <= high"),
         (
             SMALL.replace('backends = ["decoupled"]', 'backends = ["decoupld"]'),
-            "sweep.backends contains 'decoupld'",
+            "sweep.backends: unknown backend 'decoupld'; did you mean 'decoupled'?",
         ),
     ],
 )
@@ -329,6 +329,12 @@ GRID = '[sweep]\nscenario = "monoped_leap"\nbackends = ["decoupled"]\nvariants =
             "delay.steps = True; allowed: an integer",
         ),
         (GRID + '[sweep.grid]\n"noise.phi" = [-0.1]\n', "noise.phi = -0.1 is out of range"),
+        (
+            GRID.replace('["decoupled"]', '["traction_qp:daqpp"]'),
+            "unknown traction_qp solver 'daqpp'; did you mean 'daqp'?",
+        ),
+        (GRID.replace('["improved"]', '["Improved"]'), "did you mean 'improved'?"),
+        (GRID.replace('"monoped_leap"', '"Monoped_leap"'), "did you mean 'monoped_leap'?"),
         (
             GRID + 'samples = 2\n[sweep.random]\n"delay.steps" = [0, 3]\n',
             "whole numbers are swept in [sweep.grid]",

@@ -14,14 +14,9 @@ from controllers.templates.leap import CFALeap, ImprovedLeap, PaperLeap
 from controllers.templates.leap_planner import paper_plan
 from controllers.templates.models import rollout, slip_force
 from controllers.templates.waitpush import WaitPush, raibert_angle
-from study.scenarios import (
-    BipedLeapConfig,
-    HopperSlipConfig,
-    MonopedLeapConfig,
-    run_biped_leap,
-    run_hopper_slip,
-    run_monoped_leap,
-)
+from study.scenarios import HopperSlipConfig, MonopedLeapConfig, get_scenario
+
+HOPPER, MONOPED, BIPED = (get_scenario(n) for n in ("hopper_slip", "monoped_leap", "biped_leap"))
 
 
 def liftoff_errors(run):
@@ -53,7 +48,7 @@ LEAP_CASES = [
 def test_improved_leap_hits_the_target(case, record_property):
     """Improved CFA controller + decoupled, nominal model, pinned toes: liftoff velocity
     within 0.1 m/s of the target and |phi - phi*| within 0.05 rad (issue bounds)."""
-    run = run_monoped_leap(MonopedLeapConfig(**case), "decoupled")
+    run = MONOPED.run(MonopedLeapConfig(**case), "decoupled")
     v_err, phi_err = liftoff_errors(run)
     fn_min, ratio = traction_report(run)
     record_property("liftoff_velocity_error", v_err)
@@ -66,7 +61,7 @@ def test_improved_leap_hits_the_target(case, record_property):
 def test_paper_leap_runs_and_its_error_is_reported(record_property):
     """The paper-faithful (30)-(34) variant lifts off with a larger error (reported, not
     asserted away: DESIGN.md 4.9); only that it completes the leap is asserted."""
-    run = run_monoped_leap(MonopedLeapConfig(variant="paper"), "decoupled")
+    run = MONOPED.run(backend="decoupled", variant="paper")
     v_err, phi_err = liftoff_errors(run)
     record_property("paper_liftoff_velocity_error", v_err)
     record_property("paper_pitch_error", phi_err)
@@ -119,7 +114,7 @@ def test_each_leap_controller_rejects_its_own_bad_options():
 def run_improved_leap(replan_period: float):
     """The nominal monoped leap (decoupled) with an ImprovedLeap that re-plans every period."""
     from controllers import ControlStack, make_backend
-    from study.scenarios import monoped_initial_state
+    from study.scenarios.monoped_leap import initial_state
 
     cfg = MonopedLeapConfig()
     model = plants.offset_hip_monoped()
@@ -136,7 +131,7 @@ def run_improved_leap(replan_period: float):
     backend = make_backend("decoupled")
     stack = ControlStack(model, template, backend, control_period=1e-3, pitch_gains=gains)
     options = plants.SimulationOptions(t_final=cfg.t_final, stop_on=("liftoff",))
-    traj = plants.simulate(model, monoped_initial_state(model, cfg), stack, options)
+    traj = plants.simulate(model, initial_state(model, cfg), stack, options)
     lo = traj.events_named("liftoff")[0]
     return traj, math.hypot(
         lo.xdot[0] - cfg.target_velocity[0], lo.xdot[1] - cfg.target_velocity[1]
@@ -175,8 +170,8 @@ def test_level_hopper_is_exactly_slip():
     simulator's RK4 at 1 kHz x 8 substeps has error ~(h w)^4 rho ~ 1e-11 m, far below the
     1e-8 m bound; the SLIP reference is DOP853 at rtol 1e-12."""
     cfg = HopperSlipConfig(phi_initial=-1.0, phi_target=-1.0, substeps=8)
-    run = run_hopper_slip(cfg, "decoupled")
-    tr, slip = run.trajectory, run.extras["slip"]
+    run = HOPPER.run(cfg, "decoupled")
+    tr, slip = run.trajectory, run.reference
     assert tr.termination == "liftoff"
     com = tr.x[:, :2] - tr.toes[:, 0]
     assert_allclose(com, slip.r[: len(com)], atol=1e-8)
@@ -187,8 +182,8 @@ def test_hopper_virtual_com_is_closer_to_slip_than_the_physical_com(record_prope
     closely than its physical CoM does, while the pitch converges; both RMS gaps reported."""
     from controllers.templates.state import template_state
 
-    run = run_hopper_slip(HopperSlipConfig(), "decoupled")
-    tr, slip = run.trajectory, run.extras["slip"]
+    run = HOPPER.run(HopperSlipConfig(), "decoupled")
+    tr, slip = run.trajectory, run.reference
     virt = np.array(
         [
             template_state(
@@ -231,7 +226,7 @@ def test_slip_rollout_conserves_energy():
 @pytest.mark.parametrize("backend", ["decoupled", "traction_qp"])
 def test_biped_levels_the_pitch_while_servoing_the_com(case, backend):
     """Sec. V-B: the pitch goes to level and the CoM velocity to the takeoff target."""
-    run = run_biped_leap(BipedLeapConfig(case=case), backend)
+    run = BIPED.run(backend=backend, variant=case)
     lo = run.liftoff
     assert lo is not None
     assert abs(lo.x[2]) < 0.03

@@ -27,9 +27,6 @@ __all__ = ["SweepOutcome", "execute_trial", "run_sweep"]
 
 def execute_trial(trial: SweepTrial) -> dict[str, Any]:
     """Run one sweep trial; never raises (an exception becomes status ``error``)."""
-    import os
-
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     start = time.perf_counter()
     out: dict[str, Any] = {"key": trial.key, "trial": asdict(trial)}
     try:

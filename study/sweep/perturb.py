@@ -45,12 +45,9 @@ def perturbed_models(scenario: str, special: dict[str, Any]):
     """(true plant, controller model) of ``scenario`` with the ``mismatch.*`` and
     ``env.friction`` values of ``special`` applied to the true plant."""
     import plants
+    from study.scenarios import get_scenario
 
-    factory = {
-        "hopper_slip": plants.raibert_hopper,
-        "monoped_leap": plants.offset_hip_monoped,
-        "biped_leap": plants.sagittal_biped,
-    }[scenario]
+    factory = get_scenario(scenario).robot
     nominal = factory()
     friction = special.get("env.friction")
     own = factory() if friction is None else factory(friction=float(friction))

@@ -7,15 +7,15 @@ import hashlib
 import itertools
 import json
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from common.suggest import closest, did_you_mean
+from common.suggest import did_you_mean, unknown_choice
 from common.toml import read_toml
-from study.config import ConfigError, StudyConfig, apply_overrides
+from study.config import ConfigError, StudyConfig, apply_overrides, known_key
 
 __all__ = [
     "MAX_SAMPLES",
@@ -177,22 +177,19 @@ def code_stamp() -> str:
 
 def _check_key(key: str, config: StudyConfig) -> None:
     """A swept key is a special key or an existing ``section.key`` of the study config."""
-    if key in SPECIAL_KEYS:
+    if key in SPECIAL:
         return
     if "." not in key:
         raise ConfigError(
             f"swept key {key!r}: expected section.key or one of {', '.join(SPECIAL_KEYS)}"
         )
-    section, name = key.split(".", 1)
-    current = getattr(config, section, None)
-    if current is None:
+    if key.split(".", 1)[0] not in config.sections:
         hint = did_you_mean(key, SPECIAL_KEYS, cutoff=0.6)
         raise ConfigError(f"swept key {key!r} does not exist{hint}")
-    names = [f.name for f in fields(current)]
-    if name not in names:
-        close = closest(name, names)
-        hint = f"; did you mean {section}.{close}?" if close else ""
-        raise ConfigError(f"swept key {key!r} does not exist{hint}")
+    try:
+        known_key(config, key)
+    except ConfigError as err:
+        raise ConfigError(f"swept key {key!r} does not exist: {err}") from None
 
 
 _SWEEP_KEYS = ("scenario", "backends", "variants", "seeds", "samples", "grid", "random")
@@ -216,33 +213,43 @@ def _sweep_table(data: dict[str, Any], where: Path) -> dict[str, Any]:
 
 
 def _cells(sweep: dict[str, Any]) -> tuple[str, tuple[tuple[str, str, str], ...]]:
-    """The scenario and its (backend, solver, variant) cells."""
-    from study.config import BIPED_CASES, MONOPED_VARIANTS, SCENARIOS, registered_backends
+    """The scenario and its (backend, solver, variant) cells, checked against the registries
+    (a backend without a solver named runs with its first study solver)."""
+    from controllers.registry import available_backends, backend_class
+    from study.scenarios import SCENARIOS
 
     scenario = sweep.get("scenario", "monoped_leap")
-    if scenario not in SCENARIOS:
-        raise ConfigError(f"sweep.scenario = {scenario!r}; allowed: {', '.join(SCENARIOS)}")
-    variants_allowed = {
-        "hopper_slip": ("",),
-        "monoped_leap": MONOPED_VARIANTS,
-        "biped_leap": BIPED_CASES,
-    }[scenario]
-    variants = tuple(sweep.get("variants", [variants_allowed[0]]))
+    if not isinstance(scenario, str) or scenario not in SCENARIOS:
+        raise ConfigError(f"sweep.scenario: {unknown_choice('scenario', scenario, SCENARIOS)}")
+    allowed = tuple(v.name for v in SCENARIOS[scenario].variants)
+    variants = sweep.get("variants", [allowed[0]])
+    if not isinstance(variants, list) or not variants:
+        raise ConfigError(f"sweep.variants = {variants!r}; allowed: a non-empty list of names")
     for v in variants:
-        if v not in variants_allowed:
-            names = ", ".join(repr(x) for x in variants_allowed)
-            raise ConfigError(f"sweep.variants contains {v!r}; allowed for {scenario}: {names}")
-    backends = registered_backends()
-    cells: list[tuple[str, str, str]] = []
-    for entry in sweep.get("backends", ["decoupled"]):
-        backend, _, solver = str(entry).partition(":")
-        if backend not in backends:
+        if v not in allowed:
             raise ConfigError(
-                f"sweep.backends contains {entry!r}; allowed: "
-                f"{', '.join(backends)} (optionally backend:solver)"
+                f"sweep.variants: {unknown_choice(f'{scenario} variant', v, allowed)}"
             )
-        if not solver and backend in ("traction_qp", "mpc"):
-            solver = "daqp"
+    entries = sweep.get("backends", ["decoupled"])
+    if not isinstance(entries, list) or not entries:
+        raise ConfigError(f"sweep.backends = {entries!r}; allowed: a non-empty list of names")
+    cells: list[tuple[str, str, str]] = []
+    for entry in entries:
+        backend, _, solver = str(entry).partition(":")
+        registered = available_backends()
+        if backend not in registered:
+            raise ConfigError(
+                f"sweep.backends: {unknown_choice('backend', backend, registered)} "
+                "(optionally backend:solver)"
+            )
+        cls = backend_class(backend)
+        if solver and solver not in cls.solvers:
+            accepted = cls.solvers or ("none",)
+            raise ConfigError(
+                f"sweep.backends: {unknown_choice(f'{backend} solver', solver, accepted)}"
+            )
+        if not solver and cls.study_solvers:
+            solver = cls.study_solvers[0]
         cells.extend((backend, solver, v) for v in variants)
     return scenario, tuple(cells)
 
@@ -411,11 +418,12 @@ def plan_sweep(spec: SweepSpec) -> list[SweepTrial]:
     would repeat the same deterministic trial, so those trials keep seed 0 and identical
     definitions are planned once.
     """
+    study = apply_overrides(StudyConfig(), list(spec.base)).study
     points: list[dict[str, Any]] = []
     for gp in _grid_points(spec):
         if spec.samples:
             for i in range(spec.samples):
-                rng = np.random.default_rng([i, len(points)])
+                rng = study.rng(i, len(points))  # seeded by study.seed
                 draw = {k: _draw(rng, spec.random[k]) for k in sorted(spec.random)}
                 points.append({**gp, **draw, "_sample": i})
         else:
