@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass
 from enum import StrEnum
 from types import MappingProxyType
 from typing import Any, ClassVar, Literal, NamedTuple
@@ -30,6 +30,7 @@ from controllers.errors import ControllerError, check_option_range
 from plants import FloatingTorsoModel, HybridState
 
 __all__ = [
+    "PROBLEM_COLUMNS",
     "AnchoringBackend",
     "AnchoringTask",
     "Capabilities",
@@ -149,6 +150,33 @@ class ProblemSize:
     nnz_objective: int
     nnz_constraints: int
     nnz_paper: int
+
+
+#: Trajectory diagnostics columns of a :class:`ProblemSize`, in field order.
+PROBLEM_COLUMNS = (
+    "problem_variables",
+    "problem_constraints",
+    "problem_nnz_objective",
+    "problem_nnz_constraints",
+    "problem_nnz_paper",
+)
+
+
+def problem_columns(size: ProblemSize) -> dict[str, float]:
+    """``size`` as per-step diagnostics (:data:`PROBLEM_COLUMNS`)."""
+    return dict(zip(PROBLEM_COLUMNS, map(float, astuple(size))))
+
+
+def problem_from_columns(diagnostics: Mapping[str, np.ndarray]) -> ProblemSize | None:
+    """The last problem size logged in a trajectory's diagnostics (None if never logged)."""
+    columns = [diagnostics.get(c) for c in PROBLEM_COLUMNS]
+    if any(c is None for c in columns):
+        return None
+    logged = np.flatnonzero(np.isfinite(columns[0]))  # type: ignore[arg-type]
+    if not logged.size:
+        return None
+    i = int(logged[-1])
+    return ProblemSize(*(int(c[i]) for c in columns))  # type: ignore[index]
 
 
 class ControlResult(NamedTuple):

@@ -11,7 +11,8 @@ efforts. Diagnostics logged every step (NaN where they do not apply):
 ``template_mode`` (see :data:`MODE_CODES`), ``u_phi`` [N m], ``u_c`` [N], ``chi`` [-],
 ``force_x, force_z`` (the template force F_T) [N],
 ``status`` (index in :class:`~controllers.interface.Status`), ``build_time_s``,
-``solve_time_s``, ``backend_time_s`` [s], ``iterations``, plus the template controller's and
+``solve_time_s``, ``backend_time_s`` [s], ``iterations``, the problem size of solver-based
+backends (:data:`~controllers.interface.PROBLEM_COLUMNS`), plus the template controller's and
 the backend's own diagnostics. Template coordinates (virtual CoM, alpha, ...) are not logged
 here: they follow from the logged state and the controller's model
 (:func:`controllers.templates.state.template_state`), and the 1 kHz loop does not pay for them.
@@ -27,9 +28,9 @@ from controllers.errors import ControllerError
 from controllers.interface import (
     AnchoringBackend,
     AnchoringTask,
-    ProblemSize,
     Status,
     TemplateController,
+    problem_columns,
 )
 from controllers.templates.state import template_state
 from controllers.templates.virtual_com import METHODS, Method
@@ -67,8 +68,6 @@ class ControlStack:
     ----------
     task : AnchoringTask or None
         The task of the current (or last) stance.
-    last_problem : ProblemSize or None
-        The last solver problem size a backend reported (None without a solver).
     """
 
     def __init__(
@@ -102,7 +101,6 @@ class ControlStack:
         self._legs: tuple[int, ...] = ()
         self._zero = np.zeros(model.m)
         self.task: AnchoringTask | None = None
-        self.last_problem: ProblemSize | None = None
 
     def __call__(self, state: HybridState) -> Actuation:
         legs = state.stance_legs
@@ -127,8 +125,6 @@ class ControlStack:
             self.template.touchdown(self.model, state, ts)
         cmd = self.template.stance(self.model, state, ts, reference=self._horizon)
         res = self.backend.compute(state.t, state, cmd)
-        if res.problem is not None:
-            self.last_problem = res.problem
         diag = {
             "template_mode": MODE_CODES.get(cmd.mode, -1),
             "u_phi": res.u_phi,
@@ -142,6 +138,8 @@ class ControlStack:
             "backend_time_s": res.total_time_s,
             "iterations": res.iterations,
         }
+        if res.problem is not None:
+            diag.update(problem_columns(res.problem))
         if cmd.diagnostics:
             diag.update(cmd.diagnostics)
         if res.extras:

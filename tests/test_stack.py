@@ -165,3 +165,23 @@ def test_stack_rejects_bad_options():
         ControlStack(*parts, control_period=0.0, pitch_gains=(1.0, 1.0))
     with pytest.raises(ValueError, match=r"pitch_gains has shape \(3,\)"):
         ControlStack(*parts, control_period=1e-3, pitch_gains=(1.0, 2.0, 3.0))  # type: ignore[arg-type]
+
+
+def test_the_problem_size_travels_in_the_trajectory_not_in_stack_state():
+    """A solver-based backend's ProblemSize is logged per step; the last one is read back
+    from the diagnostics (no side channel through the stack's attributes)."""
+    from controllers.interface import ProblemSize, problem_from_columns
+
+    size = ProblemSize(6, 7, 8, 9, 11)
+
+    class Sized(RecordingBackend):
+        def compute(self, t, state, command):
+            return ControlResult(tau=np.zeros(self.m), problem=size)
+
+    model, state = stance_state()
+    stack = stack_for(model, Recorder(), Sized())
+    diag = stack(state).diagnostics
+    columns = {k: np.array([v]) for k, v in diag.items()}
+    assert problem_from_columns(columns) == size
+    assert problem_from_columns({}) is None
+    assert not hasattr(stack, "last_problem")

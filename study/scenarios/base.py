@@ -24,6 +24,7 @@ import plants
 from common.errors import ParameterError, check_array, check_range
 from controllers import Capabilities, ControlStack, ProblemSize, TemplateController
 from controllers.errors import UnsupportedPairing
+from controllers.interface import problem_from_columns
 from controllers.registry import make_backend
 from controllers.templates.models import Rollout
 from plants import FloatingTorsoModel, HybridState, Trajectory
@@ -209,8 +210,6 @@ class ScenarioRun:
     reference : Rollout or None
         The scenario's template model rolled out from the touchdown state and sampled at the
         trajectory's times, when it has one in closed form (``hopper_slip``: SLIP (26)).
-    problem : ProblemSize or None
-        The last problem size the backend reported (solver-based backends).
     """
 
     scenario: str
@@ -225,7 +224,11 @@ class ScenarioRun:
     template: str
     capabilities: Capabilities
     reference: Rollout | None = None
-    problem: ProblemSize | None = None
+
+    @property
+    def problem(self) -> ProblemSize | None:
+        """The last problem size the backend reported (solver-based backends), as logged."""
+        return problem_from_columns(self.trajectory.diagnostics)
 
     @property
     def liftoff(self) -> plants.Event | None:
@@ -421,7 +424,6 @@ class Scenario(ABC, Generic[C, V]):
             template=stack.template.template,
             capabilities=stack.backend.capabilities,
             reference=self.template_reference(own, state, traj, cfg),
-            problem=stack.last_problem,
         )
 
 
