@@ -8,10 +8,9 @@ raises :class:`~controllers.errors.UnsupportedPairing` naming the condition.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
-from controllers.anchoring.pointwise import PointwiseBackend, PointwiseOptions
+from controllers.anchoring.pointwise import PointwiseBackend, PointwiseOptions, StanceGeometry
 from controllers.errors import UnsupportedPairing
 from controllers.interface import Capabilities, ControlResult, TemplateCommand
 from plants import HybridState
@@ -37,13 +36,9 @@ class DecoupledBackend(PointwiseBackend):
     )
     Options = DecoupledOptions
 
-    def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
-        start = time.perf_counter()
-        self._check_ready()
-        if self.fast:
-            return self._compute_single(start, state, command)
-        geo = self.geometry(state)
-        u_phi = self.pitch_input(state, command, geo)
+    def _compute_general(
+        self, start: float, command: TemplateCommand, geo: StanceGeometry, u_phi: float
+    ) -> ControlResult:
         v = self.template_input(command, geo)
         lam = geo.c * (u_phi / geo.c_sq) + v  # c_phi^dagger u_phi + v~ (14)
         try:

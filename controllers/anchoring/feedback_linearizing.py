@@ -12,12 +12,11 @@ For a leg at the CoM (d = 0) (42) coincides with Prop. 1's c_phi^dagger u_phi (R
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.anchoring.pointwise import PointwiseBackend, PointwiseOptions
+from controllers.anchoring.pointwise import PointwiseBackend, PointwiseOptions, StanceGeometry
 from controllers.errors import UnsupportedPairing
 from controllers.interface import Capabilities, ControlResult, TemplateCommand
 from controllers.tolerances import PROP3_MIN_RTOL
@@ -44,13 +43,9 @@ class FeedbackLinearizingBackend(PointwiseBackend):
     )
     Options = FeedbackLinearizingOptions
 
-    def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
-        start = time.perf_counter()
-        self._check_ready()
-        if self.fast:
-            return self._compute_single(start, state, command)
-        geo = self.geometry(state)
-        u_phi = self.pitch_input(state, command, geo)
+    def _compute_general(
+        self, start: float, command: TemplateCommand, geo: StanceGeometry, u_phi: float
+    ) -> ControlResult:
         # A_theta^dagger c_phi, leg by leg (R Dg_j)^{-1} c_j, then B^T picks actuated joints
         a_dag_c = np.concatenate(
             [np.linalg.solve(a, geo.c[2 * j : 2 * j + 2]) for j, a in enumerate(geo.jacobians)]

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import time
+from abc import abstractmethod
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -351,6 +352,29 @@ class PointwiseBackend(AnchoringBackend):
             total_time_s=time.perf_counter() - start,
             **kwargs,
         )
+
+    # ------------------------------------------------------------------ one control step
+    def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
+        """The pitch input (15) and the backend's anchoring of the template force: the scalar
+        one-leg path when :attr:`fast`, else the general path."""
+        start = time.perf_counter()
+        self._check_ready()
+        if self.fast:
+            return self._compute_single(start, state, command)
+        geo = self.geometry(state)
+        return self._compute_general(start, command, geo, self.pitch_input(state, command, geo))
+
+    @abstractmethod
+    def _compute_general(
+        self, start: float, command: TemplateCommand, geo: StanceGeometry, u_phi: float
+    ) -> ControlResult:
+        """The backend's anchoring for any number of legs (the readable reference path)."""
+
+    @abstractmethod
+    def _compute_single(
+        self, start: float, state: HybridState, command: TemplateCommand
+    ) -> ControlResult:
+        """The same for one leg in scalars (tested equal to :meth:`_compute_general`)."""
 
     def _check_ready(self) -> None:
         if not self._ready:

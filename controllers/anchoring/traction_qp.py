@@ -137,6 +137,8 @@ class TractionQPBackend(PointwiseBackend):
         k = len(self.legs)
         self.mu = self.model.friction
         self.limits = self._stance_limits(model)
+        # the scalar path has no limit rows and no passive joints
+        self.fast = self.fast and self.fully_actuated and self.limits is None
         self._layout(k)
         self.H, self.i_bar = self._hessian(k)
         self.pattern = self._pattern(k)
@@ -271,13 +273,9 @@ class TractionQPBackend(PointwiseBackend):
                 a[row, 0] = float(aj @ c[2 * j : 2 * j + 2]) / c_sq
                 a[row, 1 + 2 * j : 3 + 2 * j] = aj
 
-    def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
-        start = time.perf_counter()
-        self._check_ready()
-        if self.fast and self.fully_actuated and self.limits is None:
-            return self._compute_single(start, state, command)
-        geo = self.geometry(state)
-        u_des = self.pitch_input(state, command, geo)
+    def _compute_general(
+        self, start: float, command: TemplateCommand, geo: StanceGeometry, u_des: float
+    ) -> ControlResult:
         v_des = self.template_force(command)
         self._assemble(geo, u_des, v_des)
         if self.solver is not None:
