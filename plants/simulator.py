@@ -459,6 +459,17 @@ class _Loop:
         self.diag: dict[str, list[float]] = {}
         self.specs: dict[tuple[bool, ...], _ModeSpec] = {}
 
+    def hybrid_state(self) -> HybridState:
+        """A copy of the current hybrid state (what a controller is shown)."""
+        return HybridState(
+            self.t,
+            self.y[:3].copy(),
+            self.y[3:].copy(),
+            self.contact,
+            self.toes.copy(),
+            self.flight_joints.copy(),
+        )
+
     # -------------------------------------------------------------- events and resets
     def event(self, name: str, leg: int | None, cause: str, terminal: bool = False) -> None:
         self.events.append(
@@ -590,14 +601,7 @@ class _Loop:
     def actuate(self) -> tuple[Actuation, np.ndarray, float]:
         """Call the controller; apply its releases, then its flight poses."""
         model = self.model
-        hs = HybridState(
-            self.t,
-            self.y[:3].copy(),
-            self.y[3:].copy(),
-            self.contact,
-            self.toes.copy(),
-            self.flight_joints.copy(),
-        )
+        hs = self.hybrid_state()
         try:
             seen = self.observe(hs) if self.observe else hs  # not part of the controller time
             start = time.perf_counter()
@@ -707,12 +711,5 @@ class _Loop:
             diagnostics={key: np.array(v) for key, v in self.diag.items()},
             joint_names=names,
             termination=self.termination,
-            final_state=HybridState(
-                self.t,
-                self.y[:3].copy(),
-                self.y[3:].copy(),
-                self.contact,
-                self.toes.copy(),
-                self.flight_joints.copy(),
-            ),
+            final_state=self.hybrid_state(),
         )
