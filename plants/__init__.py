@@ -4,9 +4,10 @@ simulator and the robot catalog of De et al. (IEEE Access 2022), Sec. II.
 Knows nothing of controllers or studies. See ``plants.model`` for the sign conventions.
 """
 
+from plants.actuators import EffortBounds, effort_bounds, saturate
 from plants.affordance import Affordance, affordance
 from plants.catalog import offset_hip_monoped, raibert_hopper, sagittal_biped
-from plants.contact import ContactModel, Event, Guard
+from plants.contact import CONTACT_TOLERANCE, ContactModel, Event, Guard, contact_witnesses
 from plants.errors import ParameterError, PlantError, SingularConfiguration, StudyError
 from plants.kinematics import LegKinematics, RPLeg, TwoLinkLeg
 from plants.model import FloatingTorsoModel, J, Leg, StanceSolution, place_toe, rotation
@@ -19,13 +20,16 @@ from plants.simulator import (
     initial_state,
     simulate,
 )
-from plants.trajectory import Trajectory
+from plants.trajectory import ContactExtremes, Trajectory
 
 __all__ = [
+    "CONTACT_TOLERANCE",
     "Actuation",
     "Affordance",
+    "ContactExtremes",
     "ContactModel",
     "Controller",
+    "EffortBounds",
     "Event",
     "FloatingTorsoModel",
     "Guard",
@@ -43,6 +47,8 @@ __all__ = [
     "Trajectory",
     "TwoLinkLeg",
     "affordance",
+    "contact_witnesses",
+    "effort_bounds",
     "hold_pose",
     "initial_state",
     "offset_hip_monoped",
@@ -50,5 +56,6 @@ __all__ = [
     "raibert_hopper",
     "rotation",
     "sagittal_biped",
+    "saturate",
     "simulate",
 ]

@@ -9,8 +9,9 @@ root finder and applies the guard's reset map:
 guard                     witness                      crossing   reset / effect
 ========================  ===========================  =========  =================================
 ``touchdown`` (leg j)     toe height above the ground  falling    pin the toe where it touched
-``liftoff`` (leg j)       normal force f_z             falling    release the toe (unilateral)
-``slip`` (leg j)          mu f_z - |f_x|               falling    end the trial (unilateral)
+``liftoff`` (leg j)       f_z + delta                  falling    release the toe (unilateral)
+``slip`` (leg j)          mu (1+eps) (f_z + 2 delta)   falling    end the trial (unilateral)
+                          - |f_x|
 ``fall``                  p_z - fall_height,           falling,   end the trial
                           |phi| - fall_pitch           rising
 ========================  ===========================  =========  =================================
@@ -19,6 +20,15 @@ Under the ``pinned`` contact model (the paper's simulations) toes are bilateral 
 the ``liftoff`` and ``slip`` witnesses still fire, but as recorded violations
 (``unilateral_violation``, ``cone_violation``) that change nothing. Commanded release
 (the controller's ``release`` flag) is a ``liftoff`` event under both models.
+
+eps is :data:`CONTACT_TOLERANCE`, the one contact tolerance of the project, and
+delta = eps m_b g. A force on the cone boundary does not slip; one 1 % outside does once
+f_z > 200 delta. The slip test's cone has its apex at f_z = -2 delta, below the liftoff
+threshold -delta: a toe force that shrinks to zero from inside the cone (a leg unloading at
+an angle) therefore always reaches liftoff first and lifts off instead of "slipping". The
+simulator's
+guards use it, the study's metrics judge contact with it, and a controller that wants a
+margin plans with mu_ctrl = (1 - margin) mu (a backend option), never with a different eps.
 """
 
 from __future__ import annotations
@@ -27,7 +37,23 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Literal
 
-__all__ = ["ARMING_BAND", "ContactModel", "Event", "Guard", "mode_name"]
+__all__ = [
+    "ARMING_BAND",
+    "CONTACT_TOLERANCE",
+    "ContactModel",
+    "Event",
+    "Guard",
+    "contact_witnesses",
+    "mode_name",
+]
+
+#: Relative contact tolerance eps [-]: a toe pulls on the ground when f_z < -eps m_b g and
+#: slips when |f_x| > mu (1 + eps) (f_z + 2 eps m_b g) (module docstring). Why 1e-5: a
+#: force a controller puts on the cone boundary (an active friction bound of a QP) lands
+#: there up to round-off and solver tolerance (1e-9 to 1e-6 relative), which must not count
+#: as a slip; anything physical is far larger (mu itself is known to a few per cent), so
+#: 1e-5 moves no real verdict.
+CONTACT_TOLERANCE = 1e-5
 
 #: Default arming band (witness units: m or rad; force guards use 1e-6 m_b g, see below).
 #: A guard that starts (after a reset or at t = 0) with its witness within its band of zero
@@ -114,6 +140,23 @@ class Event:
     terminal: bool = False
     x: tuple[float, float, float] | None = None
     xdot: tuple[float, float, float] | None = None
+
+
+def contact_witnesses(fx: float, fz: float, mu: float, weight: float) -> tuple[float, float]:
+    """(liftoff, slip) witnesses of one toe force (module table): the toe holds while both
+    are > 0.
+
+    Parameters
+    ----------
+    fx, fz : float
+        Force of the ground on the toe [N] (world frame, z up).
+    mu : float
+        Coulomb friction coefficient [-].
+    weight : float
+        m_b g [N], the scale of delta = eps m_b g.
+    """
+    delta = CONTACT_TOLERANCE * weight
+    return fz + delta, mu * (1.0 + CONTACT_TOLERANCE) * (fz + 2.0 * delta) - abs(fx)
 
 
 def mode_name(contact: tuple[bool, ...]) -> str:

@@ -63,6 +63,12 @@ class Leg:
         Spring rest length rho0_j [m]; also the nominal leg length.
     damping : tuple of float
         Viscous joint damping per joint [N s/m or N m s/rad].
+    effort_limit : tuple of float
+        Peak effort of each joint's actuator, tau_max [N or N m], > 0 (``inf``: unlimited);
+        read only for actuated joints (:mod:`plants.actuators`).
+    no_load_speed : tuple of float
+        No-load speed qdot_0 of each joint's torque-speed line [m/s or rad/s], > 0
+        (``inf``: a flat limit).
     """
 
     kinematics: LegKinematics
@@ -71,6 +77,8 @@ class Leg:
     stiffness: float = 0.0
     rest_length: float = 0.3
     damping: tuple[float, float] = (0.0, 0.0)
+    effort_limit: tuple[float, float] = (math.inf, math.inf)
+    no_load_speed: tuple[float, float] = (math.inf, math.inf)
 
     def __post_init__(self) -> None:
         if not isinstance(self.kinematics, LegKinematics):
@@ -95,6 +103,16 @@ class Leg:
         if np.any(c < 0):
             raise ParameterError(f"joint_damping = {c.tolist()} is out of range; allowed: >= 0")
         object.__setattr__(self, "damping", (float(c[0]), float(c[1])))
+        for name in ("effort_limit", "no_load_speed"):
+            values = getattr(self, name)
+            if len(values) != 2 or any(
+                not isinstance(v, int | float) or isinstance(v, bool) or math.isnan(v) or v <= 0
+                for v in values
+            ):
+                raise ParameterError(
+                    f"{name} = {values!r} is out of range; allowed: 2 values > 0 (inf: none)"
+                )
+            object.__setattr__(self, name, (float(values[0]), float(values[1])))
 
 
 class StanceSolution(NamedTuple):
@@ -153,6 +171,8 @@ class FloatingTorsoModel:
     name: str = "floating torso"
     _actuator_joints: np.ndarray = field(init=False, repr=False, compare=False)
     _actuator_of_joint: tuple[tuple[int, int], ...] = field(init=False, repr=False, compare=False)
+    _effort_peaks: np.ndarray = field(init=False, repr=False, compare=False)
+    _no_load_speeds: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_range("mass", self.mass, low=0.0, unit="kg")
@@ -171,6 +191,10 @@ class FloatingTorsoModel:
             for j in range(len(legs))
         ]
         object.__setattr__(self, "_actuator_of_joint", tuple(of_joint))
+        peaks = [legs[i // 2].effort_limit[i % 2] for i in idx]
+        speeds = [legs[i // 2].no_load_speed[i % 2] for i in idx]
+        object.__setattr__(self, "_effort_peaks", np.array(peaks, dtype=float))
+        object.__setattr__(self, "_no_load_speeds", np.array(speeds, dtype=float))
 
     # ------------------------------------------------------------------ sizes and constants
     @property
@@ -197,6 +221,21 @@ class FloatingTorsoModel:
     def actuator_joints(self) -> np.ndarray:
         """Index into theta of the joint each actuator drives, shape (m,)."""
         return self._actuator_joints.copy()
+
+    @property
+    def effort_limits(self) -> np.ndarray:
+        """Peak effort of each actuator, tau_max [N or N m], shape (m,) (inf: unlimited)."""
+        return self._effort_peaks.copy()
+
+    @property
+    def no_load_speeds(self) -> np.ndarray:
+        """No-load speed of each actuator's torque-speed line [m/s or rad/s], shape (m,)."""
+        return self._no_load_speeds.copy()
+
+    @property
+    def has_effort_limits(self) -> bool:
+        """Whether any actuator has a finite peak effort."""
+        return bool(np.isfinite(self._effort_peaks).any())
 
     @property
     def B(self) -> np.ndarray:
@@ -611,6 +650,8 @@ class FloatingTorsoModel:
                     "stiffness": leg.stiffness,
                     "rest_length": leg.rest_length,
                     "damping": list(leg.damping),
+                    "effort_limit": list(leg.effort_limit),
+                    "no_load_speed": list(leg.no_load_speed),
                 }
                 for leg in self.legs
             ],

@@ -37,10 +37,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from common.errors import ParameterError, StudyError, check_array, check_range
-from plants.contact import ContactModel, Event, Guard, mode_name
+from plants.actuators import effort_bounds, saturate
+from plants.contact import ContactModel, Event, Guard, contact_witnesses, mode_name
 from plants.errors import PlantError, SingularConfiguration
 from plants.model import FloatingTorsoModel, StanceSolution, rotation
-from plants.trajectory import Trajectory
+from plants.trajectory import ContactExtremes, Trajectory
 
 __all__ = [
     "Actuation",
@@ -231,6 +232,7 @@ class _Mode:
         self.sub_tau = tau[spec.actuators] if spec.actuators is not None else np.zeros(0)
         self.ground = options.ground_height
         self.mu = model.friction
+        self.weight = model.mass * model.gravity  # [N]
         self.fall_height = options.fall_height
         self.fall_pitch = options.fall_pitch
         self.gravity = model.gravity
@@ -301,11 +303,10 @@ class _Mode:
             leg = -1 if g.leg is None else g.leg
             if g.witness == "toe_height":
                 out.append(float(self.flight_toe(y, leg)[1]) - self.ground)
-            elif g.witness == "normal_force":
-                out.append(forces[self.legs.index(leg)][1])
-            elif g.witness == "friction_margin":
+            elif g.witness in ("normal_force", "friction_margin"):
                 fx, fz = forces[self.legs.index(leg)]
-                out.append(self.mu * fz - abs(fx))
+                lift, slip = contact_witnesses(fx, fz, self.mu, self.weight)
+                out.append(lift if g.witness == "normal_force" else slip)
             elif g.witness == "height":
                 out.append(float(y[1]) - self.fall_height)
             else:
@@ -454,8 +455,12 @@ class _Loop:
         self.last_w: dict[tuple[str, int | None], float] = {}
         self.disarmed: set[tuple[str, int | None]] = set()
         self.rows: dict[str, list] = {
-            k: [] for k in ("t", "y", "theta", "tau", "f", "toes", "c", "mode")
+            k: []
+            for k in ("t", "y", "theta", "theta_dot", "tau", "tau_cmd", "f", "toes", "c", "mode")
         }
+        k = model.k
+        self.min_normal = np.full(k, math.inf)  # realized extremes over stance, per leg [N]
+        self.min_margin = np.full(k, math.inf)
         self.diag: dict[str, list[float]] = {}
         self.specs: dict[tuple[bool, ...], _ModeSpec] = {}
 
@@ -476,12 +481,32 @@ class _Loop:
             self.termination = name
             raise _Stop
 
-    def new_mode(self, tau: np.ndarray) -> _Mode:
+    def spec(self) -> _ModeSpec:
+        """The (cached) description of the current contact mode."""
         spec = self.specs.get(self.contact)
         if spec is None:
             unilateral = self.opt.contact_model is ContactModel.UNILATERAL
             spec = self.specs[self.contact] = _ModeSpec.build(self.model, self.contact, unilateral)
-        return _Mode(spec, self.model, self.opt, self.toes, self.flight_joints, tau)
+        return spec
+
+    def new_mode(self, tau: np.ndarray) -> _Mode:
+        return _Mode(self.spec(), self.model, self.opt, self.toes, self.flight_joints, tau)
+
+    def limit(self, tau: np.ndarray) -> np.ndarray:
+        """The plant's actuator limits (:mod:`plants.actuators`) applied to the command.
+
+        Joint speeds are those of this instant: stance joints from (2) with the toes fixed,
+        flight joints 0 (their efforts move nothing: massless legs).
+        """
+        speeds = np.zeros(self.model.m)
+        spec = self.spec()
+        if spec.sub is not None and spec.actuators is not None:
+            toes = self.toes[list(spec.legs)]
+            zero = np.zeros(spec.sub.m)
+            sol = spec.sub.solve_stance(self.y[:3], self.y[3:], toes, zero, checked=True)
+            speeds[spec.actuators] = sol.theta_dot[spec.sub.actuator_joints]
+        model = self.model
+        return saturate(tau, effort_bounds(model.effort_limits, model.no_load_speeds, speeds))
 
     def stance_pose(self, leg: int) -> np.ndarray:
         """Joint coordinates of a stance leg now (kept as its pose when it leaves the ground)."""
@@ -540,11 +565,17 @@ class _Loop:
             key = (g.witness, g.leg)
             if key not in self.last_w and abs(wi) <= g.band:
                 self.disarmed.add(key)
-        self.remember(w)
+        self.remember(w, sol)
         return sol, w
 
-    def remember(self, w: list[float]) -> None:
-        """Store witness values of the current mode; re-arm guards that left the band."""
+    def remember(self, w: list[float], sol: StanceSolution | None) -> None:
+        """Store witness values of the current mode; re-arm guards that left the band; update
+        the realized contact extremes from the stance solution ``sol`` of the same state."""
+        if sol is not None:
+            mu = self.model.friction
+            for (fx, fz), j in zip(sol.toe_forces.tolist(), self.mode.legs):
+                self.min_normal[j] = min(self.min_normal[j], fz)
+                self.min_margin[j] = min(self.min_margin[j], mu * fz - abs(fx))
         for g, wi in zip(self.mode.guards, w):
             key = (g.witness, g.leg)
             self.last_w[key] = wi
@@ -558,16 +589,19 @@ class _Loop:
     def log(
         self,
         tau: np.ndarray,
+        tau_cmd: np.ndarray,
         sol: StanceSolution | None,
         act: Actuation,
         elapsed: float,
     ) -> None:
         mode, k = self.mode, self.model.k
         theta = self.flight_joints.copy()
+        theta_dot = np.zeros((k, 2))
         f_all = np.zeros((k, 2))
         if sol is not None:
             for i, j in enumerate(mode.legs):
                 theta[j] = sol.theta[2 * i : 2 * i + 2]
+                theta_dot[j] = sol.theta_dot[2 * i : 2 * i + 2]
                 f_all[j] = sol.toe_forces[i]
         for j in mode.flight:
             self.toes[j] = mode.flight_toe(self.y, j)
@@ -575,7 +609,9 @@ class _Loop:
         r["t"].append(self.t)
         r["y"].append(self.y.copy())
         r["theta"].append(theta.ravel())
+        r["theta_dot"].append(theta_dot.ravel())
         r["tau"].append(tau.copy())
+        r["tau_cmd"].append(tau_cmd)
         r["f"].append(f_all)
         r["toes"].append(self.toes.copy())
         r["c"].append(self.contact)
@@ -622,9 +658,10 @@ class _Loop:
 
     def period(self, step: int) -> None:
         opt = self.opt
-        act, tau, elapsed = self.actuate()
+        act, tau_cmd, elapsed = self.actuate()
+        tau = self.limit(tau_cmd) if self.model.has_effort_limits else tau_cmd
         sol, w = self.settle(tau)
-        self.log(tau, sol, act, elapsed)
+        self.log(tau, tau_cmd, sol, act, elapsed)
         t_end = self.t0 + (step + 1) / opt.control_rate
         h = 1.0 / (opt.control_rate * opt.substeps)
         while t_end - self.t > 1e-12:
@@ -643,7 +680,7 @@ class _Loop:
             ]
             if not crossed:
                 self.y, self.t, w, sol = y1, self.t + dt, w1, sol1
-                self.remember(w)
+                self.remember(w, sol)
                 continue
             y0 = self.y
             times = {}
@@ -698,7 +735,9 @@ class _Loop:
             x=ys[:, :3],
             xdot=ys[:, 3:],
             theta=np.array(r["theta"]).reshape(n, model.n),
+            theta_dot=np.array(r["theta_dot"]).reshape(n, model.n),
             tau=np.array(r["tau"]).reshape(n, model.m),
+            tau_commanded=np.array(r["tau_cmd"]).reshape(n, model.m),
             toe_forces=np.array(r["f"]).reshape(n, k, 2),
             toes=np.array(r["toes"]).reshape(n, k, 2),
             contact=np.array(r["c"], dtype=bool).reshape(n, k),
@@ -707,6 +746,7 @@ class _Loop:
             diagnostics={key: np.array(v) for key, v in self.diag.items()},
             joint_names=names,
             termination=self.termination,
+            contact_extremes=ContactExtremes(self.min_normal.copy(), self.min_margin.copy()),
             final_state=HybridState(
                 self.t,
                 self.y[:3].copy(),

@@ -164,8 +164,9 @@ def _angled_hop(t_final=1.0, stop_on=()):
 def test_energy_conserved_through_angled_stance():
     """Flight -> touchdown -> angled stance until the stance ends: energy conserved with the
     same RK4 bound as above (1e-7 relative; measured 2e-10). The stance must end where the
-    spring returns to its rest length (normal force zero): |p - a| = rho0 to the RK4 error
-    (~1e-9 m), asserted to 1e-7 m."""
+    spring has just passed its rest length, at the unilateral guard's tolerant zero of the
+    normal force: |p - a| = rho0 + eps m_b g / (k u_z) to the event location and RK4 error
+    (~1e-9 s x 1.4 m/s, ~1e-9 m), asserted to 1e-9 m."""
     model, state, traj = _angled_hop(stop_on=("liftoff",))
     assert names(traj)[0] == "touchdown"
     assert "stance" in traj.mode
@@ -174,7 +175,12 @@ def test_energy_conserved_through_angled_stance():
     assert np.max(np.abs(e - e0)) <= 1e-7 * e0
     end = traj.events[1]  # liftoff (not slip: see test_angled_passive_liftoff_is_not_slip)
     toe = traj.toes[traj.contact[:, 0]][0, 0]
-    assert math.hypot(end.x[0] - toe[0], end.x[1] - toe[1]) == pytest.approx(0.3, abs=1e-7)
+    length = math.hypot(end.x[0] - toe[0], end.x[1] - toe[1])
+    # the unilateral guard fires at f_z = -eps m_b g (plants.contact.CONTACT_TOLERANCE), i.e.
+    # with the spring stretched by eps m_b g / (k u_z), u the unit vector toe -> CoM
+    u_z = (end.x[1] - toe[1]) / length
+    stretch = plants.CONTACT_TOLERANCE * model.mass * model.gravity / (model.legs[0].stiffness * u_z)
+    assert length == pytest.approx(0.3 + stretch, abs=1e-9)
     assert abs(final_energy(model, traj) - e0) <= 1e-7 * e0
 
 
@@ -353,9 +359,10 @@ def test_event_located_to_event_tol(case):
 def test_vertical_bounce_liftoff_time_and_velocity():
     """Passive hopper in stance at rest length rho0, moving down at v0 (unilateral). The
     stance is m z'' = k (rho0 - z) - m g (26). With delta = m g / k and u = z - (rho0 - delta):
-    u = A cos(w t + psi), A cos psi = delta, A sin psi = v0 / w. Liftoff (f_z = k (rho0 - z) = 0,
-    i.e. u = delta again with u' > 0) is at w t + psi = 2 pi - psi:
-        t_lo = 2 (pi - psi) / w,   z'(t_lo) = A w sin(psi) = +v0.
+    u = A cos(w t + psi), A cos psi = delta, A sin psi = v0 / w. Liftoff (the unilateral guard:
+    f_z = k (rho0 - z) = -eps m g, i.e. u = (1 + eps) delta with u' > 0) is at
+    w t + psi = 2 pi - acos((1 + eps) delta / A):  z'(t_lo) = w sqrt(A^2 - (1 + eps)^2 delta^2),
+    +v0 up to O(eps).
     Bounds: RK4's phase error is (h w)^5 / 120 = 1e-10 rad per step, 1.4e-8 rad over the 150
     stance steps, i.e. 6e-10 s; plus event_tol 1e-9 s, so |t_lo - t*| <= 1e-8 (measured
     6e-10; 100x below the required 1e-6). Velocity error ~ A w * 1.4e-8 + g event_tol
@@ -365,7 +372,11 @@ def test_vertical_bounce_liftoff_time_and_velocity():
     w = math.sqrt(k / m)
     delta = m * G / k
     psi = math.atan2(v0 / w, delta)
-    t_lo = 2 * (math.pi - psi) / w
+    amplitude = math.hypot(delta, v0 / w)
+    # the guard fires at f_z = -eps m g (plants.contact.CONTACT_TOLERANCE): u = (1 + eps) delta
+    u_lo = (1 + plants.CONTACT_TOLERANCE) * delta
+    t_lo = (2 * math.pi - math.acos(u_lo / amplitude) - psi) / w
+    v_lo = w * math.sqrt(amplitude**2 - u_lo**2)
     state = plants.initial_state(model, [0.0, rho0, 0.0], [0.0, -v0, 0.0], toes=[[0.0, 0.0]])
     opts = SimulationOptions(t_final=0.3, contact_model="unilateral")
     traj = plants.simulate(model, state, plants.hold_pose(model), opts)
@@ -373,12 +384,16 @@ def test_vertical_bounce_liftoff_time_and_velocity():
     assert len(lo) == 1 and lo[0].cause == "normal force crossed zero"
     assert abs(lo[0].t - t_lo) <= 1e-6
     assert abs(lo[0].t - t_lo) <= 1e-8
-    assert lo[0].xdot[1] == pytest.approx(v0, abs=1e-7)
+    assert lo[0].xdot[1] == pytest.approx(v_lo, abs=1e-7)
+    # eps lowers it by eps (delta w / v0)^2 to first order (1.4e-6 relative here)
+    shift = plants.CONTACT_TOLERANCE * (delta * w / v0) ** 2
+    assert 1 - v_lo / v0 == pytest.approx(shift, rel=1e-3)
     assert lo[0].xdot[0] == 0.0 and lo[0].xdot[2] == 0.0
-    # after liftoff: ballistic, leg kept at the liftoff pose (rest length, vertical)
+    # after liftoff: ballistic, leg kept at the liftoff pose (vertical, at the guard's length)
     after = traj.t > lo[0].t
     assert not traj.contact[after].any()
-    np.testing.assert_allclose(traj.theta[after], [[rho0, 0.0]] * after.sum(), atol=1e-7)
+    length = rho0 + u_lo - delta
+    np.testing.assert_allclose(traj.theta[after], [[length, 0.0]] * after.sum(), atol=1e-9)
 
 
 # ---------------------------------------------------------------------- 6. unilateral/pinned
@@ -680,7 +695,8 @@ def test_to_dataframe_columns_and_rows():
     df = traj.to_dataframe()
     documented = ["t", "mode", "px", "pz", "phi", "vx", "vz", "phidot"]
     documented += ["theta0_shank", "theta0_hip", "theta1_shank", "theta1_hip"]
-    documented += [f"tau_{i}" for i in range(4)]
+    documented += ["theta0_shank_dot", "theta0_hip_dot", "theta1_shank_dot", "theta1_hip_dot"]
+    documented += [f"tau_{i}" for i in range(4)] + [f"tau_cmd_{i}" for i in range(4)]
     documented += [f"{c}{j}_{a}" for j in range(2) for c in ("f", "toe") for a in ("x", "z")]
     documented += ["contact_0", "contact_1"]
     assert set(df.columns) == {*documented, "u_phi", "controller_time_s"}
