@@ -35,6 +35,7 @@ class OpenLoopReplay:
         self._zero = np.zeros(plan.tau.shape[1])
 
     def __call__(self, state: HybridState) -> Actuation:
+        """The plan's effort for this control instant, or the release after its last one."""
         plan = self.plan
         if not state.stance_legs:
             return Actuation(tau=self._zero)

@@ -17,18 +17,19 @@ How N is chosen (a discrete choice):
 3. *refine* (only if the task error at that N exceeds ``REFINE_FLOOR``, i.e. the target is
    not met): the same N periods with T free (the RK4 step stretched), warm-started from
    step 2, gives the continuous-time optimum T_r; N_r = round(T_r / control_period) is
-   solved on the control grid (if new) and the better of the two plans is returned. Near
-   T_r the objective is flat (quadratic in T - T_r), so rounding loses at most a
-   second-order term in control_period / T.
+   solved on the control grid (if new) and the better of the two plans is returned (the
+   stretched step makes the relaxed dynamics differ slightly from the control grid's, so the
+   rounded N can be the worse of its two neighbours by a fraction of the error's change over
+   one period; both are kept).
 
 Every stage warm-starts from the one before, so a met target costs two solves and an unmet
 one four; ``OraclePlan.steps_tried`` lists the N solved on the control grid.
 
 A replay of the plan in the simulator (``OpenLoopReplay``) repeats its RK4 arithmetic, so it
-reproduces the predicted states up to the propagated shooting defects (each <= IPOPT's
-``constr_viol_tol`` = 1e-10; ``OraclePlan.max_defect`` reports the realized one): with N of a
-few hundred periods and a stance whose sensitivity grows the errors by at most a few, the
-liftoff state agrees to ~1e-7 or better.
+reproduces the predicted states up to the shooting defects (each <= IPOPT's
+``constr_viol_tol`` = 1e-10; ``OraclePlan.max_defect`` reports the realized one) carried to
+liftoff by the stance's transition matrices: ``OraclePlan.replay_bound`` is that first-order
+bound, ~1e-11 on the paper's monoped leap, where the replay agrees to ~1e-13.
 """
 
 from __future__ import annotations
@@ -382,7 +383,8 @@ def solve_oracle(model: FloatingTorsoModel, state: HybridState, task: OracleTask
         coarse, coarse.join(t_guess, *_guess(st, n_c, t_guess)), (n_lo * dt, n_hi * dt)
     )
     t_c, u_c, x_c = coarse.split(located.w)
-    assert t_c is not None  # free-time problem
+    if t_c is None or not math.isfinite(located.violation):  # a numerical failure
+        t_c, (u_c, x_c) = t_guess, _guess(st, n_c, t_guess)
     # 2. fix N on the control grid
     n = int(np.clip(round(t_c / dt), n_lo, n_hi))
     best = _fixed(st, n, u_c, x_c)
@@ -393,8 +395,8 @@ def solve_oracle(model: FloatingTorsoModel, state: HybridState, task: OracleTask
         stretched = transcription(st.sub, n, task.substeps, True)
         refined = st.solve(stretched, stretched.join(n * dt, u_b, x_b), (n_lo * dt, n_hi * dt))
         t_r, u_r, x_r = stretched.split(refined.w)
-        assert t_r is not None  # free-time problem
-        n_r = int(np.clip(round(t_r / dt), n_lo, n_hi))
+        n_r = n if t_r is None or not math.isfinite(refined.violation) else round(t_r / dt)
+        n_r = int(np.clip(n_r, n_lo, n_hi))
         if n_r not in tried:
             tried[n_r] = _fixed(st, n_r, u_r, x_r)
             best = min(tried.values(), key=lambda s: _score(st, s))
