@@ -183,6 +183,20 @@ def test_the_biped_double_stance_leap_solves_and_replays():
     assert_replays(model, plan, replay(model, state, plan, task))
 
 
+def test_a_passive_spring_hopper_plan_with_substeps_replays():
+    """A passive shank spring, joint damping and two RK4 substeps per period (contact is
+    planned at every substep, where the simulator checks it)."""
+    model = plants.raibert_hopper(joint_damping=(2.0, 0.05))
+    state = plants.initial_state(
+        model, np.array([0.08, 0.28, 0.0]), np.array([-1.0, -0.8, 0.0]), toes=np.zeros((1, 2))
+    )
+    task = OracleTask(target_velocity=(-1.0, 0.8), phi_target=0.0, max_reach=0.3, substeps=2)
+    plan = solve_oracle(model, state, task)
+    assert plan.converged and plan.tau.shape == (plan.steps, 1)
+    assert plan.velocity_error < VELOCITY_TOL and abs(plan.pitch_error) < PITCH_TOL
+    assert_replays(model, plan, replay(model, state, plan, task))
+
+
 # ---------------------------------------------------------------------- bad input
 def test_a_flight_state_is_refused():
     model = plants.offset_hip_monoped()
