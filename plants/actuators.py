@@ -31,8 +31,9 @@ class EffortBounds(NamedTuple):
 
 
 def _available(peak: float, speed: float, no_load: float) -> tuple[float, float]:
-    """(lower, upper) available effort of one actuator at joint speed ``speed``."""
-    if math.isinf(no_load):
+    """(lower, upper) available effort of one actuator at joint speed ``speed`` (an unlimited
+    peak stays unlimited whatever the line: inf x 0 has no physical meaning)."""
+    if math.isinf(no_load) or math.isinf(peak):
         return -peak, peak
     derated = peak * max(0.0, 1.0 - abs(speed) / no_load)
     if speed > 0:  # positive effort does positive work: derated; negative effort brakes
