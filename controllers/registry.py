@@ -98,7 +98,7 @@ register_backend(
         "controllers.anchoring.traction_qp:TractionQPBackend",
         requires=("daqp",),
         extra="qp",
-        summary="traction-aware QP, Sec. III-B (27)-(29); solvers daqp, osqp, clarabel",
+        summary="traction-aware QP, Sec. III-B (27)-(29)",
     )
 )
 register_backend(
@@ -107,6 +107,6 @@ register_backend(
         "controllers.anchoring.mpc:MPCBackend",
         requires=("daqp",),
         extra="qp",
-        summary="batch MPC whole-body control, App. D (43)-(44); daqp, osqp, clarabel, cvxpy",
+        summary="batch MPC whole-body control, App. D (43)-(44)",
     )
 )

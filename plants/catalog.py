@@ -1,6 +1,6 @@
 """Robot catalog: the three models of the paper with documented defaults (SI units).
 
-The paper gives almost none of these numbers (DESIGN.md section 4.8). Our choices:
+The paper gives almost none of these numbers (docs/errata.md E9). Our choices:
 
 * Torso: a uniform bar of length L has i_b = m_b L^2 / 12. The monoped and hopper use
   m_b = 3 kg, L ~ 0.35 m (i_b = 0.03 kg m^2, kappa = 0.01 m^2); the biped is Minitaur-like

@@ -1,13 +1,13 @@
 """Leg kinematics g_j(theta_j): body-frame hip-to-toe vector of one massless leg (Sec. II).
 
-Conventions (DESIGN.md section 3): body frame (x forward, z up); a leg angle is measured from
+Conventions (stated in ``plants.model``): body frame (x forward, z up); a leg angle is measured from
 the body's -z axis, counter-clockwise positive, so the RP leg (20) is
 g(theta) = theta_1 (-sin theta_2, -cos theta_2).
 
 Only 2-DoF legs are admitted: with massless links a kinematically redundant leg has an
 inertia-free self-motion, so (5) does not determine its joint motion nor, for a generic
 torque, a toe force. Assumption 1.2 (D g_j full rank) then makes each D g_j square and
-invertible, and A_theta^{dagger T} of (8) is blockdiag(R D g_j^{-T}) (DESIGN.md section 4.3).
+invertible, and A_theta^{dagger T} of (8) is blockdiag(R D g_j^{-T}) (docs/errata.md E3).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The Assumption-1 floating-torso model: a massive planar torso on k massless legs (Sec. II).
 
-Conventions (stated once here and in DESIGN.md section 3, checked in ``tests/test_model.py``):
+Conventions (stated once here, checked in ``tests/test_model.py``):
 
 * World frame (x, z), z up, gravity -g e_z; angles counter-clockwise;
   R(phi) = [[c, -s], [s, c]], J = [[0, -1], [1, 0]] so dR/dphi = J R.
@@ -9,7 +9,7 @@ Conventions (stated once here and in DESIGN.md section 3, checked in ``tests/tes
 * theta stacks the legs' joint coordinates, leg after leg (n = 2k entries).
 * tau has one entry per *actuator* (m of them), ordered like the joints they drive: per leg
   the shank (or first joint) then the hip (or second joint). B (n x m) places them in theta.
-* lambda in (5) is the force the robot exerts on the ground (DESIGN.md section 4.2).
+* lambda in (5) is the force the robot exerts on the ground (docs/errata.md E2).
   Everything public here reports ``toe_forces`` = -lambda, the force the ground exerts on
   the robot, so (5) reads M_x xddot + G_x = A_x^T f and A_theta^T f = G_theta - B tau.
 * The potential gamma (4) is gravity m_b g p_z plus, per leg, a radial spring
@@ -353,7 +353,7 @@ class FloatingTorsoModel:
     def A_theta_dagger_T(self, x: np.ndarray, toes: np.ndarray) -> np.ndarray:
         """(A_theta^dagger)^T of (8) = blockdiag(R D g_j^{-T}), shape (2k, n).
 
-        A left inverse of A_theta^T: ``A_theta_dagger_T @ A_theta.T = I`` (DESIGN.md 4.3).
+        A left inverse of A_theta^T: ``A_theta_dagger_T @ A_theta.T = I`` (docs/errata.md E3).
         """
         x, toes = self._check_x(x), self._check_toes(toes)
         theta, r = self._joint_angles(x, toes), rotation(x[2])

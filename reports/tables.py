@@ -168,7 +168,7 @@ def claims_table(results: Results) -> pd.DataFrame:
                 "target liftoff velocity reached",
                 f"velocity error {leap['liftoff_velocity_error']:.3f} m/s, pitch error "
                 f"{leap['pitch_error_at_liftoff']:.3f} rad",
-                "met" if leap["success"] else "missed (see DESIGN.md 4.9)",
+                "met" if leap["success"] else "missed (see docs/errata.md E10)",
             )
     biped = df[(df["scenario"] == "biped_leap") & (df["status"] == "ok")]
     if not biped.empty:

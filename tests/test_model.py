@@ -26,7 +26,7 @@ def test_rp_leg_points_down_at_zero_angle_and_forward_for_negative_angle():
 
 
 def test_ground_pushes_up_when_the_shank_extends():
-    """Sign of toe_forces (DESIGN.md 4.2): extending the shank pushes the body up."""
+    """Sign of toe_forces (docs/errata.md E2): extending the shank pushes the body up."""
     model = plants.offset_hip_monoped()
     x = np.array([0.1, 0.3, 0.0])  # hip right above the toe, leg vertical
     f = model.toe_forces(x, np.array([[0.2, 0.0]]), np.array([50.0, 0.0]))
@@ -55,7 +55,7 @@ def test_table1_shapes_for_the_biped():
 
 
 def test_hopper_spring_term_is_radial_remark4():
-    """Remark 4 with the toe at the origin, corrected sign (DESIGN.md 4.5).
+    """Remark 4 with the toe at the origin, corrected sign (docs/errata.md E5).
 
     The paper's middle line says A_theta^{dagger T} G_theta = +k (|p| - rho0) p_hat, but
     R Dg^{-T} (1, 0) = R g_hat = -p_hat, so the value is -k (|p| - rho0) p_hat; with it the

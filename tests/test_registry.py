@@ -167,3 +167,26 @@ def test_a_newly_registered_backend_joins_the_study(monkeypatch):
     assert config.study.backends == ("toy",)
     row = execute(config, Trial("monoped_leap", "toy", "", "improved"), None)
     assert row["status"] == "ok" and row["success"]
+
+
+def test_a_newly_registered_scenario_joins_the_study():
+    """The README's other extension path: one spec (here the hopper's under a new name) plus
+    one register_scenario call, and the config, compare and its summary know it by name."""
+    from study import scenarios
+    from study.config import load_config
+    from study.runner import Trial, execute
+    from study.scenarios.hopper_slip import HopperSlip
+
+    class Toy(HopperSlip):
+        name = "toy_hop"
+        summary = "the hopper under another name"
+
+    scenarios.register_scenario(Toy())
+    try:
+        config = load_config(overrides=["study.scenarios=toy_hop", "toy_hop.phi_target=-0.9"])
+        assert config.section("toy_hop").phi_target == -0.9
+        row = execute(config, Trial("toy_hop", "decoupled", "", ""), None)
+    finally:
+        del scenarios.SCENARIOS["toy_hop"]
+    assert row["scenario"] == "toy_hop" and row["status"] == "ok"
+    assert row["pitch_target"] == -0.9

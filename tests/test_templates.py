@@ -60,7 +60,7 @@ def test_improved_leap_hits_the_target(case, record_property):
 
 def test_paper_leap_runs_and_its_error_is_reported(record_property):
     """The paper-faithful (30)-(34) variant lifts off with a larger error (reported, not
-    asserted away: DESIGN.md 4.9); only that it completes the leap is asserted."""
+    asserted away: docs/errata.md E10); only that it completes the leap is asserted."""
     run = MONOPED.run(backend="decoupled", variant="paper")
     v_err, phi_err = liftoff_errors(run)
     record_property("paper_liftoff_velocity_error", v_err)

@@ -13,7 +13,7 @@ the template force is F_T = u_c rhat. They differ in how they choose the switch 
 * chi_p = 1/2 + arctan(k sign(alpha) (psi - psi_p)) / pi, so the switch also works for
   rightward travel (the paper writes the leftward case).
 
-It lags the target (DESIGN.md 4.9): alpha about the virtual toe is shifted by the pitch
+It lags the target (docs/errata.md E10): alpha about the virtual toe is shifted by the pitch
 transient (~ kappa phidot) and gravity changes it during the push.
 
 :class:`ImprovedLeap` plans (T_w, T_p, rhodot_p) at touchdown with the shooting planner
@@ -243,7 +243,7 @@ class PaperLeap(CFALeap):
     momentum : {"alpha", "total"}
         The angular momentum in (32)-(33) and the switch direction: the paper's alpha (31)
         of the template coordinates, or the total angular momentum about the toe per unit
-        mass, ell = alpha_physical + kappa phidot, which only gravity changes (DESIGN.md 4.9).
+        mass, ell = alpha_physical + kappa phidot, which only gravity changes (docs/errata.md E10).
         With a physical-CoM backend (MPC, App. D's guard on psi = angle(p - a)) "alpha" is
         the paper-literal guard.
     """

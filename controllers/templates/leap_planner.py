@@ -23,7 +23,7 @@ The plan (T_w, T_p, rhodot_p) - wait duration, push duration, push speed - solve
 equations rho(T_w + T_p) = rho_LO and pdot(T_w + T_p) = pdot*_LO by Newton's method on a
 CasADi RK4 rollout with its exact Jacobian. It accounts for gravity's effect on the momentum,
 for the servo lag (finite k_v) and for the pitch transient, which the paper's (32)-(34)
-ignore (DESIGN.md 4.9).
+ignore (docs/errata.md E10).
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ def paper_plan(
 ) -> PaperPlan:
     """psi_LO from (32), psi_p from (33), rhodot_p from (34).
 
-    The root of (32) (the paper leaves it open, DESIGN.md 4.8): the psi_LO with the CoM
+    The root of (32) (the paper leaves it open, docs/errata.md E9): the psi_LO with the CoM
     above the ground (0 < psi < pi) that lies ahead of ``psi_now`` in the direction of
     travel (sign alpha), the nearest one if several qualify.
 

@@ -1,6 +1,6 @@
 """The virtual CoM h(p, phi) of (12), (19), (37), (41): exact map and the Lemma 2 series.
 
-With kappa = i_b / m_b and the pitch error e = phi - phi* (DESIGN.md 4.1: grad zeta := e),
+With kappa = i_b / m_b and the pitch error e = phi - phi* (docs/errata.md E1: grad zeta := e),
 Lemma 1 needs h with h_phi + H_p c~(p) = 0 (37), c~(p) = kappa I_bar c_phi^dagger(p) and
 h = p on e = 0. Since I_bar c_phi = sum_j J (a_j - p) = k J (abar - p), with abar the toe
 centroid and |c_phi|^2 = k |p - abar|^2 + S, S = sum_j |a_j - abar|^2,
@@ -12,7 +12,7 @@ dp/ds = c~(p) run for "time" -e (it commutes with its own vector field), so exac
 
     h(p, phi) = abar + R(omega e) (p - abar)                                          (exact)
 
-For one leg this is the CoM rotated about the toe by kappa e / |p - a|^2 (DESIGN.md 4.6).
+For one leg this is the CoM rotated about the toe by kappa e / |p - a|^2 (docs/errata.md E6).
 The Lemma 2 series of order K is the Taylor polynomial of the same flow,
 h_K = sum_{j <= K} (-e)^j / j! L^j p with L^0 p = p, L^{j+1} p = D(L^j p) c~, whose residual in
 (37) is (-e)^K / K! L^{K+1} p = O(e^K) (Lemma 2). ``method="flow"`` integrates the flow

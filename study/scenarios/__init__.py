@@ -29,6 +29,7 @@ __all__ = [
     "ScenarioRun",
     "Variant",
     "get_scenario",
+    "register_scenario",
 ]
 
 #: Every scenario by name, in the order the study runs them.
@@ -43,3 +44,9 @@ def get_scenario(name: str) -> Scenario[Any, Any]:
         return SCENARIOS[name]
     except KeyError:
         raise ConfigError(unknown_choice("scenario", name, SCENARIOS)) from None
+
+
+def register_scenario(spec: Scenario[Any, Any]) -> None:
+    """Add (or replace) a scenario: it joins ``compare``, ``sweep``, ``list`` and the config
+    (its ``[name]`` section) by name, with no edit anywhere else."""
+    SCENARIOS[spec.name] = spec
