@@ -1,0 +1,155 @@
+"""Claims as data (study.claims): every verdict is a rule applied to the claim's own stored
+numbers, so it can be recomputed from claims.json alone."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from study.claims import (
+    RULES,
+    VERDICTS,
+    Comparison,
+    build_claims,
+    claims_json,
+    fig3_values,
+    verdict_of,
+)
+from study.config import load_config
+
+
+@pytest.mark.parametrize(
+    ("comparison", "values", "verdict"),
+    [
+        (Comparison("equal", 11.0), {"a": 11.0, "b": 11.0}, "reproduced"),
+        (Comparison("equal", 11.0), {"a": 11.0, "b": 5.0}, "not reproduced"),
+        (Comparison("equal", 11.0), {"a": None}, "not testable here"),
+        (Comparison("within_rel", 70000.0, 0.05), {"x": 69000.0}, "reproduced"),
+        (Comparison("within_rel", 70000.0, 0.05), {"x": 40000.0}, "not reproduced"),
+        (Comparison("all_at_most", None, 0.1), {"a": 0.05, "b": 0.09}, "reproduced"),
+        (Comparison("all_at_most", None, 0.1), {"a": 0.05, "b": 0.2}, "partly"),
+        (Comparison("all_at_most", None, 0.1), {"a": 0.3}, "not reproduced"),
+        (
+            Comparison("ratio_at_least", None, 10.0),
+            {"numerator": 50, "denominator": 2},
+            "reproduced",
+        ),
+        (Comparison("ratio_at_least", None, 10.0), {"numerator": 5, "denominator": 2}, "partly"),
+        (Comparison("ratio_at_least", None, 10.0), {"numerator": 1, "denominator": 2}, "refuted"),
+        (
+            Comparison("virtual_beats_physical", None, 0.01),
+            {"virtual@a": 0.005, "physical@a": 0.02},
+            "reproduced",
+        ),
+        (
+            Comparison("virtual_beats_physical", None, 0.01),
+            {"virtual@a": 0.005, "physical@a": 0.02, "virtual@b": 0.03, "physical@b": 0.05},
+            "partly",
+        ),
+        (
+            Comparison("virtual_beats_physical", None, 0.01),
+            {"virtual@a": 0.02, "physical@a": 0.01},
+            "refuted",
+        ),
+        (
+            Comparison("similar"),
+            {"gap:liftoff_velocity": 0.05, "bound:liftoff_velocity": 0.1},
+            "reproduced",
+        ),
+        (
+            Comparison("similar"),
+            {
+                "gap:liftoff_velocity": 0.05,
+                "bound:liftoff_velocity": 0.1,
+                "gap:pitch": 0.2,
+                "bound:pitch": 0.05,
+            },
+            "partly",
+        ),
+        (
+            Comparison("similar"),
+            {"gap:liftoff_velocity": 0.5, "bound:liftoff_velocity": 0.1},
+            "not reproduced",
+        ),
+        (Comparison("fraction_at_least", None, 0.9), {"successes": 9, "trials": 10}, "reproduced"),
+        (Comparison("fraction_at_least", None, 0.9), {"successes": 3, "trials": 10}, "partly"),
+        (Comparison("not_testable"), {"a": 1.0}, "not testable here"),
+    ],
+)
+def test_each_rule_gives_the_verdict_its_numbers_call_for(comparison, values, verdict):
+    assert comparison.rule in RULES and verdict in VERDICTS
+    assert verdict_of(comparison, values) == verdict
+
+
+def _row(**kw):
+    base = {"status": "ok", "solver": "", "variant": "", "success": True}
+    return {**base, **kw}
+
+
+ROWS = [
+    _row(scenario="biped_leap", backend="traction_qp", solver="daqp", variant="unlevel", qp_nnz=11),
+    _row(scenario="biped_leap", backend="decoupled", variant="unlevel"),
+    _row(scenario="biped_leap", backend="decoupled", variant="uneven", success=False),
+    _row(
+        scenario="monoped_leap",
+        backend="decoupled",
+        variant="paper",
+        liftoff_velocity_error=0.46,
+        pitch_error_at_liftoff=0.003,
+        step_time_median_us=20.0,
+    ),
+    _row(
+        scenario="monoped_leap",
+        backend="mpc",
+        solver="daqp",
+        variant="paper",
+        liftoff_velocity_error=0.36,
+        pitch_error_at_liftoff=-0.046,
+        step_time_p99_us=4000.0,
+    ),
+    _row(scenario="monoped_leap", backend="decoupled", variant="x", status="error"),
+]
+
+
+def test_claims_json_alone_reproduces_every_verdict():
+    """Write claims.json, read it back, recompute each verdict from its own values."""
+    claims = build_claims(ROWS, {"mpc_paper_form": {"nnz_H": 70000, "horizon": 100}}, _none)
+    data = json.loads(json.dumps(claims_json(claims)))
+    assert len({c["id"] for c in data}) == len(data)
+    for claim in data:
+        assert claim["verdict"] in VERDICTS
+        assert verdict_of(claim["comparison"], claim["values"]) == claim["verdict"], claim["id"]
+        assert (claim["section"] and claim["statement"] and claim["comparison"]["reason"]) or (
+            claim["verdict"] == "not testable here"
+        )
+    by_id = {c["id"]: c for c in data}
+    assert by_id["qp_nonzeros"]["verdict"] == "reproduced"
+    assert by_id["mpc_nonzeros"]["verdict"] == "reproduced"
+    assert by_id["fig6_biped"]["values"] == {"successes": 1.0, "trials": 2.0}
+    assert by_id["fig6_biped"]["verdict"] == "partly"
+    assert by_id["fig4_paper_template_reaches_target"]["verdict"] == "not reproduced"
+    assert by_id["hierarchical_cheaper"]["values"] == {"numerator": 4000.0, "denominator": 20.0}
+    # the similarity gaps come from the rows: |0.46 - 0.36| and ||0.003| - |-0.046||
+    sim = by_id["fig4_mpc_similar_paper"]["values"]
+    assert sim["gap:liftoff_velocity"] == pytest.approx(0.10)
+    assert sim["gap:pitch"] == pytest.approx(0.043)
+    assert by_id["less_reliant_on_model"]["verdict"] == "not testable here"
+
+
+def _none(*args):
+    return None
+
+
+def test_fig3_grid_compares_the_virtual_and_physical_com_with_slip():
+    """The hopper's virtual CoM tracks SLIP better than the physical CoM at every grid point,
+    and both gaps grow with the initial pitch error (the O(phi, phidot) remainder of (13))."""
+    values, grid = fig3_values(load_config())
+    assert "rad" in grid and "kappa" in grid
+    points = [k.split("@", 1)[1] for k in values if k.startswith("virtual@")]
+    assert len(points) == 9
+    for p in points:
+        assert values[f"virtual@{p}"] < values[f"physical@{p}"]
+    small = values["virtual@e0=0.25,kappa=1x"]
+    large = values["virtual@e0=1,kappa=1x"]
+    assert small < large
