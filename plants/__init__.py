@@ -6,7 +6,7 @@ Knows nothing of controllers or studies. See ``plants.model`` for the sign conve
 
 from plants.actuators import EffortBounds, effort_bounds, saturate
 from plants.affordance import Affordance, affordance
-from plants.catalog import offset_hip_monoped, raibert_hopper, sagittal_biped
+from plants.catalog import STANDARD_GRAVITY, offset_hip_monoped, raibert_hopper, sagittal_biped
 from plants.contact import CONTACT_TOLERANCE, ContactModel, Event, Guard, contact_witnesses
 from plants.errors import ParameterError, PlantError, SingularConfiguration, StudyError
 from plants.kinematics import LegKinematics, RPLeg, TwoLinkLeg
@@ -24,6 +24,7 @@ from plants.trajectory import ContactExtremes, Trajectory
 
 __all__ = [
     "CONTACT_TOLERANCE",
+    "STANDARD_GRAVITY",
     "Actuation",
     "Affordance",
     "ContactExtremes",

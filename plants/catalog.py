@@ -29,7 +29,10 @@ from common.errors import ParameterError, check_array
 from plants.kinematics import LegKinematics, RPLeg
 from plants.model import FloatingTorsoModel, Leg
 
-__all__ = ["offset_hip_monoped", "raibert_hopper", "sagittal_biped"]
+__all__ = ["STANDARD_GRAVITY", "offset_hip_monoped", "raibert_hopper", "sagittal_biped"]
+
+#: g of every catalog robot [m/s^2].
+STANDARD_GRAVITY = 9.81
 
 
 def _legs(
@@ -71,7 +74,7 @@ def raibert_hopper(
     hip_offsets: Sequence[Sequence[float]] = ((0.0, 0.0),),
     leg_stiffness: float = 2000.0,
     leg_rest_length: float = 0.3,
-    gravity: float = 9.81,
+    gravity: float = STANDARD_GRAVITY,
     friction: float = 1.0,
     joint_damping: Sequence[float] = (0.0, 0.0),
     kinematics: LegKinematics | None = None,
@@ -129,7 +132,7 @@ def offset_hip_monoped(
     hip_offsets: Sequence[Sequence[float]] = ((0.1, 0.0),),
     leg_stiffness: float = 0.0,
     leg_rest_length: float = 0.3,
-    gravity: float = 9.81,
+    gravity: float = STANDARD_GRAVITY,
     friction: float = 1.0,
     joint_damping: Sequence[float] = (0.0, 0.0),
     kinematics: LegKinematics | None = None,
@@ -166,7 +169,7 @@ def sagittal_biped(
     hip_offsets: Sequence[Sequence[float]] = ((0.2, 0.0), (-0.2, 0.0)),
     leg_stiffness: float = 0.0,
     leg_rest_length: float = 0.2,
-    gravity: float = 9.81,
+    gravity: float = STANDARD_GRAVITY,
     friction: float = 1.0,
     joint_damping: Sequence[float] = (0.0, 0.0),
     kinematics: LegKinematics | None = None,

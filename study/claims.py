@@ -494,7 +494,8 @@ def _fig3_claim(values: dict[str, float | None], grid: str) -> Claim:
         "alternative of relying on template-like behavior of the actual CoM suffers from "
         "large disturbances",
         f"RMS distance to SLIP (26) until SLIP's liftoff of the virtual CoM and of the "
-        f"physical CoM, decoupled anchoring, over {grid}",
+        f"physical CoM, decoupled anchoring, pinned toe as in the paper's simulation, over "
+        f"{grid}",
         "m",
         values,
         Comparison(
@@ -581,7 +582,9 @@ def fig3_values(config: Any) -> tuple[dict[str, float | None], str]:
     values: dict[str, float | None] = {}
     for e0 in FIG3_PITCH_ERRORS:
         for scale in FIG3_KAPPA_SCALES:
-            cfg = replace(base, phi_initial=base.phi_target + e0)
+            # the paper's simulation of Fig. 3: pinned toes (the claim is about the anchoring's
+            # template behaviour, not traction; the unilateral rows of compare show traction)
+            cfg = replace(base, phi_initial=base.phi_target + e0, contact_model="pinned")
             nominal = spec.robot()
             model = spec.robot(inertia=nominal.inertia * scale)
             run = spec.run(cfg, "decoupled", plant=model, controller_model=model)

@@ -7,8 +7,10 @@ scenario, backend, solver,     what ran (solver '' for backends without one)
 variant
 status                         ``ok`` (simulated), ``skipped`` (unsupported pairing),
                                ``failed`` (the trial ended on an error)
-success                        task met: liftoff with |v - v*| <= success_velocity_tol and
-                               |phi - phi*| <= success_pitch_tol (hopper: pitch only)
+success                        task met (liftoff with |v - v*| <= success_velocity_tol and
+                               |phi - phi*| <= success_pitch_tol; hopper: pitch only) and
+                               physically realizable (:mod:`study.realizable`: no slip, no
+                               pull, no contact violation, no clipped effort)
 failure_reason                 why not (terminal event, skip reason, or the missed bound)
 liftoff_time_s                 [s]
 liftoff_vx, liftoff_vz         CoM velocity at liftoff [m/s]
@@ -23,9 +25,12 @@ alpha_touchdown/_liftoff/_std  angular momentum about the virtual toe per unit m
 virtual_vs_template_rms_m      RMS distance between the virtual CoM and its template model
                                rolled out from the touchdown state with the commanded
                                template forces (hopper: SLIP (26)) [m]
-min_normal_force               smallest vertical ground force on a stance toe [N]
-max_friction_ratio             largest |f_x| / f_z over stance steps with f_z > 0 [-]
-cone_violations                stance steps with f_z < 0 or |f_x| > mu f_z
+contact and effort columns     ``contact_model``, ``min_normal_force``,
+                               ``min_friction_margin``, ``max_friction_ratio``,
+                               ``cone_violations``, ``slip_events``, ``peak_shank_force``,
+                               ``peak_hip_torque``, ``peak_power_w``, ``positive_work_j``,
+                               ``energy_j``, ``saturated_steps``,
+                               ``controller_saturated_steps``: :mod:`study.realizable`
 step_time_*_us                 controller time per control step (template + anchoring):
                                median, p90, p99, max [us]
 deadline_misses                control steps longer than the deadline (1 ms)
@@ -47,6 +52,12 @@ from controllers.stack import MODE_CODES
 from controllers.templates.models import Rollout
 from controllers.templates.state import template_state
 from plants import HybridState
+from study.realizable import (
+    REALIZABLE_COLUMNS,
+    contact_metrics,
+    effort_metrics,
+    realizability_failures,
+)
 from study.scenarios import ScenarioRun, get_scenario
 
 if TYPE_CHECKING:
@@ -66,7 +77,7 @@ SUMMARY_COLUMNS = [
     "liftoff_time_s", "liftoff_vx", "liftoff_vz", "target_vx", "target_vz",
     "liftoff_velocity_error", "pitch_at_liftoff", "pitch_target", "pitch_error_at_liftoff",
     "pitch_rate_at_liftoff", "alpha_touchdown", "alpha_liftoff", "alpha_std",
-    "virtual_vs_template_rms_m", "min_normal_force", "max_friction_ratio", "cone_violations",
+    "virtual_vs_template_rms_m", *REALIZABLE_COLUMNS,
     "step_time_median_us", "step_time_p90_us", "step_time_p99_us", "step_time_max_us",
     "deadline_misses", "solves", "solve_time_median_us", "qp_variables", "qp_constraints",
     "qp_nnz",
@@ -122,7 +133,7 @@ def trajectory_table(
     virtual = virtual if virtual is not None else virtual_com_series(run)
     for key in ("rx", "rz", "rvx", "rvz"):
         df[key] = virtual[key]
-    df["step_time_us"] = diag["controller_time_s"] * 1e6
+    df["step_time_us"] = diag.get("controller_time_s", np.full(len(df), NAN)) * 1e6
     tr = run.trajectory
     c, s = np.cos(tr.x[:, 2]), np.sin(tr.x[:, 2])
     for j, leg in enumerate(run.plant.legs):  # hip positions, for drawing the robot
@@ -216,8 +227,8 @@ def _liftoff_metrics(run: ScenarioRun) -> dict[str, Any]:
 def _outcome(
     run: ScenarioRun, row: dict[str, Any], velocity_tol: float, pitch_tol: float
 ) -> dict[str, Any]:
-    """``status``, ``success`` and ``failure_reason`` from the events and the liftoff
-    metrics already in ``row``."""
+    """``status``, ``success`` and ``failure_reason`` from the events, the liftoff metrics
+    and the contact and effort metrics already in ``row``."""
     tr = run.trajectory
     status = "ok"
     reasons = []
@@ -235,6 +246,7 @@ def _outcome(
         v_err = row["liftoff_velocity_error"]
         if math.isfinite(v_err) and v_err > velocity_tol:
             reasons.append(f"liftoff velocity error {v_err:.3f} m/s > {velocity_tol:g}")
+    reasons += realizability_failures(run, row)
     return {"status": status, "success": not reasons, "failure_reason": "; ".join(reasons)}
 
 
@@ -249,25 +261,9 @@ def _stance_metrics(run: ScenarioRun, virtual: dict[str, np.ndarray]) -> dict[st
     return out
 
 
-def _traction_metrics(run: ScenarioRun) -> dict[str, Any]:
-    """Normal force, friction ratio and cone violations over the stance toe samples."""
-    tr = run.trajectory
-    f = tr.toe_forces[tr.contact]  # (stance toe samples, 2)
-    if not f.size:
-        return {}
-    fz, fx = f[:, 1], np.abs(f[:, 0])
-    pos = fz > 0
-    bad = (fz < 0) | (fx > run.plant.friction * fz + 1e-9)
-    return {
-        "min_normal_force": float(fz.min()),
-        "max_friction_ratio": float((fx[pos] / fz[pos]).max()) if pos.any() else NAN,
-        "cone_violations": int(bad.sum()),
-    }
-
-
 def _timing_metrics(run: ScenarioRun, deadline: float) -> dict[str, Any]:
     """Controller time per step (percentiles) and deadline misses."""
-    times = run.trajectory.diagnostics["controller_time_s"]
+    times = run.trajectory.diagnostics.get("controller_time_s", np.zeros(0))
     p50, p90, p99, pmax = _percentiles(times * 1e6)
     return {
         "step_time_median_us": p50,
@@ -318,9 +314,10 @@ def summary_row(
     row["pitch_target"] = run.phi_target
     row.update(_liftoff_metrics(run))
     row.update(get_scenario(run.scenario).metrics(run))
+    row.update(contact_metrics(run))
+    row.update(effort_metrics(run))
     row.update(_outcome(run, row, success_velocity_tol, success_pitch_tol))
     row.update(_stance_metrics(run, virtual))
-    row.update(_traction_metrics(run))
     row.update(_timing_metrics(run, deadline))
     row.update(_solver_metrics(run))
     return row

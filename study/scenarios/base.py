@@ -81,8 +81,10 @@ class ScenarioConfig:
         backend.
     substeps : int
         RK4 steps per control period, >= 1.
-    contact_model : {"pinned", "unilateral"}
-        Toe contact model (the paper's simulations: pinned).
+    contact_model : {"unilateral", "pinned"}
+        Toe contact model: ``unilateral`` Coulomb contact (the physical default) or
+        ``pinned``, the paper's idealization (sticking, bilateral toes; every row run with it
+        says so in its ``contact_model`` column and counts its violations).
     """
 
     #: Largest |phi_target| and |phi_initial| the scenario accepts [rad].
@@ -94,7 +96,7 @@ class ScenarioConfig:
     t_final: float
     control_rate: float = 1000.0
     substeps: int = 1
-    contact_model: str = "pinned"
+    contact_model: str = "unilateral"
 
     def __post_init__(self) -> None:
         lim = self.PHI_LIMIT
@@ -207,6 +209,8 @@ class ScenarioRun:
         Template class anchored.
     capabilities : Capabilities
         What the backend declared (horizon, template coordinates, ...).
+    contact_model : {"unilateral", "pinned"}
+        The toe contact model the trial ran with.
     reference : Rollout or None
         The scenario's template model rolled out from the touchdown state and sampled at the
         trajectory's times, when it has one in closed form (``hopper_slip``: SLIP (26)).
@@ -223,6 +227,7 @@ class ScenarioRun:
     target_velocity: tuple[float, float] | None
     template: str
     capabilities: Capabilities
+    contact_model: str = "unilateral"
     reference: Rollout | None = None
 
     @property
@@ -423,6 +428,7 @@ class Scenario(ABC, Generic[C, V]):
             target_velocity=self.target_velocity(cfg),
             template=stack.template.template,
             capabilities=stack.backend.capabilities,
+            contact_model=cfg.contact_model,
             reference=self.template_reference(own, state, traj, cfg),
         )
 

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 import plants
-from common.errors import check_range
+from common.errors import ParameterError, check_range
 from controllers import (
     AnchoringTask,
     TemplateCommand,
@@ -121,12 +121,35 @@ class MonopedLeapConfig(TouchdownConfig):
             low_inclusive=True,
             unit="s",
         )
+        self._check_flight_before_touchdown()
         check_range("rho_liftoff", self.rho_liftoff, low=0.0, unit="m")
         check_range("k_v", self.k_v, low=0.0, unit="N s/m")
         check_range("switch_sharpness", self.switch_sharpness, low=0.0, unit="1/rad")
         check_range("alpha_filter", self.alpha_filter, low=0.0, low_inclusive=True, unit="s")
         for name, n in (("tuned_q_push", 6), ("tuned_r_push", 3)):
             object.__setattr__(self, name, nonnegative(name, getattr(self, name), n))
+
+    def _check_flight_before_touchdown(self) -> None:
+        """The state asked for is the state at the touchdown event: the flight that leads to
+        it must keep the toe (held in the body frame) above the ground. Ballistically the
+        CoM was higher than at touchdown only for 2 |v_z| / g before it, so a longer
+        ``time_before_touchdown`` (or v_z >= 0) would start the toe under the ground."""
+        t, vz = self.time_before_touchdown, self.touchdown_velocity[1]
+        if t == 0:
+            return
+        if vz >= 0:
+            raise ParameterError(
+                f"touchdown_velocity = {list(self.touchdown_velocity)} m/s: a touchdown from "
+                "flight needs v_z < 0; allowed: v_z < 0, or time_before_touchdown = 0 to "
+                "start at touchdown"
+            )
+        latest = 2.0 * -vz / plants.STANDARD_GRAVITY
+        if t >= latest:
+            raise ParameterError(
+                f"time_before_touchdown = {t:g} s: with v_z = {vz:g} m/s the toe would start "
+                f"below the ground; allowed: < 2 |v_z| / g = {latest:.4g} s, or 0 to start at "
+                "touchdown"
+            )
 
 
 @dataclass(frozen=True)
