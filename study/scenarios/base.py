@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, ClassVar, Generic, TypeVar, cast
 
+import numpy as np
+
 import plants
 from common.errors import ParameterError, check_array, check_range
 from controllers import Capabilities, ControlStack, ProblemSize, TemplateController
@@ -328,6 +330,11 @@ class Scenario(ABC, Generic[C, V]):
     def claims(self, config: StudyConfig) -> dict[str, Any]:
         """Numbers for the paper-vs-study table that are not trial rows ({} by default)."""
         return {}
+
+    def draws(self, config: C, variant: V, rng: np.random.Generator) -> tuple[dict[str, Any], ...]:
+        """The starting conditions a variant runs from, as overrides of ``config``'s fields
+        (drawn from ``rng``, seeded by the study): one, the config itself, by default."""
+        return ({},)
 
     # ---------------------------------------------------------------- variants
     @property

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 import plants
-from common.errors import check_range
+from common.errors import ParameterError, check_range
 from controllers.templates.servo import FAServo
 from plants import FloatingTorsoModel, HybridState
 from study.scenarios.base import (
@@ -57,6 +57,18 @@ class BipedLeapConfig(ScenarioConfig):
         Release when the velocity error is below this [m/s], > 0.
     max_leg_length : float
         Release when a leg extends past this [m], > 0.
+    draws : int
+        Starting conditions each case runs from (Fig. 6 shows 10 per case), >= 1; drawn
+        from the ranges below with the study's seed (:meth:`BipedLeap.draws`).
+    phi_initial_range : (float, float)
+        ``unlevel``: |initial pitch| drawn uniformly in this range [rad], nose up or down
+        with equal odds (Fig. 6: trials pitched uphill and downhill).
+    step_height_range : (float, float)
+        ``uneven``: |front toe height above the back toe| drawn in this range [m], uphill or
+        downhill with equal odds.
+    stance_height_range : (float, float)
+        Initial CoM height above the back toe drawn in this range [m] (legs at different
+        extensions).
     """
 
     PHI_LIMIT = 0.8
@@ -72,6 +84,10 @@ class BipedLeapConfig(ScenarioConfig):
     k_v: float = 25.0
     tolerance: float = 0.02
     max_leg_length: float = 0.34
+    draws: int = 10
+    phi_initial_range: tuple[float, float] = (0.05, 0.25)
+    step_height_range: tuple[float, float] = (0.02, 0.08)
+    stance_height_range: tuple[float, float] = (0.15, 0.19)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -83,6 +99,18 @@ class BipedLeapConfig(ScenarioConfig):
         check_range("k_v", self.k_v, low=0.0, unit="1/s")
         check_range("tolerance", self.tolerance, low=0.0, unit="m/s")
         check_range("max_leg_length", self.max_leg_length, low=0.0, unit="m")
+        if isinstance(self.draws, bool) or not isinstance(self.draws, int):
+            raise ParameterError(f"draws = {self.draws!r}; allowed: an integer from 1 to 1000")
+        check_range("draws", self.draws, low=1, high=1000, low_inclusive=True)
+        for name, low, high, unit in (
+            ("phi_initial_range", 0.0, self.PHI_LIMIT, "rad"),
+            ("step_height_range", 0.0, 0.15, "m"),
+            ("stance_height_range", 0.05, 0.3, "m"),
+        ):
+            lo, hi = pair(name, getattr(self, name))
+            check_range(f"{name}[0]", lo, low=low, high=high, low_inclusive=True, unit=unit)
+            check_range(f"{name}[1]", hi, low=lo, high=high, low_inclusive=True, unit=unit)
+            object.__setattr__(self, name, (lo, hi))
 
 
 @dataclass(frozen=True)
@@ -143,6 +171,25 @@ class BipedLeap(Scenario[BipedLeapConfig, BipedCase]):
         hips = [x0[:2] + plants.rotation(phi) @ np.asarray(leg.hip_offset) for leg in plant.legs]
         toes = np.array([[hips[0][0], front_z], [hips[1][0], 0.0]])
         return plants.initial_state(plant, x0, np.zeros(3), toes=toes)
+
+    def draws(
+        self, config: BipedLeapConfig, variant: BipedCase, rng: np.random.Generator
+    ) -> tuple[dict[str, Any], ...]:
+        """``config.draws`` starting conditions of the case: the stance height, and the
+        initial pitch (``unlevel``) or the front toe's height (``uneven``), each of random
+        sign, from the config's ranges."""
+        out = []
+        for _ in range(config.draws):
+            sign = 1.0 if rng.random() < 0.5 else -1.0
+            draw: dict[str, Any] = {
+                "stance_height": float(rng.uniform(*config.stance_height_range))
+            }
+            if variant.uneven_footing:
+                draw["step_height"] = sign * float(rng.uniform(*config.step_height_range))
+            else:
+                draw["phi_initial"] = sign * float(rng.uniform(*config.phi_initial_range))
+            out.append(draw)
+        return tuple(out)
 
     def target_velocity(self, config: BipedLeapConfig) -> tuple[float, float]:
         """``target_velocity`` [m/s]."""
