@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, ClassVar, Generic, TypeVar, cast
 
@@ -33,6 +33,7 @@ from plants import FloatingTorsoModel, HybridState, Trajectory
 from study.errors import check_choice
 
 if TYPE_CHECKING:
+    from controllers.oracle import OracleTask
     from study.config import StudyConfig
 
 __all__ = [
@@ -438,6 +439,117 @@ class Scenario(ABC, Generic[C, V]):
             contact_model=cfg.contact_model,
             reference=self.template_reference(own, state, traj, cfg),
         )
+
+    # ---------------------------------------------------------------- the oracle
+    def oracle_task(self, config: C, variant: V, model: FloatingTorsoModel) -> OracleTask | None:
+        """What the trajectory-optimization oracle optimizes for this scenario (None: no
+        oracle): the same target, limits and release geometry any controller faces."""
+        return None
+
+    def run_oracle(
+        self,
+        config: C | None = None,
+        *,
+        variant: str | None = None,
+        plant: FloatingTorsoModel | None = None,
+        controller_model: FloatingTorsoModel | None = None,
+    ) -> ScenarioRun:
+        """The oracle's row (``backend = "oracle"``, ``solver = "ipopt"``): not a feedback
+        controller. From the same initial state as every backend (in flight, the template
+        places the leg exactly as for them), at the first control instant of the stance it
+        optimizes the held efforts of the whole stance on the controller's model
+        (:func:`controllers.oracle.solve_oracle`) and the plant replays them open loop.
+
+        Raises
+        ------
+        UnsupportedPairing
+            The scenario defines no oracle task.
+        """
+        from controllers.oracle import solve_oracle
+
+        cfg = config if config is not None else self.default_config()
+        var = self.variant(variant)
+        true = plant if plant is not None else self.robot()
+        own = controller_model if controller_model is not None else self.robot()
+        task = self.oracle_task(cfg, var, own)
+        if task is None:
+            raise UnsupportedPairing(f"{self.name} defines no oracle task")
+        template = self.template(cfg, var, own)
+        state = self.initial_state(true, cfg, var)
+        start = _first_stance_instant(true, state, template, own, self.simulation_options(cfg))
+        plan = solve_oracle(own, start, task)
+        controller = _OracleController(template, own, plan)
+        traj = plants.simulate(true, state, controller, self.simulation_options(cfg))
+        return ScenarioRun(
+            scenario=self.name,
+            backend=ORACLE,
+            solver="ipopt",
+            variant=var.name,
+            trajectory=traj,
+            plant=true,
+            controller_model=own,
+            phi_target=cfg.phi_target,
+            target_velocity=self.target_velocity(cfg),
+            template=template.template,
+            capabilities=Capabilities(frozenset({self.template_class}), own.k, False, False),
+            contact_model=cfg.contact_model,
+            reference=self.template_reference(own, state, traj, cfg),
+        )
+
+
+#: The backend column of the oracle's rows.
+ORACLE = "oracle"
+
+
+class _OracleController:
+    """In flight the template's leg placement (as every backend has it), in stance the
+    oracle's plan replayed open loop (:class:`controllers.oracle.OpenLoopReplay`)."""
+
+    def __init__(self, template: TemplateController, model: FloatingTorsoModel, plan) -> None:
+        from controllers.oracle import OpenLoopReplay
+
+        self.template, self.model = template, model
+        self.replay = OpenLoopReplay(plan)
+
+    def __call__(self, state: HybridState) -> plants.Actuation:
+        if state.stance_legs:
+            return self.replay(state)
+        return _flight(self.template, self.model, state)
+
+
+def _flight(
+    template: TemplateController, model: FloatingTorsoModel, state: HybridState
+) -> plants.Actuation:
+    """The template's flight command: no effort, the legs placed for touchdown."""
+    cmd = template.flight(model, state)
+    return plants.Actuation(tau=np.zeros(model.m), flight_joints=cmd.flight_joints)
+
+
+def _first_stance_instant(
+    plant: FloatingTorsoModel,
+    state: HybridState,
+    template: TemplateController,
+    model: FloatingTorsoModel,
+    options: plants.SimulationOptions,
+) -> HybridState:
+    """The state at the first control instant in stance, reached with the flight the
+    backends see (``state`` itself if it already is in stance)."""
+    if state.stance_legs:
+        return state
+
+    def hold(s: HybridState) -> plants.Actuation:
+        if s.stance_legs:
+            return plants.Actuation(tau=np.zeros(model.m))
+        return _flight(template, model, s)
+
+    touch = plants.simulate(plant, state, hold, replace(options, stop_on=("touchdown",)))
+    events = touch.events_named("touchdown")
+    if not events:
+        raise UnsupportedPairing(f"no touchdown before t = {options.t_final:g} s")
+    periods = math.ceil((events[0].t - state.t) * options.control_rate - 1e-9)
+    t_final = periods / options.control_rate
+    reached = plants.simulate(plant, state, hold, replace(options, t_final=t_final, stop_on=()))
+    return reached.final_state
 
 
 def target_metrics(run: ScenarioRun) -> dict[str, float]:

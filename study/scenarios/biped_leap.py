@@ -9,7 +9,7 @@ toe ``step_height`` above the back one. The trial starts at rest and ends at lif
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from study.scenarios.base import (
     pair,
     target_metrics,
 )
+
+if TYPE_CHECKING:
+    from controllers.oracle import OracleTask
 
 __all__ = ["VARIANTS", "BipedCase", "BipedLeap", "BipedLeapConfig"]
 
@@ -190,6 +193,21 @@ class BipedLeap(Scenario[BipedLeapConfig, BipedCase]):
                 draw["phi_initial"] = sign * float(rng.uniform(*config.phi_initial_range))
             out.append(draw)
         return tuple(out)
+
+    def oracle_task(
+        self, config: BipedLeapConfig, variant: BipedCase, model: FloatingTorsoModel
+    ) -> OracleTask:
+        """The takeoff target and level pitch, the legs at most ``max_leg_length`` long
+        (the FA servo releases there)."""
+        from controllers.oracle import OracleTask
+
+        return OracleTask(
+            target_velocity=config.target_velocity,
+            phi_target=config.phi_target,
+            control_period=config.control_period,
+            substeps=config.substeps,
+            max_shank_length=config.max_leg_length,
+        )
 
     def target_velocity(self, config: BipedLeapConfig) -> tuple[float, float]:
         """``target_velocity`` [m/s]."""

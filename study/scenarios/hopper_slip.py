@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from controllers.templates.servo import PassiveTemplate
 from controllers.templates.state import template_state
 from plants import FloatingTorsoModel, HybridState, Trajectory
 from study.scenarios.base import ONE_RUN, Scenario, TouchdownConfig, Variant
+
+if TYPE_CHECKING:
+    from controllers.oracle import OracleTask
 
 __all__ = ["HopperSlip", "HopperSlipConfig"]
 
@@ -87,6 +90,21 @@ class HopperSlip(Scenario[HopperSlipConfig, Variant]):
         x0 = np.array([p[0], p[1], config.phi_initial])
         xd0 = np.array([*config.touchdown_velocity, 0.0])
         return plants.initial_state(plant, x0, xd0, toes=toe[None, :])
+
+    def oracle_task(
+        self, config: HopperSlipConfig, variant: Variant, model: FloatingTorsoModel
+    ) -> OracleTask:
+        """The pitch target at liftoff, the passive leg released by the time it is back at
+        its rest length (when the template releases it); no velocity target."""
+        from controllers.oracle import OracleTask
+
+        return OracleTask(
+            target_velocity=None,
+            phi_target=config.phi_target,
+            control_period=config.control_period,
+            substeps=config.substeps,
+            max_shank_length=model.legs[0].rest_length,
+        )
 
     def template_reference(
         self,

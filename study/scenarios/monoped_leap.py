@@ -44,6 +44,7 @@ from study.scenarios.base import (
 )
 
 if TYPE_CHECKING:
+    from controllers.oracle import OracleTask
     from study.config import StudyConfig
 
 __all__ = ["VARIANTS", "LeapVariant", "MonopedLeap", "MonopedLeapConfig", "initial_state"]
@@ -248,6 +249,21 @@ class MonopedLeap(Scenario[MonopedLeapConfig, LeapVariant]):
     ) -> HybridState:
         """:func:`initial_state`."""
         return initial_state(plant, config)
+
+    def oracle_task(
+        self, config: MonopedLeapConfig, variant: LeapVariant, model: FloatingTorsoModel
+    ) -> OracleTask:
+        """The leap's target and pitch with the release geometry of the templates: the CoM
+        may reach at most ``rho_liftoff`` from the toe (they release the leg there)."""
+        from controllers.oracle import OracleTask
+
+        return OracleTask(
+            target_velocity=config.target_velocity,
+            phi_target=config.phi_target,
+            control_period=config.control_period,
+            substeps=config.substeps,
+            max_reach=config.rho_liftoff,
+        )
 
     def target_velocity(self, config: MonopedLeapConfig) -> tuple[float, float]:
         """``target_velocity`` [m/s]."""
