@@ -27,21 +27,27 @@ singularity) ends the trial with a ``singular`` event.
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable, Collection, Mapping
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
-from types import MappingProxyType
-from typing import NamedTuple, Protocol
+from typing import NoReturn
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from common.errors import ParameterError, StudyError, check_array, check_range
+from common.errors import ParameterError, check_array, check_range
 from plants.actuators import effort_bounds, saturate
-from plants.contact import ContactModel, Event, Guard, contact_witnesses, mode_name
+from plants.contact import ContactModel, Guard, contact_witnesses
 from plants.errors import PlantError, SingularConfiguration
 from plants.model import FloatingTorsoModel, StanceSolution, rotation
-from plants.trajectory import ContactExtremes, Trajectory
+from plants.trajectory import Trajectory
+from plants.trial import (
+    Actuation,
+    Controller,
+    HybridState,
+    StopTrial,
+    TrialLog,
+    call_controller,
+)
 
 __all__ = [
     "Actuation",
@@ -52,64 +58,6 @@ __all__ = [
     "initial_state",
     "simulate",
 ]
-
-
-class HybridState(NamedTuple):
-    """The full hybrid state the simulator carries and hands to controllers.
-
-    Attributes
-    ----------
-    t : float
-        Time [s].
-    x, xdot : ndarray, shape (3,)
-        Body configuration (p_x, p_z, phi) and velocity.
-    contact : tuple of bool
-        Per leg, whether its toe is pinned to the ground.
-    toes : ndarray, shape (k, 2)
-        World toe positions [m]: pinned for stance legs, from the commanded pose in flight.
-    flight_joints : ndarray, shape (k, 2)
-        Commanded joint coordinates of each leg while it is in flight.
-    """
-
-    t: float
-    x: np.ndarray
-    xdot: np.ndarray
-    contact: tuple[bool, ...]
-    toes: np.ndarray
-    flight_joints: np.ndarray
-
-    @property
-    def stance_legs(self) -> tuple[int, ...]:
-        """Indices of legs in contact."""
-        return tuple(j for j, c in enumerate(self.contact) if c)
-
-
-class Actuation(NamedTuple):
-    """What a controller returns each control step.
-
-    Attributes
-    ----------
-    tau : ndarray, shape (m,)
-        Actuator efforts [N or N m], held for one control period; entries of legs in flight
-        are ignored (massless legs).
-    flight_joints : ndarray, shape (k, 2), optional
-        Joint coordinates to place legs that are in flight; None keeps the previous pose.
-    release : tuple of bool, optional
-        Per leg, request liftoff now (a commanded ``liftoff`` event).
-    diagnostics : mapping of str to float
-        Scalars to log in the trajectory (e.g. ``u_phi``, solve times).
-    """
-
-    tau: np.ndarray
-    flight_joints: np.ndarray | None = None
-    release: tuple[bool, ...] | None = None
-    diagnostics: Mapping[str, float] = MappingProxyType({})
-
-
-class Controller(Protocol):
-    """Anything called once per control step with the (measured) hybrid state."""
-
-    def __call__(self, state: HybridState) -> Actuation: ...
 
 
 def hold_pose(model: FloatingTorsoModel) -> Callable[[HybridState], Actuation]:
@@ -314,17 +262,6 @@ class _Mode:
         return out
 
 
-def _validated_actuation(act: object, model: FloatingTorsoModel) -> Actuation:
-    if not isinstance(act, Actuation):
-        raise ParameterError(f"controller returned {type(act).__name__}; expected Actuation")
-    check_array("tau", act.tau, (model.m,))
-    if act.flight_joints is not None:
-        check_array("flight_joints", act.flight_joints, (model.k, 2))
-    if act.release is not None and len(act.release) != model.k:
-        raise ParameterError(f"release has {len(act.release)} entries; expected {model.k}")
-    return act
-
-
 def initial_state(
     model: FloatingTorsoModel,
     x: ArrayLike,
@@ -434,10 +371,6 @@ def simulate(
     return _Loop(model, state, controller, options or SimulationOptions(), observe).run()
 
 
-class _Stop(Exception):
-    """Internal: the trial ended (terminal event or ``stop_on``)."""
-
-
 class _Loop:
     """One simulation run; holds the mutable hybrid state and the log."""
 
@@ -449,37 +382,19 @@ class _Loop:
         self.flight_joints = state.flight_joints.copy()
         self.t = float(state.t)
         self.t0 = float(state.t)
-        self.events: list[Event] = []
-        self.termination = "t_final"
+        self.record = TrialLog(model, options.stop_on)
         # witness values at the end of the last interval, keyed to survive mode changes
         self.last_w: dict[tuple[str, int | None], float] = {}
         self.disarmed: set[tuple[str, int | None]] = set()
-        self.rows: dict[str, list] = {
-            k: []
-            for k in ("t", "y", "theta", "theta_dot", "tau", "tau_cmd", "f", "toes", "c", "mode")
-        }
-        k = model.k
-        self.min_normal = np.full(k, math.inf)  # realized extremes over stance, per leg [N]
-        self.min_margin = np.full(k, math.inf)
-        self.diag: dict[str, list[float]] = {}
         self.specs: dict[tuple[bool, ...], _ModeSpec] = {}
 
     # -------------------------------------------------------------- events and resets
     def event(self, name: str, leg: int | None, cause: str, terminal: bool = False) -> None:
-        self.events.append(
-            Event(
-                name,
-                self.t,
-                leg,
-                cause,
-                terminal,
-                tuple(self.y[:3].tolist()),
-                tuple(self.y[3:].tolist()),
-            )
-        )
-        if terminal or name in self.opt.stop_on:
-            self.termination = name
-            raise _Stop
+        self.record.event(name, self.t, leg, cause, terminal, self.y)
+
+    def fail(self, name: str, cause: str) -> NoReturn:
+        """Record a terminal event now and end the trial."""
+        self.record.fail(name, self.t, cause, self.y)
 
     def spec(self) -> _ModeSpec:
         """The (cached) description of the current contact mode."""
@@ -572,10 +487,8 @@ class _Loop:
         """Store witness values of the current mode; re-arm guards that left the band; update
         the realized contact extremes from the stance solution ``sol`` of the same state."""
         if sol is not None:
-            mu = self.model.friction
             for (fx, fz), j in zip(sol.toe_forces.tolist(), self.mode.legs):
-                self.min_normal[j] = min(self.min_normal[j], fz)
-                self.min_margin[j] = min(self.min_margin[j], mu * fz - abs(fx))
+                self.record.contact_sample(j, fx, fz)
         for g, wi in zip(self.mode.guards, w):
             key = (g.witness, g.leg)
             self.last_w[key] = wi
@@ -605,23 +518,19 @@ class _Loop:
                 f_all[j] = sol.toe_forces[i]
         for j in mode.flight:
             self.toes[j] = mode.flight_toe(self.y, j)
-        r = self.rows
-        r["t"].append(self.t)
-        r["y"].append(self.y.copy())
-        r["theta"].append(theta.ravel())
-        r["theta_dot"].append(theta_dot.ravel())
-        r["tau"].append(tau.copy())
-        r["tau_cmd"].append(tau_cmd)
-        r["f"].append(f_all)
-        r["toes"].append(self.toes.copy())
-        r["c"].append(self.contact)
-        r["mode"].append(mode_name(self.contact))
-        n = len(r["t"])
-        values = dict(act.diagnostics)
-        values["controller_time_s"] = elapsed
-        for key in self.diag.keys() | values.keys():
-            column = self.diag.setdefault(key, [math.nan] * (n - 1))
-            column.append(float(values.get(key, math.nan)))
+        self.record.row(
+            self.t,
+            self.y.copy(),
+            theta.ravel(),
+            theta_dot.ravel(),
+            tau.copy(),
+            tau_cmd,
+            f_all,
+            self.toes.copy(),
+            self.contact,
+            act.diagnostics,
+            elapsed,
+        )
 
     def actuate(self) -> tuple[Actuation, np.ndarray, float]:
         """Call the controller; apply its releases, then its flight poses."""
@@ -634,16 +543,7 @@ class _Loop:
             self.toes.copy(),
             self.flight_joints.copy(),
         )
-        try:
-            seen = self.observe(hs) if self.observe else hs  # not part of the controller time
-            start = time.perf_counter()
-            act = self.controller(seen)
-            elapsed = time.perf_counter() - start
-            act = _validated_actuation(act, model)
-        except (ParameterError, PlantError) as err:
-            self.event("invalid_input", None, f"controller: {err}", True)
-        except StudyError as err:
-            self.event("controller_error", None, f"{type(err).__name__}: {err}", True)
+        act, elapsed = call_controller(self.controller, self.observe, hs, model, self.fail)
         if act.release is not None:
             for j in range(model.k):
                 if act.release[j] and self.contact[j]:
@@ -706,53 +606,17 @@ class _Loop:
         try:
             for step in range(n_steps):
                 self.period(step)
-        except _Stop:
+        except StopTrial:
             pass
         except (ParameterError, PlantError) as err:  # e.g. a singular configuration mid-trial
-            self.events.append(
-                Event(
-                    "singular",
-                    self.t,
-                    None,
-                    str(err),
-                    True,
-                    tuple(self.y[:3].tolist()),
-                    tuple(self.y[3:].tolist()),
-                )
-            )
-            self.termination = "singular"
-        return self.trajectory()
-
-    def trajectory(self) -> Trajectory:
-        model, r = self.model, self.rows
-        n, k = len(r["t"]), model.k
-        ys = np.array(r["y"]).reshape(n, 6)
-        names = [
-            f"theta{j}_{q}" for j, leg in enumerate(model.legs) for q in leg.kinematics.joint_names
-        ]
-        return Trajectory(
-            t=np.array(r["t"]),
-            x=ys[:, :3],
-            xdot=ys[:, 3:],
-            theta=np.array(r["theta"]).reshape(n, model.n),
-            theta_dot=np.array(r["theta_dot"]).reshape(n, model.n),
-            tau=np.array(r["tau"]).reshape(n, model.m),
-            tau_commanded=np.array(r["tau_cmd"]).reshape(n, model.m),
-            toe_forces=np.array(r["f"]).reshape(n, k, 2),
-            toes=np.array(r["toes"]).reshape(n, k, 2),
-            contact=np.array(r["c"], dtype=bool).reshape(n, k),
-            mode=r["mode"],
-            events=self.events,
-            diagnostics={key: np.array(v) for key, v in self.diag.items()},
-            joint_names=names,
-            termination=self.termination,
-            contact_extremes=ContactExtremes(self.min_normal.copy(), self.min_margin.copy()),
-            final_state=HybridState(
+            self.record.event("singular", self.t, None, str(err), True, self.y, stop=False)
+        return self.record.trajectory(
+            HybridState(
                 self.t,
                 self.y[:3].copy(),
                 self.y[3:].copy(),
                 self.contact,
                 self.toes.copy(),
                 self.flight_joints.copy(),
-            ),
+            )
         )

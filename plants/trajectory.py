@@ -70,7 +70,7 @@ class Trajectory:
         Why the simulation stopped (``t_final`` or a terminal event's name).
     contact_extremes : ContactExtremes
         The worst realized normal force and friction margin per leg.
-    final_state : plants.simulator.HybridState
+    final_state : plants.trial.HybridState
         The hybrid state where the simulation stopped (e.g. exactly at a ``stop_on`` event).
     """
 
