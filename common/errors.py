@@ -12,6 +12,7 @@ module::
     │       └── ConfigError                     study.errors: a config file, key or value
     ├── PlantError (ValueError)                 plants.errors
     │   └── SingularConfiguration               (11) undefined at this configuration
+    ├── PlantUnavailable (ImportError)          plants.errors: an optional plant not installed
     ├── UnknownBackend (KeyError)               controllers.errors
     ├── BackendUnavailable (ImportError)        controllers.errors
     ├── UnsupportedPairing (ValueError)         controllers.errors

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 from common.errors import ParameterError, StudyError
 
-__all__ = ["ParameterError", "PlantError", "SingularConfiguration", "StudyError"]
+__all__ = [
+    "ParameterError",
+    "PlantError",
+    "PlantUnavailable",
+    "SingularConfiguration",
+    "StudyError",
+]
 
 
 class PlantError(StudyError, ValueError):
@@ -17,3 +23,7 @@ class SingularConfiguration(PlantError):
     Raised for a leg at its kinematic singularity (Assumption 1.2 violated) and for toes
     coincident with the CoM (c_phi = 0, footnote 5).
     """
+
+
+class PlantUnavailable(StudyError, ImportError):
+    """A plant whose optional dependency is not installed (the message names the extra)."""
