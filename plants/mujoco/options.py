@@ -8,15 +8,22 @@ choices, each in physical units with the reason for its default.
 
 Contact softness in MuJoCo's terms
 ----------------------------------
-MuJoCo's contact is a soft constraint: the penetration r obeys the reference dynamics
-r'' + b r' + k r = 0 with b = 2 / (d tau) and k = 1 / (d^2 tau^2 zeta^2) (``solref`` =
-(tau, zeta), d the impedance of ``solimp``), i.e. a damped oscillator of natural frequency
-1 / (tau zeta) [rad/s] and damping ratio zeta, scaled by the toe's own effective mass m_eff.
-Under a steady load F the toe sinks by r = (1 - d) d tau^2 zeta^2 F / m_eff: with the defaults
-(tau = 2 ms, zeta = 1, d = 0.99) and the monoped's weight (29 N) on a 75 g toe that is
-16 um, an effective stiffness of 1.9e6 N/m. The rigid contact of the exact plant is tau -> 0.
-The impedance is held at d = 0.99 everywhere (:data:`SOLIMP`), so one number, tau, says how
-soft the ground is.
+MuJoCo's contact is a soft constraint: the penetration r follows the reference dynamics
+r'' + b r' + k r = 0, b = 2 / (d tau), k = 1 / (d^2 tau^2 zeta^2) (``solref`` = (tau, zeta),
+d the impedance of ``solimp``): a damped oscillator of natural frequency 1 / (tau zeta)
+[rad/s] and damping ratio zeta, acting on the toe's own effective mass m_eff. Under a steady
+load F the toe sinks by about (1 - d) d tau^2 zeta^2 F / m_eff, so the contact's stiffness in
+N/m grows with the leg's mass. Measured at the defaults (tau = 2 ms, zeta = 1): the hopper's
+112 N stance peak sinks a 1 %-of-m_b leg by 0.6 mm (K_c ~ 2e5 N/m) and a 10 % leg by 0.04 mm.
+The rigid contact of the exact plant is tau -> 0.
+
+Two limits of MuJoCo's contact set the defaults. It constrains the contact point's
+acceleration J qdd and neglects Jdot qd, so a toe whose leg pivots fast drifts out of the
+ground by about omega^2 L tau^2: with a hard impedance (d = 0.99) a loaded toe of the
+monoped leap lost contact for single steps while the body pitched at ~10 rad/s, hence
+MuJoCo's own, softer impedance (:data:`SOLIMP`) and ``liftoff_dwell``. And a stiffer
+contact (tau <= 1 ms) makes a heavy foot that lands skidding bounce off the ground (the
+monoped leap with 5 % legs), hence tau = 2 ms.
 """
 
 from __future__ import annotations
@@ -30,15 +37,15 @@ from common.errors import ParameterError, check_range
 __all__ = ["IMPRATIO", "SOLIMP", "MujocoOptions"]
 
 #: MuJoCo ``solimp`` of every contact and joint limit: (d_min, d_max, width [m], midpoint,
-#: power). A constant impedance d = 0.99: the contact resists 99 % of what a hard
-#: constraint would in one step and follows the spring-damper of ``solref`` (module
-#: docstring). MuJoCo's default (0.9, 0.95, 0.001) ramps d with the penetration and sinks a
-#: toe 5-10x deeper for the same ``solref``.
+#: power), MuJoCo's default: the impedance d rises from 0.9 at the surface to 0.95 at 1 mm of
+#: penetration (the contact resists that share of what a hard constraint would in a step).
+#: Softer near the surface than a constant 0.99, it keeps a loaded, pivoting toe in contact
+#: (module docstring) at the price of a deeper sink.
 SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
 
 #: MuJoCo ``impratio`` (friction-to-normal impedance ratio of the elliptic cone): 10 makes the
-#: sticking toe creep ~2x less than 1 does (measured: 0.7 mm/s against 1.5 mm/s under a 5 N
-#: tangential load at the defaults), far below :attr:`MujocoOptions.slip_speed`.
+#: sticking toe creep ~2x less than 1 does (measured with d = 0.99: 0.7 mm/s against 1.5 mm/s
+#: under a 5 N tangential load), far below :attr:`MujocoOptions.slip_speed`.
 IMPRATIO = 10.0
 
 
@@ -82,7 +89,7 @@ class MujocoOptions:
     contact_time_constant : float
         tau of MuJoCo's ``solref`` [s], >= 2 ``timestep`` (MuJoCo's stability rule; it would
         silently raise a smaller one). Default 2 ms: stiff (module docstring) yet 20 steps of
-        the default ``timestep``. MuJoCo's own default, 20 ms, sinks a toe 100x deeper.
+        the default ``timestep``; MuJoCo's own default, 20 ms, sinks a toe ~100x deeper.
     contact_damping_ratio : float
         zeta of ``solref`` [-], > 0. Default 1: critically damped, the toe lands without a
         bounce (a rubber foot is highly damped).
@@ -113,10 +120,19 @@ class MujocoOptions:
         leg of the exact plant leaves at once). The controller's next flight pose replaces it.
         Default 2 cm.
     slip_speed : float
-        Sliding speed of the contact point above which a loaded stance toe whose sliding
-        speed is still growing has slipped [m/s], > 0. Default 2 cm/s: 10-30x the creep of a
-        sticking toe under MuJoCo's soft friction at the defaults; a touchdown skid that
-        friction is stopping (speed falling) is not a slip.
+        Sliding speed of the contact point [m/s], > 0, above which a loaded stance toe whose
+        force is on the friction cone (MuJoCo's ``CONE`` state) and whose sliding speed is
+        still growing has slipped. Default 0.1 m/s: twice what a toe whose force rides the
+        cone's boundary all stance reaches (4-6 cm/s in the MPC's monoped leap, light to
+        heavy legs, which then leaves within 2 cm/s of the exact plant's velocity); a force
+        the cone cannot hold accelerates the toe past it within a few ms (the decoupled
+        backend's leap: 5 ms after the exact plant's slip). A touchdown skid that friction
+        is stopping (speed falling) is not a slip.
+    liftoff_dwell : float
+        How long a stance toe must carry no load before it has lifted off [s], >= 0; the
+        event is dated at the first unloaded step. Default 0.5 ms (5 steps): a loaded toe
+        that MuJoCo's contact drops for a step or two (module docstring) is not a flight
+        phase; a real liftoff stays unloaded.
     """
 
     leg_mass: float = 0.15
@@ -130,7 +146,7 @@ class MujocoOptions:
     servo_bandwidth: float = 60.0
     servo_damping_ratio: float = 1.0
     release_lift: float = 0.02
-    slip_speed: float = 0.01
+    slip_speed: float = 0.1
     liftoff_dwell: float = 5e-4
 
     def __post_init__(self) -> None:

@@ -26,22 +26,26 @@ project's one contact tolerance).
 * ``touchdown`` (leg in flight): the toe is loaded. Armed only after the toe has been unloaded
   since its last liftoff, so a leg released by command while its toe still carries load does
   not land again until it has come off.
-* ``liftoff`` (leg in stance): the toe is unloaded, after it has been loaded in this stance
-  (a stance started with the toe just touching, at zero force, is not lifted off before it
-  loads) or once the toe has no contact at all. The leg's flight pose becomes its measured
-  pose. A commanded ``release`` is a ``liftoff`` at the control instant; the flight servo
-  then holds the pose with an actuated shank shortened by ``release_lift``.
-* ``slip`` (terminal): a loaded stance toe whose contact point slides faster than
-  ``slip_speed`` with its sliding speed still growing (MuJoCo's elliptic cone keeps the
-  force inside mu f_n; what a rigid toe would need outside it shows up as sliding).
+* ``liftoff`` (leg in stance): the toe has been unloaded for ``liftoff_dwell`` (a loaded toe
+  that MuJoCo's contact drops for a step is not a flight phase), after it has been loaded in
+  this stance or once it has no contact at all (a stance that starts with the toe at zero
+  force is not lifted off before it loads). It is dated, and a ``stop_on`` ends the trial,
+  at the first unloaded step; the leg's flight pose becomes its pose there. A commanded
+  ``release`` is a ``liftoff`` at the control instant; the flight servo then holds the pose
+  with an actuated shank shortened by ``release_lift``.
+* ``slip`` (terminal): a loaded stance toe whose force is on the friction cone (MuJoCo's
+  elliptic cone keeps it inside mu f_n, so what a rigid toe would need outside shows up as
+  sliding) and whose contact point slides faster than ``slip_speed``, speeding up.
 * ``fall``: p_z below ``fall_height`` or |phi| above ``fall_pitch`` (terminal).
 * ``invalid_input``: a controller failure (as on the exact plant) or a MuJoCo instability
   warning (terminal).
 
 Every event is located to one MuJoCo step: its time is the start of the first step at which
 the condition holds (so a touchdown lags the toe's crossing of the ground by at most one
-step), the new stance or flight actuation takes effect from the next step, and a ``stop_on``
-or terminal event ends the trial in the state of the event.
+step), the new stance or flight actuation takes effect from the next step (a confirmed
+liftoff's after its dwell), and a ``stop_on`` or terminal event ends the trial in the state
+of the event. Stance toes start 1 um into the ground so that their contact carries load from
+the first step.
 
 Logged columns (:class:`~plants.trajectory.Trajectory`, one row per control step, the state
 at its start): theta and theta_dot measured (stance and flight); tau the efforts applied at
