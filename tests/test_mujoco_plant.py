@@ -149,7 +149,7 @@ def test_monoped_push_agrees_to_the_leg_inertia_and_the_toe_drift():
     (I_l / i_b + m_l / m_b) of the motion; the soft contact moves the toe by delta (the
     logged toe drift: creep, rolling and sink), which changes the force's moment by
     |F| delta: phi by |F| delta T^2 / (2 i_b), the CoM by delta. Measured: 6e-5 rad,
-    1.4e-5 m; the bounds are 2.6e-3 rad, 3.9e-4 m."""
+    1.4e-5 m; the bounds are 4.6e-3 rad, 5.3e-4 m."""
     mujoco_module()
     model, state, ctrl = _pushed_monoped()
     o = light(model)
@@ -443,16 +443,8 @@ def test_a_stance_start_stands_on_its_toe_and_logs_like_the_exact_plant():
     assert mj.contact.all() and set(mj.mode) == {"stance"}
     np.testing.assert_allclose(mj.diagnostics["probe"], mj.t)
     assert np.all(mj.diagnostics["controller_time_s"] >= 0)
-    assert list(mj.to_dataframe().columns)[:8] == [
-        "t",
-        "mode",
-        "px",
-        "pz",
-        "phi",
-        "vx",
-        "vz",
-        "phidot",
-    ]
+    columns = "t mode px pz phi vx vz phidot".split()
+    assert mj.to_dataframe().columns[:8].tolist() == columns
     assert mj.contact_extremes.min_normal_force[0] > 0.5 * weight
 
 
@@ -546,3 +538,29 @@ def test_without_mujoco_the_plant_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "mujoco", None)
     with pytest.raises(PlantUnavailable, match=r"pip install 'anchoring-study\[mujoco\]'"):
         import_mujoco()
+
+
+# ---------------------------------------------------------------------- a closed-loop leap
+def test_the_mpc_leap_lifts_off_within_a_few_cm_per_s_of_the_exact_plant(monkeypatch):
+    """The paper's monoped leap (``study.scenarios``, unilateral contact) with the MPC
+    backend, on the exact plant and on MuJoCo with 1 % legs: same controller, same loop,
+    the plant swapped. Its forces ride the friction cone's boundary most of the stance, so the
+    MuJoCo toe slides ~5 mm, but the leap is the same: liftoff (commanded, at a control
+    instant) within one control period of the contact's lag 2 tau, and its velocity within
+    3 cm/s (measured: 3 ms later, 1.7 and 0.9 cm/s)."""
+    mujoco_module()
+    pytest.importorskip("osqp")
+    from study import scenarios
+
+    cfg = scenarios.MonopedLeapConfig(contact_model="unilateral")
+    exact = scenarios.run_monoped_leap(cfg, "mpc").liftoff
+    model = plants.offset_hip_monoped()
+
+    def on_mujoco(plant, state, controller, options, observe=None):
+        return simulate_mujoco(plant, state, controller, options, light(model), observe=observe)
+
+    monkeypatch.setattr(plants, "simulate", on_mujoco)
+    mj = scenarios.run_monoped_leap(cfg, "mpc").liftoff
+    assert exact is not None and mj is not None
+    assert abs(mj.t - exact.t) <= 2 * MujocoOptions().contact_time_constant + 1e-3
+    np.testing.assert_allclose(mj.xdot[:2], exact.xdot[:2], atol=0.03)

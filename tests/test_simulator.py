@@ -179,7 +179,9 @@ def test_energy_conserved_through_angled_stance():
     # the unilateral guard fires at f_z = -eps m_b g (plants.contact.CONTACT_TOLERANCE), i.e.
     # with the spring stretched by eps m_b g / (k u_z), u the unit vector toe -> CoM
     u_z = (end.x[1] - toe[1]) / length
-    stretch = plants.CONTACT_TOLERANCE * model.mass * model.gravity / (model.legs[0].stiffness * u_z)
+    stretch = (
+        plants.CONTACT_TOLERANCE * model.mass * model.gravity / (model.legs[0].stiffness * u_z)
+    )
     assert length == pytest.approx(0.3 + stretch, abs=1e-9)
     assert abs(final_energy(model, traj) - e0) <= 1e-7 * e0
 
