@@ -2,6 +2,8 @@
 simulator and the robot catalog of De et al. (IEEE Access 2022), Sec. II.
 
 Knows nothing of controllers or studies. See ``plants.model`` for the sign conventions.
+``plants.mujoco`` is a second plant behind the same loop (massive legs, soft contact) on the
+optional ``mujoco`` package; it is not imported here.
 """
 
 from plants.actuators import EffortBounds, effort_bounds, saturate

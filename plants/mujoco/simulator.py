@@ -243,8 +243,8 @@ class _Loop:
                     f"toes[{j}] z = {toes[j, 1]:g} m is below the ground; "
                     f"allowed: >= ground_height = {ground:g} m"
                 )
-        self.xml = build_mjcf(model, mj_options, ground_height=ground, footholds=footholds)
-        self.m = mj.MjModel.from_xml_string(self.xml)
+        xml = build_mjcf(model, mj_options, ground_height=ground, footholds=footholds)
+        self.m = mj.MjModel.from_xml_string(xml)
         self.d = mj.MjData(self.m)
         self.root_q = [int(self.m.jnt_qposadr[self.m.joint(n).id]) for n in _ROOT]
         self.root_v = [int(self.m.jnt_dofadr[self.m.joint(n).id]) for n in _ROOT]
@@ -309,6 +309,7 @@ class _Loop:
         return np.concatenate((self.q[self.root_q], self.v[self.root_v]))
 
     def hybrid_state(self) -> HybridState:
+        """The current state as the controller sees it (toes by forward kinematics (1))."""
         x, xdot = self.q[self.root_q], self.v[self.root_v]
         theta = self.q[self.theta_q]
         return HybridState(
@@ -321,6 +322,7 @@ class _Loop:
         )
 
     def event(self, name: str, leg: int | None, cause: str, terminal: bool = False) -> None:
+        """Record an event at the current state (:meth:`plants.trial.TrialLog.event`)."""
         self.record.event(name, self.t, leg, cause, terminal, self.y())
 
     def fail(self, name: str, cause: str) -> NoReturn:
@@ -328,6 +330,7 @@ class _Loop:
         self.record.fail(name, self.t, cause, self.y())
 
     def set_contact(self, j: int, value: bool) -> None:
+        """Put leg ``j`` in stance (True) or flight."""
         self.contact = tuple(value if i == j else c for i, c in enumerate(self.contact))
 
     # -------------------------------------------------------------- one MuJoCo step
