@@ -64,6 +64,10 @@ def nonnegative(name: str, value: object, n: int) -> tuple[float, ...]:
     return tuple(float(v) for v in arr)
 
 
+#: The simulated plants a scenario can run on (:attr:`ScenarioConfig.plant`).
+PLANTS = ("exact", "mujoco")
+
+
 @dataclass(frozen=True, kw_only=True)
 class ScenarioConfig:
     """What every scenario sets: the pitch loop (15) and the simulated closed loop.
@@ -88,6 +92,18 @@ class ScenarioConfig:
         Toe contact model: ``unilateral`` Coulomb contact (the physical default) or
         ``pinned``, the paper's idealization (sticking, bilateral toes; every row run with it
         says so in its ``contact_model`` column and counts its violations).
+    plant : {"exact", "mujoco"}
+        The simulated robot: the exact Assumption-1 hybrid simulator, or MuJoCo
+        (:mod:`plants.mujoco`), which breaks Assumption 1 with massive legs and soft contact
+        (``unilateral`` only). The controllers keep the Assumption-1 model either way.
+    leg_mass : float
+        Mass of each leg on the MuJoCo plant [kg], half at the toe; the exact plant admits
+        only 0 (massless legs, Assumption 1). 1 % of the body is 0.03 kg on the monoped.
+    contact_time_constant, contact_damping_ratio : float
+        MuJoCo's contact softness [s] and damping [-] (its solref; 2 ms and 1: MuJoCo's
+        default impedance, the stiffest that keeps a pivoting toe in contact).
+    mujoco_timestep : float
+        MuJoCo's integration step [s], a divisor of the control period.
     """
 
     #: Largest |phi_target| and |phi_initial| the scenario accepts [rad].
@@ -100,6 +116,11 @@ class ScenarioConfig:
     control_rate: float = 1000.0
     substeps: int = 1
     contact_model: str = "unilateral"
+    plant: str = "exact"
+    leg_mass: float = 0.0
+    contact_time_constant: float = 0.002
+    contact_damping_ratio: float = 1.0
+    mujoco_timestep: float = 1e-4
 
     def __post_init__(self) -> None:
         lim = self.PHI_LIMIT
@@ -112,6 +133,42 @@ class ScenarioConfig:
         if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
             raise ParameterError(f"substeps = {steps!r}; allowed: an integer >= 1")
         check_choice("contact_model", self.contact_model, [m.value for m in plants.ContactModel])
+        check_choice("plant", self.plant, PLANTS)
+        check_range("contact_time_constant", self.contact_time_constant, low=0.0, unit="s")
+        check_range("contact_damping_ratio", self.contact_damping_ratio, low=0.0, unit="")
+        check_range("mujoco_timestep", self.mujoco_timestep, low=0.0, high=1e-2, unit="s")
+        if self.plant == "exact":
+            if check_range("leg_mass", self.leg_mass, unit="kg") != 0.0:
+                raise ParameterError(
+                    f"leg_mass = {self.leg_mass:g} kg on plant = 'exact'; allowed: 0 (massless "
+                    "legs, Assumption 1), or plant = 'mujoco' for massive legs"
+                )
+        else:
+            check_range("leg_mass", self.leg_mass, low=0.0, unit="kg")
+            if self.contact_model != "unilateral":
+                raise ParameterError(
+                    f"contact_model = {self.contact_model!r} with plant = 'mujoco'; allowed: "
+                    "'unilateral' (MuJoCo's contact is physical)"
+                )
+
+    def simulator(self) -> Callable[..., Trajectory]:
+        """``plants.simulate`` for the exact plant, else the MuJoCo plant with this config's
+        leg mass and contact (same signature)."""
+        if self.plant == "exact":
+            return plants.simulate
+        from plants.mujoco import MujocoOptions, simulate_mujoco
+
+        options = MujocoOptions(
+            leg_mass=self.leg_mass,
+            contact_time_constant=self.contact_time_constant,
+            contact_damping_ratio=self.contact_damping_ratio,
+            timestep=self.mujoco_timestep,
+        )
+
+        def simulate(model, state, controller, sim_options, *, observe=None):
+            return simulate_mujoco(model, state, controller, sim_options, options, observe=observe)
+
+        return simulate
 
     @property
     def pitch_gains(self) -> tuple[float, float]:
@@ -423,7 +480,8 @@ class Scenario(ABC, Generic[C, V]):
             options["solver"] = solver
         state = self.initial_state(true, cfg, var)
         stack = self.control_stack(cfg, var, own, backend, options)
-        traj = plants.simulate(true, state, stack, self.simulation_options(cfg), observe=observe)
+        simulate = cfg.simulator()
+        traj = simulate(true, state, stack, self.simulation_options(cfg), observe=observe)
         return ScenarioRun(
             scenario=self.name,
             backend=backend,
@@ -479,7 +537,7 @@ class Scenario(ABC, Generic[C, V]):
         start = _first_stance_instant(true, state, template, own, self.simulation_options(cfg))
         plan = solve_oracle(own, start, task)
         controller = _OracleController(template, own, plan)
-        traj = plants.simulate(true, state, controller, self.simulation_options(cfg))
+        traj = cfg.simulator()(true, state, controller, self.simulation_options(cfg))
         return ScenarioRun(
             scenario=self.name,
             backend=ORACLE,
