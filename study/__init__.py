@@ -7,5 +7,10 @@
 * :mod:`study.runner`: the comparison (trials, output directory); :mod:`study.metrics`:
   the summary row and the trajectory table; :mod:`study.diff`: two outputs compared;
 * :mod:`study.sweep`: robustness sweeps; :mod:`study.bench`: timing benchmarks;
-* :mod:`study.cli`: ``python -m study --help``.
+* :mod:`study.cli`: ``python -m study --help``;
+* :func:`study.run` (:mod:`study.api`): one trial from Python, results as DataFrames.
 """
+
+from study.api import RunResult, run
+
+__all__ = ["RunResult", "run"]
