@@ -349,13 +349,23 @@ class _Replays(NamedTuple):
 
 
 @dataclass(frozen=True)
-class ReplayCheck:
-    """Whether a trial's replay is the closed loop's computation.
+class _TrialColumns:
+    """The first columns of every result row: the trial's ``scenario``, ``backend``,
+    ``solver`` and ``variant`` (those of :class:`~study.runner.Trial`)."""
+
+    scenario: str
+    backend: str
+    solver: str
+    variant: str
+
+
+@dataclass(frozen=True)
+class ReplayCheck(_TrialColumns):
+    """Whether a trial's replay is the closed loop's computation (after the trial's
+    columns).
 
     Attributes
     ----------
-    scenario, backend, solver, variant : str
-        The trial.
     steps : int
         Steps replayed.
     tau_max_abs_error : float
@@ -367,10 +377,6 @@ class ReplayCheck:
         horizon backend).
     """
 
-    scenario: str
-    backend: str
-    solver: str
-    variant: str
     steps: int
     tau_max_abs_error: float
     tau_match: bool
@@ -383,13 +389,12 @@ class ReplayCheck:
 
 
 @dataclass(frozen=True)
-class TimingRow:
-    """One trial x phase of the timing pass (flattened by :meth:`record`: :data:`COLUMNS`).
+class TimingRow(_TrialColumns):
+    """One trial x phase of the timing pass, after the trial's columns (flattened by
+    :meth:`record`: :data:`COLUMNS`).
 
     Attributes
     ----------
-    scenario, backend, solver, variant : str
-        The trial.
     phase : str
         One of :data:`PHASES`.
     timed : {"step", "template", "anchoring"}
@@ -414,10 +419,6 @@ class TimingRow:
         otherwise; 0 for a backend without a solver).
     """
 
-    scenario: str
-    backend: str
-    solver: str
-    variant: str
     phase: str
     timed: str
     distribution: RepeatedDistribution
@@ -499,7 +500,7 @@ def _rows(config: StudyConfig, rec: Recording, runs: _Replays) -> list[TimingRow
         iters = runs.plain[0].iterations[idx]
         rows.append(
             TimingRow(
-                *(t.scenario, t.backend, t.solver, t.variant),
+                **asdict(t),
                 phase=phase,
                 timed=timed,
                 distribution=RepeatedDistribution.of(f"{trial_name(t)}:{phase}", samples),
@@ -531,7 +532,7 @@ def _check(rec: Recording, runs: _Replays) -> ReplayCheck:
     if rec.replanned is not None:
         replans = all(bool(np.array_equal(r.replanned, rec.replanned)) for r in replays)
     return ReplayCheck(
-        *(t.scenario, t.backend, t.solver, t.variant),
+        **asdict(t),
         steps=len(rec.states),
         tau_max_abs_error=max(float(e.max(initial=0.0)) for e in errors),
         tau_match=all(bool(np.all(e <= bound)) for e in errors),
