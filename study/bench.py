@@ -12,7 +12,8 @@
   included; ``step.mpc.daqp``: the MPC's control steps between re-plans.
 
 Ratios are medians relative to ``step.decoupled``. Run with ``OPENBLAS_NUM_THREADS=1``
-(``python -m study`` pins it before numpy loads).
+(``python -m study`` pins it before numpy loads); ``timed_on`` says what the numbers were
+timed on (:func:`study.timing_pass.machine_info`: CPU, Python, BLAS and its threads, timer).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from controllers import available_backends
 from controllers.registry import backend_class
 from study.scenarios import get_scenario
 from study.timing import Distribution
+from study.timing_pass import machine_info
 
 __all__ = ["HORIZON_CASES", "print_table", "run_benchmarks"]
 
@@ -158,6 +160,7 @@ def run_benchmarks(repeats: int = 2000, quick: bool = False) -> dict[str, Any]:
     return {
         "python": platform.python_version(),
         "machine": platform.machine(),
+        "timed_on": machine_info(),
         "unit": "us",
         "results": rows,
     }
