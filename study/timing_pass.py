@@ -31,15 +31,19 @@ Method
 * **Repeats.** One untimed warm-up replay of every trial, then R timed replays
   (:data:`DEFAULT_REPEATS`), interleaved (repeat r of every trial before repeat r + 1) so a
   slow spell of the machine spreads over the trials; a fresh stack for every replay and
-  ``gc.collect()`` before it (the collector stays on during it, as in the loop).
+  ``gc.collect()`` before it. The collector stays on during a replay, as in the loop, but
+  what exists before the timed replays (recordings, imported modules) is frozen out of it
+  (``gc.freeze``): a collection then scans what the controller allocated, not the size of
+  the process's heap (a full collection of this process takes tens of ms).
 * **Statistics.** Per repeat the median, p90, p99 and max of the phase's samples; the table
   gives their median over the R repeats with the interval [min, max] over the repeats
   (:class:`study.timing.RepeatedDistribution`: coverage 1 - 2^(1-R)).
 * **Deadline misses.** Samples (steps x repeats) of a row's timed quantity longer than the
   scenario's control period, counted on the wall clock and, for whole steps, also on the
-  thread's CPU time (``time.thread_time_ns``: a wall miss within budget on the CPU is the
-  OS's, not the algorithm's); the closed loop's own counts on the same steps stand apart
-  (``closed_loop_*``).
+  thread's CPU time (``time.thread_time_ns``, read outside the wall-clock window), whose
+  median, p90 and max are given too: a wall miss within budget on the CPU is the OS's
+  (another process held the core), not the algorithm's. The closed loop's own counts on
+  the same steps stand apart (``closed_loop_*``).
 
 Phases (:data:`PHASES`): ``step``, ``flight``, ``stance``, ``touchdown`` time the whole stack
 call; ``template`` the template controller's share; ``anchoring``, ``mpc_replan`` and
@@ -409,6 +413,11 @@ class TimingRow(_TrialColumns):
         Samples (steps x repeats) over the deadline, wall clock.
     cpu_deadline_misses : int or None
         Samples whose thread CPU time is over the deadline (whole steps; None for a share).
+    cpu_median_us, cpu_p90_us, cpu_max_us : float
+        The same statistics of the whole step's thread CPU time (median over the repeats;
+        NaN for a share) [us]: what the step cost when the OS let the thread run (it also
+        holds two clock reads, ~0.3 us). On a shared machine a long step's wall time grows
+        with the other processes' time slices; its CPU time does not.
     closed_loop_median_us, closed_loop_max_us : float
         The closed loop's own wall-clock time of the quantity on the same steps (its
         ``controller_time_s`` or ``backend_time_s``; NaN for ``template``) [us].
@@ -425,6 +434,9 @@ class TimingRow(_TrialColumns):
     control_period_us: float
     deadline_misses: int
     cpu_deadline_misses: int | None
+    cpu_median_us: float
+    cpu_p90_us: float
+    cpu_max_us: float
     closed_loop_median_us: float
     closed_loop_max_us: float
     closed_loop_misses: int | None
@@ -498,6 +510,8 @@ def _rows(config: StudyConfig, rec: Recording, runs: _Replays) -> list[TimingRow
         loop = closed.get(timed)
         logged = loop[idx][np.isfinite(loop[idx])] if loop is not None else np.zeros(0)
         iters = runs.plain[0].iterations[idx]
+        cpu_s = [r.cpu_ns[idx] * 1e-9 for r in replays]
+        cpu = RepeatedDistribution.of("cpu", cpu_s) if whole else None
         rows.append(
             TimingRow(
                 **asdict(t),
@@ -506,9 +520,10 @@ def _rows(config: StudyConfig, rec: Recording, runs: _Replays) -> list[TimingRow
                 distribution=RepeatedDistribution.of(f"{trial_name(t)}:{phase}", samples),
                 control_period_us=period * 1e6,
                 deadline_misses=_misses(samples, period),
-                cpu_deadline_misses=(
-                    _misses((r.cpu_ns[idx] * 1e-9 for r in replays), period) if whole else None
-                ),
+                cpu_deadline_misses=_misses(cpu_s, period) if whole else None,
+                cpu_median_us=cpu.median_us if cpu else math.nan,
+                cpu_p90_us=cpu.p90_us if cpu else math.nan,
+                cpu_max_us=cpu.max_us if cpu else math.nan,
                 closed_loop_median_us=float(np.median(logged)) * 1e6 if logged.size else math.nan,
                 closed_loop_max_us=float(logged.max()) * 1e6 if logged.size else math.nan,
                 closed_loop_misses=_misses([logged], period) if loop is not None else None,
@@ -706,11 +721,16 @@ def timing_pass(
         for rec in recs:
             _replay(config, rec, split=False)
     runs_of = [_Replays([], []) for _ in recs]
+    gc.collect()
+    gc.freeze()
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    for _ in range(repeats):
-        for rec, done in zip(recs, runs_of):
-            done.plain.append(_replay(config, rec, split=False))
-            done.split.append(_replay(config, rec, split=True))
+    try:
+        for _ in range(repeats):
+            for rec, done in zip(recs, runs_of):
+                done.plain.append(_replay(config, rec, split=False))
+                done.split.append(_replay(config, rec, split=True))
+    finally:
+        gc.unfreeze()
     share = (time.process_time() - cpu0) / max(time.perf_counter() - wall0, 1e-12)
     rows = [row for rec, done in zip(recs, runs_of) for row in _rows(config, rec, done)]
     checks = tuple(_check(rec, done) for rec, done in zip(recs, runs_of))

@@ -104,6 +104,10 @@ def test_distributions_are_well_formed(table):
             assert getattr(d, f"{s}_lo_us") <= getattr(d, f"{s}_us") <= getattr(d, f"{s}_hi_us")
         assert d.repeats == REPEATS and d.samples > 0
         assert 0 <= row.deadline_misses <= d.samples * REPEATS
+        if row.timed == "step":
+            assert row.cpu_median_us <= row.cpu_p90_us <= row.cpu_max_us
+        else:
+            assert np.isnan(row.cpu_median_us) and row.cpu_deadline_misses is None
 
 
 def test_repeated_distribution_is_the_median_over_repeats():
@@ -137,6 +141,7 @@ def test_deadline_misses_use_the_scenario_control_period(runs):
     assert row.control_period_us == pytest.approx(1000.0)
     assert row.deadline_misses == 2 * slow.sum()
     assert row.cpu_deadline_misses == 0
+    assert row.cpu_median_us == pytest.approx(100.0)
     assert row.closed_loop_misses == 1
     slower = CONFIG.replace("monoped_leap", control_rate=500.0)  # 2 ms
     assert step_row(slower).deadline_misses == 0
