@@ -18,23 +18,25 @@ Method
   the backend resets, the template plans its stance and the MPC re-plans at the same steps.
   The step that ends a trial with a commanded release is not in the trajectory and is not
   replayed.
-* **Template and anchoring shares.** On the rebuilt stack the template controller's
-  ``touchdown`` and ``stance`` and the backend's ``reset`` and ``compute`` are shadowed by
-  instance attributes that call them between two clock reads and add the time to the step's
-  template / anchoring share; the stack's code is unchanged. Each wrapped call adds about a
-  Python call and two clock reads (``machine["wrapper_overhead_ns"]``) to the step; the rest
-  of a stance step (template state, virtual CoM, bookkeeping) is in ``stance`` but in
+* **Template and anchoring shares.** Whole steps are timed in plain replays. The shares are
+  timed in separate, instrumented replays: there the template controller's ``touchdown``
+  and ``stance`` and the backend's ``reset`` and ``compute`` are shadowed by instance
+  attributes that call them between two clock reads and add the time to the step's
+  template / anchoring share; the stack's code is unchanged. A wrapped call costs about a
+  Python call and two clock reads (``machine["wrapper_overhead_ns"]``), inside its share.
+  The rest of a stance step (template state, virtual CoM, logging) is in ``stance`` but in
   neither share.
 * **Same computation.** Every replay's efforts are compared with the recorded ``tau`` and
   its re-plan steps with the recorded ``replanned`` (:class:`ReplayCheck`, tolerance
   :data:`TAU_RTOL` / :data:`TAU_ATOL`); a mismatch is a warning in the table.
-* **Repeats.** One untimed warm-up replay of every trial, then R timed replays
-  (:data:`DEFAULT_REPEATS`), interleaved (repeat r of every trial before repeat r + 1) so a
-  slow spell of the machine spreads over the trials; a fresh stack for every replay and
-  ``gc.collect()`` before it. The collector stays on during a replay, as in the loop, but
-  what exists before the timed replays (recordings, imported modules) is frozen out of it
-  (``gc.freeze``): a collection then scans what the controller allocated, not the size of
-  the process's heap (a full collection of this process takes tens of ms).
+* **Repeats.** One untimed warm-up replay of every trial, then R timed repeats
+  (:data:`DEFAULT_REPEATS`) of a plain and an instrumented replay, interleaved (repeat r
+  of every trial before repeat r + 1) so a slow spell of the machine spreads over the
+  trials; a fresh stack for every replay and ``gc.collect()`` before it. The collector
+  stays on during a replay, as in the loop, but what exists before the timed replays
+  (recordings, imported modules) is frozen out of it (``gc.freeze``): a collection then
+  scans what the controller allocated, not the size of the process's heap (a full
+  collection of this process takes tens of ms).
 * **Statistics.** Per repeat the median, p90, p99 and max of the phase's samples; the table
   gives their median over the R repeats with the interval [min, max] over the repeats
   (:class:`study.timing.RepeatedDistribution`: coverage 1 - 2^(1-R)).
@@ -96,7 +98,7 @@ __all__ = [
 
 #: Timed replays of every trial (after one warm-up): the [min, max] interval over 5 repeats
 #: covers the median of a per-repeat statistic with probability 1 - 2^-4 = 93.75 %; the
-#: default study's pass takes about 10 s at 5.
+#: default study's pass (34 trials) takes 11-20 s at 5 on a shared 2-core VM.
 DEFAULT_REPEATS = 5
 #: Untimed replays of every trial before the timed ones (imports, caches, solver setup code).
 DEFAULT_WARMUP = 1
