@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
-from dataclasses import astuple, dataclass
+from dataclasses import dataclass
 from enum import StrEnum
 from types import MappingProxyType
 from typing import Any, ClassVar, Literal, NamedTuple
@@ -164,7 +164,13 @@ PROBLEM_COLUMNS = (
 
 def problem_columns(size: ProblemSize) -> dict[str, float]:
     """``size`` as per-step diagnostics (:data:`PROBLEM_COLUMNS`)."""
-    return dict(zip(PROBLEM_COLUMNS, map(float, astuple(size))))
+    return {  # attribute by attribute: dataclasses.astuple costs ~10 us on the 1 kHz path
+        "problem_variables": float(size.variables),
+        "problem_constraints": float(size.constraints),
+        "problem_nnz_objective": float(size.nnz_objective),
+        "problem_nnz_constraints": float(size.nnz_constraints),
+        "problem_nnz_paper": float(size.nnz_paper),
+    }
 
 
 def problem_from_columns(diagnostics: Mapping[str, np.ndarray]) -> ProblemSize | None:
