@@ -460,3 +460,34 @@ def test_the_executor_never_holds_more_than_its_window(tmp_path, monkeypatch):
     monkeypatch.setattr(SweepStore, "add", add)
     outcome = run_sweep(spec, tmp_path / "o", lambda: Counting(1), window=2)
     assert outcome.computed == 4 and counts["peak"] == 2
+
+
+MULTI = """
+[sweep]
+scenario = ["monoped_leap", "biped_leap"]
+backends = ["decoupled", "mpc"]
+variants = {monoped_leap = ["improved"], biped_leap = ["unlevel"]}
+[sweep.oat]
+"mismatch.mass" = [-0.2, 0.2]
+"monoped_leap.touchdown_velocity" = [[-1.6, -0.5]]
+"""
+
+
+def test_several_scenarios_and_one_factor_at_a_time():
+    """Two scenarios in one sweep: the MPC's refusal of the biped's FA template is a skipped
+    cell with its reason; each factor is varied alone from the base point; a key of the
+    monoped's section does not multiply the biped's trials."""
+    spec = load_sweep(write(Path(__import__("tempfile").mkdtemp()), MULTI))
+    assert spec.scenarios == ("monoped_leap", "biped_leap")
+    assert ("biped_leap", "decoupled", "", "unlevel") in spec.cells
+    (skip,) = spec.skipped
+    assert skip[:2] == ("biped_leap", "mpc") and "FA" in skip[-1]
+    trials = plan_sweep(spec)
+    by_scenario = {}
+    for t in trials:
+        by_scenario.setdefault((t.scenario, t.backend), []).append(dict(t.params))
+    # monoped: base + 2 mass + 1 touchdown point; biped: base + 2 mass (the monoped key drops)
+    assert len(by_scenario[("monoped_leap", "decoupled")]) == 4
+    assert len(by_scenario[("biped_leap", "decoupled")]) == 3
+    assert {} in by_scenario[("biped_leap", "decoupled")]
+    assert all(len(p) <= 1 for ps in by_scenario.values() for p in ps)  # one at a time

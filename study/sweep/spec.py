@@ -102,15 +102,36 @@ MAX_TRIALS = 1_000_000
 
 @dataclass(frozen=True)
 class SweepSpec:
-    """A parsed sweep file."""
+    """A parsed sweep file.
 
-    scenario: str
-    cells: tuple[tuple[str, str, str], ...]  # (backend, solver, variant)
+    Attributes
+    ----------
+    scenarios : tuple of str
+        The scenarios swept (``[sweep] scenario``: one name or a list).
+    cells : tuple of (scenario, backend, solver, variant)
+        Every pairing that runs (unsupported ones are in ``skipped``).
+    seeds : tuple of int
+        Seeds of the trials whose measurement noise uses them.
+    grid, random, oat : dict
+        Swept keys: full factorial, seeded uniform draws (``samples`` of them), and one
+        factor at a time (each value alone, the others at the base; the base point too).
+    samples : int
+        Random draws per grid point.
+    base : tuple of str
+        ``--set``-style overrides applied to every trial.
+    skipped : tuple of (scenario, backend, solver, variant, reason)
+        Pairings the sweep file names that cannot run, and why.
+    """
+
+    scenarios: tuple[str, ...]
+    cells: tuple[tuple[str, str, str, str], ...]
     seeds: tuple[int, ...]
     grid: dict[str, list[Any]]
     random: dict[str, list[Any]]
     samples: int
-    base: tuple[str, ...]  # --set-style overrides
+    base: tuple[str, ...]
+    oat: dict[str, list[Any]] = field(default_factory=dict)
+    skipped: tuple[tuple[str, str, str, str, str], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -192,7 +213,9 @@ def _check_key(key: str, config: StudyConfig) -> None:
         raise ConfigError(f"swept key {key!r} does not exist: {err}") from None
 
 
-_SWEEP_KEYS = ("scenario", "backends", "variants", "seeds", "samples", "grid", "random")
+_SWEEP_KEYS = (
+    "scenario", "backends", "variants", "seeds", "samples", "grid", "random", "oat",
+)  # fmt: skip
 
 
 def _sweep_table(data: dict[str, Any], where: Path) -> dict[str, Any]:
@@ -212,28 +235,55 @@ def _sweep_table(data: dict[str, Any], where: Path) -> dict[str, Any]:
     return sweep
 
 
-def _cells(sweep: dict[str, Any]) -> tuple[str, tuple[tuple[str, str, str], ...]]:
-    """The scenario and its (backend, solver, variant) cells, checked against the registries
-    (a backend without a solver named runs with its first study solver)."""
-    from controllers.registry import available_backends, backend_class
+def _scenario_variants(sweep: dict[str, Any]) -> dict[str, tuple[str, ...]]:
+    """Each swept scenario and its variants (``variants``: a list for one scenario, a table
+    scenario -> list for several; default: each scenario's default variants)."""
     from study.scenarios import SCENARIOS
 
-    scenario = sweep.get("scenario", "monoped_leap")
-    if not isinstance(scenario, str) or scenario not in SCENARIOS:
-        raise ConfigError(f"sweep.scenario: {unknown_choice('scenario', scenario, SCENARIOS)}")
-    allowed = tuple(v.name for v in SCENARIOS[scenario].variants)
-    variants = sweep.get("variants", [allowed[0]])
-    if not isinstance(variants, list) or not variants:
-        raise ConfigError(f"sweep.variants = {variants!r}; allowed: a non-empty list of names")
-    for v in variants:
-        if v not in allowed:
-            raise ConfigError(
-                f"sweep.variants: {unknown_choice(f'{scenario} variant', v, allowed)}"
-            )
+    names = sweep.get("scenario", "monoped_leap")
+    names = [names] if isinstance(names, str) else names
+    if not isinstance(names, list) or not names:
+        raise ConfigError(f"sweep.scenario = {names!r}; allowed: a scenario name or a list")
+    for name in names:
+        if not isinstance(name, str) or name not in SCENARIOS:
+            raise ConfigError(f"sweep.scenario: {unknown_choice('scenario', name, SCENARIOS)}")
+    chosen = sweep.get("variants")
+    if chosen is None:
+        table = {n: list(SCENARIOS[n].default_variants) for n in names}
+    elif isinstance(chosen, list) and len(names) == 1:
+        table = {names[0]: chosen}
+    elif isinstance(chosen, dict):
+        extra = sorted(set(chosen) - set(names))
+        if extra:
+            raise ConfigError(f"sweep.variants names {extra[0]!r}, not a swept scenario")
+        table = {n: chosen.get(n, list(SCENARIOS[n].default_variants)) for n in names}
+    else:
+        raise ConfigError(
+            f"sweep.variants = {chosen!r}; allowed: a list of names (one scenario) or a table "
+            "scenario = [names]"
+        )
+    out = {}
+    for name, variants in table.items():
+        allowed = tuple(v.name for v in SCENARIOS[name].variants)
+        if not isinstance(variants, list) or not variants:
+            raise ConfigError(f"sweep.variants of {name} = {variants!r}; allowed: a non-empty list")
+        for v in variants:
+            if v not in allowed:
+                what = unknown_choice(f"{name} variant", v, allowed)
+                raise ConfigError(f"sweep.variants: {what}")
+        out[name] = tuple(variants)
+    return out
+
+
+def _backend_solvers(sweep: dict[str, Any]) -> list[tuple[str, str]]:
+    """The (backend, solver) entries (``backend`` or ``backend:solver``; a backend without
+    a solver named runs with its first study solver)."""
+    from controllers.registry import available_backends, backend_class
+
     entries = sweep.get("backends", ["decoupled"])
     if not isinstance(entries, list) or not entries:
         raise ConfigError(f"sweep.backends = {entries!r}; allowed: a non-empty list of names")
-    cells: list[tuple[str, str, str]] = []
+    out = []
     for entry in entries:
         backend, _, solver = str(entry).partition(":")
         registered = available_backends()
@@ -250,8 +300,31 @@ def _cells(sweep: dict[str, Any]) -> tuple[str, tuple[tuple[str, str, str], ...]
             )
         if not solver and cls.study_solvers:
             solver = cls.study_solvers[0]
-        cells.extend((backend, solver, v) for v in variants)
-    return scenario, tuple(cells)
+        out.append((backend, solver))
+    return out
+
+
+def _cells(sweep: dict[str, Any], config: StudyConfig) -> tuple[tuple, tuple]:
+    """The runnable (scenario, backend, solver, variant) cells and the skipped ones with
+    their reason (a backend that refuses a scenario's robot or template, a variant that
+    does not apply to it)."""
+    from study.runner import Trial, support_reason
+
+    cells, skipped = [], []
+    pairs = _backend_solvers(sweep)
+    for scenario, variants in _scenario_variants(sweep).items():
+        for backend, solver in pairs:
+            for variant in variants:
+                reason = support_reason(config, Trial(scenario, backend, solver, variant))
+                cell = (scenario, backend, solver, variant)
+                if reason:
+                    skipped.append((*cell, reason))
+                else:
+                    cells.append(cell)
+    if not cells:
+        why = skipped[0][-1] if skipped else "nothing named"
+        raise ConfigError(f"the sweep has no runnable cell ({why})")
+    return tuple(cells), tuple(skipped)
 
 
 def _table(sweep: dict[str, Any], name: str) -> dict[str, Any]:
@@ -275,13 +348,15 @@ def _check_value(key: str, value: Any, config: StudyConfig, base: list[str]) -> 
         raise ConfigError(f"{where}: {err}") from None
 
 
-def _check_grid(grid: dict[str, Any], config: StudyConfig, base: list[str]) -> None:
+def _check_grid(
+    grid: dict[str, Any], config: StudyConfig, base: list[str], table: str = "grid"
+) -> None:
     for key, values in grid.items():
         _check_key(key, config)
         if not isinstance(values, list) or not values:
             empty = " is empty" if values == [] else ""
             raise ConfigError(
-                f"sweep.grid.{key} = {values!r}{empty}; allowed: a non-empty list of values"
+                f"sweep.{table}.{key} = {values!r}{empty}; allowed: a non-empty list of values"
             )
         for v in values:
             _check_value(key, v, config, base)
@@ -340,20 +415,29 @@ def load_sweep(path: str | Path, config: StudyConfig | None = None) -> SweepSpec
     p = Path(path)
     data = read_toml(p, "--config", ConfigError)
     sweep = _sweep_table(data, p)
-    scenario, cells = _cells(sweep)
     seeds, samples = _seeds(sweep), _samples(sweep)
-    grid, rnd = _table(sweep, "grid"), _table(sweep, "random")
-    both = sorted(set(grid) & set(rnd))
-    if both:
-        raise ConfigError(f"sweep key {both[0]!r} is in both [sweep.grid] and [sweep.random]")
+    grid, rnd, oat = _table(sweep, "grid"), _table(sweep, "random"), _table(sweep, "oat")
+    # one design per key within the factorial part; one factor at a time is its own design
+    # (a key may be both there and in the random one)
+    for a_name, a, b_name, b in (("grid", grid, "random", rnd), ("grid", grid, "oat", oat)):
+        both = sorted(set(a) & set(b))
+        if both:
+            raise ConfigError(
+                f"sweep key {both[0]!r} is in both [sweep.{a_name}] and [sweep.{b_name}]"
+            )
     base = data.get("base", {})
     if not isinstance(base, dict):
         raise ConfigError(f"{p}: base = {base!r}; allowed: a [base] table of section.key = value")
     base_items = tuple(f"{k}={to_set(v)}" for k, v in base.items())
     apply_overrides(config, list(base_items))  # fail now on bad base keys
     _check_grid(grid, config, list(base_items))
+    _check_grid(oat, config, list(base_items), "oat")
     _check_random(rnd, samples, config, list(base_items))
-    spec = SweepSpec(scenario, cells, seeds, dict(grid), dict(rnd), samples, base_items)
+    cells, skipped = _cells(sweep, apply_overrides(config, list(base_items)))
+    scenarios = tuple(dict.fromkeys(c[0] for c in cells))
+    spec = SweepSpec(
+        scenarios, cells, seeds, dict(grid), dict(rnd), samples, base_items, dict(oat), skipped
+    )
     total = planned_count(spec)
     if total > MAX_TRIALS:
         raise ConfigError(
@@ -381,8 +465,10 @@ def definition(spec: SweepSpec) -> dict[str, Any]:
     """What a results store is for: the resolved sweep file and the code stamp."""
     return {
         "sweep": {
-            "scenario": spec.scenario,
+            "scenarios": list(spec.scenarios),
             "cells": [list(c) for c in spec.cells],
+            "skipped": [list(c) for c in spec.skipped],
+            "oat": spec.oat,
             "seeds": list(spec.seeds),
             "grid": spec.grid,
             "random": spec.random,
@@ -400,10 +486,31 @@ def _grid_points(spec: SweepSpec) -> list[dict[str, Any]]:
     return [dict(zip(keys, combo)) for combo in itertools.product(*(spec.grid[k] for k in keys))]
 
 
+def _oat_points(spec: SweepSpec) -> list[dict[str, Any]]:
+    """One factor at a time: each value of each key alone (the base point first)."""
+    if not spec.oat:
+        return []
+    return [{}] + [{k: v} for k in sorted(spec.oat) for v in spec.oat[k]]
+
+
 def planned_count(spec: SweepSpec) -> int:
     """Trials the spec plans before identical definitions are merged (an upper bound)."""
-    points = math.prod(len(v) for v in spec.grid.values()) * max(spec.samples, 1)
+    factorial = bool(spec.grid or spec.random or not spec.oat)
+    points = math.prod(len(v) for v in spec.grid.values()) * max(spec.samples, 1) * factorial
+    points += len(_oat_points(spec))
     return len(spec.cells) * points * len(spec.seeds)
+
+
+def _own(params: dict[str, Any], scenario: str) -> dict[str, Any]:
+    """The swept values that concern ``scenario``: another scenario's keys change nothing
+    it computes, so they are dropped (and the trials they would duplicate merge)."""
+    from study.scenarios import SCENARIOS
+
+    return {
+        k: v
+        for k, v in params.items()
+        if k.split(".", 1)[0] not in SCENARIOS or k.split(".", 1)[0] == scenario
+    }
 
 
 def _uses_seed(point: dict[str, Any]) -> bool:
@@ -420,22 +527,25 @@ def plan_sweep(spec: SweepSpec) -> list[SweepTrial]:
     """
     study = apply_overrides(StudyConfig(), list(spec.base)).study
     points: list[dict[str, Any]] = []
-    for gp in _grid_points(spec):
-        if spec.samples:
-            for i in range(spec.samples):
-                rng = study.rng(i, len(points))  # seeded by study.seed
-                draw = {k: _draw(rng, spec.random[k]) for k in sorted(spec.random)}
-                points.append({**gp, **draw, "_sample": i})
-        else:
-            points.append(gp)
+    if spec.grid or spec.random or not spec.oat:
+        for gp in _grid_points(spec):
+            if spec.samples:
+                for i in range(spec.samples):
+                    rng = study.rng(i, len(points))  # seeded by study.seed
+                    draw = {k: _draw(rng, spec.random[k]) for k in sorted(spec.random)}
+                    points.append({**gp, **draw, "_sample": i})
+            else:
+                points.append(gp)
+    points += _oat_points(spec)
     trials: dict[str, SweepTrial] = {}
-    for backend, solver, variant in spec.cells:
+    for scenario, backend, solver, variant in spec.cells:
         for point in points:
+            own = _own(point, scenario)
             params = tuple(
-                sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in point.items())
+                sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in own.items())
             )
-            for seed in spec.seeds if _uses_seed(point) else (0,):
-                trial = SweepTrial(spec.scenario, backend, solver, variant, params, seed, spec.base)
+            for seed in spec.seeds if _uses_seed(own) else (0,):
+                trial = SweepTrial(scenario, backend, solver, variant, params, seed, spec.base)
                 keyed = trial.keyed()
                 trials.setdefault(keyed.key, keyed)
     return list(trials.values())
