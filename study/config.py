@@ -359,13 +359,18 @@ def _set(config: StudyConfig, section: str, values: Mapping[str, Any], text: boo
 
 def apply_overrides(config: StudyConfig, overrides: list[str]) -> StudyConfig:
     """Apply ``section.key=value`` strings (values: numbers, true/false, strings; lists are
-    comma-separated), each checked against the key's type and its owner's validation."""
+    comma-separated), each checked against the key's type; each section's owner then checks
+    its new values together (a later value of a key wins), so keys that depend on each other
+    (``plant = mujoco`` with its ``leg_mass``) can be set in any order."""
+    by_section: dict[str, dict[str, str]] = {}
     for item in overrides:
         path, eq, raw = item.partition("=")
         if not eq or "." not in path:
             raise ConfigError(f"--set {item!r}: expected section.key=value")
         section, key = (p.strip() for p in path.split(".", 1))
-        config = _set(config, section, {key: raw}, text=True)
+        by_section.setdefault(section, {})[key] = raw
+    for section, values in by_section.items():
+        config = _set(config, section, values, text=True)
     return config
 
 

@@ -491,3 +491,9 @@ def test_several_scenarios_and_one_factor_at_a_time():
     assert len(by_scenario[("biped_leap", "decoupled")]) == 3
     assert {} in by_scenario[("biped_leap", "decoupled")]
     assert all(len(p) <= 1 for ps in by_scenario.values() for p in ps)  # one at a time
+def test_the_model_reliance_sweep_plans_at_least_2000_trials():
+    spec = load_sweep(ROOT / "sweeps" / "model_reliance.toml")
+    assert set(spec.scenarios) == {"monoped_leap", "biped_leap"}
+    backends = {c[1] for c in spec.cells}
+    assert {"decoupled", "feedback_linearizing", "traction_qp", "mpc"} <= backends
+    assert len(plan_sweep(spec)) >= 2000

@@ -164,18 +164,24 @@ class SweepTrial:
 
     def keyed(self) -> SweepTrial:
         """This trial with its ``key`` computed (module docstring)."""
-        from study.config import to_toml
-
-        config = apply_overrides(StudyConfig(), self.settings())
         definition = {
             "cell": [self.scenario, self.backend, self.solver, self.variant],
             "params": [[k, list(v) if isinstance(v, tuple) else v] for k, v in self.params],
             "seed": self.seed,
-            "config": to_toml(config),
+            "config": _resolved(tuple(self.settings())),
             "code": code_stamp(),
         }
         blob = json.dumps(definition, sort_keys=True, default=str)
         return replace(self, key=hashlib.sha256(blob.encode()).hexdigest()[:32])
+
+
+@functools.lru_cache(maxsize=4096)
+def _resolved(settings: tuple[str, ...]) -> str:
+    """The fully resolved config (as TOML) of a trial's overrides; trials of different cells
+    at the same point share it."""
+    from study.config import to_toml
+
+    return to_toml(apply_overrides(StudyConfig(), list(settings)))
 
 
 @functools.cache
