@@ -177,7 +177,7 @@ samples = 2
 [sweep.random]
 "noise.phi" = [0.0, 0.02]
 "mismatch.toe_x" = [-0.01, 0.01]
-"monoped_leap.touchdown_velocity" = [[-1.6, -1.4], [-0.6, -0.4]]
+"monoped_leap.touchdown_velocity" = [[-1.6, -1.4], [-0.6, -0.5]]
 [sweep.grid]
 "delay.steps" = [0, 2]
 "env.friction" = [0.6]
@@ -491,6 +491,8 @@ def test_several_scenarios_and_one_factor_at_a_time():
     assert len(by_scenario[("biped_leap", "decoupled")]) == 3
     assert {} in by_scenario[("biped_leap", "decoupled")]
     assert all(len(p) <= 1 for ps in by_scenario.values() for p in ps)  # one at a time
+
+
 def test_the_model_reliance_sweep_plans_at_least_2000_trials():
     spec = load_sweep(ROOT / "sweeps" / "model_reliance.toml")
     assert set(spec.scenarios) == {"monoped_leap", "biped_leap"}
