@@ -21,6 +21,7 @@ __all__ = [
     "PERIOD_MULTIPLE_RTOL",
     "PROP3_MIN_RTOL",
     "REPLAN_DUE_RTOL",
+    "SATURATION_BACKOFF",
 ]
 
 # ----------------------------------------------------------------------------- anchoring
@@ -37,6 +38,13 @@ BASIS_RANK_RTOL = 1e-9
 #: Prop. 3 fails at this configuration when |B^T A_theta^dagger c_phi|^2 is below this
 #: times max(1, |c_phi|^2) [-]: (42) would divide by round-off.
 PROP3_MIN_RTOL = 1e-12
+
+#: The pointwise laws saturate to (1 - SATURATION_BACKOFF) times their model's actuator
+#: region [-]: the plant evaluates the same region (its torque-speed line from its own joint
+#: speeds) with round-off of ~1e-16 relative, so a command saturated on the controller's
+#: boundary would otherwise be clipped by the plant by an ulp; 1e-9 is far above that and
+#: far below any physical effort difference.
+SATURATION_BACKOFF = 1e-9
 
 #: A friction or torque row of the traction QP counts as active within this of its bound
 #: [N or N m] (diagnostic ``active_constraints`` only; 100x the solvers' primal tolerances).

@@ -1,4 +1,9 @@
-"""Anchoring physics: the virtual CoM (37), Prop. 1 decoupling, the pitch loop (17), Prop. 3."""
+"""Anchoring physics: the virtual CoM (37), Prop. 1 decoupling, the pitch loop (17), Prop. 3.
+
+The laws' physics are tested on robots without actuator limits (:func:`ideal`): the catalog's
+limits would saturate the large random pitch demands used here. Saturation itself is tested
+in ``tests/test_saturation.py``.
+"""
 
 from __future__ import annotations
 
@@ -26,6 +31,12 @@ from controllers.conformance import standard_task
 from controllers.templates.virtual_com import c_tilde
 
 RNG_SEED = 20221
+UNLIMITED = (math.inf, math.inf)
+
+
+def ideal(robot: str, **params) -> plants.FloatingTorsoModel:
+    """The catalog robot ``robot`` without actuator limits."""
+    return getattr(plants, robot)(effort_limit=UNLIMITED, **params)
 
 
 def random_stance(model: plants.FloatingTorsoModel, rng: np.random.Generator):
@@ -83,7 +94,7 @@ def test_exact_virtual_com_is_decoupled_from_u_phi(robot):
     The u_phi response of the virtual CoM is H_p dpddot/du + h_phi dphiddot/du with the body
     accelerations from the *plant's* (11); exact h makes it vanish to round-off (1e-9 of the
     physical CoM's response, which is O(1/(m |c_phi|)))."""
-    model = getattr(plants, robot)()
+    model = ideal(robot)
     rng = np.random.default_rng(RNG_SEED)
     template = "FA" if robot == "sagittal_biped" else "CFA"
     for _ in range(10):
@@ -100,7 +111,7 @@ def test_exact_virtual_com_is_decoupled_from_u_phi(robot):
 def test_series_coupling_shrinks_like_e_to_the_K(order):
     """Lemma 2: with h_K the residual of (37) is (-e)^K / K! L^{K+1} p, so for a fixed p the
     u_phi coupling scales exactly as e^K: halving e divides it by 2^K (round-off aside)."""
-    model = plants.offset_hip_monoped()
+    model = ideal("offset_hip_monoped")
     base = plants.initial_state(
         model, [0.04, 0.27, 0.0], [-1.0, 0.2, 0.3], toes=np.array([[0.0, 0.0]])
     )
@@ -184,9 +195,9 @@ def test_pitch_follows_eq17_under_pinned_toes(backend, robot):
     at rtol 1e-12): phi(t) - phi* matches the closed form of (17) to 1e-8 rad, also with a
     leg spring (the compliance term of (15) cancels its pitch moment)."""
     model = (
-        plants.offset_hip_monoped(leg_stiffness=800.0, leg_rest_length=0.32)
+        ideal("offset_hip_monoped", leg_stiffness=800.0, leg_rest_length=0.32)
         if robot == "spring_monoped"
-        else getattr(plants, robot)()
+        else ideal(robot)
     )
     kp, kd = 30.0, 1.2
     phi_t = -0.7
@@ -207,7 +218,7 @@ def test_without_compliance_cancellation_the_spring_disturbs_the_pitch():
     """The c_phi^T A^{dagger T} G_theta term of (15) matters when the leg has a spring off
     the CoM: dropping it leaves a pitch moment, so phiddot differs from (17) by exactly
     c_phi . f_0 / i_b."""
-    model = plants.offset_hip_monoped(leg_stiffness=800.0, leg_rest_length=0.32)
+    model = ideal("offset_hip_monoped", leg_stiffness=800.0, leg_rest_length=0.32)
     state = random_stance(model, np.random.default_rng(3))
     command = TemplateCommand("push", -0.5, "CFA", force=np.array([0.0, 30.0]))
     out = []
@@ -257,7 +268,7 @@ def test_decoupled_body_motion_does_not_depend_on_the_hip_offset():
     t = np.linspace(0.0, 0.1, 51)
     runs = [
         continuous_closed_loop(
-            plants.offset_hip_monoped(hip_offsets=[d]),
+            ideal("offset_hip_monoped", hip_offsets=[d]),
             make_backend("decoupled"),
             (50.0, 2.45),
             command,
@@ -276,7 +287,7 @@ def test_prop3_equals_prop1_for_a_leg_at_the_com():
     """Remark 6 / App. C: for d = 0, (42) gives Prop. 1's c_phi^dagger u_phi; for d != 0 not."""
     rng = np.random.default_rng(11)
     for d, same in (((0.0, 0.0), True), ((0.1, 0.02), False)):
-        model = plants.offset_hip_monoped(hip_offsets=[d])
+        model = ideal("offset_hip_monoped", hip_offsets=[d])
         state = random_stance(model, rng)
         command = TemplateCommand("push", -0.8, "CFA", force=np.array([4.0, 50.0]))
         taus = []
@@ -362,7 +373,7 @@ def test_bad_task_is_rejected(legs, period, match):
 def test_pitch_gains_are_the_tasks():
     """The same backend instance anchors with the gains of each stance's task: (17) holds
     with the new gains after the next reset."""
-    model = plants.offset_hip_monoped()
+    model = ideal("offset_hip_monoped")
     state = plants.initial_state(model, [0.05, 0.27, 0.2], [0, 0, 0.5], toes=[[0.0, 0.0]])
     command = TemplateCommand("wait", -0.5, "CFA", force=np.zeros(2))
     be = make_backend("decoupled")

@@ -8,6 +8,8 @@ Construction: tau = tau_phi + tau_T with
   (``template_coordinates = "physical"``): the template force is applied to p, not to r.
 The CoM then also feels -I_bar A_theta^{dagger T} B tau_phi, the u_phi "defect" of App. C.
 For a leg at the CoM (d = 0) (42) coincides with Prop. 1's c_phi^dagger u_phi (Remark 6).
+Under the own model's actuator limits tau_T is kept and tau_phi scaled
+(:func:`~controllers.anchoring.pointwise.saturate`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.anchoring.pointwise import PointwiseBackend, PointwiseOptions, StanceGeometry
+from controllers.anchoring.pointwise import (
+    PointwiseBackend,
+    PointwiseOptions,
+    StanceGeometry,
+    saturate,
+)
 from controllers.errors import UnsupportedPairing
 from controllers.interface import Capabilities, ControlResult, TemplateCommand
 from controllers.tolerances import PROP3_MIN_RTOL
@@ -64,7 +71,8 @@ class FeedbackLinearizingBackend(PointwiseBackend):
         )
         v = self.template_input(command, geo)
         tau_t = self.efforts(self.joint_forces(geo, v), "the template force")
-        return self.result(start, geo, lam_phi + v, tau_phi + tau_t, u_phi, v)
+        sat = saturate(tau_t.tolist(), tau_phi.tolist(), *geo.bounds)
+        return self.saturated_result(start, geo, sat, u_phi, v, lam_phi)
 
     def _compute_single(
         self, start: float, state: HybridState, command: TemplateCommand
@@ -88,5 +96,5 @@ class FeedbackLinearizingBackend(PointwiseBackend):
         tau_t = self.single_efforts(
             leg.a00 * vx + leg.a10 * vz, leg.a01 * vx + leg.a11 * vz, "the template force"
         )
-        tau = np.array([g[i] for i in act]) + tau_t
-        return self.single_result(start, tau, u_phi, (vx, vz), (lpx + vx, lpz + vz))
+        sat = saturate(tau_t.tolist(), [g[i] for i in act], *self.single_bounds(state, leg))
+        return self.single_saturated_result(start, sat, u_phi, (vx, vz), (lpx, lpz))

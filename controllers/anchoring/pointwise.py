@@ -14,6 +14,26 @@ u_phi = k_p e + k_d phidot + c_phi^T f_0, which with i_b phiddot = c_phi^T f = c
 c_phi^T lambda_cmd and c_phi^T lambda_cmd = u_phi gives the closed loop (17):
 i_b phiddot = -k_p e - k_d phidot. (Here c_phi^T A_theta^{dagger T} G_theta of (15) is
 c_phi^T f_0, extended by the damping force, which the paper's model has not.)
+
+Actuator limits (the controller's own model's ``effort_limits`` and torque-speed lines,
+:mod:`plants.actuators`): every pointwise law here is a sum of two effort vectors, the
+template's tau_T (the efforts of v~, which carry the template force F_T and with it the body's
+weight) and the pitch input's tau_phi (the efforts of c_phi^dagger u_phi (14) or of (42)).
+When tau_T + tau_phi leaves the available region, :func:`saturate` keeps the template's part
+and scales the pitch input by the largest r in [0, 1] that fits; only if tau_T alone does not
+fit it scales tau_T by the largest s in [0, 1] and drops the pitch input. Why this priority:
+the template force holds the body up and is what keeps the toe loaded (a unilateral contact
+lifts off or slips as soon as the normal force goes), and with Prop. 1 the virtual CoM (13)
+and the physical CoM's radial motion do not feel u_phi at all, so scaling u_phi leaves the
+template's dynamics exact and only slows the pitch loop (17) (a saturated PD on the pitch's
+double integrator, which still converges); scaling the whole vector instead would cut the
+support force whenever the pitch asks for too much, and keeping the pitch moment first would
+drop the body on a leg whose hip cannot deliver it. The region is (1 - SATURATION_BACKOFF)
+times the plant's, so round-off in the plant's own evaluation never clips a saturated command.
+A saturated step reports status INFEASIBLE (the law as written cannot be realized), what was
+done in ``fallback``, and in ``extras`` the number of actuators the law exceeded
+(``saturated``) and the two scales (``template_scale`` s, ``pitch_scale`` r); ``u_phi`` and
+``u_T`` are the applied ones.
 """
 
 from __future__ import annotations
@@ -21,7 +41,9 @@ from __future__ import annotations
 import math
 import time
 from abc import abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import NamedTuple
 
 import numpy as np
@@ -34,11 +56,81 @@ from controllers.interface import (
     Status,
     TemplateCommand,
 )
-from controllers.tolerances import BASIS_RANK_RTOL, PASSIVE_EFFORT_RTOL
-from plants import FloatingTorsoModel, HybridState, SingularConfiguration
+from controllers.tolerances import BASIS_RANK_RTOL, PASSIVE_EFFORT_RTOL, SATURATION_BACKOFF
+from plants import FloatingTorsoModel, HybridState, SingularConfiguration, effort_bounds
 from plants.model import C_PHI_MIN_SQ
 
-__all__ = ["PointwiseBackend", "PointwiseOptions", "SingleLeg", "StanceGeometry"]
+__all__ = [
+    "PointwiseBackend",
+    "PointwiseOptions",
+    "Saturation",
+    "SingleLeg",
+    "StanceGeometry",
+    "saturate",
+]
+
+#: ``extras`` of a step within the limits (module docstring).
+UNSATURATED = MappingProxyType({"saturated": 0.0, "template_scale": 1.0, "pitch_scale": 1.0})
+
+
+class Saturation(NamedTuple):
+    """The efforts :func:`saturate` keeps.
+
+    Attributes
+    ----------
+    tau : list of float
+        s tau_T + r tau_phi, inside the bounds [N or N m].
+    template_scale, pitch_scale : float
+        s and r in [0, 1].
+    exceeded : int
+        Actuators whose unsaturated effort tau_T + tau_phi was outside its bounds.
+    """
+
+    tau: list[float]
+    template_scale: float
+    pitch_scale: float
+    exceeded: int
+
+
+def _largest_scale(base: Sequence[float], part: Sequence[float], lower, upper) -> float:
+    """Largest r in [0, 1] with lower <= base + r part <= upper (``base`` inside them)."""
+    r = 1.0
+    for b, p, lo, hi in zip(base, part, lower, upper):
+        if p > 0.0 and b + p > hi:
+            r = min(r, (hi - b) / p)
+        elif p < 0.0 and b + p < lo:
+            r = min(r, (lo - b) / p)
+    return max(r, 0.0)
+
+
+def saturate(
+    template: Sequence[float],
+    pitch: Sequence[float],
+    lower: Sequence[float],
+    upper: Sequence[float],
+) -> Saturation:
+    """Template first, then as much of the pitch input as fits (module docstring).
+
+    Parameters
+    ----------
+    template, pitch : sequence of float
+        tau_T and tau_phi per actuator [N or N m].
+    lower, upper : sequence of float
+        Available efforts per actuator, lower <= 0 <= upper.
+    """
+    total = [t + p for t, p in zip(template, pitch)]
+    exceeded = sum(1 for v, lo, hi in zip(total, lower, upper) if not lo <= v <= hi)
+    if not exceeded:
+        return Saturation(total, 1.0, 1.0, 0)
+    if all(lo <= t <= hi for t, lo, hi in zip(template, lower, upper)):
+        s, r = 1.0, _largest_scale(template, pitch, lower, upper)
+    else:
+        s, r = _largest_scale([0.0] * len(template), template, lower, upper), 0.0
+    tau = [
+        min(max(s * t + r * p, lo), hi)  # the clip only removes round-off
+        for t, p, lo, hi in zip(template, pitch, lower, upper)
+    ]
+    return Saturation(tau, s, r, exceeded)
 
 
 @dataclass(frozen=True)
@@ -83,6 +175,9 @@ class StanceGeometry(NamedTuple):
         |c_phi|^2 [m^2].
     radial : ndarray, shape (2,)
         Unit vector from the toe centroid to the CoM (the CFA force direction, (22)).
+    bounds : (list of float, list of float)
+        Available efforts (lower, upper) of the stance actuators at this state, from the
+        own model's limits (:meth:`PointwiseBackend.bounds`) [N or N m].
     """
 
     jacobians: np.ndarray
@@ -90,6 +185,7 @@ class StanceGeometry(NamedTuple):
     c: np.ndarray
     c_sq: float
     radial: np.ndarray
+    bounds: tuple[list[float], list[float]] = ([], [])
 
 
 class SingleLeg(NamedTuple):
@@ -144,6 +240,13 @@ class PointwiseBackend(AnchoringBackend):
         # the general numpy path is the reference (tests compare the two)
         self.fast = len(legs) == 1 and not self.has_passive_forces
         self._single_model = model.m == self.model.m
+        # the own model's actuator region (module docstring): constant without a finite
+        # torque-speed line, else evaluated from the joint speeds every step
+        self._peaks = self.model.effort_limits
+        self._no_load = self.model.no_load_speeds
+        self.speed_limited = bool(np.any(np.isfinite(self._peaks) & np.isfinite(self._no_load)))
+        scale = 1.0 - SATURATION_BACKOFF
+        self._flat = ((-scale * self._peaks).tolist(), (scale * self._peaks).tolist())
 
     def single_leg(self, state: HybridState) -> SingleLeg:
         """Scalar geometry of the one stance leg (fast path; inputs validated here)."""
@@ -200,6 +303,50 @@ class PointwiseBackend(AnchoringBackend):
         gen = np.array([g0, g1])
         return self.efforts(gen, why) if self.passive.size else gen
 
+    def bounds(self, state: HybridState) -> tuple[list[float], list[float]]:
+        """The own model's available efforts of the stance actuators at ``state`` (module
+        docstring; the joint speeds from (2) only when a torque-speed line is finite)."""
+        if not self.speed_limited:
+            return self._flat
+        legs = list(self.legs)
+        speeds = self.model.joint_velocities(state.x, state.xdot, state.toes[legs])
+        return self._speed_bounds(speeds[self.actuated])
+
+    def single_bounds(self, state: HybridState, leg: SingleLeg) -> tuple[list[float], list[float]]:
+        """:meth:`bounds` for one leg, the joint speeds from (2) in scalars:
+        R Dg theta_dot = -(pdot + phidot J (a - p))."""
+        if not self.speed_limited:
+            return self._flat
+        vx, vz, w = state.xdot.tolist()
+        ux, uz = w * leg.rz - vx, -(vz + w * leg.rx)
+        det = leg.a00 * leg.a11 - leg.a01 * leg.a10
+        speeds = np.array(
+            ((leg.a11 * ux - leg.a01 * uz) / det, (leg.a00 * uz - leg.a10 * ux) / det)
+        )
+        return self._speed_bounds(speeds[self.actuated])
+
+    def _speed_bounds(self, speeds: np.ndarray) -> tuple[list[float], list[float]]:
+        lower, upper = effort_bounds(self._peaks, self._no_load, speeds)
+        scale = 1.0 - SATURATION_BACKOFF
+        return (scale * lower).tolist(), (scale * upper).tolist()
+
+    def saturation_report(self, sat: Saturation) -> tuple[Status, str, MappingProxyType]:
+        """(status, fallback, extras) of a step (module docstring)."""
+        if not sat.exceeded:
+            return Status.OK, "", UNSATURATED
+        what = (
+            f"pitch input scaled by {sat.pitch_scale:.3g}, template force kept"
+            if sat.template_scale == 1.0
+            else f"template force scaled by {sat.template_scale:.3g}, no pitch input"
+        )
+        extras = {
+            "saturated": float(sat.exceeded),
+            "template_scale": sat.template_scale,
+            "pitch_scale": sat.pitch_scale,
+        }
+        fallback = f"{sat.exceeded} actuator(s) over their limits: {what}"
+        return Status.INFEASIBLE, fallback, MappingProxyType(extras)
+
     def single_result(
         self,
         start: float,
@@ -209,6 +356,8 @@ class PointwiseBackend(AnchoringBackend):
         lam: tuple[float, float],
         **kwargs,
     ) -> ControlResult:
+        """The result of a one-leg step with efforts ``tau`` and commanded lambda ``lam``
+        (keyword fields of :class:`ControlResult` in ``kwargs``)."""
         tau = tau if self._single_model else self.full_tau(tau)
         u_t = np.array(v)
         forces = np.array(((-lam[0], -lam[1]),))
@@ -224,6 +373,45 @@ class PointwiseBackend(AnchoringBackend):
         # positional: the pointwise 1 kHz path (a NamedTuple built from keywords is slower)
         return ControlResult(
             tau, Status.OK, 0.0, 0.0, time.perf_counter() - start, u_phi, u_t, forces
+        )
+
+    def single_saturated_result(
+        self,
+        start: float,
+        sat: Saturation,
+        u_phi: float,
+        v: tuple[float, float],
+        lam_pitch: tuple[float, float],
+    ) -> ControlResult:
+        """The result of a one-leg step: ``u_phi``, the template input ``v`` (its commanded
+        lambda) and the pitch input's commanded lambda, scaled as ``sat`` says."""
+        tau = np.array(sat.tau)
+        tau = tau if self._single_model else self.full_tau(tau)
+        s, r = sat.template_scale, sat.pitch_scale
+        u_t = np.array((s * v[0], s * v[1]))
+        forces = np.array(
+            (
+                (
+                    -(s * v[0] + r * lam_pitch[0]),
+                    -(s * v[1] + r * lam_pitch[1]),
+                ),
+            )
+        )
+        status, fallback, extras = self.saturation_report(sat)
+        # positional: the pointwise 1 kHz path (a NamedTuple built from keywords is slower)
+        return ControlResult(
+            tau,
+            status,
+            0.0,
+            0.0,
+            time.perf_counter() - start,
+            r * u_phi,
+            u_t,
+            forces,
+            None,
+            0,
+            fallback,
+            extras,
         )
 
     # ------------------------------------------------------------------ shared pieces
@@ -251,7 +439,8 @@ class PointwiseBackend(AnchoringBackend):
             dx, dz = (-rel.sum(axis=0) / len(self.legs)).tolist()  # p - abar
         check_c_phi(c_sq)
         norm = math.hypot(dx, dz)
-        return StanceGeometry(jac, passive, c, c_sq, np.array([dx / norm, dz / norm]))
+        radial = np.array([dx / norm, dz / norm])
+        return StanceGeometry(jac, passive, c, c_sq, radial, self.bounds(state))
 
     def pitch_input(
         self, state: HybridState, command: TemplateCommand, geo: StanceGeometry
@@ -343,6 +532,8 @@ class PointwiseBackend(AnchoringBackend):
         v: np.ndarray,
         **kwargs,
     ) -> ControlResult:
+        """The result of a general step with efforts ``tau_stance`` and commanded lambda
+        ``lam`` (keyword fields of :class:`ControlResult` in ``kwargs``)."""
         forces = geo.passive - lam.reshape(-1, 2)
         return ControlResult(
             tau=self.full_tau(tau_stance),
@@ -351,6 +542,31 @@ class PointwiseBackend(AnchoringBackend):
             toe_forces=forces,
             total_time_s=time.perf_counter() - start,
             **kwargs,
+        )
+
+    def saturated_result(
+        self,
+        start: float,
+        geo: StanceGeometry,
+        sat: Saturation,
+        u_phi: float,
+        v: np.ndarray,
+        lam_pitch: np.ndarray,
+    ) -> ControlResult:
+        """The result of a general step: ``u_phi``, the template input ``v`` (its commanded
+        lambda) and the pitch input's commanded lambda, scaled as ``sat`` says."""
+        s, r = sat.template_scale, sat.pitch_scale
+        lam = s * v + r * lam_pitch
+        status, fallback, extras = self.saturation_report(sat)
+        return ControlResult(
+            tau=self.full_tau(np.array(sat.tau)),
+            status=status,
+            u_phi=r * u_phi,
+            u_T=s * v,
+            toe_forces=geo.passive - lam.reshape(-1, 2),
+            total_time_s=time.perf_counter() - start,
+            fallback=fallback,
+            extras=extras,
         )
 
     # ------------------------------------------------------------------ one control step

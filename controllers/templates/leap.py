@@ -16,19 +16,23 @@ the template force is F_T = u_c rhat. They differ in how they choose the switch 
 It lags the target (DESIGN.md 4.9): alpha about the virtual toe is shifted by the pitch
 transient (~ kappa phidot) and gravity changes it during the push.
 
-:class:`ImprovedLeap` plans (T_w, T_p, rhodot_p) at touchdown with the shooting planner
-:func:`~controllers.templates.leap_planner.plan_leap` on the exact reduced dynamics (total
-angular momentum about the toe, gravity, servo lag, closed-form pitch transient (17) with the
-anchoring's gains), optionally re-plans every ``replan_period`` during wait, switches on the
-*physical* leg angle psi reaching the planned psi_switch and servoes the physical radial
-speed, so in the nominal pinned case it hits the target up to the ZOH error. If the planner
-cannot meet the target it keeps the best plan and reports ``plan_converged = 0``.
+:class:`ImprovedLeap` plans the whole stance at touchdown with
+:func:`~controllers.templates.leap_planner.plan_push` on the exact reduced dynamics (total
+angular momentum about the toe, gravity, the pitch's share kappa edot): one smooth radial
+force profile u_c(t) from touchdown to liftoff (no step at the wait -> push switch) and a
+pitch trajectory the anchoring's own loop (15) tracks exactly, chosen so that the predicted
+toe force stays inside the friction cone and the predicted shank force and hip torque (the
+pitch input's share included) inside the actuator limits with a margin. In the loop it
+commands u_c = u_plan(t) + k_v (rhodot_plan(t) - rhodot) along the physical leg and the
+moving pitch target phi_ref(t); it optionally re-plans every ``replan_period`` during wait.
+If the planner cannot meet the target within the limits it keeps the best plan and reports
+``plan_converged = 0``.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Literal, TypedDict, Unpack
 
 import numpy as np
@@ -42,20 +46,32 @@ from controllers.interface import (
     TemplateState,
 )
 from controllers.templates.leap_planner import (
-    LeapPlan,
-    _rollout_function,
-    paper_guess,
+    PushPlan,
+    PushTask,
+    _solvers,
     paper_plan,
-    plan_leap,
+    plan_push,
 )
 from controllers.templates.servo import hold_leg_pose
 from plants import FloatingTorsoModel, HybridState
 
 __all__ = ["REPLAN_CLOCK_SLACK", "CFALeap", "ImprovedLeap", "LeapOptions", "PaperLeap"]
 
+#: ``rollout_fn(y0, N, dt) -> (N + 1, 6)`` of :class:`~controllers.interface.TemplateReference`.
+Rollout = Callable[[np.ndarray, int, float], np.ndarray]
+
 #: A re-plan due after ``replan_period`` fires this much early [s]: the loop's sample times
 #: t0 + k / rate carry rounding, and a re-plan due on a sample must not slip to the next one.
 REPLAN_CLOCK_SLACK = 1e-12
+
+
+def _polar(y0: np.ndarray, toe: np.ndarray) -> tuple[float, float, float, float]:
+    """(rho [m], psi [rad], rhodot [m/s], (p - a) x pdot [m^2/s]) of the body state
+    y0 = (p, phi, pdot, phidot) about the toe ``toe``."""
+    dx, dz = float(y0[0]) - toe[0], float(y0[1]) - toe[1]
+    vx, vz = float(y0[3]), float(y0[4])
+    rho = math.hypot(dx, dz)
+    return rho, math.atan2(dz, dx), (dx * vx + dz * vz) / rho, dx * vz - dz * vx
 
 
 class LeapOptions(TypedDict, total=False):
@@ -72,9 +88,10 @@ class LeapOptions(TypedDict, total=False):
 class CFALeap(TemplateController):
     """Leap with the CFA template (Sec. IV-B1): what both leap controllers share.
 
-    Subclasses choose the wait -> push switch and rhodot_p in :meth:`stance`; this base
-    places the leg in flight, records the stance geometry at touchdown, runs the radial
-    servo, releases the leg at rho_LO and builds the horizon reference.
+    Subclasses choose the radial force, the wait -> push switch and the pitch target in
+    :meth:`stance`; this base places the leg in flight, records the stance geometry at
+    touchdown, releases the leg in push at rho_LO and builds the horizon reference around
+    each subclass's own rollout.
 
     Parameters
     ----------
@@ -94,8 +111,6 @@ class CFALeap(TemplateController):
     """
 
     template = "CFA"
-    #: Whether the radial servo adds the radial part of the weight, m_b g sin(psi).
-    feedforward: bool = False
 
     def __init__(
         self,
@@ -132,13 +147,6 @@ class CFALeap(TemplateController):
         self._toe = state.toes[legs].mean(axis=0)
         self._mass, self._gravity = model.mass, model.gravity
 
-    def _radial_servo(self, pushing: bool, rhodot_p: float, rhodot: float, sin_psi: float) -> float:
-        """u_c [N] of the wait (servo to 0) or push (servo to rhodot_p) phase of (30)."""
-        u_c = self.k_v * ((rhodot_p if pushing else 0.0) - rhodot)
-        if self.feedforward:
-            u_c += self._mass * self._gravity * sin_psi
-        return u_c
-
     def _command(
         self,
         *,
@@ -147,85 +155,41 @@ class CFALeap(TemplateController):
         force: np.ndarray,
         u_c: float,
         chi: float,
-        switch: tuple[float, float, float],
-        reference: bool,
+        phi_ref: float,
+        rollout: Rollout | None,
         diagnostics: Mapping[str, float],
     ) -> TemplateCommand:
-        """The stance command; the leg is released in push once rho >= rho_LO.
-
-        ``switch`` = (psi at the switch, rhodot_p, direction sign) of the current plan, for
-        the horizon reference (built only when ``reference``).
-        """
+        """The stance command with pitch target ``phi_ref``; the leg is released in push once
+        rho >= rho_LO. ``rollout`` (None: no horizon reference asked for) is the template's
+        own rollout for horizon backends (:meth:`_reference`)."""
         mode = "push" if pushing else "wait"
         return TemplateCommand(
             mode,
-            self.phi_target,
+            phi_ref,
             "CFA",
             force=force,
             u_c=u_c,
             chi=chi,
-            reference=self._reference(mode, switch) if reference else None,
+            reference=None if rollout is None else self._reference(mode, rollout),
             release=pushing and rho >= self.rho_lo,
             diagnostics=diagnostics,
         )
 
-    def _reference(self, mode: str, switch: tuple[float, float, float]) -> TemplateReference:
+    def _reference(self, mode: str, rollout: Rollout) -> TemplateReference:
         """y* for horizon backends (App. D leaves y* open):
 
         * ``target``: a constant per mode - wait holds phi* and the height of the template's
           wait posture over the toe (toe height + rho at touchdown; holding the touchdown
           height instead would ask the MPC to compress the leg while the CoM vaults), push
           asks for the liftoff velocity and phi* (the entries App. D's Q weights select);
-        * ``rollout_fn``: the CFA point-mass template rolled out from the body state with this
-          controller's own radial law and its current switch plan (psi_switch, rhodot_p,
-          direction) frozen: m (rhoddot - rho psidot^2) = u_c - m g sin(psi),
-          rho psiddot + 2 rhodot psidot = -g cos(psi); phi* and phidot* = 0 throughout.
+        * ``rollout_fn``: the template's own rollout from the body state (each controller's
+          ``rollout``), evaluated only when the backend re-plans.
         """
         if mode == "wait":
             target = np.array([0.0, self.z_hold, self.phi_target, 0.0, 0.0, 0.0])
         else:
             target = np.array([0.0, 0.0, self.phi_target, self.target[0], self.target[1], 0.0])
-        psi_switch, rhodot_p, sigma = switch
-        pushing = mode == "push"
-        toe = np.array(self._toe, dtype=float)
-
-        def rollout(y0: np.ndarray, n: int, dt: float) -> np.ndarray:
-            return self._template_rollout(y0, n, dt, toe, pushing, psi_switch, rhodot_p, sigma)
-
         return TemplateReference(target=target, rollout_fn=rollout)
-
-    def _template_rollout(self, y0, n, dt, toe, pushing, psi_switch, rhodot_p, sigma) -> np.ndarray:
-        """(n + 1, 6) body-state reference from the CFA template (see :meth:`_reference`)."""
-        g = self._gravity
-        dx, dz = float(y0[0]) - toe[0], float(y0[1]) - toe[1]
-        vx, vz = float(y0[3]), float(y0[4])
-        rho = math.hypot(dx, dz)
-        psi = math.atan2(dz, dx)
-        rhodot = (dx * vx + dz * vz) / rho
-        psidot = (dx * vz - dz * vx) / (rho * rho)
-        out = np.empty((n + 1, 6))
-        for k in range(n + 1):
-            c, s = math.cos(psi), math.sin(psi)
-            out[k] = (
-                toe[0] + rho * c,
-                toe[1] + rho * s,
-                self.phi_target,
-                rhodot * c - rho * psidot * s,
-                rhodot * s + rho * psidot * c,
-                0.0,
-            )
-            if not pushing and sigma * (psi - psi_switch) >= 0:
-                pushing = True
-            u_c = self._radial_servo(pushing, rhodot_p, rhodot, s)
-            if pushing and rho >= self.rho_lo:  # released: ballistic after liftoff
-                u_c = 0.0
-            rhoddot = rho * psidot * psidot - g * s + u_c / self._mass
-            psiddot = (-2.0 * rhodot * psidot - g * c) / rho
-            rhodot += dt * rhoddot  # semi-implicit Euler
-            psidot += dt * psiddot
-            rho += dt * rhodot
-            psi += dt * psidot
-        return out
 
 
 class PaperLeap(CFALeap):
@@ -295,14 +259,18 @@ class PaperLeap(CFALeap):
         u_c = (1 - chi) * self.k_v * (0.0 - ts.rho_dot) + chi * self.k_v * (
             plan.rhodot_p - ts.rho_dot
         )
+        rollout = None
+        if reference:
+            switch = (plan.psi_p, plan.rhodot_p, sigma)
+            rollout = self._rollout_function(chi >= 0.5, switch)
         return self._command(
             pushing=chi >= 0.5,
             rho=ts.rho,
             force=np.array([u_c * ts.r[0] / ts.rho, u_c * ts.r[1] / ts.rho]),
             u_c=u_c,
             chi=chi,
-            switch=(plan.psi_p, plan.rhodot_p, sigma),
-            reference=reference,
+            phi_ref=self.phi_target,
+            rollout=rollout,
             diagnostics={
                 "alpha_filtered": self.alpha_f,
                 "psi_p": plan.psi_p,
@@ -312,12 +280,63 @@ class PaperLeap(CFALeap):
             },
         )
 
+    def _rollout_function(self, pushing: bool, switch: tuple[float, float, float]) -> Rollout:
+        """The CFA point-mass template rolled out from the body state with this controller's
+        radial law and its current switch plan ``switch`` = (psi_p, rhodot_p, direction)
+        frozen: m (rhoddot - rho psidot^2) = u_c - m g sin(psi), rho psiddot + 2 rhodot
+        psidot = -g cos(psi), u_c = k_v (rhodot_des - rhodot) with rhodot_des = 0 before the
+        switch and rhodot_p after it, 0 once released (ballistic); phi* and phidot* = 0
+        throughout. Semi-implicit Euler with the backend's step."""
+        psi_switch, rhodot_p, sigma = switch
+        toe = np.array(self._toe, dtype=float)
+        g, mass = self._gravity, self._mass
+
+        def rollout(y0: np.ndarray, n: int, dt: float) -> np.ndarray:
+            rho, psi, rhodot, orbital = _polar(y0, toe)
+            psidot = orbital / (rho * rho)
+            push = pushing
+            out = np.empty((n + 1, 6))
+            for k in range(n + 1):
+                c, s = math.cos(psi), math.sin(psi)
+                out[k] = (
+                    toe[0] + rho * c,
+                    toe[1] + rho * s,
+                    self.phi_target,
+                    rhodot * c - rho * psidot * s,
+                    rhodot * s + rho * psidot * c,
+                    0.0,
+                )
+                if not push and sigma * (psi - psi_switch) >= 0:
+                    push = True
+                u_c = self.k_v * ((rhodot_p if push else 0.0) - rhodot)
+                if push and rho >= self.rho_lo:  # released: ballistic after liftoff
+                    u_c = 0.0
+                rhoddot = rho * psidot * psidot - g * s + u_c / mass
+                psiddot = (-2.0 * rhodot * psidot - g * c) / rho
+                rhodot += dt * rhoddot  # semi-implicit Euler
+                psidot += dt * psiddot
+                rho += dt * rhodot
+                psi += dt * psidot
+            return out
+
+        return rollout
+
 
 class ImprovedLeap(CFALeap):
-    """Leap planned by shooting on the exact reduced dynamics (module docstring).
+    """Leap on a push plan that keeps the efforts and the toe force within the limits
+    (module docstring; the plan: :mod:`controllers.templates.leap_planner`).
 
     Works on the physical CoM and the total angular momentum only, so the stack skips the
-    virtual-CoM map for it.
+    virtual-CoM map for it. Each stance step (t the time since the plan was made):
+
+    * u_c = u_plan(t) + k_v (rhodot_plan(t) - rhodot) along the physical leg p - a: the
+      planned radial force, and the radial velocity servo of (30) on the planned radial
+      speed (zero in the nominal case; it absorbs the sampled-data and model errors);
+    * the pitch target handed to the anchoring is phi_ref = phi* + e + (i_b eddot + k_d
+      edot) / k_p with (e, edot, eddot) the planned pitch error: the pitch loop (15) with
+      the gains ``pitch_gains`` then follows the plan exactly, with u_phi = -i_b eddot;
+    * ``wait`` until the planned radial speed turns positive (``switch_time``), then
+      ``push``; the leg is released in push once rho >= rho_LO.
 
     Parameters
     ----------
@@ -325,13 +344,17 @@ class ImprovedLeap(CFALeap):
         ``target_velocity``, ``phi_target``, ``k_v``, ``rho_liftoff``, ``touchdown_angle``,
         ``touchdown_length`` as for :class:`CFALeap` (:class:`LeapOptions`).
     pitch_gains : (float, float)
-        (k_p, k_d) of the anchoring's pitch loop (17) [N m/rad, N m s/rad], used by the
-        planner.
+        (k_p, k_d) of the anchoring's pitch loop (15) [N m/rad, N m s/rad], k_p > 0: the
+        pitch target is shaped for them.
     replan_period : float
-        Re-plan every this many seconds during wait [s]; 0 plans at touchdown only.
-    radial_feedforward : bool
-        Add the radial part of the weight m_b g sin(psi) to u_c, so the leg carries the body
-        in wait and the normal force stays up while the pitch is corrected.
+        Re-plan every this many seconds during wait [s], >= 0; 0 plans at touchdown only. A
+        re-plan starts from the rest of the plan in force.
+    effort_margin : float
+        The plan keeps every effort within (1 - effort_margin) of its actuator's region [-],
+        in [0, 1): headroom for the servo's feedback and the sampled-data error.
+    friction_margin : float
+        The plan keeps the toe force in the cone of mu_ctrl = (1 - friction_margin) mu [-],
+        in [0, 1): mu is rarely known better than that.
     """
 
     uses_template_coordinates = False
@@ -339,9 +362,10 @@ class ImprovedLeap(CFALeap):
     def __init__(
         self,
         *,
-        pitch_gains: Sequence[float] | np.ndarray = (20.0, 1.6),
+        pitch_gains: Sequence[float] | np.ndarray = (50.0, 2.45),
         replan_period: float = 0.0,
-        radial_feedforward: bool = True,
+        effort_margin: float = 0.1,
+        friction_margin: float = 0.1,
         **shared: Unpack[LeapOptions],
     ) -> None:
         super().__init__(**shared)
@@ -351,64 +375,78 @@ class ImprovedLeap(CFALeap):
         self.replan_period = check_range(
             "replan_period", replan_period, low=0.0, low_inclusive=True, unit="s"
         )
-        self.feedforward = bool(radial_feedforward)
-        self.plan: LeapPlan | None = None
-        _rollout_function()  # build the planner once, outside the control loop
+        self.effort_margin = check_range(
+            "effort_margin", effort_margin, low=0.0, high=1.0, low_inclusive=True
+        )
+        self.friction_margin = check_range(
+            "friction_margin", friction_margin, low=0.0, high=1.0, low_inclusive=True
+        )
+        if self.effort_margin == 1.0 or self.friction_margin == 1.0:
+            raise ControllerError("effort_margin and friction_margin must be below 1")
+        self.plan: PushPlan | None = None
+        _solvers()  # build the planner once, outside the control loop
 
     def touchdown(self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState) -> None:
         super().touchdown(model, state, ts)
+        legs = state.stance_legs
+        if len(legs) != 1:
+            raise ControllerError(
+                f"ImprovedLeap plans a stance on one toe; legs in contact: {list(legs)}"
+            )
+        self.task = PushTask.from_model(
+            model,
+            legs[0],
+            phi_target=self.phi_target,
+            rho_liftoff=self.rho_lo,
+            target_velocity=self.target,
+            effort_margin=self.effort_margin,
+            friction_margin=self.friction_margin,
+        )
+        self.inertia, self.kappa = model.inertia, model.kappa
         self.pushing = False
-        self._plan(model, state, ts, None)
+        self._plan(state, ts, None)
 
-    def _reduced_state(self, state: HybridState, ts: TemplateState) -> np.ndarray:
-        """(rho, rhodot, psi, ell, e, edot) of the physical CoM about the toe (planner state)."""
+    def _plan(self, state: HybridState, ts: TemplateState, guess: np.ndarray | None) -> PushPlan:
+        """Plan from the current state, (rho, rhodot, psi, ell, e, edot) of the physical CoM
+        about the toe and the pitch error, and keep the plan with its diagnostics."""
         e = float(state.x[2]) - self.phi_target
-        return np.array(
-            [ts.rho_phys, ts.rho_dot_phys, ts.psi_phys, ts.ell, e, float(state.xdot[2])]
-        )
+        s0 = np.array([ts.rho_phys, ts.rho_dot_phys, ts.psi_phys, ts.ell, e, float(state.xdot[2])])
+        plan = plan_push(s0, self.task, guess)
+        self.plan, self.t_plan = plan, state.t
+        self._plan_diagnostics = {
+            "psi_p": plan.psi_switch,
+            "rhodot_p": plan.liftoff_radial_speed,
+            "plan_converged": float(plan.converged),
+            "plan_residual": plan.residual,
+            "plan_iterations": float(plan.iterations),
+            "plan_time": state.t,
+            "plan_duration": plan.duration,
+            "plan_peak_shank_force": plan.peak_efforts[0],
+            "plan_peak_hip_torque": plan.peak_efforts[1],
+            "plan_min_friction_margin": plan.min_friction_margin,
+        }
+        return plan
 
-    def _plan(
-        self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState, guess
-    ) -> LeapPlan:
-        """Plan from the current state (``guess`` None: the (32)-(34) guess) and keep it."""
-        s0 = self._reduced_state(state, ts)
-        const = np.array(
-            [
-                model.gravity,
-                model.kappa,
-                model.mass,
-                self.k_v,
-                self.kp,
-                self.kd,
-                model.inertia,
-                float(self.feedforward),
-            ]
-        )
-        if guess is None:
-            guess = paper_guess(s0[0], s0[2], s0[3], self.rho_lo, self.target)
-        self.plan = plan_leap(s0, const, self.rho_lo, self.target, np.asarray(guess))
-        self.t_plan = state.t
-        return self.plan
-
-    def _current_plan(
-        self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState
-    ) -> LeapPlan:
-        """The plan in force, re-planned first when ``replan_period`` is due in wait.
-
-        A re-plan starts from the remaining wait time of the previous plan.
-        """
+    def _current_plan(self, state: HybridState, ts: TemplateState) -> PushPlan:
+        """The plan in force, re-planned first when ``replan_period`` is due in wait."""
         plan = self.plan
         if plan is None:
             raise ControllerError("ImprovedLeap: stance() before touchdown() planned the leap")
+        elapsed = state.t - self.t_plan
         if (
             not self.pushing
             and self.replan_period > 0
-            and state.t - self.t_plan >= self.replan_period - REPLAN_CLOCK_SLACK
+            and elapsed >= self.replan_period - REPLAN_CLOCK_SLACK
         ):
-            elapsed = state.t - self.t_plan
-            guess = (max(plan.wait_time - elapsed, 0.0), plan.push_time, plan.rhodot_p)
-            plan = self._plan(model, state, ts, guess)
+            plan = self._plan(
+                state, ts, plan.continuation(elapsed, self.task.mass * self.task.gravity)
+            )
         return plan
+
+    def _pitch_reference(self, plan: PushPlan, t: float) -> tuple[float, float, float]:
+        """(phi_ref [rad], planned e [rad], planned edot [rad/s]) at time ``t`` of the plan."""
+        e, edot, eddot = plan.pitch(t)
+        return self.phi_target + e + (self.inertia * eddot + self.kd * edot) / self.kp, e, edot
 
     def stance(
         self,
@@ -418,25 +456,59 @@ class ImprovedLeap(CFALeap):
         *,
         reference: bool = False,
     ) -> TemplateCommand:
-        rho, rhodot, psi = ts.rho_phys, ts.rho_dot_phys, ts.psi_phys
-        plan = self._current_plan(model, state, ts)
-        sigma = 1.0 if ts.ell >= 0 else -1.0
-        if not self.pushing and sigma * (psi - plan.psi_switch) >= 0:
+        plan = self._current_plan(state, ts)
+        t = state.t - self.t_plan
+        if not self.pushing and t >= plan.switch_time - REPLAN_CLOCK_SLACK:
             self.pushing = True
-        u_c = self._radial_servo(self.pushing, plan.rhodot_p, rhodot, math.sin(psi))
+        u_plan = plan.force(t)
+        u_c = u_plan + self.k_v * (plan.radial_speed(t) - ts.rho_dot_phys)
+        phi_ref, _, _ = self._pitch_reference(plan, t)
+        psi = ts.psi_phys
         return self._command(
             pushing=self.pushing,
-            rho=rho,
+            rho=ts.rho_phys,
             force=np.array([u_c * math.cos(psi), u_c * math.sin(psi)]),  # along p - a
             u_c=u_c,
             chi=1.0 if self.pushing else 0.0,
-            switch=(plan.psi_switch, plan.rhodot_p, sigma),
-            reference=reference,
-            diagnostics={
-                "psi_p": plan.psi_switch,
-                "rhodot_p": plan.rhodot_p,
-                "plan_converged": float(plan.converged),
-                "plan_residual": plan.residual,
-                "plan_iterations": float(plan.iterations),
-            },
+            phi_ref=phi_ref,
+            rollout=self._rollout_function(plan, t) if reference else None,
+            diagnostics={**self._plan_diagnostics, "u_c_plan": u_plan, "phi_reference": phi_ref},
         )
+
+    def _rollout_function(self, plan: PushPlan, t0: float) -> Rollout:
+        """The template's own rollout from the body state: the planner's reduced dynamics
+        (leap_planner docstring) with this controller's radial law along the plan from time
+        ``t0`` of the plan (u_c = 0 once released: ballistic), and the planned pitch (phi*
+        and phidot = 0 after the plan's end). Semi-implicit Euler with the backend's step."""
+        toe = np.array(self._toe, dtype=float)
+        g, mass, kappa = self._gravity, self._mass, self.kappa
+
+        def rollout(y0: np.ndarray, n: int, dt: float) -> np.ndarray:
+            rho, psi, rhodot, orbital = _polar(y0, toe)
+            ell = orbital + kappa * float(y0[5])
+            released = False
+            out = np.empty((n + 1, 6))
+            for k in range(n + 1):
+                t = t0 + k * dt
+                e, edot, _ = plan.pitch(t)
+                psidot = (ell - kappa * edot) / (rho * rho)
+                c, s = math.cos(psi), math.sin(psi)
+                out[k] = (
+                    toe[0] + rho * c,
+                    toe[1] + rho * s,
+                    self.phi_target + e,
+                    rhodot * c - rho * psidot * s,
+                    rhodot * s + rho * psidot * c,
+                    edot,
+                )
+                released = released or (t >= plan.switch_time and rho >= self.rho_lo)
+                u_c = (
+                    0.0 if released else plan.force(t) + self.k_v * (plan.radial_speed(t) - rhodot)
+                )
+                rhodot += dt * (rho * psidot * psidot - g * s + u_c / mass)  # semi-implicit Euler
+                rho += dt * rhodot
+                ell -= dt * g * rho * c
+                psi += dt * psidot
+            return out
+
+        return rollout

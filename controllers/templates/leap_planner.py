@@ -1,71 +1,122 @@
-"""Liftoff planners of the CFA leap (Sec. IV-B1): the paper's closed form and a shooting plan.
+"""Liftoff planners of the CFA leap (Sec. IV-B1): the paper's closed form and a push plan that
+respects the friction cone and the actuator limits.
 
 :func:`paper_plan` evaluates (32)-(34) as printed: psi_LO, psi_p and rhodot_p from the
 angular momentum alpha, assuming alpha is conserved and the radial speed reaches rhodot_p at
-once. :class:`~controllers.templates.leap.PaperLeap` uses it every step; :func:`plan_leap`
-uses it as the initial guess.
+once. :class:`~controllers.templates.leap.PaperLeap` uses it every step.
 
-:func:`plan_leap` is the planner of :class:`~controllers.templates.leap.ImprovedLeap`. For one
-pinned toe a under input-decoupled anchoring with the central force u_c along the physical
-leg p - a, the body's motion in polar coordinates about the toe (rho, psi) with the total
-angular momentum per unit mass ell = L / m_b and the pitch error e obeys *exactly*
+:func:`plan_push` is the planner of :class:`~controllers.templates.leap.ImprovedLeap`. For one
+pinned toe a under input-decoupled anchoring (Prop. 1) with the central force u_c along the
+physical leg p - a, the body's motion in polar coordinates about the toe (rho, psi), with the
+total angular momentum per unit mass ell = L / m_b and the pitch error e = phi - phi*, obeys
+*exactly*
 
     psidot   = (ell - kappa edot) / rho^2         (ell = rho^2 psidot + kappa phidot)
     elldot   = -g rho cos(psi)                   (dL/dt = -m_b g (p - a)_x)
     rhoddot  = rho psidot^2 - g sin(psi) + u_c / m_b
-    i_b eddot = -k_p e - k_d edot                (17)
-    u_c      = k_v (rhodot_des - rhodot) + f_ff m_b g sin(psi),
-               rhodot_des = 0 (wait) or rhodot_p (push); f_ff in {0, 1} switches the
-               gravity feedforward (the leg carries the weight's radial part)
+    i_b eddot = -u_phi                           ((11): the pitch moment is -u_phi, (16))
 
-(c_phi^dagger u_phi is orthogonal to p - a, so the pitch input has no radial component).
-The plan (T_w, T_p, rhodot_p) - wait duration, push duration, push speed - solves the three
-equations rho(T_w + T_p) = rho_LO and pdot(T_w + T_p) = pdot*_LO by Newton's method on a
-CasADi RK4 rollout with its exact Jacobian. It accounts for gravity's effect on the momentum,
-for the servo lag (finite k_v) and for the pitch transient, which the paper's (32)-(34)
-ignore (DESIGN.md 4.9).
+because the pitch input c_phi^dagger u_phi of (14) is orthogonal to p - a. The ground pushes
+the toe with f = u_c e_r + (u_phi / rho) J e_r, e_r = (p - a) / rho, and the RP leg (20)
+needs the shank force tau_s = f . (h - a) / |h - a| and the hip torque tau_h = (a - h) x f
+(h = p + R(phi) d the hip; the top row of (5) with B = I).
+
+The plan is a function of s = t / T on [0, 1] (t from the plan's start, T the stance time):
+
+* the radial force u_c(s) = m_b g sum_i c_i b_{i,4}(s), a Bernstein polynomial of degree
+  :data:`FORCE_DEGREE`: one smooth profile from touchdown to liftoff, so the commanded force
+  has no step where the leg stops compressing (the wait -> push switch);
+* the pitch error e(s) = sum_i q_i b_{i,5}(s) of degree :data:`PITCH_DEGREE` with q_0 = e_0
+  and q_1 = e_0 + edot_0 T / 5 (it starts at the measured pitch and rate) and q_5 = 0
+  (phi = phi* at liftoff); the template hands the anchoring the moving pitch target
+  phi_ref = phi* + e + (i_b eddot + k_d edot) / k_p, so that the pitch loop (15) with its
+  own gains tracks e(s) exactly and the pitch input is u_phi = -i_b eddot;
+* the duration T in :data:`DURATION_RANGE`.
+
+It minimizes the integral of the squared scaled efforts, int (tau_s / S_s)^2 + (tau_h / S_h)^2
+dt (S the actuator peaks: the gentlest plan, which also picks a natural duration, as the
+oracle's regularization), subject to rho(T) = rho_LO and pdot(T) = pdot*_LO and, at every
+node of its RK4 rollout (:data:`STEPS` steps): each effort inside (1 - effort_margin) times
+its actuator's torque-speed region (:mod:`plants.actuators`: |tau| <= tau_max and
+|tau / tau_max + qdot / qdot_0| <= 1, exact for the motoring line), |f_x| <= mu_ctrl f_z with
+mu_ctrl = (1 - friction_margin) mu, f_z >= 0 and rho <= rho_LO. IPOPT (CasADi) solves it; if
+the target cannot be met within the limits (or IPOPT fails), the least-squares version
+(terminal errors in the objective, the same limits) gives the best plan, which says so
+(``converged`` False).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+import time
 from dataclasses import dataclass
 from functools import lru_cache
+from math import comb
 
 import numpy as np
 
+from controllers.errors import ControllerError
+from plants import FloatingTorsoModel, RPLeg
+
 __all__ = [
-    "NEWTON_TOL",
+    "DURATION_RANGE",
+    "FORCE_DEGREE",
+    "PITCH_DEGREE",
+    "STEPS",
     "TARGET_TOL",
-    "LeapPlan",
     "PaperPlan",
+    "PushPlan",
+    "PushTask",
+    "bernstein",
     "paper_guess",
     "paper_plan",
-    "plan_leap",
-    "predicted_liftoff",
+    "plan_push",
 ]
 
-#: RK4 steps per phase in the planner's rollout.
-STEPS = 40
-#: Newton stops once every residual |rho - rho_LO| [m], |pdot - pdot*_LO| [m/s] is below
-#: this. Newton converges quadratically here, so the step that passes this test usually lands
-#: at rounding level (~1e-14 on the Fig. 4 task) for the cost of about one extra rollout.
-NEWTON_TOL = 1e-9
-#: A plan meets the target (:attr:`LeapPlan.converged`) when its residual is below this
-#: [m, m/s]: over three orders of magnitude below the closed loop's own liftoff error (ZOH
-#: and integration, ~5e-3 m/s on the nominal task). It is looser than :data:`NEWTON_TOL` on
-#: purpose: a Newton run whose line search stalls between the two still hits the target.
+#: Degree of the radial force profile u_c(s) (Bernstein, FORCE_DEGREE + 1 control points).
+FORCE_DEGREE = 4
+#: Degree of the pitch error e(s) (Bernstein; 3 control points fixed, the others free).
+PITCH_DEGREE = 5
+#: RK4 steps of the plan's rollout over [0, T]; every constraint is checked at its
+#: STEPS + 1 nodes. 20 steps of ~8 ms on the ~0.16 s stance: the rollout's error (~1e-4 m/s
+#: at liftoff, measured against 80 steps) is far below the closed loop's own ZOH error.
+STEPS = 20
+#: Range of the stance duration T [s].
+DURATION_RANGE = (0.02, 0.5)
+#: A plan meets the target (:attr:`PushPlan.converged`) when its residual max(|rho(T) -
+#: rho_LO|, |pdot(T) - pdot*|) is below this [m, m/s] (and no limit is violated by more than
+#: :data:`FEASIBILITY_TOL`): three orders of magnitude below the closed loop's liftoff
+#: error (ZOH and integration, ~5e-3 m/s on the nominal task).
 TARGET_TOL = 1e-6
-#: Most Newton iterations per plan.
-MAX_NEWTON_ITERATIONS = 20
-#: Most step halvings of the damped Newton step before the planner keeps its best plan.
-MAX_STEP_HALVINGS = 30
-#: Shortest push duration T_p the planner may return [s]: keeps the push phase's RK4 step
-#: T_p / STEPS positive.
-MIN_PUSH_TIME = 1e-3
-#: Floor of the push speed in the initial guess's push duration (rho_LO - rho) / rhodot_p
-#: [m/s]: (34) can return a speed near 0 far from a feasible target.
-MIN_GUESS_PUSH_SPEED = 1e-3
+#: Largest violation of a scaled constraint row (efforts / their peak, cone rows / m_b g,
+#: reach / rho_LO) a converged plan may have [-]: IPOPT's constr_viol_tol.
+FEASIBILITY_TOL = 1e-8
+#: IPOPT's (scaled) optimality tolerance [-].
+IPOPT_TOL = 1e-9
+#: Most IPOPT iterations per solve.
+MAX_ITERATIONS = 200
+#: Weight of the squared terminal errors [1/m^2, s^2/m^2] in the least-squares fallback,
+#: against the effort integral of order 0.1 s: a met target is never traded for effort.
+FALLBACK_WEIGHT = 1e4
+#: Bounds of the force control points c_i [m_b g]: u_c >= 0 (the leg pushes; it cannot pull
+#: on a unilateral contact) up to 20 body weights.
+FORCE_POINT_RANGE = (0.0, 20.0)
+#: Bounds of the free pitch control points [rad].
+PITCH_POINT_RANGE = (-2 * math.pi, 2 * math.pi)
+
+#: Parameters of the problem, in the order of its parameter vector.
+_PARAMETERS = (
+    "rho0", "rhodot0", "psi0", "ell0", "e0", "edot0",
+    "g", "kappa", "m", "i_b", "d_x", "d_z", "phi_t", "mu",
+    "lim_s", "lim_h", "inv_q0_s", "inv_q0_h", "scale_s", "scale_h",
+    "rho_lo", "vx_t", "vz_t",
+)  # fmt: skip
+#: Constraint rows per node: shank peak (2) and motoring line (2), the same for the hip,
+#: the two cone rows, f_z >= 0 and the reach rho <= rho_LO.
+_ROWS_PER_NODE = 12
+#: Index of the first free pitch control point in the decision vector (T, c_0..c_n, q...).
+_PITCH_START = 2 + FORCE_DEGREE
 
 
 # --------------------------------------------------------------------------- (32)-(34)
@@ -135,171 +186,504 @@ def paper_plan(
     return PaperPlan(psi_lo, psi_p, rhodot_p, feasible)
 
 
-# --------------------------------------------------------------------------- shooting
-@lru_cache(maxsize=4)
-def _rollout_function(steps: int = STEPS):
-    """CasADi function (s0, plan, const) -> (outputs, Jacobian of the first three wrt plan)."""
-    import casadi as ca
-
-    s0 = ca.SX.sym("s0", 6)  # rho, rhodot, psi, ell, e, edot
-    plan = ca.SX.sym("plan", 3)  # T_w, T_p, rhodot_p
-    const = ca.SX.sym("const", 8)  # g, kappa, m, k_v, k_p, k_d, i_b, f_ff
-    g, kappa, m, k_v, k_p, k_d, i_b, f_ff = (const[i] for i in range(8))
-
-    def rhs(s, rhodot_des):
-        rho, rhodot, psi, ell, e, edot = (s[i] for i in range(6))
-        psidot = (ell - kappa * edot) / rho**2
-        u_c = k_v * (rhodot_des - rhodot) + f_ff * m * g * ca.sin(psi)
-        return ca.vertcat(
-            rhodot,
-            rho * psidot**2 - g * ca.sin(psi) + u_c / m,
-            psidot,
-            -g * rho * ca.cos(psi),
-            edot,
-            -(k_p * e + k_d * edot) / i_b,
-        )
-
-    def integrate(s, duration, rhodot_des):
-        h = duration / steps
-        for _ in range(steps):
-            k1 = rhs(s, rhodot_des)
-            k2 = rhs(s + 0.5 * h * k1, rhodot_des)
-            k3 = rhs(s + 0.5 * h * k2, rhodot_des)
-            k4 = rhs(s + h * k3, rhodot_des)
-            s = s + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-        return s
-
-    s_switch = integrate(s0, plan[0], 0.0)
-    s_end = integrate(s_switch, plan[1], plan[2])
-    rho, rhodot, psi, ell, _, edot = (s_end[i] for i in range(6))
-    psidot = (ell - kappa * edot) / rho**2
-    vel = ca.vertcat(
-        rhodot * ca.cos(psi) - rho * psidot * ca.sin(psi),
-        rhodot * ca.sin(psi) + rho * psidot * ca.cos(psi),
-    )
-    out = ca.vertcat(rho, vel, s_switch[2])
-    return ca.Function(
-        "leap_rollout",
-        [s0, plan, const],
-        [out, ca.jacobian(out[:3], plan)],
-    )
+def paper_guess(rho: float, psi: float, ell: float, rho_lo: float, target: np.ndarray) -> float:
+    """A stance duration [s] from (32)-(34) with alpha := ell (momentum conserved): the
+    time to swing to psi_p at the current rate plus the push (rho_LO - rho) / rhodot_p,
+    clipped to :data:`DURATION_RANGE` (the push plan's initial guess)."""
+    plan = paper_plan(ell, rho, rho_lo, target, psi)
+    psidot = ell / (rho * rho)
+    t_wait = max(0.0, (plan.psi_p - psi) / psidot) if psidot != 0 else 0.0
+    t_push = max(0.0, rho_lo - rho) / max(plan.rhodot_p, 1.0)
+    lo, hi = DURATION_RANGE
+    return min(max(t_wait + t_push, lo), hi)
 
 
+# --------------------------------------------------------------------------- Bernstein
+def bernstein(points, s):
+    """sum_i points_i C(n, i) s^i (1 - s)^(n - i), n = len(points) - 1 (floats or CasADi)."""
+    n = len(points) - 1
+    return sum(p * comb(n, i) * s**i * (1 - s) ** (n - i) for i, p in enumerate(points))
+
+
+def _derivative(points, scale=1.0):
+    """Control points of d/ds of a Bernstein polynomial, times ``scale`` (degree n - 1)."""
+    n = len(points) - 1
+    return [n * scale * (points[i + 1] - points[i]) for i in range(n)]
+
+
+def _subdivide(points, s: float) -> list[float]:
+    """Control points of the same polynomial on [s, 1], rescaled to [0, 1] (de Casteljau)."""
+    right = [float(p) for p in points]
+    out = []
+    level = right
+    while level:
+        out.append(level[-1])
+        level = [(1 - s) * a + s * b for a, b in itertools.pairwise(level)]
+    return out[::-1]
+
+
+# --------------------------------------------------------------------------- the task
 @dataclass(frozen=True)
-class LeapPlan:
-    """A solved (or best-effort) liftoff plan.
+class PushTask:
+    """What a push plan must reach and respect, from the controller's own model.
 
     Attributes
     ----------
-    wait_time, push_time : float
-        T_w, T_p [s].
-    rhodot_p : float
-        Push radial speed target [m/s].
-    psi_switch : float
-        Physical leg angle psi at the wait -> push switch [rad] (the phase guard).
-    converged : bool
-        ``residual`` < :data:`TARGET_TOL`: the plan meets the target.
-    residual : float
-        max |rho - rho_LO|, |pdot - pdot*| at the predicted liftoff [m, m/s].
-    iterations : int
-        Newton iterations used.
+    gravity, kappa, mass, inertia : float
+        g [m/s^2], i_b / m_b [m^2], m_b [kg], i_b [kg m^2].
+    hip_offset : (float, float)
+        The stance leg's hip d in the body frame [m].
+    phi_target : float
+        phi* [rad].
+    friction : float
+        mu_ctrl = (1 - friction_margin) mu [-], the cone the plan keeps to.
+    limits : (float, float)
+        Shank force [N] and hip torque [N m] the plan may use: (1 - effort_margin) times the
+        peaks (inf: unlimited).
+    inverse_no_load : (float, float)
+        1 / qdot_0 of the shank [s/m] and hip [s/rad] torque-speed lines (0: flat).
+    scales : (float, float)
+        Effort scales of the objective [N, N m]: the peaks, or m_b g and m_b g |d| + m_b g
+        rho_LO where unlimited.
+    rho_liftoff : float
+        rho_LO [m].
+    target_velocity : (float, float)
+        pdot*_LO [m/s].
     """
 
-    wait_time: float
-    push_time: float
-    rhodot_p: float
+    gravity: float
+    kappa: float
+    mass: float
+    inertia: float
+    hip_offset: tuple[float, float]
+    phi_target: float
+    friction: float
+    limits: tuple[float, float]
+    inverse_no_load: tuple[float, float]
+    scales: tuple[float, float]
+    rho_liftoff: float
+    target_velocity: tuple[float, float]
+
+    @classmethod
+    def from_model(
+        cls,
+        model: FloatingTorsoModel,
+        leg: int,
+        *,
+        phi_target: float,
+        rho_liftoff: float,
+        target_velocity: np.ndarray,
+        effort_margin: float,
+        friction_margin: float,
+    ) -> PushTask:
+        """The task of stance leg ``leg`` of ``model`` (an RP leg (20) with both joints
+        actuated and no spring or damping: what the reduced dynamics above assume).
+
+        Raises
+        ------
+        ControllerError
+            If the leg is not such a leg.
+        """
+        spec = model.legs[leg]
+        if not isinstance(spec.kinematics, RPLeg) or not all(spec.actuated):
+            raise ControllerError(
+                f"ImprovedLeap plans the efforts of an RP leg (20) with both joints actuated; "
+                f"leg {leg} is {spec.kinematics!r} with actuated joints {list(spec.actuated)}"
+            )
+        if spec.stiffness or any(spec.damping):
+            raise ControllerError(
+                f"ImprovedLeap's reduced dynamics assume a leg without spring or damping; leg "
+                f"{leg} has stiffness {spec.stiffness:g} N/m and damping {list(spec.damping)}"
+            )
+        weight = model.mass * model.gravity
+        peaks = spec.effort_limit
+        default_scales = (weight, weight * (math.hypot(*spec.hip_offset) + rho_liftoff))
+        return cls(
+            gravity=model.gravity,
+            kappa=model.kappa,
+            mass=model.mass,
+            inertia=model.inertia,
+            hip_offset=spec.hip_offset,
+            phi_target=float(phi_target),
+            friction=(1.0 - friction_margin) * model.friction,
+            limits=(peaks[0] * (1 - effort_margin), peaks[1] * (1 - effort_margin)),
+            inverse_no_load=(1.0 / spec.no_load_speed[0], 1.0 / spec.no_load_speed[1]),
+            scales=tuple(p if math.isfinite(p) else d for p, d in zip(peaks, default_scales)),  # type: ignore[arg-type]
+            rho_liftoff=float(rho_liftoff),
+            target_velocity=(float(target_velocity[0]), float(target_velocity[1])),
+        )
+
+    def parameters(self, s0: np.ndarray) -> np.ndarray:
+        """The problem's parameter vector (:data:`_PARAMETERS`) from the start state ``s0``."""
+        return np.array(
+            [
+                *map(float, s0),
+                self.gravity,
+                self.kappa,
+                self.mass,
+                self.inertia,
+                *self.hip_offset,
+                self.phi_target,
+                self.friction,
+                *self.limits,
+                *self.inverse_no_load,
+                *self.scales,
+                self.rho_liftoff,
+                *self.target_velocity,
+            ]
+        )
+
+
+# --------------------------------------------------------------------------- the problem
+def _profiles(z, p):
+    """(T, force control points [N], pitch control points [rad]) of the decision vector."""
+    duration = z[0]
+    weight = p["m"] * p["g"]
+    force = [z[1 + i] * weight for i in range(FORCE_DEGREE + 1)]
+    free = [z[_PITCH_START + i] for i in range(PITCH_DEGREE - 2)]
+    pitch = [p["e0"], p["e0"] + p["edot0"] * duration / PITCH_DEGREE, *free, 0.0]
+    return duration, force, pitch
+
+
+def _node(x, u_c, e, edot, eddot, p):
+    """Toe force, efforts and joint speeds at one node (module docstring), as CasADi SX.
+
+    Returns (f_x, f_z, tau_s, tau_h, thetadot_s, thetadot_h) with x = (rho, rhodot, psi, ell).
+    """
+    import casadi as ca
+
+    rho, rhodot, psi, ell = x[0], x[1], x[2], x[3]
+    psidot = (ell - p["kappa"] * edot) / rho**2
+    c, s = ca.cos(psi), ca.sin(psi)
+    u_phi = -p["i_b"] * eddot
+    fx = u_c * c - (u_phi / rho) * s  # f = u_c e_r + (u_phi / rho) J e_r
+    fz = u_c * s + (u_phi / rho) * c
+    phi = p["phi_t"] + e
+    cp, sp = ca.cos(phi), ca.sin(phi)
+    dx = cp * p["d_x"] - sp * p["d_z"]  # R(phi) d
+    dz = sp * p["d_x"] + cp * p["d_z"]
+    lx, lz = -(rho * c + dx), -(rho * s + dz)  # a - h
+    length = ca.sqrt(lx**2 + lz**2)
+    tau_s = -(fx * lx + fz * lz) / length
+    tau_h = lx * fz - lz * fx
+    # d(a - h)/dt = -(rhodot e_r + rho psidot J e_r + phidot J R d)
+    vx = -(rhodot * c - rho * psidot * s - edot * dz)
+    vz = -(rhodot * s + rho * psidot * c + edot * dx)
+    theta_s = (lx * vx + lz * vz) / length
+    # hip angle theta_2 = phi - pi/2 - angle(a - h) (RP leg (20))
+    theta_h = edot - (lx * vz - lz * vx) / length**2
+    return fx, fz, tau_s, tau_h, theta_s, theta_h
+
+
+@lru_cache(maxsize=2)
+def _solvers():
+    """IPOPT solvers of the plan (equality-constrained, least-squares fallback), built once."""
+    import casadi as ca
+
+    z = ca.SX.sym("z", _PITCH_START + PITCH_DEGREE - 2)
+    pv = ca.SX.sym("p", len(_PARAMETERS))
+    p = {name: pv[i] for i, name in enumerate(_PARAMETERS)}
+    duration, force, pitch = _profiles(z, p)
+    dpitch = _derivative(pitch, 1 / duration)
+    ddpitch = _derivative(dpitch, 1 / duration)
+
+    def rhs(x, s):
+        rho, rhodot, psi, ell = x[0], x[1], x[2], x[3]
+        psidot = (ell - p["kappa"] * bernstein(dpitch, s)) / rho**2
+        return duration * ca.vertcat(
+            rhodot,
+            rho * psidot**2 - p["g"] * ca.sin(psi) + bernstein(force, s) / p["m"],
+            psidot,
+            -p["g"] * rho * ca.cos(psi),
+        )
+
+    h = 1.0 / STEPS
+    weight = p["m"] * p["g"]
+    x = ca.vertcat(p["rho0"], p["rhodot0"], p["psi0"], p["ell0"])
+    rows, effort, states, forces = [], 0, [], []
+    for k in range(STEPS + 1):
+        s = k * h
+        fx, fz, tau_s, tau_h, qd_s, qd_h = _node(
+            x, bernstein(force, s), bernstein(pitch, s), bernstein(dpitch, s),
+            bernstein(ddpitch, s), p,
+        )  # fmt: skip
+        a_s, a_h = tau_s / p["lim_s"], tau_h / p["lim_h"]
+        m_s, m_h = a_s + qd_s * p["inv_q0_s"], a_h + qd_h * p["inv_q0_h"]
+        mu = p["mu"]
+        rows += [a_s, -a_s, m_s, -m_s, a_h, -a_h, m_h, -m_h]
+        rows += [(fx - mu * fz) / weight, (-fx - mu * fz) / weight, -fz / weight]
+        rows.append(x[0] / p["rho_lo"] - 1.0)
+        states.append(x)
+        forces.append(ca.vertcat(fx, fz, tau_s, tau_h))
+        trapezoid = 0.5 if k in (0, STEPS) else 1.0
+        effort += (
+            trapezoid * h * duration * ((tau_s / p["scale_s"]) ** 2 + (tau_h / p["scale_h"]) ** 2)
+        )
+        if k < STEPS:
+            k1 = rhs(x, s)
+            k2 = rhs(x + 0.5 * h * k1, s + 0.5 * h)
+            k3 = rhs(x + 0.5 * h * k2, s + 0.5 * h)
+            k4 = rhs(x + h * k3, s + h)
+            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    rho, rhodot, psi, ell = x[0], x[1], x[2], x[3]
+    psidot = (ell - p["kappa"] * bernstein(dpitch, 1.0)) / rho**2
+    c, s = ca.cos(psi), ca.sin(psi)
+    terminal = ca.vertcat(
+        rho - p["rho_lo"],
+        rhodot * c - rho * psidot * s - p["vx_t"],
+        rhodot * s + rho * psidot * c - p["vz_t"],
+    )
+    options = {
+        "print_time": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.tol": IPOPT_TOL,
+        "ipopt.constr_viol_tol": FEASIBILITY_TOL,
+        "ipopt.max_iter": MAX_ITERATIONS,
+    }
+    limits = ca.vertcat(*rows)
+    problem = {"x": z, "p": pv, "f": effort, "g": ca.vertcat(terminal, limits)}
+    hard = ca.nlpsol("leap_push_plan", "ipopt", problem, options)
+    soft = ca.nlpsol(
+        "leap_push_plan_ls",
+        "ipopt",
+        {"x": z, "p": pv, "f": effort + FALLBACK_WEIGHT * ca.sumsqr(terminal), "g": limits},
+        options,
+    )
+    nodes = ca.Function(
+        "leap_push_nodes", [z, pv], [terminal, limits, ca.horzcat(*states), ca.horzcat(*forces)]
+    )
+    return hard, soft, nodes
+
+
+# --------------------------------------------------------------------------- the plan
+@dataclass(frozen=True, eq=False)
+class PushPlan:
+    """A solved (or best-effort) push plan (module docstring).
+
+    Attributes
+    ----------
+    duration : float
+        T [s].
+    force_points : tuple of float
+        Control points of u_c(s) [N].
+    pitch_points : tuple of float
+        Control points of e(s) = phi - phi* [rad].
+    switch_time : float
+        Time from the plan's start at which the planned radial speed turns positive [s]
+        (the wait -> push switch; 0 if the leg already extends).
+    psi_switch : float
+        Planned leg angle psi there [rad].
+    radial_speeds : ndarray, shape (STEPS + 1,)
+        Planned rhodot at the rollout's nodes t_k = k T / STEPS [m/s].
+    liftoff_radial_speed : float
+        Planned rhodot at liftoff [m/s].
+    peak_efforts : (float, float)
+        Largest planned |tau_s| [N] and |tau_h| [N m] over the nodes.
+    min_friction_margin : float
+        Smallest planned mu_ctrl f_z - |f_x| over the nodes [N].
+    min_normal_force : float
+        Smallest planned f_z [N].
+    converged : bool
+        The plan meets the target (residual < :data:`TARGET_TOL`) within the limits
+        (violation <= :data:`FEASIBILITY_TOL`).
+    residual : float
+        max |rho(T) - rho_LO|, |pdot(T) - pdot*| [m, m/s].
+    violation : float
+        Largest scaled constraint violation over the nodes [-] (0 if none).
+    iterations : int
+        IPOPT iterations (both solves).
+    status : str
+        IPOPT's return status of the plan kept.
+    solve_time : float
+        Wall time of :func:`plan_push` [s].
+    """
+
+    duration: float
+    force_points: tuple[float, ...]
+    pitch_points: tuple[float, ...]
+    switch_time: float
     psi_switch: float
+    radial_speeds: np.ndarray
+    liftoff_radial_speed: float
+    peak_efforts: tuple[float, float]
+    min_friction_margin: float
+    min_normal_force: float
     converged: bool
     residual: float
+    violation: float
     iterations: int
+    status: str
+    solve_time: float
+
+    def __post_init__(self) -> None:
+        inv = 1.0 / self.duration
+        dpitch = _derivative(self.pitch_points, inv)
+        object.__setattr__(self, "_dforce", tuple(_derivative(self.force_points, inv)))
+        object.__setattr__(self, "_dpitch", tuple(dpitch))
+        object.__setattr__(self, "_ddpitch", tuple(_derivative(dpitch, inv)))
+
+    def _s(self, t: float) -> float:
+        return min(max(t / self.duration, 0.0), 1.0)
+
+    def force(self, t: float) -> float:
+        """u_c at time ``t`` [s] from the plan's start [N] (held at its end value after T)."""
+        return bernstein(self.force_points, self._s(t))
+
+    def force_rate(self, t: float) -> float:
+        """du_c/dt [N/s] (0 after T)."""
+        return bernstein(self._dforce, self._s(t)) if t <= self.duration else 0.0  # type: ignore[attr-defined]
+
+    def pitch(self, t: float) -> tuple[float, float, float]:
+        """(e, edot, eddot) of the planned pitch error [rad, rad/s, rad/s^2] (0 after T)."""
+        if t >= self.duration:
+            return 0.0, 0.0, 0.0
+        s = self._s(t)
+        return (
+            bernstein(self.pitch_points, s),
+            bernstein(self._dpitch, s),  # type: ignore[attr-defined]
+            bernstein(self._ddpitch, s),  # type: ignore[attr-defined]
+        )
+
+    def radial_speed(self, t: float) -> float:
+        """Planned rhodot at time ``t`` [m/s], linear between the rollout's nodes."""
+        k = self._s(t) * STEPS
+        i = min(int(k), STEPS - 1)
+        w = k - i
+        return float((1 - w) * self.radial_speeds[i] + w * self.radial_speeds[i + 1])
+
+    def continuation(self, t: float, weight: float) -> np.ndarray:
+        """A decision vector for re-planning at time ``t`` [s] from the plan's start: the
+        rest of this plan, the same profiles on [t, T] (de Casteljau), the force points in
+        units of ``weight`` = m_b g [N]; the pitch points the new start state fixes are
+        dropped (the new problem sets them)."""
+        s = self._s(t)
+        duration = max(self.duration - t, DURATION_RANGE[0])
+        force = np.array(_subdivide(self.force_points, s)) / weight
+        pitch = _subdivide(self.pitch_points, s)
+        return np.concatenate(([duration], force, pitch[2:-1]))
 
 
-def predicted_liftoff(s0, plan, const) -> tuple[np.ndarray, np.ndarray]:
-    """(outputs, Jacobian) of the rollout; outputs = (rho, vx, vz, psi_switch) at liftoff."""
-    out, jac = _rollout_function()(s0, plan, const)
-    return np.asarray(out).ravel(), np.asarray(jac)
+def _bounds() -> tuple[list[float], list[float]]:
+    """Bounds of the decision vector (T, c_0..c_n, free q)."""
+    n_force, n_pitch = FORCE_DEGREE + 1, PITCH_DEGREE - 2
+    lower = [DURATION_RANGE[0]] + [FORCE_POINT_RANGE[0]] * n_force
+    upper = [DURATION_RANGE[1]] + [FORCE_POINT_RANGE[1]] * n_force
+    return lower + [PITCH_POINT_RANGE[0]] * n_pitch, upper + [PITCH_POINT_RANGE[1]] * n_pitch
 
 
-def _clip_plan(z: np.ndarray) -> None:
-    """Keep the durations feasible in place: T_w >= 0, T_p >= MIN_PUSH_TIME."""
-    z[0] = max(z[0], 0.0)
-    z[1] = max(z[1], MIN_PUSH_TIME)
+#: Upper bounds of one node's scaled constraint rows (the lower ones are -inf).
+_NODE_UPPER = (1.0,) * 8 + (0.0,) * 4
 
 
-def _damped_step(s0, const, want, z, res, step):
-    """Halve the Newton ``step`` until the residual norm decreases (None if it never does).
+def initial_guess(s0: np.ndarray, task: PushTask) -> np.ndarray:
+    """Decision vector to start from without a previous plan: the (32)-(34) duration
+    (:func:`paper_guess`), a constant radial force m_b (g + |pdot* - pdot_0| / T) (the
+    average push that turns the touchdown velocity into the target against gravity) and a
+    pitch error falling linearly to 0."""
+    rho, rhodot, psi, ell, e0 = (float(v) for v in s0[:5])
+    target = np.asarray(task.target_velocity)
+    duration = paper_guess(rho, psi, ell, task.rho_liftoff, target)
+    psidot = ell / (rho * rho)  # the pitch's share of ell is unknown before the plan
+    c, s = math.cos(psi), math.sin(psi)
+    v0 = np.array([rhodot * c - rho * psidot * s, rhodot * s + rho * psidot * c])
+    push = 1.0 + float(np.linalg.norm(target - v0)) / (task.gravity * duration)
+    n = PITCH_DEGREE
+    pitch = [e0 * (1 - i / n) for i in range(2, n)]
+    return np.concatenate(([duration], [push] * (FORCE_DEGREE + 1), pitch))
 
-    Returns (plan, outputs, Jacobian, residual) of the accepted trial.
-    """
-    lam = 1.0
-    for _ in range(MAX_STEP_HALVINGS):
-        trial = z + lam * step
-        _clip_plan(trial)
-        out_t, jac_t = predicted_liftoff(s0, trial, const)
-        res_t = out_t[:3] - want
-        if np.all(np.isfinite(res_t)) and np.linalg.norm(res_t) < np.linalg.norm(res):
-            return trial, out_t, jac_t, res_t
-        lam *= 0.5
-    return None
 
-
-def plan_leap(
-    s0: np.ndarray,
-    const: np.ndarray,
-    rho_lo: float,
-    target: np.ndarray,
-    guess: np.ndarray,
-) -> LeapPlan:
-    """Solve for (T_w, T_p, rhodot_p) from the stance state ``s0`` (damped Newton).
+def plan_push(s0: np.ndarray, task: PushTask, guess: np.ndarray | None = None) -> PushPlan:
+    """Plan the push from the stance state ``s0`` (module docstring).
 
     Parameters
     ----------
     s0 : ndarray, shape (6,)
-        (rho, rhodot, psi, ell, e, edot) now [m, m/s, rad, m^2/s, rad, rad/s].
-    const : ndarray, shape (8,)
-        (g, kappa, m_b, k_v, k_p, k_d, i_b, f_ff) of the controller's model and gains.
-    rho_lo : float
-        Release leg length rho_LO [m].
-    target : ndarray, shape (2,)
-        Target liftoff velocity [m/s].
-    guess : ndarray, shape (3,)
-        Initial (T_w, T_p, rhodot_p).
+        (rho, rhodot, psi, ell, e, edot) now [m, m/s, rad, m^2/s, rad, rad/s]: the physical
+        CoM about the toe, the total angular momentum per unit mass, the pitch error.
+    task : PushTask
+        Model, target and limits.
+    guess : ndarray, optional
+        Initial decision vector (T [s], c_0..c_4 [m_b g], q_2..q_4 [rad]); None:
+        :func:`initial_guess`.
     """
-    want = np.array([rho_lo, float(target[0]), float(target[1])])
-    z = np.array(guess, dtype=float)
-    _clip_plan(z)
-    out, jac = predicted_liftoff(s0, z, const)
-    res = out[:3] - want
-    it = 0
-    for it in range(1, MAX_NEWTON_ITERATIONS + 1):  # noqa: B007 - iteration count is reported
-        if np.max(np.abs(res)) < NEWTON_TOL:
-            break
-        try:
-            step = np.linalg.solve(jac, -res)
-        except np.linalg.LinAlgError:
-            step = -np.linalg.lstsq(jac, res, rcond=None)[0]
-        accepted = _damped_step(s0, const, want, z, res, step)
-        if accepted is None:
-            break
-        z, out, jac, res = accepted
-    err = float(np.max(np.abs(res)))
-    return LeapPlan(
-        wait_time=float(z[0]),
-        push_time=float(z[1]),
-        rhodot_p=float(z[2]),
-        psi_switch=float(out[3]),
-        converged=err < TARGET_TOL,
-        residual=err,
-        iterations=it,
-    )
+    start = time.perf_counter()
+    hard, soft, nodes = _solvers()
+    params = task.parameters(s0)
+    lower, upper = _bounds()
+    z0 = np.clip(initial_guess(s0, task) if guess is None else guess, lower, upper)
+    row_upper = list(_NODE_UPPER) * (STEPS + 1)
+    row_lower = [-math.inf] * len(row_upper)
+    bounds = {"lbx": lower, "ubx": upper}
+    sol = hard(x0=z0, p=params, lbg=[0.0] * 3 + row_lower, ubg=[0.0] * 3 + row_upper, **bounds)
+    stats = hard.stats()
+    iterations = int(stats["iter_count"])
+    best = _Candidate(np.asarray(sol["x"]).ravel(), str(stats["return_status"]), nodes, params)
+    if not (stats["success"] and best.met):
+        sol = soft(x0=z0, p=params, lbg=row_lower, ubg=row_upper, **bounds)
+        stats = soft.stats()
+        iterations += int(stats["iter_count"])
+        fallback = _Candidate(
+            np.asarray(sol["x"]).ravel(), str(stats["return_status"]), nodes, params
+        )
+        if fallback.rank < best.rank:
+            best = fallback
+    return best.plan(task, iterations, time.perf_counter() - start)
 
 
-def paper_guess(
-    rho: float, psi: float, ell: float, rho_lo: float, target: np.ndarray
-) -> tuple[float, float, float]:
-    """Initial (T_w, T_p, rhodot_p) from (32)-(34) with alpha := ell (momentum conserved)."""
-    plan = paper_plan(ell, rho, rho_lo, target, psi)
-    psidot = ell / (rho * rho)
-    t_w = max(0.0, (plan.psi_p - psi) / psidot) if psidot != 0 else 0.0
-    t_p = max(MIN_PUSH_TIME, (rho_lo - rho) / max(plan.rhodot_p, MIN_GUESS_PUSH_SPEED))
-    return t_w, t_p, plan.rhodot_p
+class _Candidate:
+    """One IPOPT solution evaluated on the plan's nodes."""
+
+    def __init__(self, z: np.ndarray, status: str, nodes, params: np.ndarray) -> None:
+        terminal, rows, states, forces = (np.asarray(a) for a in nodes(z, params))
+        self.z, self.status = z, status
+        e0, edot0 = float(params[4]), float(params[5])
+        duration = float(z[0])
+        free = [float(q) for q in z[_PITCH_START:]]
+        self.pitch_points = (e0, e0 + edot0 * duration / PITCH_DEGREE, *free, 0.0)
+        self.states, self.forces = states, forces  # (4, STEPS + 1) each
+        self.residual = float(np.max(np.abs(terminal)))
+        upper = np.tile(_NODE_UPPER, STEPS + 1)
+        self.violation = float(max(0.0, np.max(rows.ravel() - upper)))
+        self.met = self.residual < TARGET_TOL and self.violation <= FEASIBILITY_TOL
+
+    @property
+    def rank(self) -> tuple[bool, float, float]:
+        """Order of preference: feasible first, then the smaller residual."""
+        return (self.violation > FEASIBILITY_TOL, self.residual, self.violation)
+
+    def plan(self, task: PushTask, iterations: int, solve_time: float) -> PushPlan:
+        z = self.z
+        duration = float(z[0])
+        weight = task.mass * task.gravity
+        rhodot, psi = self.states[1], self.states[2]
+        fx, fz, tau_s, tau_h = self.forces
+        times = np.linspace(0.0, duration, STEPS + 1)
+        rising = np.flatnonzero(rhodot >= 0)
+        if not rising.size:
+            switch, psi_switch = duration, float(psi[-1])
+        elif rising[0] == 0:
+            switch, psi_switch = 0.0, float(psi[0])
+        else:
+            k = int(rising[0])
+            w = -rhodot[k - 1] / (rhodot[k] - rhodot[k - 1])
+            switch = float(times[k - 1] + w * (times[k] - times[k - 1]))
+            psi_switch = float(psi[k - 1] + w * (psi[k] - psi[k - 1]))
+        return PushPlan(
+            duration=duration,
+            force_points=tuple(float(c) * weight for c in z[1:_PITCH_START]),
+            pitch_points=self.pitch_points,
+            switch_time=switch,
+            psi_switch=psi_switch,
+            radial_speeds=rhodot.copy(),
+            liftoff_radial_speed=float(rhodot[-1]),
+            peak_efforts=(float(np.max(np.abs(tau_s))), float(np.max(np.abs(tau_h)))),
+            min_friction_margin=float(np.min(task.friction * fz - np.abs(fx))),
+            min_normal_force=float(np.min(fz)),
+            converged=self.met,
+            residual=self.residual,
+            violation=self.violation,
+            iterations=iterations,
+            status=self.status,
+            solve_time=solve_time,
+        )
