@@ -162,7 +162,9 @@ def test_set_override_reaches_the_scenario(tmp_path, capsys):
         "--set",
         "monoped_leap.variants=improved",
         "--set",
-        "monoped_leap.target_velocity=-1.5,2.5",
+        # a target the catalog's actuator limits allow ((-1.5, 2.5) needs 146 N of 150 N
+        # and 11.9 of 12 N m even for the oracle: beyond the leap's planning margin)
+        "monoped_leap.target_velocity=-2.5,1.5",
         "--no-pdf",
         "--jobs",
         "1",
@@ -172,9 +174,9 @@ def test_set_override_reaches_the_scenario(tmp_path, capsys):
     assert code == 0, err
     df = pd.read_csv(out / "summary.csv")
     assert len(df) == 1
-    assert df["target_vx"][0] == -1.5 and df["target_vz"][0] == 2.5
+    assert df["target_vx"][0] == -2.5 and df["target_vz"][0] == 1.5
     assert df["liftoff_velocity_error"][0] < 0.1  # and the controller aimed there
-    assert "target_velocity = [-1.5, 2.5]" in (out / "config.toml").read_text()
+    assert "target_velocity = [-2.5, 1.5]" in (out / "config.toml").read_text()
 
 
 def test_same_config_gives_the_same_summary_apart_from_timing(tmp_path, capsys):

@@ -15,6 +15,7 @@ from controllers.templates.leap_planner import paper_plan
 from controllers.templates.models import rollout, slip_force
 from controllers.templates.waitpush import WaitPush, raibert_angle
 from study.scenarios import HopperSlipConfig, MonopedLeapConfig, get_scenario
+from study.scenarios.biped_leap import BipedLeapConfig
 
 HOPPER, MONOPED, BIPED = (get_scenario(n) for n in ("hopper_slip", "monoped_leap", "biped_leap"))
 
@@ -26,16 +27,46 @@ def liftoff_errors(run):
     return v_err, abs(lo.x[2] - run.phi_target)
 
 
-def traction_report(run):
-    st = run.trajectory.contact[:, 0]
-    f = run.trajectory.toe_forces[st, 0]
-    return float(f[:, 1].min()), float(np.max(np.abs(f[:, 0]) / np.maximum(f[:, 1], 1e-12)))
+#: The scenario's success bounds on the liftoff velocity [m/s] and pitch [rad] (the issue's).
+VELOCITY_TOL, PITCH_TOL = 0.1, 0.05
+
+
+def assert_realizable_success(run, record_property=None):
+    """The integrator's definition of a realizable success: unilateral contact, liftoff
+    velocity and pitch within the bounds, no slip, the toe never pulls on the ground beyond
+    the contact tolerance, and the plant never clipped a command (catalog limits). Also
+    asserted: the pointwise law itself never had to saturate (the template asked only for
+    realizable efforts)."""
+    tr = run.trajectory
+    assert run.plant.has_effort_limits
+    v_err, phi_err = liftoff_errors(run)
+    weight = run.plant.mass * run.plant.gravity
+    ext = tr.contact_extremes
+    stance = tr.contact.any(axis=1)
+    if record_property is not None:
+        record_property("liftoff_velocity_error", v_err)
+        record_property("pitch_error", phi_err)
+        record_property("min_normal_force", float(np.min(ext.min_normal_force)))
+        record_property("peak_efforts", np.abs(tr.tau_commanded[stance]).max(axis=0).tolist())
+    assert v_err < VELOCITY_TOL
+    assert phi_err < PITCH_TOL
+    assert not tr.events_named("slip")
+    assert np.all(ext.min_normal_force >= -plants.CONTACT_TOLERANCE * weight)
+    assert not tr.saturated.any()
+    assert np.nansum(tr.diagnostics["saturated"][stance]) == 0
+
+
+def unilateral(**case) -> MonopedLeapConfig:
+    return MonopedLeapConfig(contact_model="unilateral", **case)
 
 
 # ---------------------------------------------------------------------- monoped leap
 LEAP_CASES = [
     {},  # the paper's task: TD (-1.5, -0.5), target (-2, 2), phi* = -1
-    {"target_velocity": (-1.5, 2.5)},
+    # (-1.5, 2.5) was here: under the catalog limits even the oracle needs 146 N and
+    # 11.9 N m for it (of 150 N and 12 N m), beyond a plan with a 10 % margin; see
+    # test_an_unreachable_target_keeps_the_best_plan_and_says_so
+    {"target_velocity": (-1.75, 2.25)},
     {"target_velocity": (-2.5, 1.5)},
     {"touchdown_velocity": (-1.2, -0.8), "target_velocity": (-1.8, 2.2)},
     {"touchdown_velocity": (-1.8, -0.3), "phi_target": -0.6},
@@ -46,16 +77,91 @@ LEAP_CASES = [
     "case", LEAP_CASES, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()) or "paper"
 )
 def test_improved_leap_hits_the_target(case, record_property):
-    """Improved CFA controller + decoupled, nominal model, pinned toes: liftoff velocity
-    within 0.1 m/s of the target and |phi - phi*| within 0.05 rad (issue bounds)."""
-    run = MONOPED.run(MonopedLeapConfig(**case), "decoupled")
-    v_err, phi_err = liftoff_errors(run)
-    fn_min, ratio = traction_report(run)
-    record_property("liftoff_velocity_error", v_err)
-    record_property("min_normal_force", fn_min)
-    record_property("max_friction_ratio", ratio)
-    assert v_err < 0.1
-    assert phi_err < 0.05
+    """Improved CFA controller + decoupled, nominal model, unilateral Coulomb contact and the
+    catalog's actuator limits: a realizable success (liftoff velocity within 0.1 m/s of the
+    target, |phi - phi*| within 0.05 rad, no slip, no pull, no clipped effort)."""
+    run = MONOPED.run(unilateral(**case), "decoupled")
+    assert_realizable_success(run, record_property)
+    assert run.trajectory.diagnostics["plan_converged"][run.trajectory.contact[:, 0]].all()
+
+
+def test_improved_leap_is_realizable_with_feedback_linearizing(record_property):
+    """The same plan under Prop. 3's anchoring (42): its pitch input adds a radial force the
+    plan does not predict, which the radial servo absorbs; still a realizable success."""
+    assert_realizable_success(MONOPED.run(unilateral(), "feedback_linearizing"), record_property)
+
+
+def test_an_unreachable_target_keeps_the_best_plan_and_says_so():
+    """(-1.5, 2.5) m/s is beyond the plan's limits (the oracle needs 98 % of the shank force
+    and 99 % of the hip torque for it): the planner reports plan_converged = 0 and a
+    residual above TARGET_TOL, and its best plan still respects the limits in the loop."""
+    from controllers.templates.leap_planner import TARGET_TOL
+
+    run = MONOPED.run(unilateral(target_velocity=(-1.5, 2.5)), "decoupled")
+    tr = run.trajectory
+    stance = tr.contact[:, 0]
+    assert np.all(tr.diagnostics["plan_converged"][stance] == 0.0)
+    assert np.all(tr.diagnostics["plan_residual"][stance] > TARGET_TOL)
+    assert run.liftoff is not None and not tr.events_named("slip")
+    assert not tr.saturated.any()
+
+
+def test_planned_push_respects_the_limits_and_the_cone_in_plan_and_loop():
+    """The nominal plan: predicted shank force and hip torque within (1 - effort_margin) of
+    the peaks, the predicted toe force inside the mu_ctrl cone with f_z >= 0 (all at the
+    plan's nodes, to IPOPT's feasibility tolerance); in the closed loop the commanded
+    efforts stay within the peaks, every logged toe force inside the true cone with
+    f_z > 0, and the commanded radial force has no step: it changes per control period by
+    no more than the planned profile's largest rate allows (a bound from its Bernstein
+    control points), at the wait -> push switch as everywhere else (the last hold period is
+    the exception by design: it holds only the part of the push the plan has left)."""
+    from controllers.templates.leap_planner import FEASIBILITY_TOL
+
+    run = MONOPED.run(unilateral(), "decoupled")
+    tr, model = run.trajectory, run.controller_model
+    stance = tr.contact[:, 0]
+    diag = {k: v[stance] for k, v in tr.diagnostics.items()}
+    template = ImprovedLeap()
+    peaks = model.effort_limits
+    keep = 1.0 - template.effort_margin
+    assert diag["plan_peak_shank_force"][0] <= keep * peaks[0] * (1 + FEASIBILITY_TOL)
+    assert diag["plan_peak_hip_torque"][0] <= keep * peaks[1] * (1 + FEASIBILITY_TOL)
+    weight = model.mass * model.gravity
+    assert diag["plan_min_friction_margin"][0] >= -FEASIBILITY_TOL * weight
+    assert np.all(np.abs(tr.tau_commanded[stance]) <= peaks)
+    f = tr.toe_forces[stance, 0]
+    assert np.all(f[:, 1] > 0) and np.all(np.abs(f[:, 0]) <= model.friction * f[:, 1])
+    assert np.all(tr.contact_extremes.min_friction_margin >= 0)
+    # the plan's force profile, rebuilt from the controller's own planner at touchdown
+    plan = touchdown_plan(run)
+    steps = np.abs(np.diff(diag["u_c"][:-1]))
+    assert np.all(steps <= plan.max_force_rate * run_period(run))
+    switch = np.flatnonzero(np.diff(diag["template_mode"]) != 0)
+    assert switch.size == 1  # one wait -> push switch, without a step
+
+
+def run_period(run) -> float:
+    return float(np.median(np.diff(run.trajectory.t)))
+
+
+def touchdown_plan(run):
+    """The plan ImprovedLeap made at touchdown, made again from the logged touchdown state."""
+    from controllers.templates.state import template_state
+
+    tr = run.trajectory
+    i = int(np.flatnonzero(tr.contact[:, 0])[0])
+    state = plants.HybridState(tr.t[i], tr.x[i], tr.xdot[i], (True,), tr.toes[i], np.zeros((1, 2)))
+    cfg = MonopedLeapConfig()
+    leap = ImprovedLeap(
+        target_velocity=cfg.target_velocity,
+        phi_target=cfg.phi_target,
+        rho_liftoff=cfg.rho_liftoff,
+        pitch_gains=cfg.pitch_gains,
+    )
+    model = run.controller_model
+    leap.touchdown(model, state, template_state(model, state, cfg.phi_target, "physical"))
+    assert leap.plan is not None
+    return leap.plan
 
 
 def test_paper_leap_runs_and_its_error_is_reported(record_property):
@@ -112,7 +218,8 @@ def test_each_leap_controller_rejects_its_own_bad_options():
 
 
 def run_improved_leap(replan_period: float):
-    """The nominal monoped leap (decoupled) with an ImprovedLeap that re-plans every period."""
+    """The nominal monoped leap (decoupled, unilateral contact) with an ImprovedLeap that
+    re-plans every period."""
     from controllers import ControlStack, make_backend
     from study.scenarios.monoped_leap import initial_state
 
@@ -130,7 +237,9 @@ def run_improved_leap(replan_period: float):
     )
     backend = make_backend("decoupled")
     stack = ControlStack(model, template, backend, control_period=1e-3, pitch_gains=gains)
-    options = plants.SimulationOptions(t_final=cfg.t_final, stop_on=("liftoff",))
+    options = plants.SimulationOptions(
+        t_final=cfg.t_final, stop_on=("liftoff",), contact_model="unilateral"
+    )
     traj = plants.simulate(model, initial_state(model, cfg), stack, options)
     lo = traj.events_named("liftoff")[0]
     return traj, math.hypot(
@@ -139,29 +248,36 @@ def run_improved_leap(replan_period: float):
 
 
 def test_replan_period_replans_during_wait_and_keeps_the_nominal_result():
-    """replan_period = 10 ms: a new plan (psi_switch) on every 10th wait step and none in
-    push; in the nominal case the re-plans only absorb the ZOH error, so the liftoff error
-    stays within 1 mm/s of the plan-once run (both far inside the 0.1 m/s bound)."""
+    """replan_period = 10 ms: a new plan (plan_time) on every 10th wait step and none in
+    push, every one converged and none saturating; in the nominal case a re-plan only
+    re-solves from a state the sampled-data error moved, so both runs keep the accuracy of
+    the loop itself: the liftoff error within g h of the target (gravity's speed change over
+    one hold period h, the scale of what a loop that releases only at its instants leaves;
+    ~1 cm/s, far inside the 0.1 m/s bound)."""
     once, err_once = run_improved_leap(0.0)
     traj, err = run_improved_leap(0.01)
     for tr, plans in ((once, lambda n: 1), (traj, lambda n: 1 + (n - 1) // 10)):
-        mode, psi_switch = tr.diagnostics["template_mode"], tr.diagnostics["psi_p"]
+        mode, made = tr.diagnostics["template_mode"], tr.diagnostics["plan_time"]
         wait, push = mode == 1, mode == 2
-        assert np.unique(psi_switch[wait]).size == plans(int(wait.sum()))
-        assert np.unique(psi_switch[push]).size == 1  # no re-plan after the switch
-    assert err_once < 0.01 and abs(err - err_once) < 1e-3
+        assert np.unique(made[wait]).size == plans(int(wait.sum()))
+        assert np.unique(made[push]).size == 1  # no re-plan after the switch
+        assert np.all(tr.diagnostics["plan_converged"][wait | push] == 1.0)
+        assert not tr.saturated.any()
+    g_h = plants.offset_hip_monoped().gravity * 1e-3
+    assert err_once < g_h and err < g_h
 
 
-def test_planner_tolerances_are_consistent_and_the_nominal_plan_meets_both():
-    """Newton iterates to NEWTON_TOL; a plan counts as converged below the looser
-    TARGET_TOL, so every Newton success is a converged plan."""
+def test_plan_tolerances_are_consistent_and_the_nominal_plan_meets_them():
+    """A converged plan's terminal residual is below TARGET_TOL, three orders below the
+    closed loop's error; the nominal plan meets it in every stance step."""
     from controllers.templates import leap_planner
 
-    assert leap_planner.NEWTON_TOL < leap_planner.TARGET_TOL
+    assert leap_planner.FEASIBILITY_TOL < leap_planner.TARGET_TOL
     traj, _ = run_improved_leap(0.0)
     stance = traj.diagnostics["template_mode"] >= 1
-    assert np.all(traj.diagnostics["plan_residual"][stance] < leap_planner.NEWTON_TOL)
+    assert np.all(traj.diagnostics["plan_residual"][stance] < leap_planner.TARGET_TOL)
     assert np.all(traj.diagnostics["plan_converged"][stance] == 1.0)
+    assert leap_planner.TARGET_TOL < 1e-3 * VELOCITY_TOL
 
 
 # ---------------------------------------------------------------------- hopper / SLIP
@@ -232,6 +348,44 @@ def test_biped_levels_the_pitch_while_servoing_the_com(case, backend):
     assert abs(lo.x[2]) < 0.03
     v_err = math.hypot(lo.xdot[0] - run.target_velocity[0], lo.xdot[1] - run.target_velocity[1])
     assert v_err < 0.1
+
+
+@pytest.mark.parametrize("case", ["unlevel", "uneven"])
+@pytest.mark.parametrize("backend", ["decoupled", "feedback_linearizing"])
+def test_biped_leap_is_realizable(case, backend, record_property):
+    """Fig. 6 under unilateral contact and the biped's limits (150 N, 10 N m per leg): the
+    saturation-aware FA servo reaches a realizable success with both pointwise backends."""
+    run = BIPED.run(BipedLeapConfig(contact_model="unilateral"), backend, variant=case)
+    assert_realizable_success(run, record_property)
+
+
+def test_fa_servo_scales_its_acceleration_into_the_limits_and_the_cone():
+    """At rest in double stance, 0.15 rad off level, the full servo (k_v |v*| ~ 45 m/s^2)
+    would exceed the shanks: the servo scale sigma < 1 keeps the predicted efforts of the
+    decoupled anchoring (template + pitch input, through the model's legs) within
+    (1 - effort_margin) of the limits, with one of them on that bound, and every toe force
+    in the mu_ctrl cone."""
+    from controllers import make_backend
+    from controllers.conformance import standard_task
+    from controllers.templates.state import template_state
+
+    cfg = BipedLeapConfig()
+    model = plants.sagittal_biped()
+    state = BIPED.initial_state(model, cfg, BIPED.variant("unlevel"))
+    servo = BIPED.template(cfg, BIPED.variant("unlevel"), model)
+    cmd = servo.stance(model, state, template_state(model, state, cfg.phi_target))
+    sigma = cmd.diagnostics["servo_scale"]
+    assert 0.0 < sigma < 1.0
+    be = make_backend("decoupled")
+    be.reset(model, standard_task((0, 1), pitch_gains=cfg.pitch_gains))
+    res = be.compute(0.0, state, cmd)
+    keep = 1.0 - servo.effort_margin
+    ratio = np.abs(res.tau) / (keep * model.effort_limits)
+    assert ratio.max() == pytest.approx(1.0, rel=1e-9)
+    assert res.extras["saturated"] == 0
+    f = res.toe_forces
+    mu_ctrl = (1.0 - servo.friction_margin) * model.friction
+    assert np.all(np.abs(f[:, 0]) <= mu_ctrl * f[:, 1])
 
 
 # ---------------------------------------------------------------------- (35), (36)

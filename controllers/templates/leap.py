@@ -52,7 +52,7 @@ from controllers.templates.leap_planner import (
     paper_plan,
     plan_push,
 )
-from controllers.templates.servo import hold_leg_pose
+from controllers.templates.servo import check_margin, hold_leg_pose
 from plants import FloatingTorsoModel, HybridState
 
 __all__ = ["REPLAN_CLOCK_SLACK", "CFALeap", "ImprovedLeap", "LeapOptions", "PaperLeap"]
@@ -151,7 +151,7 @@ class CFALeap(TemplateController):
         self,
         *,
         pushing: bool,
-        rho: float,
+        release: bool,
         force: np.ndarray,
         u_c: float,
         chi: float,
@@ -159,9 +159,9 @@ class CFALeap(TemplateController):
         rollout: Rollout | None,
         diagnostics: Mapping[str, float],
     ) -> TemplateCommand:
-        """The stance command with pitch target ``phi_ref``; the leg is released in push once
-        rho >= rho_LO. ``rollout`` (None: no horizon reference asked for) is the template's
-        own rollout for horizon backends (:meth:`_reference`)."""
+        """The stance command with pitch target ``phi_ref``, releasing the leg if
+        ``release``. ``rollout`` (None: no horizon reference asked for) is the template's own
+        rollout for horizon backends (:meth:`_reference`)."""
         mode = "push" if pushing else "wait"
         return TemplateCommand(
             mode,
@@ -171,7 +171,7 @@ class CFALeap(TemplateController):
             u_c=u_c,
             chi=chi,
             reference=None if rollout is None else self._reference(mode, rollout),
-            release=pushing and rho >= self.rho_lo,
+            release=release,
             diagnostics=diagnostics,
         )
 
@@ -265,7 +265,7 @@ class PaperLeap(CFALeap):
             rollout = self._rollout_function(chi >= 0.5, switch)
         return self._command(
             pushing=chi >= 0.5,
-            rho=ts.rho,
+            release=chi >= 0.5 and ts.rho >= self.rho_lo,
             force=np.array([u_c * ts.r[0] / ts.rho, u_c * ts.r[1] / ts.rho]),
             u_c=u_c,
             chi=chi,
@@ -329,14 +329,24 @@ class ImprovedLeap(CFALeap):
     Works on the physical CoM and the total angular momentum only, so the stack skips the
     virtual-CoM map for it. Each stance step (t the time since the plan was made):
 
-    * u_c = u_plan(t) + k_v (rhodot_plan(t) - rhodot) along the physical leg p - a: the
+    * u_c = u_plan(t + h/2) + k_v (rhodot_plan(t) - rhodot) along the physical leg p - a: the
       planned radial force, and the radial velocity servo of (30) on the planned radial
       speed (zero in the nominal case; it absorbs the sampled-data and model errors);
-    * the pitch target handed to the anchoring is phi_ref = phi* + e + (i_b eddot + k_d
-      edot) / k_p with (e, edot, eddot) the planned pitch error: the pitch loop (15) with
-      the gains ``pitch_gains`` then follows the plan exactly, with u_phi = -i_b eddot;
+    * the pitch target handed to the anchoring is phi_ref = phi* + e(t) + (i_b eddot(t + h/2)
+      + k_d edot(t)) / k_p with (e, edot, eddot) the planned pitch error: the pitch loop (15)
+      with the gains ``pitch_gains`` then follows the plan, with u_phi = -i_b eddot;
+    * the feedforward parts are sampled at the middle of the hold interval, t + h/2 (h the
+      loop's zero-order-hold period): the efforts held over [t, t + h] then average the
+      smooth profiles to second order in h, which removes most of the sampled-data error;
     * ``wait`` until the planned radial speed turns positive (``switch_time``), then
-      ``push``; the leg is released in push once rho >= rho_LO.
+      ``push``; the leg is released in push once rho >= rho_LO. The loop can release only
+      at its instants, so the hold period in which the leg will reach rho_LO (rho + rhodot h
+      > rho_LO) is the last: it holds the fraction q = (rho_LO - rho) / (rhodot h) of the
+      push, u_c = q u_plan + (1 - q) m_b g sin(psi) (the push for the part of the period the
+      plan has left, and the radial share of the weight for the ballistic rest, so that the
+      radial speed at release is the planned one), and the leg is released at the next
+      instant; otherwise the release would come up to one period late with the leg still
+      pushing (~(u_c / m_b) h of extra speed).
 
     Parameters
     ----------
@@ -355,6 +365,8 @@ class ImprovedLeap(CFALeap):
     friction_margin : float
         The plan keeps the toe force in the cone of mu_ctrl = (1 - friction_margin) mu [-],
         in [0, 1): mu is rarely known better than that.
+    control_period : float
+        The loop's zero-order-hold period h [s], >= 0 (the paper's 1 kHz by default).
     """
 
     uses_template_coordinates = False
@@ -366,25 +378,25 @@ class ImprovedLeap(CFALeap):
         replan_period: float = 0.0,
         effort_margin: float = 0.1,
         friction_margin: float = 0.1,
+        control_period: float = 1e-3,
         **shared: Unpack[LeapOptions],
     ) -> None:
         super().__init__(**shared)
+        self.half_period = 0.5 * check_range(
+            "control_period", control_period, low=0.0, low_inclusive=True, unit="s"
+        )
         gains = check_array("pitch_gains", pitch_gains, (2,))
         self.kp = check_range("kp", gains[0], low=0.0, unit="N m/rad")
         self.kd = check_range("kd", gains[1], low=0.0, low_inclusive=True, unit="N m s/rad")
         self.replan_period = check_range(
             "replan_period", replan_period, low=0.0, low_inclusive=True, unit="s"
         )
-        self.effort_margin = check_range(
-            "effort_margin", effort_margin, low=0.0, high=1.0, low_inclusive=True
-        )
-        self.friction_margin = check_range(
-            "friction_margin", friction_margin, low=0.0, high=1.0, low_inclusive=True
-        )
-        if self.effort_margin == 1.0 or self.friction_margin == 1.0:
-            raise ControllerError("effort_margin and friction_margin must be below 1")
+        self.effort_margin = check_margin("effort_margin", effort_margin)
+        self.friction_margin = check_margin("friction_margin", friction_margin)
         self.plan: PushPlan | None = None
-        _solvers()  # build the planner once, outside the control loop
+        # build the planner once, outside the control loop, for the catalog's layout (a flat
+        # torque-speed line, mu > 0); another layout is built at its first touchdown
+        _solvers(False, False)
 
     def touchdown(self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState) -> None:
         super().touchdown(model, state, ts)
@@ -403,7 +415,7 @@ class ImprovedLeap(CFALeap):
             friction_margin=self.friction_margin,
         )
         self.inertia, self.kappa = model.inertia, model.kappa
-        self.pushing = False
+        self.pushing = self.final = False
         self._plan(state, ts, None)
 
     def _plan(self, state: HybridState, ts: TemplateState, guess: np.ndarray | None) -> PushPlan:
@@ -443,10 +455,11 @@ class ImprovedLeap(CFALeap):
             )
         return plan
 
-    def _pitch_reference(self, plan: PushPlan, t: float) -> tuple[float, float, float]:
-        """(phi_ref [rad], planned e [rad], planned edot [rad/s]) at time ``t`` of the plan."""
-        e, edot, eddot = plan.pitch(t)
-        return self.phi_target + e + (self.inertia * eddot + self.kd * edot) / self.kp, e, edot
+    def _pitch_reference(self, plan: PushPlan, t: float) -> float:
+        """phi_ref [rad] at time ``t`` of the plan (class docstring)."""
+        e, edot, _ = plan.pitch(t)
+        eddot = plan.pitch(t + self.half_period)[2]
+        return self.phi_target + e + (self.inertia * eddot + self.kd * edot) / self.kp
 
     def stance(
         self,
@@ -460,13 +473,24 @@ class ImprovedLeap(CFALeap):
         t = state.t - self.t_plan
         if not self.pushing and t >= plan.switch_time - REPLAN_CLOCK_SLACK:
             self.pushing = True
-        u_plan = plan.force(t)
-        u_c = u_plan + self.k_v * (plan.radial_speed(t) - ts.rho_dot_phys)
-        phi_ref, _, _ = self._pitch_reference(plan, t)
-        psi = ts.psi_phys
+        rho, rhodot, psi = ts.rho_phys, ts.rho_dot_phys, ts.psi_phys
+        release = self.pushing and (rho >= self.rho_lo or self.final)
+        u_plan = plan.force(t + self.half_period)
+        feedback = self.k_v * (plan.radial_speed(t) - rhodot)
+        u_c = u_plan + feedback
+        period = 2.0 * self.half_period
+        if self.pushing and not release and rhodot > 0 and rho + rhodot * period > self.rho_lo:
+            # the last hold period: the leg reaches rho_LO within it
+            part = (self.rho_lo - rho) / (rhodot * period)
+            u_plan = plan.force(t + part * self.half_period)
+            u_c = part * (u_plan + feedback) + (1 - part) * self._mass * self._gravity * math.sin(
+                psi
+            )
+            self.final = True
+        phi_ref = self._pitch_reference(plan, t)
         return self._command(
             pushing=self.pushing,
-            rho=ts.rho_phys,
+            release=release,
             force=np.array([u_c * math.cos(psi), u_c * math.sin(psi)]),  # along p - a
             u_c=u_c,
             chi=1.0 if self.pushing else 0.0,

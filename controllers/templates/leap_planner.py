@@ -50,9 +50,10 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from math import comb
+from typing import Any
 
 import numpy as np
 
@@ -79,15 +80,17 @@ FORCE_DEGREE = 4
 #: Degree of the pitch error e(s) (Bernstein; 3 control points fixed, the others free).
 PITCH_DEGREE = 5
 #: RK4 steps of the plan's rollout over [0, T]; every constraint is checked at its
-#: STEPS + 1 nodes. 20 steps of ~8 ms on the ~0.16 s stance: the rollout's error (~1e-4 m/s
-#: at liftoff, measured against 80 steps) is far below the closed loop's own ZOH error.
+#: STEPS + 1 nodes. 20 steps of ~8 ms on the ~0.16 s stance: the rollout's error on the
+#: smooth profiles is O((T / STEPS)^4), ~3e-7 m/s at liftoff on the Fig. 4 task against a
+#: DOP853 integration (tests/test_leap_planner.py), far below the closed loop's own error;
+#: the effort and friction margins cover what the profiles do between nodes.
 STEPS = 20
 #: Range of the stance duration T [s].
 DURATION_RANGE = (0.02, 0.5)
 #: A plan meets the target (:attr:`PushPlan.converged`) when its residual max(|rho(T) -
 #: rho_LO|, |pdot(T) - pdot*|) is below this [m, m/s] (and no limit is violated by more than
 #: :data:`FEASIBILITY_TOL`): three orders of magnitude below the closed loop's liftoff
-#: error (ZOH and integration, ~5e-3 m/s on the nominal task).
+#: error (sampled data, ~2e-3 m/s on the nominal task).
 TARGET_TOL = 1e-6
 #: Largest violation of a scaled constraint row (efforts / their peak, cone rows / m_b g,
 #: reach / rho_LO) a converged plan may have [-]: IPOPT's constr_viol_tol.
@@ -97,7 +100,9 @@ IPOPT_TOL = 1e-9
 #: Most IPOPT iterations per solve.
 MAX_ITERATIONS = 200
 #: Weight of the squared terminal errors [1/m^2, s^2/m^2] in the least-squares fallback,
-#: against the effort integral of order 0.1 s: a met target is never traded for effort.
+#: against the effort integral of order 0.1 s [s]: the terminal errors dominate, so the
+#: best plan for an unreachable target is the closest one the limits allow (the effort
+#: term moves its errors by ~1e-4 m/s).
 FALLBACK_WEIGHT = 1e4
 #: Bounds of the force control points c_i [m_b g]: u_c >= 0 (the leg pushes; it cannot pull
 #: on a unilateral contact) up to 20 body weights.
@@ -112,9 +117,6 @@ _PARAMETERS = (
     "lim_s", "lim_h", "inv_q0_s", "inv_q0_h", "scale_s", "scale_h",
     "rho_lo", "vx_t", "vz_t",
 )  # fmt: skip
-#: Constraint rows per node: shank peak (2) and motoring line (2), the same for the hip,
-#: the two cone rows, f_z >= 0 and the reach rho <= rho_LO.
-_ROWS_PER_NODE = 12
 #: Index of the first free pitch control point in the decision vector (T, c_0..c_n, q...).
 _PITCH_START = 2 + FORCE_DEGREE
 
@@ -313,6 +315,16 @@ class PushTask:
             target_velocity=(float(target_velocity[0]), float(target_velocity[1])),
         )
 
+    @property
+    def speed_line(self) -> bool:
+        """Whether a torque-speed line is finite (its motoring rows are then constrained)."""
+        return any(self.inverse_no_load)
+
+    @property
+    def frictionless(self) -> bool:
+        """mu_ctrl = 0 (then f_z >= 0 is a row of its own)."""
+        return self.friction == 0.0
+
     def parameters(self, s0: np.ndarray) -> np.ndarray:
         """The problem's parameter vector (:data:`_PARAMETERS`) from the start state ``s0``."""
         return np.array(
@@ -375,9 +387,17 @@ def _node(x, u_c, e, edot, eddot, p):
     return fx, fz, tau_s, tau_h, theta_s, theta_h
 
 
-@lru_cache(maxsize=2)
-def _solvers():
-    """IPOPT solvers of the plan (equality-constrained, least-squares fallback), built once."""
+def _node_upper(speed_line: bool, frictionless: bool) -> tuple[float, ...]:
+    """Upper bounds of one node's scaled constraint rows (the lower ones are -inf): the shank
+    and hip peaks (+-), their motoring lines (+-, only with a finite torque-speed line), the
+    two cone rows, f_z >= 0 (only for mu = 0: else the cone rows imply it), the reach."""
+    return (1.0,) * (8 if speed_line else 4) + (0.0,) * (4 if frictionless else 3)
+
+
+@lru_cache(maxsize=4)
+def _solvers(speed_line: bool, frictionless: bool):
+    """IPOPT solvers of the plan (equality-constrained, least-squares fallback) and the node
+    evaluation, built once per row layout (:func:`_node_upper`)."""
     import casadi as ca
 
     z = ca.SX.sym("z", _PITCH_START + PITCH_DEGREE - 2)
@@ -408,10 +428,14 @@ def _solvers():
             bernstein(ddpitch, s), p,
         )  # fmt: skip
         a_s, a_h = tau_s / p["lim_s"], tau_h / p["lim_h"]
-        m_s, m_h = a_s + qd_s * p["inv_q0_s"], a_h + qd_h * p["inv_q0_h"]
+        rows += [a_s, -a_s, a_h, -a_h]
+        if speed_line:
+            m_s, m_h = a_s + qd_s * p["inv_q0_s"], a_h + qd_h * p["inv_q0_h"]
+            rows += [m_s, -m_s, m_h, -m_h]
         mu = p["mu"]
-        rows += [a_s, -a_s, m_s, -m_s, a_h, -a_h, m_h, -m_h]
-        rows += [(fx - mu * fz) / weight, (-fx - mu * fz) / weight, -fz / weight]
+        rows += [(fx - mu * fz) / weight, (-fx - mu * fz) / weight]
+        if frictionless:
+            rows.append(-fz / weight)
         rows.append(x[0] / p["rho_lo"] - 1.0)
         states.append(x)
         forces.append(ca.vertcat(fx, fz, tau_s, tau_h))
@@ -427,13 +451,13 @@ def _solvers():
             x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
     rho, rhodot, psi, ell = x[0], x[1], x[2], x[3]
     psidot = (ell - p["kappa"] * bernstein(dpitch, 1.0)) / rho**2
-    c, s = ca.cos(psi), ca.sin(psi)
+    c, sn = ca.cos(psi), ca.sin(psi)
     terminal = ca.vertcat(
         rho - p["rho_lo"],
-        rhodot * c - rho * psidot * s - p["vx_t"],
-        rhodot * s + rho * psidot * c - p["vz_t"],
+        rhodot * c - rho * psidot * sn - p["vx_t"],
+        rhodot * sn + rho * psidot * c - p["vz_t"],
     )
-    options = {
+    options: dict[str, Any] = {
         "print_time": False,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
@@ -442,14 +466,15 @@ def _solvers():
         "ipopt.max_iter": MAX_ITERATIONS,
     }
     limits = ca.vertcat(*rows)
-    problem = {"x": z, "p": pv, "f": effort, "g": ca.vertcat(terminal, limits)}
+    problem: dict[str, Any] = {"x": z, "p": pv, "f": effort, "g": ca.vertcat(terminal, limits)}
     hard = ca.nlpsol("leap_push_plan", "ipopt", problem, options)
-    soft = ca.nlpsol(
-        "leap_push_plan_ls",
-        "ipopt",
-        {"x": z, "p": pv, "f": effort + FALLBACK_WEIGHT * ca.sumsqr(terminal), "g": limits},
-        options,
-    )
+    fallback: dict[str, Any] = {
+        "x": z,
+        "p": pv,
+        "f": effort + FALLBACK_WEIGHT * ca.sumsqr(terminal),
+        "g": limits,
+    }
+    soft = ca.nlpsol("leap_push_plan_ls", "ipopt", fallback, options)
     nodes = ca.Function(
         "leap_push_nodes", [z, pv], [terminal, limits, ca.horzcat(*states), ca.horzcat(*forces)]
     )
@@ -515,13 +540,20 @@ class PushPlan:
     iterations: int
     status: str
     solve_time: float
+    _dpitch: tuple[float, ...] = field(init=False, repr=False)
+    _ddpitch: tuple[float, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         inv = 1.0 / self.duration
         dpitch = _derivative(self.pitch_points, inv)
-        object.__setattr__(self, "_dforce", tuple(_derivative(self.force_points, inv)))
         object.__setattr__(self, "_dpitch", tuple(dpitch))
         object.__setattr__(self, "_ddpitch", tuple(_derivative(dpitch, inv)))
+
+    @property
+    def max_force_rate(self) -> float:
+        """An upper bound of |du_c/dt| over the plan [N/s]: the largest control point of the
+        derivative (a Bernstein polynomial lies in the hull of its control points)."""
+        return max(abs(d) for d in _derivative(self.force_points, 1.0 / self.duration))
 
     def _s(self, t: float) -> float:
         return min(max(t / self.duration, 0.0), 1.0)
@@ -530,10 +562,6 @@ class PushPlan:
         """u_c at time ``t`` [s] from the plan's start [N] (held at its end value after T)."""
         return bernstein(self.force_points, self._s(t))
 
-    def force_rate(self, t: float) -> float:
-        """du_c/dt [N/s] (0 after T)."""
-        return bernstein(self._dforce, self._s(t)) if t <= self.duration else 0.0  # type: ignore[attr-defined]
-
     def pitch(self, t: float) -> tuple[float, float, float]:
         """(e, edot, eddot) of the planned pitch error [rad, rad/s, rad/s^2] (0 after T)."""
         if t >= self.duration:
@@ -541,8 +569,8 @@ class PushPlan:
         s = self._s(t)
         return (
             bernstein(self.pitch_points, s),
-            bernstein(self._dpitch, s),  # type: ignore[attr-defined]
-            bernstein(self._ddpitch, s),  # type: ignore[attr-defined]
+            bernstein(self._dpitch, s),
+            bernstein(self._ddpitch, s),
         )
 
     def radial_speed(self, t: float) -> float:
@@ -570,10 +598,6 @@ def _bounds() -> tuple[list[float], list[float]]:
     lower = [DURATION_RANGE[0]] + [FORCE_POINT_RANGE[0]] * n_force
     upper = [DURATION_RANGE[1]] + [FORCE_POINT_RANGE[1]] * n_force
     return lower + [PITCH_POINT_RANGE[0]] * n_pitch, upper + [PITCH_POINT_RANGE[1]] * n_pitch
-
-
-#: Upper bounds of one node's scaled constraint rows (the lower ones are -inf).
-_NODE_UPPER = (1.0,) * 8 + (0.0,) * 4
 
 
 def initial_guess(s0: np.ndarray, task: PushTask) -> np.ndarray:
@@ -608,23 +632,26 @@ def plan_push(s0: np.ndarray, task: PushTask, guess: np.ndarray | None = None) -
         :func:`initial_guess`.
     """
     start = time.perf_counter()
-    hard, soft, nodes = _solvers()
+    layout = (task.speed_line, task.frictionless)
+    hard, soft, nodes = _solvers(*layout)
     params = task.parameters(s0)
     lower, upper = _bounds()
     z0 = np.clip(initial_guess(s0, task) if guess is None else guess, lower, upper)
-    row_upper = list(_NODE_UPPER) * (STEPS + 1)
+    row_upper = list(_node_upper(*layout)) * (STEPS + 1)
     row_lower = [-math.inf] * len(row_upper)
     bounds = {"lbx": lower, "ubx": upper}
     sol = hard(x0=z0, p=params, lbg=[0.0] * 3 + row_lower, ubg=[0.0] * 3 + row_upper, **bounds)
     stats = hard.stats()
     iterations = int(stats["iter_count"])
-    best = _Candidate(np.asarray(sol["x"]).ravel(), str(stats["return_status"]), nodes, params)
+    best = _Candidate(
+        np.asarray(sol["x"]).ravel(), str(stats["return_status"]), nodes, params, row_upper
+    )
     if not (stats["success"] and best.met):
         sol = soft(x0=z0, p=params, lbg=row_lower, ubg=row_upper, **bounds)
         stats = soft.stats()
         iterations += int(stats["iter_count"])
         fallback = _Candidate(
-            np.asarray(sol["x"]).ravel(), str(stats["return_status"]), nodes, params
+            np.asarray(sol["x"]).ravel(), str(stats["return_status"]), nodes, params, row_upper
         )
         if fallback.rank < best.rank:
             best = fallback
@@ -634,7 +661,9 @@ def plan_push(s0: np.ndarray, task: PushTask, guess: np.ndarray | None = None) -
 class _Candidate:
     """One IPOPT solution evaluated on the plan's nodes."""
 
-    def __init__(self, z: np.ndarray, status: str, nodes, params: np.ndarray) -> None:
+    def __init__(
+        self, z: np.ndarray, status: str, nodes, params: np.ndarray, row_upper: list[float]
+    ) -> None:
         terminal, rows, states, forces = (np.asarray(a) for a in nodes(z, params))
         self.z, self.status = z, status
         e0, edot0 = float(params[4]), float(params[5])
@@ -643,8 +672,7 @@ class _Candidate:
         self.pitch_points = (e0, e0 + edot0 * duration / PITCH_DEGREE, *free, 0.0)
         self.states, self.forces = states, forces  # (4, STEPS + 1) each
         self.residual = float(np.max(np.abs(terminal)))
-        upper = np.tile(_NODE_UPPER, STEPS + 1)
-        self.violation = float(max(0.0, np.max(rows.ravel() - upper)))
+        self.violation = float(max(0.0, np.max(rows.ravel() - np.array(row_upper))))
         self.met = self.residual < TARGET_TOL and self.violation <= FEASIBILITY_TOL
 
     @property

@@ -14,9 +14,9 @@ from controllers.interface import (
     TemplateReference,
     TemplateState,
 )
-from plants import FloatingTorsoModel, HybridState, place_toe
+from plants import FloatingTorsoModel, HybridState, effort_bounds, place_toe
 
-__all__ = ["FAServo", "PassiveTemplate", "hold_leg_pose"]
+__all__ = ["FAServo", "PassiveTemplate", "check_margin", "feasible_interval", "hold_leg_pose"]
 
 
 def hold_leg_pose(model: FloatingTorsoModel, state: HybridState, angle: float, length: float):
@@ -74,11 +74,27 @@ class PassiveTemplate(TemplateController):
 
 
 class FAServo(TemplateController):
-    """FA template in double stance: servo the CoM velocity to a takeoff target (Sec. V-B).
+    """FA template in double stance: servo the CoM velocity to a takeoff target (Sec. V-B),
+    within the actuator limits and the friction cone.
 
-    F_T = m_b g e_z + m_b k_v (v* - rdot); the leap is released when the template velocity is
-    within ``tolerance`` of v*, or when a leg reaches ``max_leg_length`` (then the error at
-    release is what the stroke allowed).
+    F_T = m_b g e_z + sigma m_b k_v (v* - rdot): the weight's support and the velocity servo
+    scaled by the largest sigma in [0, 1] for which the predicted efforts stay inside
+    (1 - effort_margin) of the actuators' region (:mod:`plants.actuators`, the torque-speed
+    line included) and every predicted toe force inside the cone of mu_ctrl = (1 -
+    friction_margin) mu. Every such row is affine in sigma, so the feasible sigma form an
+    interval (:func:`feasible_interval`); a servo that pushes down can be what keeps a toe in
+    the cone (more normal force while the pitch input pushes sideways), so the interval need
+    not contain 0. If no sigma satisfies every row, the actuators' rows win (the anchoring
+    would saturate otherwise). The prediction is the input-decoupled anchoring's on the
+    controller's own model: the template force carried by the minimum-norm pitch-neutral
+    toe forces (Prop. 2: sum f_j = F_T, sum (a_j - p) x f_j = 0), the pitch input (15)
+    u_phi = k_p e + k_d phidot by f = -c_phi u_phi / |c_phi|^2 (14), the efforts
+    tau = -A_theta^T f (5) (leg springs and dampers, which the catalog biped has not, are
+    not predicted). So the servo asks for as much acceleration as the legs can deliver and
+    never for more: a saturation-aware servo, exact while sigma = 1.
+
+    The leap is released when the template velocity is within ``tolerance`` of v*, or when a
+    leg reaches ``max_leg_length`` (then the error at release is what the stroke allowed).
 
     Parameters
     ----------
@@ -94,6 +110,13 @@ class FAServo(TemplateController):
         Release when any stance hip-to-toe distance exceeds this [m].
     flight_length : float
         Leg length held in flight [m].
+    pitch_gains : (float, float)
+        (k_p, k_d) of the anchoring's pitch loop (15) [N m/rad, N m s/rad], >= 0, for the
+        pitch input's share of the efforts.
+    effort_margin : float
+        Headroom kept on every actuator [-], in [0, 1).
+    friction_margin : float
+        mu_ctrl = (1 - friction_margin) mu [-], in [0, 1).
     """
 
     template = "FA"
@@ -106,6 +129,9 @@ class FAServo(TemplateController):
         tolerance: float = 0.02,
         max_leg_length: float = 0.34,
         flight_length: float = 0.2,
+        pitch_gains: tuple[float, float] = (72.0, 4.8),
+        effort_margin: float = 0.1,
+        friction_margin: float = 0.1,
     ) -> None:
         self.target = check_array("target_velocity", target_velocity, (2,)).copy()
         self.phi_target = check_range("phi_target", phi_target, unit="rad")
@@ -113,10 +139,48 @@ class FAServo(TemplateController):
         self.tolerance = check_range("tolerance", tolerance, low=0.0, unit="m/s")
         self.max_length = check_range("max_leg_length", max_leg_length, low=0.0, unit="m")
         self.flight_length = check_range("flight_length", flight_length, low=0.0, unit="m")
+        gains = check_array("pitch_gains", pitch_gains, (2,))
+        self.kp = check_range("kp", gains[0], low=0.0, low_inclusive=True, unit="N m/rad")
+        self.kd = check_range("kd", gains[1], low=0.0, low_inclusive=True, unit="N m s/rad")
+        self.effort_margin = check_margin("effort_margin", effort_margin)
+        self.friction_margin = check_margin("friction_margin", friction_margin)
 
     def flight(self, model: FloatingTorsoModel, state: HybridState) -> TemplateCommand:
         joints = np.array([[self.flight_length, 0.0]] * model.k)
         return TemplateCommand("flight", self.phi_target, "FA", flight_joints=joints)
+
+    def servo_scale(
+        self, model: FloatingTorsoModel, state: HybridState, support: np.ndarray, servo: np.ndarray
+    ) -> float:
+        """The largest feasible sigma in [0, 1] for F_T = support + sigma servo [N] (class
+        docstring)."""
+        legs = list(state.stance_legs)
+        sub = model.restrict(legs)
+        toes = state.toes[legs]
+        rel = toes - state.x[:2]
+        c = np.column_stack((-rel[:, 1], rel[:, 0]))  # c_j = J (a_j - p)
+        k = len(legs)
+        rows = np.vstack((np.tile(np.eye(2), k), c.ravel()))  # sum f_j = F, sum c_j . f_j = 0
+        split = rows.T @ np.linalg.solve(rows @ rows.T, np.eye(3)[:, :2])  # min-norm toe forces
+        u_phi = self.kp * (float(state.x[2]) - self.phi_target) + self.kd * float(state.xdot[2])
+        pitch = -c.ravel() * (u_phi / float(np.sum(c * c)))
+        effort = -sub.A_theta(state.x, toes).T[sub.actuator_joints]  # tau = -A_theta^T f
+        mu = (1.0 - self.friction_margin) * model.friction
+        cone = np.zeros((2 * k, 2 * k))
+        for j in range(k):
+            cone[2 * j, 2 * j : 2 * j + 2] = (1.0, -mu)  # f_x - mu f_z <= 0
+            cone[2 * j + 1, 2 * j : 2 * j + 2] = (-1.0, -mu)  # -f_x - mu f_z <= 0
+        speeds = sub.joint_velocities(state.x, state.xdot, toes)[sub.actuator_joints]
+        lower, upper = effort_bounds(sub.effort_limits, sub.no_load_speeds, speeds)
+        keep = 1.0 - self.effort_margin
+        base, part = split @ support + pitch, split @ servo
+        lo, hi = feasible_interval(effort @ base, effort @ part, keep * lower, keep * upper)
+        lo_c, hi_c = feasible_interval(
+            cone @ base, cone @ part, np.full(2 * k, -math.inf), np.zeros(2 * k)
+        )
+        if max(lo, lo_c) <= min(hi, hi_c):
+            return min(hi, hi_c)
+        return max(hi, 0.0)  # no sigma meets every row: the actuators' rows win
 
     def stance(
         self,
@@ -132,7 +196,10 @@ class FAServo(TemplateController):
             )
         m = model.mass
         err = self.target - np.asarray(ts.rdot)
-        force = m * self.k_v * err + np.array([0.0, m * model.gravity])
+        support = np.array([0.0, m * model.gravity])
+        servo = m * self.k_v * err
+        sigma = self.servo_scale(model, state, support, servo)
+        force = support + sigma * servo
         lengths = np.linalg.norm(
             model.restrict(state.stance_legs).hip_to_toe(
                 state.x, state.toes[list(state.stance_legs)]
@@ -155,5 +222,30 @@ class FAServo(TemplateController):
             diagnostics={
                 "velocity_error": float(np.hypot(*err)),
                 "max_leg_length": float(lengths.max()),
+                "servo_scale": sigma,
             },
         )
+
+
+def feasible_interval(
+    base: np.ndarray, part: np.ndarray, lower: np.ndarray, upper: np.ndarray
+) -> tuple[float, float]:
+    """(lo, hi): the sigma in [0, 1] with lower <= base + sigma part <= upper row by row form
+    the interval [lo, hi] (empty when lo > hi)."""
+    lo, hi = 0.0, 1.0
+    for b, p, low, up in zip(base.tolist(), part.tolist(), lower.tolist(), upper.tolist()):
+        if p > 0.0:
+            hi, lo = min(hi, (up - b) / p), max(lo, (low - b) / p)
+        elif p < 0.0:
+            hi, lo = min(hi, (low - b) / p), max(lo, (up - b) / p)
+        elif not low <= b <= up:
+            return 1.0, 0.0
+    return lo, hi
+
+
+def check_margin(name: str, value: float) -> float:
+    """A margin in [0, 1) [-], or :class:`~controllers.errors.ControllerError` naming it."""
+    margin = float(value)
+    if not 0.0 <= margin < 1.0:
+        raise ControllerError(f"{name} = {value!r} is out of range; allowed: [0, 1)")
+    return margin

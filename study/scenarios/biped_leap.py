@@ -129,6 +129,7 @@ class BipedLeap(Scenario[BipedLeapConfig, BipedCase]):
             config.tolerance,
             config.max_leg_length,
             flight_length=model.legs[0].rest_length,
+            pitch_gains=config.pitch_gains,
         )
 
     def initial_state(

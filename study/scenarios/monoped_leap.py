@@ -218,7 +218,9 @@ class MonopedLeap(Scenario[MonopedLeapConfig, LeapVariant]):
                 momentum=variant.momentum,
                 **shared,
             )
-        return ImprovedLeap(pitch_gains=config.pitch_gains, **shared)
+        return ImprovedLeap(
+            pitch_gains=config.pitch_gains, control_period=config.control_period, **shared
+        )
 
     def initial_state(
         self, plant: FloatingTorsoModel, config: MonopedLeapConfig, variant: LeapVariant
