@@ -97,7 +97,9 @@ class TemplateCommand(NamedTuple):
     mode : str
         Template mode: ``flight``, ``wait``, ``push``, ``servo``, ``passive``.
     phi_target : float
-        Pitch target phi* [rad].
+        Pitch target the anchoring's pitch law (15) uses at this step [rad]: phi*, or a
+        template's planned pitch reference that ends at phi* (the improved leap shapes it so
+        that the pitch input stays within the actuator limits).
     template : {"UA", "CFA", "FA"}
         Template class the command is written for (Prop. 2).
     force : ndarray, shape (2,)

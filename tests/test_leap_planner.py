@@ -131,3 +131,19 @@ def test_continuation_is_the_rest_of_the_plan():
 def test_task_refuses_legs_the_reduced_dynamics_do_not_describe(params, match):
     with pytest.raises(ControllerError, match=match):
         task(plants.offset_hip_monoped(**params))
+
+
+def test_the_loop_evaluates_the_planned_profiles():
+    """The loop's Horner evaluation equals the planner's Bernstein definition (to
+    round-off), and edot, eddot are the time derivatives of e (central differences with a
+    1e-6 s step: error ~1e-12 s^2 times the third derivative, far below 1e-6)."""
+    plan = plan_push(touchdown_state(0.8, -1.5), task())
+    step = 1e-6
+    for s in np.linspace(0.05, 0.95, 7):
+        t = s * plan.duration
+        assert plan.force(t) == pytest.approx(bernstein(plan.force_points, s), rel=1e-12)
+        e, edot, eddot = plan.pitch(t)
+        assert e == pytest.approx(bernstein(plan.pitch_points, s), rel=1e-12, abs=1e-12)
+        (e_lo, edot_lo, _), (e_hi, edot_hi, _) = plan.pitch(t - step), plan.pitch(t + step)
+        assert edot == pytest.approx((e_hi - e_lo) / (2 * step), rel=1e-6, abs=1e-6)
+        assert eddot == pytest.approx((edot_hi - edot_lo) / (2 * step), rel=1e-6, abs=1e-6)

@@ -373,7 +373,9 @@ def test_fa_servo_scales_its_acceleration_into_the_limits_and_the_cone():
     model = plants.sagittal_biped()
     state = BIPED.initial_state(model, cfg, BIPED.variant("unlevel"))
     servo = BIPED.template(cfg, BIPED.variant("unlevel"), model)
-    cmd = servo.stance(model, state, template_state(model, state, cfg.phi_target))
+    ts = template_state(model, state, cfg.phi_target)
+    servo.touchdown(model, state, ts)
+    cmd = servo.stance(model, state, ts)
     sigma = cmd.diagnostics["servo_scale"]
     assert 0.0 < sigma < 1.0
     be = make_backend("decoupled")

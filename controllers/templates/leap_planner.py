@@ -213,6 +213,25 @@ def _derivative(points, scale=1.0):
     return [n * scale * (points[i + 1] - points[i]) for i in range(n)]
 
 
+def _monomial(points) -> tuple[float, ...]:
+    """Power-basis coefficients a_k (lowest first) of a Bernstein polynomial:
+    a_k = C(n, k) sum_{i <= k} (-1)^(k - i) C(k, i) p_i (exact conversion; the loop evaluates
+    a plan by Horner's rule, a few operations instead of the Bernstein sums)."""
+    n = len(points) - 1
+    return tuple(
+        comb(n, k) * sum((-1) ** (k - i) * comb(k, i) * float(points[i]) for i in range(k + 1))
+        for k in range(n + 1)
+    )
+
+
+def _horner(coefficients: tuple[float, ...], s: float) -> float:
+    """sum_k a_k s^k by Horner's rule."""
+    out = 0.0
+    for a in reversed(coefficients):
+        out = out * s + a
+    return out
+
+
 def _subdivide(points, s: float) -> list[float]:
     """Control points of the same polynomial on [s, 1], rescaled to [0, 1] (de Casteljau)."""
     right = [float(p) for p in points]
@@ -540,14 +559,13 @@ class PushPlan:
     iterations: int
     status: str
     solve_time: float
-    _dpitch: tuple[float, ...] = field(init=False, repr=False)
-    _ddpitch: tuple[float, ...] = field(init=False, repr=False)
+    _polynomials: tuple[tuple[float, ...], ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         inv = 1.0 / self.duration
         dpitch = _derivative(self.pitch_points, inv)
-        object.__setattr__(self, "_dpitch", tuple(dpitch))
-        object.__setattr__(self, "_ddpitch", tuple(_derivative(dpitch, inv)))
+        profiles = (self.force_points, self.pitch_points, dpitch, _derivative(dpitch, inv))
+        object.__setattr__(self, "_polynomials", tuple(map(_monomial, profiles)))
 
     @property
     def max_force_rate(self) -> float:
@@ -560,18 +578,15 @@ class PushPlan:
 
     def force(self, t: float) -> float:
         """u_c at time ``t`` [s] from the plan's start [N] (held at its end value after T)."""
-        return bernstein(self.force_points, self._s(t))
+        return _horner(self._polynomials[0], self._s(t))
 
     def pitch(self, t: float) -> tuple[float, float, float]:
         """(e, edot, eddot) of the planned pitch error [rad, rad/s, rad/s^2] (0 after T)."""
         if t >= self.duration:
             return 0.0, 0.0, 0.0
         s = self._s(t)
-        return (
-            bernstein(self.pitch_points, s),
-            bernstein(self._dpitch, s),
-            bernstein(self._ddpitch, s),
-        )
+        _, e, edot, eddot = self._polynomials
+        return _horner(e, s), _horner(edot, s), _horner(eddot, s)
 
     def radial_speed(self, t: float) -> float:
         """Planned rhodot at time ``t`` [m/s], linear between the rollout's nodes."""

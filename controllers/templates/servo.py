@@ -144,40 +144,53 @@ class FAServo(TemplateController):
         self.kd = check_range("kd", gains[1], low=0.0, low_inclusive=True, unit="N m s/rad")
         self.effort_margin = check_margin("effort_margin", effort_margin)
         self.friction_margin = check_margin("friction_margin", friction_margin)
+        self._legs: list[int] = []
 
     def flight(self, model: FloatingTorsoModel, state: HybridState) -> TemplateCommand:
         joints = np.array([[self.flight_length, 0.0]] * model.k)
         return TemplateCommand("flight", self.phi_target, "FA", flight_joints=joints)
 
-    def servo_scale(
-        self, model: FloatingTorsoModel, state: HybridState, support: np.ndarray, servo: np.ndarray
-    ) -> float:
-        """The largest feasible sigma in [0, 1] for F_T = support + sigma servo [N] (class
-        docstring)."""
-        legs = list(state.stance_legs)
-        sub = model.restrict(legs)
-        toes = state.toes[legs]
-        rel = toes - state.x[:2]
-        c = np.column_stack((-rel[:, 1], rel[:, 0]))  # c_j = J (a_j - p)
+    def touchdown(self, model: FloatingTorsoModel, state: HybridState, ts: TemplateState) -> None:
+        """Keep the stance legs' model and the constant rows of the prediction."""
+        legs = state.stance_legs
+        if len(legs) < 2:
+            raise ControllerError(f"FAServo needs double stance; legs in contact: {list(legs)}")
+        self._legs = list(legs)
+        self._sub = sub = model.restrict(legs)
         k = len(legs)
-        rows = np.vstack((np.tile(np.eye(2), k), c.ravel()))  # sum f_j = F, sum c_j . f_j = 0
-        split = rows.T @ np.linalg.solve(rows @ rows.T, np.eye(3)[:, :2])  # min-norm toe forces
-        u_phi = self.kp * (float(state.x[2]) - self.phi_target) + self.kd * float(state.xdot[2])
-        pitch = -c.ravel() * (u_phi / float(np.sum(c * c)))
-        effort = -sub.A_theta(state.x, toes).T[sub.actuator_joints]  # tau = -A_theta^T f
         mu = (1.0 - self.friction_margin) * model.friction
-        cone = np.zeros((2 * k, 2 * k))
+        self._cone = np.zeros((2 * k, 2 * k))
         for j in range(k):
-            cone[2 * j, 2 * j : 2 * j + 2] = (1.0, -mu)  # f_x - mu f_z <= 0
-            cone[2 * j + 1, 2 * j : 2 * j + 2] = (-1.0, -mu)  # -f_x - mu f_z <= 0
-        speeds = sub.joint_velocities(state.x, state.xdot, toes)[sub.actuator_joints]
+            self._cone[2 * j, 2 * j : 2 * j + 2] = (1.0, -mu)  # f_x - mu f_z <= 0
+            self._cone[2 * j + 1, 2 * j : 2 * j + 2] = (-1.0, -mu)  # -f_x - mu f_z <= 0
+        self._cone_bounds = (np.full(2 * k, -math.inf), np.zeros(2 * k))
+        self._zero = np.zeros(sub.m)
+        self._balance = np.vstack((np.tile(np.eye(2), k), np.zeros(2 * k)))
+        self._select = np.eye(3)[:, :2]
+
+    def servo_scale(self, state: HybridState, support: np.ndarray, servo: np.ndarray) -> float:
+        """The largest feasible sigma in [0, 1] for F_T = support + sigma servo [N] (class
+        docstring), from the stance legs' model kept at :meth:`touchdown`."""
+        sub, toes = self._sub, state.toes[self._legs]
+        sol = sub.solve_stance(state.x, state.xdot, toes, self._zero)
+        rel = toes - state.x[:2]
+        c = np.column_stack((-rel[:, 1], rel[:, 0])).ravel()  # c_j = J (a_j - p)
+        rows = self._balance.copy()  # sum f_j = F, sum c_j . f_j = 0
+        rows[2] = c
+        split = rows.T @ np.linalg.solve(rows @ rows.T, self._select)  # min-norm toe forces
+        u_phi = self.kp * (float(state.x[2]) - self.phi_target) + self.kd * float(state.xdot[2])
+        pitch = -c * (u_phi / float(c @ c))
+        k = len(self._legs)
+        effort = np.zeros((2 * k, 2 * k))  # tau = -A_theta^T f, leg by leg
+        for j, jac in enumerate(sol.leg_jacobians):
+            effort[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = -jac.T
+        effort = effort[sub.actuator_joints]
+        speeds = sol.theta_dot[sub.actuator_joints]
         lower, upper = effort_bounds(sub.effort_limits, sub.no_load_speeds, speeds)
         keep = 1.0 - self.effort_margin
         base, part = split @ support + pitch, split @ servo
         lo, hi = feasible_interval(effort @ base, effort @ part, keep * lower, keep * upper)
-        lo_c, hi_c = feasible_interval(
-            cone @ base, cone @ part, np.full(2 * k, -math.inf), np.zeros(2 * k)
-        )
+        lo_c, hi_c = feasible_interval(self._cone @ base, self._cone @ part, *self._cone_bounds)
         if max(lo, lo_c) <= min(hi, hi_c):
             return min(hi, hi_c)
         return max(hi, 0.0)  # no sigma meets every row: the actuators' rows win
@@ -190,22 +203,17 @@ class FAServo(TemplateController):
         *,
         reference: bool = False,
     ) -> TemplateCommand:
-        if len(state.stance_legs) < 2:
+        if list(state.stance_legs) != self._legs:
             raise ControllerError(
-                f"FAServo needs double stance; legs in contact: {list(state.stance_legs)}"
+                f"FAServo: stance on legs {list(state.stance_legs)} without its touchdown()"
             )
         m = model.mass
         err = self.target - np.asarray(ts.rdot)
         support = np.array([0.0, m * model.gravity])
         servo = m * self.k_v * err
-        sigma = self.servo_scale(model, state, support, servo)
+        sigma = self.servo_scale(state, support, servo)
         force = support + sigma * servo
-        lengths = np.linalg.norm(
-            model.restrict(state.stance_legs).hip_to_toe(
-                state.x, state.toes[list(state.stance_legs)]
-            ),
-            axis=1,
-        )
+        lengths = np.linalg.norm(self._sub.hip_to_toe(state.x, state.toes[self._legs]), axis=1)
         release = bool(np.hypot(*err) < self.tolerance or lengths.max() >= self.max_length)
         ref = None
         if reference:
