@@ -26,7 +26,9 @@ pitch input's share included) inside the actuator limits with a margin. In the l
 commands u_c = u_plan(t) + k_v (rhodot_plan(t) - rhodot) along the physical leg and the
 moving pitch target phi_ref(t); it optionally re-plans every ``replan_period`` during wait.
 If the planner cannot meet the target within the limits it keeps the best plan and reports
-``plan_converged = 0``.
+``plan_converged = 0``. The plan predicts the input-decoupled anchoring (Prop. 1: the pitch
+input adds no radial force); under Prop. 3's (42) the pitch input pushes radially too, which
+the radial servo absorbs (a liftoff error of ~2 cm/s on the Fig. 4 task instead of ~2 mm/s).
 """
 
 from __future__ import annotations

@@ -42,7 +42,10 @@ its actuator's torque-speed region (:mod:`plants.actuators`: |tau| <= tau_max an
 mu_ctrl = (1 - friction_margin) mu, f_z >= 0 and rho <= rho_LO. IPOPT (CasADi) solves it; if
 the target cannot be met within the limits (or IPOPT fails), the least-squares version
 (terminal errors in the objective, the same limits) gives the best plan, which says so
-(``converged`` False).
+(``converged`` False). Cost: 9 decision variables, 3 + 7 x 21 constraint rows; the Fig. 4
+touchdown takes ~15 IPOPT iterations, ~17 ms on one idle core (about 7 ms of it CasADi's
+function and derivative evaluations), an unreachable target ~50 iterations (both solves);
+the problem is built once per process (~1 s).
 """
 
 from __future__ import annotations
