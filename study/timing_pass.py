@@ -26,7 +26,8 @@ Method
   Python call and two clock reads (``machine["wrapper_overhead_ns"]``), inside its share.
   The rest of a stance step (template state, virtual CoM, logging) is in ``stance`` but in
   neither share.
-* **Same computation.** Every replay's efforts are compared with the recorded ``tau`` and
+* **Same computation.** Every replay's efforts are compared with the recorded commanded
+  efforts (``tau_commanded``, before the plant's actuator limits) and
   its re-plan steps with the recorded ``replanned`` (:class:`ReplayCheck`, tolerance
   :data:`TAU_RTOL` / :data:`TAU_ATOL`); a mismatch is a warning in the table.
 * **Repeats.** One untimed warm-up replay of every trial, then R timed repeats
@@ -195,7 +196,7 @@ class Recording:
             tr.toes,
             tr.theta,
             diag.get("template_mode", nan) == _FLIGHT,
-            tr.tau,
+            tr.tau_commanded,  # what the controller computed (the plant may clip it)
             diag.get("replanned"),
             diag.get("controller_time_s", nan),
             diag.get("backend_time_s", nan),
@@ -227,7 +228,7 @@ class Recording:
             np.stack([table[[f"toe{j}_x", f"toe{j}_z"]].to_numpy(float) for j in legs], axis=1),
             table[joints].to_numpy(float),
             (table["mode"] == "flight").to_numpy(bool),
-            table[[f"tau_{i}" for i in range(model.m)]].to_numpy(float),
+            table[[f"tau_cmd_{i}" for i in range(model.m)]].to_numpy(float),
             column("replanned") if "replanned" in table else None,
             column("step_time_us", 1e-6),
             column("backend_time_s"),

@@ -62,13 +62,16 @@ def test_metrics_agree_with_the_trajectory_and_the_event_log(monoped_oracle):
 
 
 def test_a_row_that_slips_or_saturates_is_a_failure_with_that_reason():
-    """The decoupled anchoring with the paper's template asks for more than the monoped's
-    actuators give: the plant clips it, and the row fails saying so, whatever its accuracy."""
+    """The paper's template (30)-(34) with decoupled anchoring asks for more than the
+    monoped's actuators and the toe's friction give: the law saturates its pitch input (its
+    own count), the toe slips, and the row fails saying so; the plant clipped nothing the
+    law had not already clipped."""
     run = get_scenario("monoped_leap").run(backend="decoupled", variant="paper")
     row = row_of(run)
-    assert row["saturated_steps"] == int(run.trajectory.saturated.any(axis=1).sum()) > 0
+    assert row["saturated_steps"] == int(run.trajectory.saturated.any(axis=1).sum())
+    assert row["controller_saturated_steps"] > 0
     assert not row["success"]
-    assert "actuator limits" in row["failure_reason"] or "slipped" in row["failure_reason"]
+    assert "slipped" in row["failure_reason"] or "actuator limits" in row["failure_reason"]
 
 
 def test_pinned_rows_say_so_and_count_their_violations():

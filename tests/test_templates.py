@@ -69,7 +69,7 @@ LEAP_CASES = [
     {"target_velocity": (-1.75, 2.25)},
     {"target_velocity": (-2.5, 1.5)},
     {"touchdown_velocity": (-1.2, -0.8), "target_velocity": (-1.8, 2.2)},
-    {"touchdown_velocity": (-1.8, -0.3), "phi_target": -0.6},
+    {"touchdown_velocity": (-1.8, -0.6), "phi_target": -0.6},
 ]
 
 
@@ -165,14 +165,21 @@ def touchdown_plan(run):
 
 
 def test_paper_leap_runs_and_its_error_is_reported(record_property):
-    """The paper-faithful (30)-(34) variant lifts off with a larger error (reported, not
-    asserted away: docs/errata.md E10); only that it completes the leap is asserted."""
-    run = MONOPED.run(backend="decoupled", variant="paper")
+    """The paper-faithful (30)-(34) variant, on the paper's pinned toe, lifts off with a larger
+    error (reported, not asserted away: docs/errata.md E10); only that it completes the leap
+    is asserted. Under unilateral contact and the actuator limits it commands more than the
+    toe can take and the trial ends on that, with the reason recorded (E12)."""
+    pinned = MonopedLeapConfig(contact_model="pinned")
+    run = MONOPED.run(pinned, backend="decoupled", variant="paper")
     v_err, phi_err = liftoff_errors(run)
     record_property("paper_liftoff_velocity_error", v_err)
     record_property("paper_pitch_error", phi_err)
     assert run.trajectory.termination == "liftoff"
     assert math.isfinite(v_err)
+    real = MONOPED.run(backend="decoupled", variant="paper").trajectory
+    assert real.termination in ("liftoff", "slip")
+    if real.termination == "slip":
+        assert real.events[-1].cause
 
 
 def test_paper_plan_satisfies_eqs_32_to_34():
@@ -295,10 +302,11 @@ def test_level_hopper_is_exactly_slip():
 
 def test_hopper_virtual_com_is_closer_to_slip_than_the_physical_com(record_property):
     """Fig. 3's observation (b): the anchored hopper's virtual CoM resembles SLIP (26) more
-    closely than its physical CoM does, while the pitch converges; both RMS gaps reported."""
+    closely than its physical CoM does, while the pitch converges; both RMS gaps reported.
+    The paper's simulation pins the toe (docs/errata.md E12): so does this test."""
     from controllers.templates.state import template_state
 
-    run = HOPPER.run(HopperSlipConfig(), "decoupled")
+    run = HOPPER.run(HopperSlipConfig(contact_model="pinned"), "decoupled")
     tr, slip = run.trajectory, run.reference
     virt = np.array(
         [

@@ -58,13 +58,13 @@ def _rows_of(table, trial):
 
 @pytest.mark.parametrize("key", TRIALS)
 def test_replay_reproduces_the_recorded_efforts(runs, key):
-    """Plain and instrumented replays return the closed loop's ``tau`` to round-off: the
+    """Plain and instrumented replays return the closed loop's commanded ``tau`` to round-off: the
     timed computation is the closed loop's, and the timing wrappers do not change it."""
     run = runs[key]
     rec = Recording.from_run(run)
     for split in (False, True):
         rep = _replay(CONFIG, rec, split)
-        assert_allclose(rep.tau, run.trajectory.tau, rtol=1e-9, atol=1e-9)
+        assert_allclose(rep.tau, run.trajectory.tau_commanded, rtol=1e-9, atol=1e-9)
 
 
 def test_every_replay_is_checked(table):
