@@ -16,10 +16,13 @@ __all__ = [
     "CVXPY_REFERENCE_STATIC_REG",
     "CVXPY_REFERENCE_TOL",
     "DAQP_PRIMAL_TOL",
+    "FRICTION_MARGIN",
+    "MAX_FRICTION_MARGIN",
     "OSQP_EPS",
     "PASSIVE_EFFORT_RTOL",
     "PERIOD_MULTIPLE_RTOL",
     "PROP3_MIN_RTOL",
+    "REMAP_ATOL",
     "REPLAN_DUE_RTOL",
 ]
 
@@ -46,9 +49,31 @@ ACTIVE_ROW_ATOL = 1e-7
 #: relative slack [-]: the loop's clock accumulates one rounding per step (~1e-16 relative).
 REPLAN_DUE_RTOL = 1e-9
 
+#: The MPC re-maps a planned toe force when, through the current geometry, it leaves the
+#: friction cone or the effort bounds by more than this [N or N m]: a plan meets its rows to
+#: the solver's primal tolerance (<= 1e-9 relative, <= ~1e-6 absolute on these ~1e2 N forces),
+#: which is round-off, not a geometry change; anything physical is far larger (the contact
+#: tolerance is ~3e-4 N on the 3 kg monoped).
+REMAP_ATOL = 1e-5
+
 #: The MPC's re-plan period must be a multiple of the control period up to this relative
 #: error [-] (decimal periods such as 0.01 / 0.001 are not exact in binary).
 PERIOD_MULTIPLE_RTOL = 1e-9
+
+# ----------------------------------------------------------------------------- contact
+#: Default relative friction margin of the traction QP and the MPC [-]: they plan with
+#: mu_c = (1 - margin) mu. Why: the plant holds the efforts over a control period (ZOH),
+#: and under a held effort the toe force turns with the leg (f = -A_theta^{-T} B tau): at
+#: the leap's joint rates (shank ~2 m/s on 0.3 m, hip and pitch ~10 rad/s) by up to ~1e-2
+#: rad per 1 ms. A force planned on the boundary of the cone of half-angle atan(mu) then
+#: leaves it. The margin narrows the cone by ~margin mu / (1 + mu^2) rad (0.025 rad at
+#: mu = 1), above that turn and well below the uncertainty of a real mu (a few per cent
+#: of which this is a fraction); the simulator's contact tolerance (1e-5) cannot absorb it.
+FRICTION_MARGIN = 0.05
+
+#: Largest friction margin accepted [-]: mu_c = 0.1 mu still spans a cone (the MPC's cone
+#: coordinates need mu_c > 0); a larger margin discards the friction the robot has.
+MAX_FRICTION_MARGIN = 0.9
 
 # ----------------------------------------------------------------------------- QP solvers
 #: OSQP eps_abs = eps_rel [-]: its default 1e-3 gives newton-sized force errors here
@@ -72,5 +97,8 @@ DAQP_PRIMAL_TOL = 1e-9
 CVXPY_REFERENCE_TOL = 1e-12
 
 #: Clarabel's KKT static regularization in the cvxpy reference [-] (default 1e-8), lowered so
-#: that the reference reaches CVXPY_REFERENCE_TOL instead of stalling ("insufficient progress").
-CVXPY_REFERENCE_STATIC_REG = 1e-10
+#: that the reference reaches CVXPY_REFERENCE_TOL instead of stalling ("insufficient
+#: progress" or "almost solved"): 1e-8 leaves the hard test instance at ~2e-6 of the exact
+#: plan, 1e-10 stalls on the relinearized model once the effort rows are in; 1e-9 reaches
+#: the tolerance on every test instance with and without them.
+CVXPY_REFERENCE_STATIC_REG = 1e-9

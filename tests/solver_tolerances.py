@@ -12,8 +12,13 @@ copied), never from a run:
 ``plan_rtol`` (MPC plans, relative inf-norm of the planned forces against the daqp plan)
     daqp 1e-8 (exact active-set KKT solve: round-off cond(H) eps ~ 1e-13 and primal_tol
     1e-9 N on forces of ~1e2 N); osqp 1e-6 (eps 1e-9 with polishing; an unpolished ADMM
-    iterate is cond(H) ~ 4e2 times its residual); clarabel 1e-5 (an interior point with gap
-    tol 1e-10 places x to ~sqrt(tol) near a binding constraint); the cvxpy reference
+    iterate is cond(H) ~ 4e2 times its residual); clarabel 1e-4: an interior point with gap
+    tol 1e-10 places x to ~sqrt(tol) = 1e-5 of the scale of the constrained quantities near a
+    binding constraint, and with the effort rows that scale is the actuators' (the 150 N
+    shank limit), up to ~5x the largest force of a limit-bound plan (~30 N on the hard
+    instance), which the relative error is taken against (its worst case,
+    sqrt(2 tol (1 + |J*|) / lambda_min(H)) with |J*| <= ~3e5 and lambda_min(H) >= 2 R = 0.01
+    in cone coordinates, is 0.08 N, looser still); the cvxpy reference
     sqrt(CVXPY_REFERENCE_TOL) = 1e-6.
 ``primal_atol``, ``primal_rtol`` (MPC friction rows, in force units [N])
     daqp: primal_tol; osqp: eps_abs + eps_rel |A x| with |A x| <= (1 + mu) |U| <= 2 |U|
@@ -58,7 +63,7 @@ TOLERANCES: dict[str, SolverTolerance] = {
     "daqp": SolverTolerance({Status.OK: DAQP_PRIMAL_TOL}, 1e-8, DAQP_PRIMAL_TOL, 0.0),
     "osqp": SolverTolerance({Status.OK: OSQP_EPS}, 1e-6, OSQP_EPS, 2 * OSQP_EPS),
     "clarabel": SolverTolerance(
-        {Status.OK: CLARABEL_TOL, Status.INACCURATE: CLARABEL_REDUCED_TOL}, 1e-5
+        {Status.OK: CLARABEL_TOL, Status.INACCURATE: CLARABEL_REDUCED_TOL}, 1e-4
     ),
     "cvxpy": SolverTolerance({}, math.sqrt(CVXPY_REFERENCE_TOL)),
 }

@@ -331,18 +331,24 @@ def _plan(model, state, command, ups0=None, **options):
     return b.plan.copy(), b
 
 
+@pytest.mark.parametrize("limits", [False, True], ids=["no-limits", "limits"])
 @pytest.mark.parametrize("relin", [False, True], ids=["Upsilon0=0", "Upsilon0!=0"])
 @pytest.mark.parametrize("name", ["easy", "hard"])
-def test_forms_and_solvers_give_the_same_plan(case, name, relin, record_property):
-    """Paper form (3N inputs, A_g, A_mu), fast form in cone coordinates (bounds only) and
-    with friction rows, and the non-condensed cvxpy problem plan the same toe forces; every
-    solver matches the daqp plan to its stated tolerance (module docstring). ``easy``: the
-    conformance case, no friction row active; ``hard``: a push target far from the current
-    velocity, many cone rows active."""
+def test_forms_and_solvers_give_the_same_plan(case, name, relin, limits, record_property):
+    """Paper form (3N inputs, A_g, A_mu), fast form in cone coordinates (bounds, plus the
+    effort rows) and with friction rows, and the non-condensed cvxpy problem plan the same
+    toe forces; every solver matches the daqp plan to its stated tolerance (module
+    docstring). ``easy``: the conformance case, no friction row active; ``hard``: a push
+    target far from the current velocity, many cone rows active (the cone of the planning
+    mu_c = (1 - friction_margin) mu). ``limits``: the model's actuator limits as effort rows
+    (App. D's problem without them); some bind in both instances (asserted, so the check of
+    the rows in every form is not vacuous)."""
     model, state, command = _instance(case, name)
     ups0 = UPS_NONZERO if relin else None
-    mu = model.friction
-    ref, _ = _plan(model, state, command, ups0)  # daqp, fast form, cone coordinates
+    opts_limits = {"actuator_limits": limits}
+    ref, b = _plan(model, state, command, ups0, **opts_limits)  # daqp, fast, cone coordinates
+    mu = b.mu
+    assert mu == (1 - b.options.friction_margin) * model.friction
     scale = float(np.abs(ref).max())
     slack = cone_slack(ref, mu)
     active = int(np.count_nonzero(slack <= 1e-6 * scale))
@@ -351,16 +357,34 @@ def test_forms_and_solvers_give_the_same_plan(case, name, relin, record_property
         assert active == 0 and np.all(ref[:, 1] < -1e-6 * scale)
     else:
         assert active >= N // 5  # at least 20 of the 200 rows bind
+    tau = np.abs(np.einsum("kij,kj->ki", _stage_rows(b, state), ref))
+    peaks = model.effort_limits
+    if limits:  # within the limits, on them in some stages
+        tol = TOLERANCES["daqp"].primal(scale) + RTOL_ROUNDOFF * peaks
+        assert np.all(tau <= peaks + tol)
+        binding = int(np.count_nonzero(tau >= peaks - tol))
+        record_property("active_limit_rows", binding)
+        assert binding > 0
+    else:  # App. D's plan needs more than the actuators have
+        assert np.any(tau > peaks)
     pytest.importorskip("cvxpy")
-    ref_cvx, _ = _plan(model, state, command, ups0, solver="cvxpy")  # strict by default
+    ref_cvx, _ = _plan(model, state, command, ups0, solver="cvxpy", **opts_limits)
     errors = {"cvxpy-reference": rel_err(ref_cvx, ref)}
     assert errors["cvxpy-reference"] <= TOLERANCES["cvxpy"].plan_rtol
     for form, opts in FORMS.items():
         for solver in ("daqp", "osqp", "clarabel"):
-            plan, _ = _plan(model, state, command, ups0, solver=solver, **opts)
+            plan, _ = _plan(model, state, command, ups0, solver=solver, **opts, **opts_limits)
             errors[f"{form}/{solver}"] = err = rel_err(plan, ref)
             assert err <= TOLERANCES[solver].plan_rtol, (form, solver, err)
     record_property("max_rel_error_by_form_solver", errors)
+
+
+def _stage_rows(b: MPCBackend, state) -> np.ndarray:
+    """W_k^T (N, 2, 2) of the first plan of a stance: the re-plan state's leg Jacobian at
+    every stage (no previous prediction), from the plant model itself."""
+    toes = state.toes[list(state.stance_legs)]
+    jac = b.full_model.restrict(state.stance_legs).A_theta(state.x, toes)
+    return np.tile(jac.T, (b.N, 1, 1))
 
 
 def test_cvxpy_reference_is_strict_by_default(case):
@@ -427,7 +451,7 @@ def test_every_planned_force_is_in_the_friction_cone(monkeypatch, solver, option
     and f_z <= tol (lambda convention), tol from the solver's primal tolerance mapped through
     the cone coordinates (f_z = -(w_1 + w_2) / 2 mu) plus round-off; the cone binds in many
     of them (asserted, so the check is not vacuous). ``mu``: the controller's model's
-    friction coefficient (the plant's, 1, by default), which the MPC's rows use."""
+    friction coefficient (the plant's, 1, by default), whose mu_c the MPC's rows use."""
     own = None if mu is None else dataclasses.replace(plants.offset_hip_monoped(), friction=mu)
     run, b = _recorded_leap(
         monkeypatch,
@@ -438,8 +462,8 @@ def test_every_planned_force_is_in_the_friction_cone(monkeypatch, solver, option
     )
     assert run.trajectory.termination == "liftoff"
     assert len(b.log) >= 5
-    mu = b.mu
-    assert mu == (1.0 if own is None else 0.3)
+    mu = b.mu  # the planning mu_c = (1 - friction_margin) mu
+    assert mu == (1 - b.options.friction_margin) * (1.0 if own is None else 0.3)
     binding = 0
     for t, res, plan, _ in b.log:
         assert res.status is Status.OK, (t, res.status)
@@ -646,9 +670,10 @@ def test_recompute_period_must_be_a_multiple_of_the_tasks_control_period(
 def test_recompute_on_mode_change(case, on):
     """With ``recompute_on_mode_change`` a wait -> push switch between re-plan times
     re-plans at once (with the push weights); without it the wait plan is kept until the
-    period is due."""
+    period is due. Without effort rows: with them the re-plan's geometry comes from the wait
+    plan's prediction, which a fresh backend has not."""
     model, state, command, *_ = case
-    b = backend(model, state, recompute_on_mode_change=on)
+    b = backend(model, state, recompute_on_mode_change=on, actuator_limits=False)
     wait = command._replace(mode="wait")
     assert b.compute(0.0, state, wait).extras["replanned"] == 1.0
     assert b.compute(1e-3, state, wait).extras["replanned"] == 0.0
@@ -657,7 +682,7 @@ def test_recompute_on_mode_change(case, on):
     assert res.extras["replanned"] == float(on)
     assert (b.plan is not wait_plan) == on
     if on:  # the push plan from this state
-        push = backend(model, state).compute(2e-3, state, command)
+        push = backend(model, state, actuator_limits=False).compute(2e-3, state, command)
         assert_array_equal(res.u_T, push.u_T)
     due = (2e-3 if on else 0.0) + 0.01
     assert b.compute(due - 1e-3, state, command).extras["replanned"] == 0.0

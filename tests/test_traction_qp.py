@@ -78,8 +78,14 @@ INSIDE_MARGIN = 1.0
 
 
 # ---------------------------------------------------------------------- helpers
+#: The paper's QP as printed: the friction rows (29) with the model's mu itself and no effort
+#: rows (the backend's defaults add a friction margin and the model's actuator limits; the
+#: tests of sections 9-10 check those).
+PAPER_FORM = {"friction_margin": 0.0, "actuator_limits": False}
+
+
 def make_qp(solver: str, **options):
-    opts = dict(q_phi=Q_PHI, q_v=Q_V)
+    opts = dict(q_phi=Q_PHI, q_v=Q_V, **PAPER_FORM)
     opts.update(options)
     return controllers.make_backend("traction_qp", solver=solver, **opts)
 
@@ -530,7 +536,11 @@ def test_problem_size(template, friction, mu, limits):
     n_passive = sub.n - sub.m
     torque_limits = np.full(model.m, 1e3) if limits else ()
     own = model if mu is None else with_friction(model, mu)
-    qp = started(make_qp("daqp", friction=friction, torque_limits=torque_limits), own, legs)
+    qp = started(
+        make_qp("daqp", friction=friction, actuator_limits=limits, torque_limits=torque_limits),
+        own,
+        legs,
+    )
     size = qp.compute(0.0, state, command).problem
     assert size.variables == 1 + 2 * k
     # Hessian upper triangle: Q_phi, then Q_v (I_bar^T I_bar + eps I): 2k diagonal entries and
@@ -564,7 +574,7 @@ def test_torque_limits_are_respected(solver, template):
         tau_free = free.compute(0.0, inst.state, inst.command).tau
         # half of what the unlimited QP uses (floor 0.5 N / N m keeps every limit positive)
         limits = np.maximum(0.5 * np.abs(tau_free), 0.5)
-        qp = started(make_qp(solver, torque_limits=limits), model, legs)
+        qp = started(make_qp(solver, actuator_limits=True, torque_limits=limits), model, legs)
         res = qp.compute(0.0, inst.state, inst.command)
         assert res.fallback == ""
         ftol = feasibility_tol(solver, res.status, res)
@@ -696,7 +706,7 @@ def test_bad_option_names_the_field(field, value, shown):
 
 def test_torque_limits_of_the_wrong_length_are_refused_at_reset():
     model, state, _ = standard_case("FA")
-    qp = make_qp("daqp", torque_limits=[10.0, 10.0])
+    qp = make_qp("daqp", actuator_limits=True, torque_limits=[10.0, 10.0])
     with pytest.raises(
         ControllerError, match=re.escape(f"torque_limits has 2 entries; expected {model.m}")
     ):

@@ -4,24 +4,60 @@ Every ``recompute_period`` (10 ms as in the paper) the backend relinearizes the 
 model of :mod:`controllers.anchoring.mpc_model` at the measured state (Upsilon0 = 0 by default),
 discretizes it (ZOH, dt = 1 ms), condenses the horizon (N = 100) and solves the QP for the toe
 force plan; every control step it applies the planned toe force of the current step through
-the controller's own model (B tau = A_theta^T Upsilon, Sec. II).
+the controller's own model (B tau = A_theta^T Upsilon, Sec. II), re-mapped onto what the
+actuators and the friction cone allow at that step (below).
 
 Two QP forms with the same optimum:
 * ``form="paper"``: the 3N inputs u_k = (Upsilon_k, 1) with the equality A_g u_k = 1 and the
   friction rows A_mu u_k <= 0 for *every* input k = 0..N-1 (App. D writes 1..N-1). Kept for
   validation and the paper's problem size (nnz(H) = 70000 at N = 100, Upsilon0 = 0).
 * ``form="fast"``: u_3 = 1 substituted (2N inputs), and with ``cone=True`` cone coordinates
-  w_k = T Upsilon_k >= 0, T = [[-1, -mu], [1, -mu]] (w >= 0 is |f_x| <= -mu f_z with the
-  lambda convention of App. D's A_mu), so the QP is bound-constrained.
+  w_k = T Upsilon_k >= 0, T = [[-1, -mu_c], [1, -mu_c]] (w >= 0 is |f_x| <= -mu_c f_z with
+  the lambda convention of App. D's A_mu), so the friction rows are bounds.
 
-Mode weights Q = P and R for ``wait`` and ``push`` are App. D's; the target y* comes from the
-template controller's command: a constant per-mode target (``reference="constant"``) or the
-template's own rollout over the horizon (``reference="rollout"``). On a solver failure the
-previous plan, shifted, is used (``fallback="previous plan"``) or zero force if none.
+Friction and actuator limits (issue 10):
+* The friction rows use mu_c = (1 - ``friction_margin``) mu of the controller's model
+  (:data:`~controllers.tolerances.FRICTION_MARGIN`: under the held efforts the toe force turns
+  within a control period).
+* The actuator limits are rows of every form (``actuator_limits``, on by default): the stance
+  leg's joint efforts are linear in the toe force at a fixed configuration,
+  tau_k = W_k^T Upsilon_k with W_k = R(phi_k) D g(theta_k) the world leg Jacobian (the
+  A_theta block of (3)), bounded by the controller's model's ``effort_limits`` (the
+  torque-speed line, where finite, at the stage's predicted joint speeds). W_k is evaluated
+  on the *previous plan's predicted states*, shifted to the re-plan time and offset to start
+  at the measured state (stage 0 exact): the re-plan state's geometry held over 100 ms would
+  be wrong by the body's whole motion (~0.2 m and ~0.5 rad at the end of the horizon, tens of
+  N m of hip torque at 100 N), the prediction only by how far the body left the previous plan
+  in one re-plan period. The first plan of a stance has no prediction and uses the re-plan
+  state's geometry. W is evaluated exactly every :data:`GEOMETRY_STRIDE` stages and
+  interpolated linearly between (an O(stride^2) error, ~1e-3 relative).
+  In cone coordinates the bound-constrained QP becomes a QP with 2N block-diagonal rows;
+  with daqp it keeps the fast path (:class:`~controllers.solvers.daqp_.DaqpBoxSolver`: one
+  Cholesky factorization; if the unconstrained minimizer meets the bounds and the rows it is
+  the optimum, else daqp's least-distance problem with the rows as C L^{-T}).
+* Re-map between re-plans: at every control step the planned force of the step goes through
+  the *current* geometry; if its efforts leave the limits at the current joint speeds or
+  the force leaves the mu_c cone (beyond :data:`~controllers.tolerances.REMAP_ATOL`), it is
+  replaced by the nearest realizable force (a two-variable QP: the cone rows and the two
+  effort rows) and the step reports ``remap_clipped = 1`` and the change ``remap_correction``
+  [N]. The efforts are then clipped to the bounds exactly (solver round-off), so the plant
+  never saturates a command of the MPC.
+
+Mode weights Q = P and R for ``wait`` and ``push``: the named set ``weights`` (``"leap"``, this
+study's default, :data:`LEAP_WEIGHTS`; ``"paper"``, App. D's :data:`PAPER_WEIGHTS`), each
+entry replaceable by ``q_wait``, ``r_wait``, ``q_push``, ``r_push``. The target y* comes from
+the template controller's command: the template's own rollout over the horizon
+(``reference="rollout"``, the default) or a constant per-mode target (``"constant"``, App. D's
+reading). On a solver failure the previous plan, shifted, is used (``fallback="previous
+plan"``) or zero force if none.
 
 The control period comes with every stance's :class:`~controllers.interface.AnchoringTask`;
-the re-plan period must be a multiple of it. The friction coefficient mu of the rows is the
-controller's model's. The pitch gains of the task are not used (the weights steer the pitch).
+the re-plan period must be a multiple of it. The pitch gains of the task are not used (the
+weights steer the pitch).
+
+Extras per call: ``replanned``, ``plan_index``, ``remap_clipped``, ``remap_correction``; on a
+re-plan also ``qp_path`` and the plan's ``active_friction_rows`` and ``active_limit_rows``
+(rows within :data:`~controllers.tolerances.ACTIVE_ROW_ATOL` of a bound, over the horizon).
 """
 
 from __future__ import annotations
@@ -40,6 +76,7 @@ from controllers.anchoring.mpc_model import (
     condensed_cost,
     discretize,
     linearize,
+    predict,
     prepare,
 )
 from controllers.anchoring.mpc_reference import CVXPY, solve_reference
@@ -62,11 +99,27 @@ from controllers.interface import (
     TemplateCommand,
 )
 from controllers.solvers import QPSolver, make_solver, solver_class
-from controllers.solvers.daqp_ import DaqpBoxSolver
-from controllers.tolerances import PERIOD_MULTIPLE_RTOL, REPLAN_DUE_RTOL
-from plants import FloatingTorsoModel, HybridState
+from controllers.solvers.daqp_ import BlockRows, DaqpBoxSolver, DaqpSolver
+from controllers.tolerances import (
+    ACTIVE_ROW_ATOL,
+    FRICTION_MARGIN,
+    MAX_FRICTION_MARGIN,
+    PERIOD_MULTIPLE_RTOL,
+    REMAP_ATOL,
+    REPLAN_DUE_RTOL,
+)
+from plants import FloatingTorsoModel, HybridState, effort_bounds
 
-__all__ = ["MAX_HORIZON", "PAPER_WEIGHTS", "SOLVERS", "MPCBackend", "MPCOptions"]
+__all__ = [
+    "GEOMETRY_STRIDE",
+    "LEAP_WEIGHTS",
+    "MAX_HORIZON",
+    "PAPER_WEIGHTS",
+    "SOLVERS",
+    "WEIGHT_SETS",
+    "MPCBackend",
+    "MPCOptions",
+]
 
 #: App. D's diagonal weights (Q = P) on y = (p_x, p_z, phi, pdot_x, pdot_z, phidot) and R on
 #: u = (f_x, f_z, 1), for the wait and push modes of Fig. 4.
@@ -74,6 +127,15 @@ PAPER_WEIGHTS = {
     "wait": ((0.0, 5000.0, 2000.0, 0.0, 50.0, 2.0), (0.01, 0.01, 0.0)),
     "push": ((0.0, 0.0, 10.0, 500.0, 500.0, 10.0), (0.01, 0.01, 0.0)),
 }
+
+#: This study's weights for the leap under the actuator limits (``weights="leap"``).
+LEAP_WEIGHTS = {
+    "wait": ((0.0, 5000.0, 2000.0, 0.0, 50.0, 2.0), (0.01, 0.01, 0.0)),
+    "push": ((0.0, 0.0, 2000.0, 500.0, 500.0, 10.0), (0.01, 0.01, 0.0)),
+}
+
+#: The named weight sets of the ``weights`` option.
+WEIGHT_SETS = {"leap": LEAP_WEIGHTS, "paper": PAPER_WEIGHTS}
 
 #: Accepted values of the ``solver`` option: the QP solvers and the cvxpy reference.
 SOLVERS = ("daqp", "osqp", "clarabel", CVXPY.name)
@@ -85,6 +147,12 @@ SOLVERS = ("daqp", "osqp", "clarabel", CVXPY.name)
 MAX_HORIZON = 1000
 #: Largest ``max_iter`` accepted (0 keeps the solver's default).
 MAX_ITER_LIMIT = 1_000_000
+
+#: The leg Jacobian of the effort rows is evaluated exactly every this many stages (and at
+#: the last) and interpolated linearly between: 11 evaluations at N = 100 (~35 us) instead
+#: of 100 (~330 us). Over 10 stages (10 ms) the leg turns by <= ~0.1 rad and stretches by
+#: <= ~2 cm, so the interpolation error (second order) is ~1e-3 of the efforts.
+GEOMETRY_STRIDE = 10
 
 #: Codes of ``qp_path`` in the diagnostics: which way the QP was solved.
 _QP_PATHS = {
@@ -110,21 +178,33 @@ class MPCOptions:
     recompute_period : float
         Re-solve every this long [s], > 0; a multiple of the control period (paper: 10 ms).
     friction : bool
-        Include the friction rows (paper: on), with the controller's model's mu.
+        Include the friction rows (paper: on), with mu_c = (1 - friction_margin) mu of the
+        controller's model.
+    friction_margin : float
+        Relative friction margin [-], from 0 to
+        :data:`~controllers.tolerances.MAX_FRICTION_MARGIN` (default
+        :data:`~controllers.tolerances.FRICTION_MARGIN`, with its reason).
+    actuator_limits : bool
+        Include the effort rows with the controller's model's actuator limits and re-map
+        every step's force onto them (module docstring); False: App. D's problem.
     form : {"fast", "paper"}
         QP form (module docstring).
     cone : bool
-        Fast form in cone coordinates (bound-constrained); needs mu > 0.
+        Fast form in cone coordinates (bound-constrained up to the effort rows); needs
+        mu_c > 0.
     solver : {"daqp", "osqp", "clarabel", "cvxpy"}
         QP solver; ``cvxpy`` solves the non-condensed problem (states as variables) - slow,
         the reference in tests (:mod:`controllers.anchoring.mpc_reference`).
-    reference : {"constant", "rollout"}
+    reference : {"rollout", "constant"}
         Reading of y* (module docstring).
+    weights : {"leap", "paper"}
+        Named weight set (:data:`WEIGHT_SETS`).
     q_wait, q_push : tuple of 6 float
         Diagonal of Q = P in the wait / push mode on (p_x [1/m^2], p_z [1/m^2], phi
-        [1/rad^2], pdot_x, pdot_z [s^2/m^2], phidot [s^2/rad^2]), each >= 0; App. D's.
+        [1/rad^2], pdot_x, pdot_z [s^2/m^2], phidot [s^2/rad^2]), each >= 0; empty: the
+        weight set's.
     r_wait, r_push : tuple of 3 float
-        Diagonal of R on (f_x, f_z [1/N^2], u_3 [-]), each >= 0; App. D's.
+        Diagonal of R on (f_x, f_z [1/N^2], u_3 [-]), each >= 0; empty: the weight set's.
     relinearize_upsilon : bool
         Linearize about the previous plan's first force instead of Upsilon0 = 0.
     recompute_on_mode_change : bool
@@ -137,14 +217,17 @@ class MPCOptions:
     dt: float = 1e-3
     recompute_period: float = 0.01
     friction: bool = True
+    friction_margin: float = FRICTION_MARGIN
+    actuator_limits: bool = True
     form: str = "fast"
     cone: bool = True
     solver: str = "daqp"
-    reference: str = "constant"
-    q_wait: tuple[float, ...] = PAPER_WEIGHTS["wait"][0]
-    r_wait: tuple[float, ...] = PAPER_WEIGHTS["wait"][1]
-    q_push: tuple[float, ...] = PAPER_WEIGHTS["push"][0]
-    r_push: tuple[float, ...] = PAPER_WEIGHTS["push"][1]
+    reference: str = "rollout"
+    weights: str = "leap"
+    q_wait: tuple[float, ...] = ()
+    r_wait: tuple[float, ...] = ()
+    q_push: tuple[float, ...] = ()
+    r_push: tuple[float, ...] = ()
     relinearize_upsilon: bool = False
     recompute_on_mode_change: bool = True
     max_iter: int = 0
@@ -153,16 +236,35 @@ class MPCOptions:
         check_option_int("horizon", self.horizon, 1, MAX_HORIZON)
         check_option_range("dt", self.dt, low=0.0, unit="s")
         check_option_range("recompute_period", self.recompute_period, low=0.0, unit="s")
-        for name in ("friction", "cone", "relinearize_upsilon", "recompute_on_mode_change"):
+        for name in (
+            "friction",
+            "actuator_limits",
+            "cone",
+            "relinearize_upsilon",
+            "recompute_on_mode_change",
+        ):
             check_option_bool(name, getattr(self, name))
+        check_option_range(
+            "friction_margin",
+            self.friction_margin,
+            low=0.0,
+            low_inclusive=True,
+            high=MAX_FRICTION_MARGIN,
+        )
         check_option_choice("form", self.form, ("fast", "paper"))
         check_option_choice("solver", self.solver, SOLVERS, UnknownSolver)
-        check_option_choice("reference", self.reference, ("constant", "rollout"))
+        check_option_choice("reference", self.reference, ("rollout", "constant"))
+        check_option_choice("weights", self.weights, tuple(WEIGHT_SETS))
         for name, size in (("q_wait", 6), ("r_wait", 3), ("q_push", 6), ("r_push", 3)):
-            object.__setattr__(
-                self, name, check_option_floats(name, getattr(self, name), size=size)
-            )
+            value = getattr(self, name)
+            if len(value) if isinstance(value, tuple | list) else True:
+                object.__setattr__(self, name, check_option_floats(name, value, size=size))
         check_option_int("max_iter", self.max_iter, 0, MAX_ITER_LIMIT)
+
+    def mode_weights(self, mode: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(diag Q, diag R) of ``mode`` ("wait" or "push"): the set's, or the override."""
+        q, r = WEIGHT_SETS[self.weights][mode]
+        return getattr(self, f"q_{mode}") or q, getattr(self, f"r_{mode}") or r
 
 
 class _Plan(NamedTuple):
@@ -177,6 +279,22 @@ class _Plan(NamedTuple):
     size: ProblemSize
     path: str
     error: str = ""
+
+
+class _QP(NamedTuple):
+    """The QP of one re-plan in the decision variables of the form:
+    min 1/2 x^T H x + f^T x s.t. ``lower_x <= x`` (the cone bounds; None: none),
+    ``a_lower <= a x <= a_upper`` (dense rows, pattern ``a_pattern``) and the block-diagonal
+    effort ``rows`` (None: none)."""
+
+    h: np.ndarray
+    f: np.ndarray
+    lower_x: np.ndarray | None
+    a: np.ndarray
+    a_lower: np.ndarray
+    a_upper: np.ndarray
+    a_pattern: np.ndarray
+    rows: BlockRows | None
 
 
 class MPCBackend(AnchoringBackend):
@@ -206,10 +324,10 @@ class MPCBackend(AnchoringBackend):
         self.N, self.dt, self.period = opts.horizon, opts.dt, opts.recompute_period
         self.on_mode_change = opts.recompute_on_mode_change
         self.friction, self.form, self.cone = opts.friction, opts.form, opts.cone
-        self.weights = {
-            "wait": (np.diag(opts.q_wait), np.diag(opts.r_wait)),
-            "push": (np.diag(opts.q_push), np.diag(opts.r_push)),
-        }
+        self.weights = {}
+        for mode in ("wait", "push"):
+            q, r = opts.mode_weights(mode)
+            self.weights[mode] = (np.diag(q), np.diag(r))
         self.model: FloatingTorsoModel | None = None
         prepare()  # build the CasADi model once, outside the control loop
 
@@ -229,17 +347,85 @@ class MPCBackend(AnchoringBackend):
         self.model = model.restrict(legs)
         self.legs = legs
         self.actuators = model.actuator_slice(legs)
-        self.mu = self.model.friction
+        self.mu = (1.0 - self.options.friction_margin) * self.model.friction  # mu_c
         if self.form == "fast" and self.cone and self.friction and self.mu <= 0:
             raise ControllerError("cone coordinates need mu > 0; use cone=False for mu = 0")
         self.params = (self.model.mass, self.model.inertia, self.model.gravity)
+        peaks = self.model.effort_limits
+        on = self.options.actuator_limits
+        self.limited = np.flatnonzero(np.isfinite(peaks)) if on else np.zeros(0, dtype=int)
+        self.peaks = peaks[self.limited]
+        self.no_load = self.model.no_load_speeds[self.limited]
+        self.speed_limited = bool(np.isfinite(self.no_load).any())
+        self.cone_rows = np.array([[-1.0, -self.mu], [1.0, -self.mu]])  # T: T Upsilon >= 0
         self.plan: np.ndarray | None = None  # (N, 2) toe forces Upsilon
+        self.predicted: np.ndarray | None = None  # (N + 1, 6) states the plan predicts
         self.t_plan = -math.inf
         self.mode: str | None = None
         self.solver: QPSolver | None = None
         self.box: DaqpBoxSolver | None = None
+        self.projector: DaqpSolver | None = None
         self.size: ProblemSize | None = None
         self.sizes: dict[str, ProblemSize] = {}
+
+    # ------------------------------------------------------------------ geometry and limits
+    def _jacobian(self, x: np.ndarray, toe: np.ndarray) -> np.ndarray:
+        """World leg Jacobian W = R(phi) D g(theta) at body configuration x (3,), toe fixed."""
+        assert self.model is not None
+        return self.model.leg_jacobians(x, toe[None, :])[0]
+
+    def _bounds(self, y: np.ndarray, toe: np.ndarray, jac: np.ndarray) -> np.ndarray:
+        """(2, r) effort bounds of the limited actuators at body state y (6,): the peaks, or
+        the torque-speed line at the joint speeds of (2) with the toe fixed,
+        W theta_dot = -(pdot + phidot J (a - p))."""
+        if not self.speed_limited:
+            return np.array((-self.peaks, self.peaks))
+        rx, rz = toe[0] - y[0], toe[1] - y[1]
+        toe_velocity = np.array([y[3] - y[5] * rz, y[4] + y[5] * rx])
+        speeds = -np.linalg.solve(jac, toe_velocity)
+        bounds = effort_bounds(self.peaks, self.no_load, speeds[self.limited])
+        return np.array((bounds.lower, bounds.upper))
+
+    def _geometry_states(self, t: float, y0: np.ndarray) -> np.ndarray:
+        """(N, 6) states for the effort rows: the previous plan's prediction shifted to t
+        (beyond its horizon extrapolated at its last velocity) and offset to start at y0; y0
+        throughout without a previous plan (module docstring)."""
+        n = self.N
+        prev = self.predicted
+        if prev is None:
+            return np.tile(y0, (n, 1))
+        shift = max(0, round((t - self.t_plan) / self.dt))
+        stage = np.arange(n) + shift
+        states = prev[np.minimum(stage, n)].copy()
+        beyond = np.maximum(stage - n, 0) * self.dt
+        states[:, :3] += beyond[:, None] * prev[n, 3:]
+        states += y0 - prev[min(shift, n)]
+        return states
+
+    def _limit_rows(self, t: float, y0: np.ndarray, toe: np.ndarray) -> BlockRows | None:
+        """The effort rows tau_k = W_k^T Upsilon_k of the limited actuators over the horizon,
+        in Upsilon coordinates (None without limits)."""
+        if not self.limited.size:
+            return None
+        n = self.N
+        states = self._geometry_states(t, y0)
+        knots = np.unique(np.r_[np.arange(0, n, GEOMETRY_STRIDE), n - 1])
+        jac = np.array([self._jacobian(states[k, :3], toe) for k in knots])  # (K, 2, 2)
+        bounds = np.array([self._bounds(states[k], toe, j) for k, j in zip(knots, jac)])
+        stages = np.arange(n)
+        if len(knots) == n:
+            w, b = jac, bounds
+        else:
+            w = np.empty((n, 2, 2))
+            for i in range(2):
+                for j in range(2):
+                    w[:, i, j] = np.interp(stages, knots, jac[:, i, j])
+            b = np.empty((n, 2, len(self.limited)))
+            for i in range(2):
+                for j in range(len(self.limited)):
+                    b[:, i, j] = np.interp(stages, knots, bounds[:, i, j])
+        blocks = np.ascontiguousarray(w.transpose(0, 2, 1)[:, self.limited, :])  # W^T rows
+        return BlockRows(blocks, b[:, 0].ravel(), b[:, 1].ravel())
 
     # ------------------------------------------------------------------ QP assembly
     def _reference(self, command: TemplateCommand, y0: np.ndarray) -> np.ndarray:
@@ -255,57 +441,81 @@ class MPCBackend(AnchoringBackend):
         mu = self.mu
         return np.array([[-0.5, 0.5], [-0.5 / mu, -0.5 / mu]])
 
-    def _qp(self, cost):
-        """(H, f, A, lower, upper) of the QP in the decision variables of the form."""
+    def _qp(self, cost: CondensedCost, rows: BlockRows | None) -> _QP:
+        """The QP in the decision variables of the form (:class:`_QP`); ``rows`` are the
+        effort rows in Upsilon coordinates."""
         n = self.N
         h, f = cost.H, cost.f
         if self.form == "paper":
-            rows: list[np.ndarray] = [np.zeros((n, 3 * n))]
+            dense: list[np.ndarray] = [np.zeros((n, 3 * n))]
             lower, upper = [np.ones(n)], [np.ones(n)]
-            rows[0][np.arange(n), 3 * np.arange(n) + 2] = 1.0  # A_g u_k = 1 for every k
+            dense[0][np.arange(n), 3 * np.arange(n) + 2] = 1.0  # A_g u_k = 1 for every k
             if self.friction:
                 a_mu = np.array([[-1.0, self.mu, 0.0], [1.0, self.mu, 0.0], [0.0, 1.0, 0.0]])
-                rows.append(np.kron(np.eye(n), a_mu))
+                dense.append(np.kron(np.eye(n), a_mu))
                 lower.append(np.full(3 * n, -np.inf))
                 upper.append(np.zeros(3 * n))
-            return h, f, np.vstack(rows), np.concatenate(lower), np.concatenate(upper)
+            a = np.vstack(dense)
+            paper_rows = None
+            if rows is not None:  # (f_x, f_z, 1): the effort rows do not touch u_3
+                blocks = np.concatenate((rows.blocks, np.zeros((n, len(self.limited), 1))), 2)
+                paper_rows = BlockRows(blocks, rows.lower, rows.upper)
+            return _QP(
+                h, f, None, a, np.concatenate(lower), np.concatenate(upper), a != 0, paper_rows
+            )
+        if self.friction and self.cone:  # condensed directly in w (see replan)
+            cone_rows = None
+            if rows is not None:
+                cone_rows = BlockRows(rows.blocks @ self._transform(), rows.lower, rows.upper)
+            empty = np.zeros((0, 2 * n))
+            return _QP(h, f, np.zeros(2 * n), empty, np.zeros(0), np.zeros(0), empty, cone_rows)
         if not self.friction:
-            return h, f, np.zeros((0, 2 * n)), np.zeros(0), np.zeros(0)
-        if self.cone:  # condensed directly in w (see replan): only the bounds w >= 0 remain
-            return h, f, np.zeros((0, 2 * n)), np.zeros(2 * n), np.full(2 * n, np.inf)
+            empty = np.zeros((0, 2 * n))
+            return _QP(h, f, None, empty, np.zeros(0), np.zeros(0), empty != 0, rows)
         per_step = np.array(
             [[-1.0, self.mu], [1.0, self.mu]] + ([[0.0, 1.0]] if self.mu == 0 else [])
         )
         a = np.kron(np.eye(n), per_step)
-        return h, f, a, np.full(a.shape[0], -np.inf), np.zeros(a.shape[0])
+        return _QP(h, f, None, a, np.full(a.shape[0], -np.inf), np.zeros(a.shape[0]), a != 0, rows)
 
-    def _solve_dense(self, h, f, a, lower, upper):
+    def _solve_dense(self, qp: _QP):
         """Solve the QP; returns (x, status, iterations, update time, solve time, path).
 
-        Bounds-only problems (cone coordinates) with daqp go through
-        :class:`~controllers.solvers.daqp_.DaqpBoxSolver`; other solvers get A = I for the
-        bounds. The solver update (new H, f, bounds) is timed apart from the solve.
+        Problems without dense rows (cone coordinates, or no friction) with daqp go through
+        :class:`~controllers.solvers.daqp_.DaqpBoxSolver` (effort rows included); other
+        solvers get A = [I (the bounds); dense rows; effort rows]. The solver update (new H,
+        f, A, bounds) is timed apart from the solve.
         """
-        nv = h.shape[0]
-        bounds_only = a.shape[0] == 0 and np.any(np.isfinite(lower) | np.isfinite(upper))
-        if a.shape[0] == 0 and not bounds_only:  # unconstrained: one Cholesky solve
-            start = time.perf_counter()
-            x = scipy.linalg.cho_solve(scipy.linalg.cho_factor(h), -f)
+        nv = qp.h.shape[0]
+        if qp.lower_x is None and qp.a.shape[0] == 0 and qp.rows is None:
+            start = time.perf_counter()  # unconstrained: one Cholesky solve
+            x = scipy.linalg.cho_solve(scipy.linalg.cho_factor(qp.h), -qp.f)
             status = Status.OK if np.all(np.isfinite(x)) else Status.ERROR
             return x, status, 0, 0.0, time.perf_counter() - start, "unconstrained"
-        if bounds_only and self.options.solver == "daqp":
+        if qp.a.shape[0] == 0 and self.options.solver == "daqp":
             if self.box is None:
                 self.box = DaqpBoxSolver(**self._solver_settings)
-            sol, path = self.box.solve(h, f, lower)
+            bounds = qp.lower_x if qp.lower_x is not None else np.full(nv, -np.inf)
+            sol, path = self.box.solve(qp.h, qp.f, bounds, qp.rows)
             return sol.x, sol.status, sol.iterations, 0.0, sol.solve_time_s, path
-        if bounds_only:
-            a = np.eye(nv)
+        mats, lower, upper, pattern = [qp.a], [qp.a_lower], [qp.a_upper], [qp.a_pattern]
+        if qp.lower_x is not None:
+            mats.insert(0, np.eye(nv))
+            lower.insert(0, qp.lower_x)
+            upper.insert(0, np.full(nv, np.inf))
+            pattern.insert(0, np.eye(nv, dtype=bool))
+        if qp.rows is not None:
+            mats.append(qp.rows.dense())
+            lower.append(qp.rows.lower)
+            upper.append(qp.rows.upper)
+            pattern.append(qp.rows.pattern())
+        a_all, lo, up = np.vstack(mats), np.concatenate(lower), np.concatenate(upper)
         start = time.perf_counter()
         if self.solver is None:
             self.solver = make_solver(self.options.solver, **self._solver_settings)
-            self.solver.setup(h, f, a, lower, upper, pattern=a != 0)
+            self.solver.setup(qp.h, qp.f, a_all, lo, up, pattern=np.vstack(pattern))
         else:
-            self.solver.update(H=h, f=f, lower=lower, upper=upper)
+            self.solver.update(H=qp.h, f=qp.f, A=a_all, lower=lo, upper=up)
         update = time.perf_counter() - start
         sol = self.solver.solve()
         return sol.x, sol.status, sol.iterations, update, sol.solve_time_s, self.options.solver
@@ -332,38 +542,43 @@ class MPCBackend(AnchoringBackend):
             return x.reshape(self.N, 2) @ self._transform().T  # Upsilon = T^-1 w
         return x.reshape(self.N, 2)
 
-    def _structural_size(self, mode: str, cost: CondensedCost, h, a) -> ProblemSize:
+    def _structural_size(self, mode: str, cost: CondensedCost, qp: _QP) -> ProblemSize:
         """Problem size, counted once per mode and stance (the pattern does not change)."""
         cached = self.sizes.get(mode)
         if cached is not None:
             return cached
-        bounds = h.shape[0] if (self.friction and a.shape[0] == 0) else 0
+        bounds = qp.h.shape[0] if qp.lower_x is not None else 0
+        n_rows = 0 if qp.rows is None else qp.rows.lower.size
+        nnz_rows = 0 if qp.rows is None else int(qp.rows.pattern().sum())
         size = self.sizes[mode] = self._size(
-            h.shape[0],
-            a.shape[0] + bounds,
+            qp.h.shape[0],
+            qp.a.shape[0] + bounds + n_rows,
             int(np.count_nonzero(np.triu(cost.H))),
-            int(np.count_nonzero(a)) + bounds,
+            int(np.count_nonzero(qp.a_pattern)) + bounds + nnz_rows,
             int(np.count_nonzero(cost.H)),
         )
         return size
 
-    def _plan_condensed(self, start: float, lin, y0, ref, q, r, mode: str) -> _Plan:
+    def _plan_condensed(
+        self, start: float, lin, y0, ref, q, r, mode: str, rows: BlockRows | None
+    ) -> _Plan:
         """Condense, assemble and solve the QP of the form."""
         cost = self._condense(lin, y0, ref, q, r)
-        h, f, a, lower, upper = self._qp(cost)
+        qp = self._qp(cost, rows)
         build = time.perf_counter() - start
-        x, status, iters, update, solve_time, path = self._solve_dense(h, f, a, lower, upper)
-        size = self._structural_size(mode, cost, h, a)
+        x, status, iters, update, solve_time, path = self._solve_dense(qp)
+        size = self._structural_size(mode, cost, qp)
         return _Plan(self._forces(x), status, iters, build + update, solve_time, size, path)
 
-    def _plan_reference(self, start: float, lin, y0, ref, q, r) -> _Plan:
+    def _plan_reference(self, start: float, lin, y0, ref, q, r, rows: BlockRows | None) -> _Plan:
         """The non-condensed cvxpy reference (:mod:`controllers.anchoring.mpc_reference`)."""
         build = time.perf_counter() - start
         sol = solve_reference(
-            lin, y0, ref, q, r, self.mu if self.friction else None, self.options.max_iter
+            lin, y0, ref, q, r, self.mu if self.friction else None, self.options.max_iter, rows
         )
         n = self.N
-        size = self._size(8 * n + 6, 9 * n + 6, 8 * n, 0, 0)
+        n_rows = 0 if rows is None else rows.lower.size
+        size = self._size(8 * n + 6, 9 * n + 6 + n_rows, 8 * n, 0, 0)
         return _Plan(
             sol.forces,
             sol.status,
@@ -375,12 +590,13 @@ class MPCBackend(AnchoringBackend):
             sol.error,
         )
 
-    def _store(self, t: float, plan: _Plan) -> str:
-        """Keep a successful plan; otherwise keep the previous one (or zero force) and
-        return the fallback taken."""
+    def _store(self, t: float, plan: _Plan, lin: LinearModel, y0: np.ndarray) -> str:
+        """Keep a successful plan and its predicted states; otherwise keep the previous one
+        (or zero force) and return the fallback taken."""
         ok = plan.status in (Status.OK, Status.INACCURATE) and np.all(np.isfinite(plan.forces))
         if ok:
             self.plan = plan.forces
+            self.predicted = predict(lin, y0, plan.forces)
             self.t_plan = t
             return ""
         fallback = "previous plan" if self.plan is not None else "zero toe force"
@@ -390,6 +606,17 @@ class MPCBackend(AnchoringBackend):
             self.plan = np.zeros((self.N, 2))
             self.t_plan = t
         return fallback
+
+    def _active_rows(self, forces: np.ndarray, rows: BlockRows | None) -> tuple[float, float]:
+        """(friction rows, effort rows) of a plan within ACTIVE_ROW_ATOL of a bound."""
+        fric = 0.0
+        if self.friction:
+            fric = float(np.sum(forces @ self.cone_rows.T <= ACTIVE_ROW_ATOL))
+        if rows is None:
+            return fric, 0.0
+        tau = rows.apply(forces.ravel())
+        near = (tau >= rows.upper - ACTIVE_ROW_ATOL) | (tau <= rows.lower + ACTIVE_ROW_ATOL)
+        return fric, float(np.sum(near))
 
     def replan(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         """Relinearize, condense, solve; store the plan. Returns the timing/status record."""
@@ -402,12 +629,14 @@ class MPCBackend(AnchoringBackend):
         mode = command.mode if command.mode in self.weights else "push"
         q, r = self.weights[mode]
         ref = self._reference(command, y0)
+        rows = self._limit_rows(t, y0, toe)
         if self.options.solver == CVXPY.name:
-            plan = self._plan_reference(start, lin, y0, ref, q, r)
+            plan = self._plan_reference(start, lin, y0, ref, q, r, rows)
         else:
-            plan = self._plan_condensed(start, lin, y0, ref, q, r, mode)
-        fallback = self._store(t, plan)
+            plan = self._plan_condensed(start, lin, y0, ref, q, r, mode, rows)
+        fallback = self._store(t, plan, lin, y0)
         self.size = plan.size
+        fric, lim = self._active_rows(plan.forces, rows) if not fallback else (math.nan, math.nan)
         return ControlResult(
             tau=np.zeros(0),
             status=plan.status,
@@ -416,7 +645,11 @@ class MPCBackend(AnchoringBackend):
             problem=plan.size,
             iterations=plan.iterations,
             fallback=fallback,
-            extras={"qp_path": _QP_PATHS.get(plan.path, -1.0)},
+            extras={
+                "qp_path": _QP_PATHS.get(plan.path, -1.0),
+                "active_friction_rows": fric,
+                "active_limit_rows": lim,
+            },
         )
 
     @staticmethod
@@ -431,6 +664,58 @@ class MPCBackend(AnchoringBackend):
         )
 
     # ------------------------------------------------------------------ per step
+    def _realizable(
+        self, lam: np.ndarray, state: HybridState, toe: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """(Upsilon, efforts of the leg, |change| [N]) of the planned force ``lam`` at this
+        step: through the current geometry, replaced by the nearest force inside the mu_c
+        cone and the current effort bounds when it leaves them by more than REMAP_ATOL, the
+        efforts then clipped to the bounds exactly (module docstring)."""
+        jac = self._jacobian(state.x, toe)
+        tau = jac.T @ lam
+        limited = self.limited
+        if not limited.size and not self.friction:
+            return lam, tau, 0.0
+        excess = 0.0
+        if self.friction:
+            excess = max(excess, float(-np.min(self.cone_rows @ lam)))
+        if limited.size:
+            y = np.concatenate((state.x, state.xdot))
+            lo, hi = self._bounds(y, toe, jac)
+            got = tau[limited]
+            excess = max(excess, float(np.max(got - hi)), float(np.max(lo - got)))
+        applied = lam
+        if excess > REMAP_ATOL:
+            applied = self._project(lam, jac, lo, hi) if limited.size else self._project(lam)
+            tau = jac.T @ applied
+        if limited.size:
+            tau[limited] = np.minimum(np.maximum(tau[limited], lo), hi)
+        return applied, tau, float(np.linalg.norm(applied - lam))
+
+    def _project(self, lam, jac=None, lo=None, hi=None) -> np.ndarray:
+        """The force nearest to ``lam`` with T Upsilon >= 0 (friction on) and
+        lo <= (W^T Upsilon)_limited <= hi: min |U - lam|^2, a two-variable QP (daqp)."""
+        rows, lower, upper = [], [], []
+        if self.friction:
+            rows.append(self.cone_rows)
+            lower.append(np.zeros(2))
+            upper.append(np.full(2, np.inf))
+        if jac is not None:
+            rows.append(jac.T[self.limited])
+            lower.append(lo)
+            upper.append(hi)
+        a, lo_all, up_all = np.vstack(rows), np.concatenate(lower), np.concatenate(upper)
+        f = -2.0 * lam
+        if self.projector is None:
+            self.projector = DaqpSolver(**self._solver_settings)
+            self.projector.setup(2.0 * np.eye(2), f, a, lo_all, up_all)
+        else:
+            self.projector.update(f=f, A=a, lower=lo_all, upper=up_all)
+        sol = self.projector.solve()
+        if sol.status is not Status.OK:  # zero force is always realizable
+            return np.zeros(2)
+        return np.array(sol.x, dtype=float)
+
     def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         start = time.perf_counter()
         if self.model is None:
@@ -448,14 +733,17 @@ class MPCBackend(AnchoringBackend):
         plan = self.plan
         assert plan is not None  # replan() always leaves a plan (the fallback is zero force)
         k = min(round((t - self.t_plan) / self.dt), self.N - 1)
-        lam = plan[k]  # Upsilon: force of the robot on the ground
-        toes = state.toes[self.legs[0] : self.legs[0] + 1]
-        jac = self.model.leg_jacobians(state.x, toes)[0]
-        tau_leg = jac.T @ lam  # B tau = A_theta^T Upsilon (Sec. II)
+        toe = state.toes[self.legs[0]]
+        lam, tau_leg, change = self._realizable(plan[k], state, toe)  # Upsilon on the ground
         tau = np.zeros(self.full_model.m)
-        tau[self.actuators] = tau_leg
+        tau[self.actuators] = tau_leg  # B tau = A_theta^T Upsilon (Sec. II)
         total = time.perf_counter() - start
-        extras = {"replanned": float(record is not None), "plan_index": float(k)}
+        extras = {
+            "replanned": float(record is not None),
+            "plan_index": float(k),
+            "remap_clipped": float(change > REMAP_ATOL),
+            "remap_correction": change,
+        }
         if record is not None:
             extras.update(record.extras)
         if record is None:

@@ -38,6 +38,7 @@ __all__ = [
     "condensed_cost",
     "discretize",
     "linearize",
+    "predict",
     "prepare",
 ]
 
@@ -99,6 +100,33 @@ def discretize(model: LinearModel, dt: float) -> LinearModel:
     aug[:n, n:] = b_c
     e = scipy.linalg.expm(aug * dt)
     return LinearModel(e[:n, :n], e[:n, n:])
+
+
+def predict(model: LinearModel, y0: np.ndarray, forces: np.ndarray) -> np.ndarray:
+    """Predicted states y_0..y_N of y_{k+1} = A y_k + B_U Upsilon_k + c (c the third,
+    constant input column of B) for the planned forces (N, 2) [N]; shape (N + 1, n).
+
+    With A = I + E, E^2 = 0 (Upsilon0 = 0: A^m = I + m E) in closed form,
+    y_k = y0 + k E y0 + C1_k + E C2_k with C1_k = sum_{j<k} d_j, C2_k = sum_{m<k} C1_m and
+    d_j = B_U Upsilon_j + c (two cumulative sums); otherwise step by step.
+    """
+    a, b = model
+    inc = forces @ b[:, :2].T + b[:, 2]
+    nh, n = inc.shape
+    e1 = a - np.eye(n)
+    out = np.empty((nh + 1, n))
+    if not np.any(e1 @ e1):
+        c1 = np.zeros((nh + 1, n))
+        np.cumsum(inc, axis=0, out=c1[1:])
+        c2 = np.zeros((nh + 1, n))
+        np.cumsum(c1[:-1], axis=0, out=c2[1:])
+        steps = np.arange(nh + 1)[:, None]
+        out[:] = y0 + steps * (e1 @ y0) + c1 + c2 @ e1.T
+        return out
+    out[0] = y0
+    for k in range(nh):
+        out[k + 1] = a @ out[k] + inc[k]
+    return out
 
 
 def batch_matrices(model: LinearModel, horizon: int) -> tuple[np.ndarray, np.ndarray]:

@@ -2,7 +2,8 @@
 
 Same cost and constraints as the condensed QP of :mod:`controllers.anchoring.mpc`: dynamics
 y_{k+1} = A y_k + B_U Upsilon_k + c (c the third, constant input column), friction rows
-|f_x| <= -mu f_z, f_z <= 0 in the lambda convention of App. D's A_mu. Solved by Clarabel at
+|f_x| <= -mu f_z, f_z <= 0 in the lambda convention of App. D's A_mu, and the effort rows
+lower <= W_k^T Upsilon_k <= upper (given, as the backend builds them). Solved by Clarabel at
 strict tolerances (:data:`~controllers.tolerances.CVXPY_REFERENCE_TOL`); 20-50 ms per solve,
 so a reference for tests, not a solver for the loop.
 """
@@ -17,6 +18,7 @@ import numpy as np
 from controllers.anchoring.mpc_model import LinearModel
 from controllers.interface import Status
 from controllers.plugins import Entry
+from controllers.solvers.daqp_ import BlockRows
 from controllers.tolerances import CVXPY_REFERENCE_STATIC_REG, CVXPY_REFERENCE_TOL
 
 __all__ = ["CVXPY", "ReferenceSolution", "solve_reference"]
@@ -44,6 +46,7 @@ def solve_reference(
     R: np.ndarray,
     friction_mu: float | None,
     max_iter: int = 0,
+    rows: BlockRows | None = None,
 ) -> ReferenceSolution:
     """Solve App. D's problem over the horizon N = len(reference) - 1.
 
@@ -61,10 +64,12 @@ def solve_reference(
         Friction coefficient of the rows; None: no friction rows.
     max_iter : int
         Clarabel's iteration limit; 0 keeps its default.
+    rows : BlockRows, optional
+        Effort rows on the forces, blocks (N, r, 2) [-], bounds [N or N m]; None: none.
     """
     import cvxpy as cp
 
-    prob, forces = _problem(lin, y0, reference, Q, R, friction_mu)
+    prob, forces = _problem(lin, y0, reference, Q, R, friction_mu, rows)
     settings: dict[str, float | int] = {
         "tol_gap_abs": CVXPY_REFERENCE_TOL,
         "tol_gap_rel": CVXPY_REFERENCE_TOL,
@@ -93,7 +98,7 @@ def solve_reference(
     return ReferenceSolution(plan, status, int(prob.solver_stats.num_iters or 0), elapsed, "")
 
 
-def _problem(lin: LinearModel, y0, reference, Q, R, friction_mu):
+def _problem(lin: LinearModel, y0, reference, Q, R, friction_mu, rows):
     """The cvxpy problem (states and forces as variables) and its force variable (N, 2)."""
     import cvxpy as cp
 
@@ -110,6 +115,10 @@ def _problem(lin: LinearModel, y0, reference, Q, R, friction_mu):
             nu[:, 0] + friction_mu * nu[:, 1] <= 0,
             nu[:, 1] <= 0,
         ]
+    if rows is not None:
+        tau = rows.dense() @ cp.reshape(nu, (2 * n,), order="C")
+        finite_lo, finite_up = np.isfinite(rows.lower), np.isfinite(rows.upper)
+        cons += [tau[finite_lo] >= rows.lower[finite_lo], tau[finite_up] <= rows.upper[finite_up]]
     err = ny - reference
     cost = sum(cp.quad_form(err[k], Q) for k in range(n)) + cp.quad_form(err[n], Q)
     cost += sum(cp.quad_form(nu[k], R[:2, :2]) for k in range(n))

@@ -6,20 +6,34 @@ ground on the robot (``controllers.anchoring.pointwise``):
 
     minimize   Q_phi (u_phi - u_phi^des)^2 + Q_v |v^des + I_bar v~|^2 + eps Q_v |v~|^2   (27)
     subject to c_phi . v~ = 0                                                          (28)
-               F(mu) f_j <= 0, F(mu) = [[1, -mu], [-1, -mu]]  (|f_x| <= mu f_z)      (29)
+               F(mu_c) f_j <= 0, F(mu_c) = [[1, -mu_c], [-1, -mu_c]]  (|f_x| <= mu_c f_z) (29)
                (A_theta^T lambda)_i = 0 on unactuated joints (Prop. 1's realizability)
-               |tau_i| <= tau_max_i (optional torque limits)
+               tau_lo_i <= (A_theta^T lambda)_i <= tau_hi_i on limited actuators       (5)
 
 u_phi^des is (15) and v^des the template force F_T. Sign convention: (29) as printed holds
 for the force *on the robot* (not App. D's lambda convention), so it is written in f, not
-in lambda; mu is the controller's model's friction coefficient. For mu = 0 the rows only
-fix f_x = 0, so a unilateral row -f_z <= 0 is added. eps (``reg``) regularizes the
+in lambda. mu_c = (1 - ``friction_margin``) mu plans inside the cone of the controller's
+model's mu (:data:`~controllers.tolerances.FRICTION_MARGIN`: the toe force under a held
+effort turns within a control period). For mu = 0 the rows only fix f_x = 0, so a
+unilateral row -f_z <= 0 is added.
+
+The effort rows are B tau = A_theta^T lambda (5) at this step's configuration, exact: the
+efforts the QP returns are the ones applied. Their bounds are the controller's model's
+actuator limits by default (``model.effort_limits``; with a finite torque-speed line the
+available effort at this step's joint speeds, :func:`plants.effort_bounds`, as the plant
+evaluates it at the control instant); ``torque_limits`` overrides the peaks,
+``actuator_limits=False`` drops the rows. Actuators with an unlimited peak get no row. The
+returned efforts are clipped to the bounds exactly (a solver meets a row to its primal
+tolerance, ~1e-9, and the plant would count the excess as a saturation); the size of that
+round-off correction is ``limit_roundoff`` in the extras. eps (``reg``) regularizes the
 otherwise free internal squeezing force between two toes (the objective is only PSD
 without it). Without (29) the minimizer is Prop. 1's anchoring exactly (u_phi =
 u_phi^des, I_bar v~ = -v^des projected) up to O(eps).
 
 If the solver fails, the fallback is zero commanded toe force (lambda = 0, always feasible);
 the status and the fallback are recorded in the :class:`~controllers.interface.ControlResult`.
+Every call reports ``active_friction_rows`` and ``active_limit_rows`` (rows within
+:data:`~controllers.tolerances.ACTIVE_ROW_ATOL` of a bound) in its extras.
 
 Problem size in the paper's counting (Sec. IV-B2.b): the objective's upper triangle plus the
 orthogonality row, 7 + 4 = 11 for two legs.
@@ -52,8 +66,8 @@ from controllers.interface import (
     TemplateCommand,
 )
 from controllers.solvers import QPSolution, QPSolver, make_solver, solver_class
-from controllers.tolerances import ACTIVE_ROW_ATOL
-from plants import FloatingTorsoModel, HybridState
+from controllers.tolerances import ACTIVE_ROW_ATOL, FRICTION_MARGIN, MAX_FRICTION_MARGIN
+from plants import FloatingTorsoModel, HybridState, effort_bounds
 
 __all__ = ["SOLVERS", "TractionQPBackend", "TractionQPOptions"]
 
@@ -78,9 +92,18 @@ class TractionQPOptions(PointwiseOptions):
     reg : float
         eps of (27), relative regularization of v~ [-], >= 0.
     friction : bool
-        Include the friction rows (29), with the controller's model's mu.
+        Include the friction rows (29), with mu_c = (1 - friction_margin) mu of the
+        controller's model.
+    friction_margin : float
+        Relative friction margin [-], from 0 to
+        :data:`~controllers.tolerances.MAX_FRICTION_MARGIN` (default
+        :data:`~controllers.tolerances.FRICTION_MARGIN`, with its reason).
+    actuator_limits : bool
+        Include the effort rows with the controller's model's actuator limits (module
+        docstring); False: no effort rows.
     torque_limits : tuple of float
-        |tau_i| bounds per actuator of the whole model [N or N m], each > 0; empty: none.
+        Peak efforts per actuator of the whole model overriding the model's [N or N m], each
+        > 0; empty: the model's ``effort_limits``. Needs ``actuator_limits``.
     max_iter : int
         Iteration limit of the solver, 0 to 1000000; 0 keeps the solver's default.
     """
@@ -90,6 +113,8 @@ class TractionQPOptions(PointwiseOptions):
     q_v: float = 1.0
     reg: float = 1e-6
     friction: bool = True
+    friction_margin: float = FRICTION_MARGIN
+    actuator_limits: bool = True
     torque_limits: tuple[float, ...] = ()
     max_iter: int = 0
 
@@ -100,10 +125,23 @@ class TractionQPOptions(PointwiseOptions):
         check_option_range("q_v", self.q_v, low=0.0, unit="1/N^2")
         check_option_range("reg", self.reg, low=0.0, low_inclusive=True)
         check_option_bool("friction", self.friction)
+        check_option_range(
+            "friction_margin",
+            self.friction_margin,
+            low=0.0,
+            low_inclusive=True,
+            high=MAX_FRICTION_MARGIN,
+        )
+        check_option_bool("actuator_limits", self.actuator_limits)
         limits = check_option_floats(
             "torque_limits", self.torque_limits, low=0.0, low_inclusive=False, unit="N or N m"
         )
         object.__setattr__(self, "torque_limits", limits)
+        if limits and not self.actuator_limits:
+            raise ControllerError(
+                f"torque_limits = {limits} with actuator_limits = false; allowed: "
+                "torque_limits only with actuator_limits = true"
+            )
         check_option_int("max_iter", self.max_iter, 0, MAX_ITER_LIMIT)
 
 
@@ -135,10 +173,10 @@ class TractionQPBackend(PointwiseBackend):
     def reset(self, model: FloatingTorsoModel, task: AnchoringTask) -> None:
         super().reset(model, task)
         k = len(self.legs)
-        self.mu = self.model.friction
-        self.limits = self._stance_limits(model)
-        # the scalar path has no limit rows and no passive joints
-        self.fast = self.fast and self.fully_actuated and self.limits is None
+        self.mu = (1.0 - self.options.friction_margin) * self.model.friction  # mu_c of (29)
+        self._stance_limits(model)
+        # the scalar path has no passive joints (Prop. 1 rows)
+        self.fast = self.fast and self.fully_actuated
         self._layout(k)
         self.H, self.i_bar = self._hessian(k)
         self.pattern = self._pattern(k)
@@ -154,26 +192,34 @@ class TractionQPBackend(PointwiseBackend):
             nnz_paper=nnz_h + 2 * k,
         )
 
-    def _stance_limits(self, model: FloatingTorsoModel) -> np.ndarray | None:
-        """The torque limits of the stance legs' actuators (None without limits)."""
-        if self.torque_limits is None:
-            return None
-        if self.torque_limits.shape != (model.m,):
-            raise ControllerError(
-                f"torque_limits has {self.torque_limits.size} entries; expected {model.m}"
-            )
-        return self.torque_limits[self.actuators]
+    def _stance_limits(self, model: FloatingTorsoModel) -> None:
+        """The limited actuators of the stance legs: ``limited`` (indices into the stance
+        efforts), their joints, peaks [N or N m] and no-load speeds, and whether the bounds
+        follow the joint speeds (a finite torque-speed line)."""
+        peaks = model.effort_limits
+        if self.torque_limits is not None:
+            if self.torque_limits.shape != (model.m,):
+                raise ControllerError(
+                    f"torque_limits has {self.torque_limits.size} entries; expected {model.m}"
+                )
+            peaks = self.torque_limits
+        peaks = peaks[self.actuators]
+        no_load = model.no_load_speeds[self.actuators]
+        on = self.options.actuator_limits
+        self.limited = np.flatnonzero(np.isfinite(peaks)) if on else np.zeros(0, dtype=int)
+        self.limit_joints = self.actuated[self.limited]
+        self.peaks, self.no_load = peaks[self.limited], no_load[self.limited]
+        self.speed_limited = bool(np.isfinite(self.no_load).any())
 
     def _layout(self, k: int) -> None:
         """Row blocks: (28), Prop. 1 realizability per passive joint, (29) (plus -f_z <= 0
-        per leg when mu = 0), torque limits."""
+        per leg when mu = 0), effort limits."""
         rows = 1 + len(self.passive)
         self.fric_row = rows
         if self.use_friction:
             rows += 2 * k + (k if self.mu == 0 else 0)
         self.tau_row = rows
-        if self.limits is not None:
-            rows += len(self.limits)
+        rows += len(self.limited)
         self.n_rows, self.nv = rows, 1 + 2 * k
 
     def _hessian(self, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -203,22 +249,24 @@ class TractionQPBackend(PointwiseBackend):
             if self.mu == 0:
                 for j in range(k):
                     leg_row(self.fric_row + 2 * k + j, j)
-        for i, q in enumerate(self.actuated[: 0 if self.limits is None else len(self.limits)]):
+        for i, q in enumerate(self.limit_joints):
             leg_row(self.tau_row + i, q // 2)
         return pattern
 
     def _constant_rows(self, k: int) -> None:
-        """A and the bounds, with the entries that never move filled in: equalities, torque
-        bounds and the v~ columns of (29) (bounds f_0 = 0 without springs)."""
-        rows, limits = self.n_rows, self.limits
+        """A and the bounds, with the entries that never move filled in: equalities, effort
+        bounds at zero joint speed and the v~ columns of (29) (bounds f_0 = 0 without
+        springs)."""
+        rows = self.n_rows
         self.A = np.zeros((rows, self.nv))
         self.lower = np.full(rows, -np.inf)
         self.upper = np.full(rows, np.inf)
         self.lower[: 1 + len(self.passive)] = 0.0
         self.upper[: 1 + len(self.passive)] = 0.0
-        if limits is not None:
-            self.lower[self.tau_row :] = -limits
-            self.upper[self.tau_row :] = limits
+        self.tau_lo = self.lower[self.tau_row :]  # views: the effort bounds of this step
+        self.tau_hi = self.upper[self.tau_row :]
+        self.tau_lo[:] = -self.peaks
+        self.tau_hi[:] = self.peaks
         if self.use_friction:  # the entries of (29) that do not move (k = 1 fast path)
             r = self.fric_row
             for j in range(k):
@@ -228,6 +276,14 @@ class TractionQPBackend(PointwiseBackend):
                 if self.mu == 0:
                     self.A[r + 2 * k + j, 1 + 2 * j : 3 + 2 * j] = (0.0, 1.0)
                     self.upper[r + 2 * k + j] = 0.0
+
+    def _effort_bounds(self, state: HybridState) -> None:
+        """The effort bounds at this step's joint speeds (torque-speed line, (2) with the toes
+        fixed), written into the bound vectors."""
+        speeds = self.model.joint_velocities(state.x, state.xdot, state.toes[self._leg_slice])
+        bounds = effort_bounds(self.peaks, self.no_load, speeds[self.limit_joints])
+        self.tau_lo[:] = bounds.lower
+        self.tau_hi[:] = bounds.upper
 
     def _assemble(self, geo: StanceGeometry, u_des: float, v_des: np.ndarray) -> None:
         """Fill f, A, bounds for this step (H is constant)."""
@@ -265,36 +321,56 @@ class TractionQPBackend(PointwiseBackend):
                     row = r + 2 * k + j
                     a[row, 0], a[row, 1 + 2 * j], a[row, 2 + 2 * j] = cz, 0.0, 1.0
                     self.upper[row] = f0z
-        if self.limits is not None:
-            for i, q in enumerate(self.actuated):
-                j, col = q // 2, q % 2
-                aj = geo.jacobians[j][:, col]
-                row = self.tau_row + i
-                a[row, 0] = float(aj @ c[2 * j : 2 * j + 2]) / c_sq
-                a[row, 1 + 2 * j : 3 + 2 * j] = aj
+        for i, q in enumerate(self.limit_joints):  # tau_i = (A_j^T lambda_j)[q]
+            j, col = q // 2, q % 2
+            aj = geo.jacobians[j][:, col]
+            row = self.tau_row + i
+            a[row, 0] = float(aj @ c[2 * j : 2 * j + 2]) / c_sq
+            a[row, 1 + 2 * j : 3 + 2 * j] = aj
+
+    def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
+        """:meth:`PointwiseBackend.compute`, with the effort bounds of this step's joint
+        speeds first where a torque-speed line is finite."""
+        if self.speed_limited:
+            self._effort_bounds(state)
+        return super().compute(t, state, command)
+
+    def _limited_efforts(self, tau: np.ndarray) -> tuple[np.ndarray, float]:
+        """``tau`` with the limited efforts clipped to this step's bounds exactly, and the
+        largest change [N or N m] (the solver's primal tolerance, module docstring)."""
+        if not self.limited.size:
+            return tau, 0.0
+        got = tau[self.limited]
+        clipped = np.minimum(np.maximum(got, self.tau_lo), self.tau_hi)
+        tau[self.limited] = clipped
+        return tau, float(np.max(np.abs(clipped - got)))
+
+    def _active_rows(self, x: np.ndarray) -> tuple[float, float]:
+        """(friction rows, effort rows) within ACTIVE_ROW_ATOL of a bound at ``x``."""
+        rows = self.A[self.fric_row :] @ x
+        lo, up = self.lower[self.fric_row :], self.upper[self.fric_row :]
+        active = (rows >= up - ACTIVE_ROW_ATOL) | (rows <= lo + ACTIVE_ROW_ATOL)
+        n_fric = self.tau_row - self.fric_row
+        return float(np.sum(active[:n_fric])), float(np.sum(active[n_fric:]))
 
     def _compute_general(
         self, start: float, command: TemplateCommand, geo: StanceGeometry, u_des: float
     ) -> ControlResult:
         v_des = self.template_force(command)
         self._assemble(geo, u_des, v_des)
-        if self.solver is not None:
-            self.solver.update(upper=self.upper)
-        build, sol = self._solve(start)
+        build, sol = self._solve(start, bounds=True)
         fallback = "inaccurate solution used" if sol.status is Status.INACCURATE else ""
         if sol.status in (Status.OK, Status.INACCURATE):
             u_phi, v = float(sol.x[0]), sol.x[1:]
             lam = geo.c * (u_phi / geo.c_sq) + v
+            active = self._active_rows(sol.x)
         else:
             u_phi, v = 0.0, np.zeros(2 * len(self.legs))
             lam = np.zeros(2 * len(self.legs))
             fallback = "zero toe force"
+            active = (math.nan, math.nan)
         gen = self.joint_forces(geo, lam)
-        tau = gen[self.actuated]
-        active = math.nan
-        if not fallback or sol.status is Status.INACCURATE:
-            rows = self.A[self.fric_row :] @ sol.x
-            active = float(np.sum(rows >= self.upper[self.fric_row :] - ACTIVE_ROW_ATOL))
+        tau, roundoff = self._limited_efforts(gen[self.actuated])
         return self.result(
             start,
             geo,
@@ -308,16 +384,28 @@ class TractionQPBackend(PointwiseBackend):
             problem=self.size,
             iterations=sol.iterations,
             fallback=fallback,
-            extras={"u_phi_des": u_des, "active_constraints": active},
+            extras=self._extras(u_des, active, roundoff),
         )
 
-    def _solve(self, start: float) -> tuple[float, QPSolution]:
-        """Set up the solver (first call of a stance) or write f and A; solve. Returns the
-        build time since ``start`` [s] and the solution."""
+    @staticmethod
+    def _extras(u_des: float, active: tuple[float, float], roundoff: float) -> dict[str, float]:
+        return {
+            "u_phi_des": u_des,
+            "active_friction_rows": active[0],
+            "active_limit_rows": active[1],
+            "limit_roundoff": roundoff,
+        }
+
+    def _solve(self, start: float, bounds: bool) -> tuple[float, QPSolution]:
+        """Set up the solver (first call of a stance) or write f, A and (``bounds`` or a
+        torque-speed line) the bounds; solve. Returns the build time since ``start`` [s]
+        and the solution."""
         solver = self.solver
         if solver is None:
             solver = self.solver = make_solver(self.options.solver, **self._solver_settings)
             solver.setup(self.H, self.f, self.A, self.lower, self.upper, self.pattern)
+        elif bounds or self.speed_limited:
+            solver.update(f=self.f, A=self.A, lower=self.lower, upper=self.upper)
         else:
             solver.update(f=self.f, A=self.A)
         build = time.perf_counter() - start
@@ -326,8 +414,8 @@ class TractionQPBackend(PointwiseBackend):
     def _compute_single(
         self, start: float, state: HybridState, command: TemplateCommand
     ) -> ControlResult:
-        """One fully actuated leg without springs: only f and the c_phi / friction rows of A
-        change, written in place as scalars (same problem as :meth:`_assemble`)."""
+        """One fully actuated leg without springs: only f and the c_phi / friction / effort
+        rows of A change, written in place as scalars (same problem as :meth:`_assemble`)."""
         leg = self.single_leg(state)
         u_des = self.single_pitch_input(command, leg)
         fx, fz = self.template_force(command).tolist()
@@ -340,23 +428,33 @@ class TractionQPBackend(PointwiseBackend):
         a = self.A
         a[0, 1] = cx
         a[0, 2] = cz
+        ux, uz = cx / leg.c_sq, cz / leg.c_sq
         if self.use_friction:
             mu, r = self.mu, self.fric_row
-            ux, uz = cx / leg.c_sq, cz / leg.c_sq
             a[r, 0] = mu * uz - ux  # the rest of the rows and their bounds: reset()
             a[r + 1, 0] = ux + mu * uz
             if mu == 0:
                 a[r + 2, 0] = uz
-        build, sol = self._solve(start)
+        columns = ((leg.a00, leg.a10), (leg.a01, leg.a11))  # world Jacobian columns
+        for i, q_joint in enumerate(self.limit_joints.tolist()):
+            a0, a1 = columns[q_joint]
+            row = self.tau_row + i
+            a[row, 0] = a0 * ux + a1 * uz
+            a[row, 1] = a0
+            a[row, 2] = a1
+        build, sol = self._solve(start, bounds=False)
         fallback = "inaccurate solution used" if sol.status is Status.INACCURATE else ""
         if sol.status is Status.OK or sol.status is Status.INACCURATE:
             u_phi, vx, vz = sol.x.tolist()
+            active = self._active_rows(sol.x)
         else:
             u_phi = vx = vz = 0.0
             fallback = "zero toe force"
+            active = (math.nan, math.nan)
         k = u_phi / leg.c_sq
         lx, lz = cx * k + vx, cz * k + vz
         tau = np.array([leg.a00 * lx + leg.a10 * lz, leg.a01 * lx + leg.a11 * lz])
+        tau, roundoff = self._limited_efforts(tau)
         return self.single_result(
             start,
             tau,
@@ -369,5 +467,5 @@ class TractionQPBackend(PointwiseBackend):
             problem=self.size,
             iterations=sol.iterations,
             fallback=fallback,
-            extras={"u_phi_des": u_des},
+            extras=self._extras(u_des, active, roundoff),
         )

@@ -1,5 +1,6 @@
 """daqp adapters: the dense active-set solver with a persistent ``daqp.Model`` (fast for the
-small pointwise QP), and the bound-constrained solver of the MPC in cone coordinates.
+small pointwise QP), and the bound-constrained solver of the MPC in cone coordinates (with
+the actuator limits as block-diagonal rows).
 
 Status map keyed on daqp's exit flags (``EXIT_*`` of daqp's ``constants.h``; the Python
 package exports no enum).
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -18,7 +19,7 @@ from controllers.interface import Status
 from controllers.solvers.base import QPSolution, QPSolver, finite
 from controllers.tolerances import DAQP_PRIMAL_TOL
 
-__all__ = ["DaqpBoxSolver", "DaqpSolver"]
+__all__ = ["BlockRows", "DaqpBoxSolver", "DaqpSolver"]
 
 #: What "no bound" becomes for daqp (its DAQP_INF).
 DAQP_INF = 1e30
@@ -127,16 +128,59 @@ class DaqpSolver(QPSolver):
         return QPSolution(x, status, info["iterations"], elapsed)
 
 
+class BlockRows(NamedTuple):
+    """General rows ``lower <= C w <= upper`` with a block-diagonal C: block k (r x b) acts on
+    the k-th chunk w[k b : (k + 1) b] of the decision vector (e.g. the joint efforts
+    tau_k = W_k^T Upsilon_k of one MPC stage).
+
+    Attributes
+    ----------
+    blocks : ndarray, shape (N, r, b)
+        The diagonal blocks of C.
+    lower, upper : ndarray, shape (N r,)
+        Row bounds (+-inf where absent) [row units].
+    """
+
+    blocks: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def apply(self, w: np.ndarray) -> np.ndarray:
+        """C w, shape (N r,)."""
+        n, _, b = self.blocks.shape
+        return (self.blocks @ w.reshape(n, b, 1)).ravel()
+
+    def feasible(self, w: np.ndarray, tol: float) -> bool:
+        """Whether every row of C w is within its bounds up to ``tol``."""
+        c = self.apply(w)
+        return bool(np.all(c >= self.lower - tol) and np.all(c <= self.upper + tol))
+
+    def dense(self) -> np.ndarray:
+        """C as a dense (N r, N b) matrix (for the general solvers)."""
+        n, r, b = self.blocks.shape
+        out = np.zeros((n, r, n, b))
+        out[np.arange(n), :, np.arange(n), :] = self.blocks
+        return out.reshape(n * r, n * b)
+
+    def pattern(self) -> np.ndarray:
+        """Entries of :meth:`dense` that may ever be nonzero (every block entry)."""
+        n, r, b = self.blocks.shape
+        return np.kron(np.eye(n, dtype=bool), np.ones((r, b), dtype=bool))
+
+
 class DaqpBoxSolver:
-    """Bound-constrained QP  min 1/2 w^T H w + f^T w  s.t. w >= lower, for a dense H that
-    changes every solve (the MPC in cone coordinates), built on daqp.
+    """The QP  min 1/2 w^T H w + f^T w  s.t. w >= lower and optional block-diagonal rows
+    ``rows.lower <= C w <= rows.upper`` (:class:`BlockRows`), for a dense H that changes
+    every solve (the MPC in cone coordinates, with the actuator limits as rows), built on daqp.
 
     daqp refactorizes H in its own (unblocked) dense code on every ``update(H=...)``, ~8 ms at
     n = 200 here. Instead: (1) factor H = L L^T with LAPACK (dpotrf) and take the
-    unconstrained minimizer; if it satisfies the bounds (to ``primal_tol``) it is the QP
-    optimum (KKT with no active bound) and daqp is not called; (2) otherwise daqp solves the
-    equivalent least-distance problem min 1/2 |z|^2 + (L^{-1} f)^T z s.t. L^{-T} z >= lower
-    (w = L^{-T} z), with a persistent model whose Hessian (I) never changes.
+    unconstrained minimizer; if it satisfies the bounds and the rows (to ``primal_tol``) it is
+    the QP optimum (KKT with no active constraint) and daqp is not called; (2) otherwise daqp
+    solves the equivalent least-distance problem min 1/2 |z|^2 + (L^{-1} f)^T z s.t.
+    L^{-T} z >= lower, rows.lower <= C L^{-T} z <= rows.upper (w = L^{-T} z), with a
+    persistent model whose Hessian (I) never changes. C L^{-T} is formed block row by block
+    row (N r b n flops, 8e4 for the MPC at N = 100), never as a dense product.
 
     Parameters
     ----------
@@ -156,8 +200,10 @@ class DaqpBoxSolver:
         self.primal_tol, self.max_iter = primal_tol, max_iter
         self.model: Any = None  # a daqp.Model once the first LDP is set up
 
-    def solve(self, H: np.ndarray, f: np.ndarray, lower: np.ndarray) -> tuple[QPSolution, str]:
-        """Solve; returns the solution and the path taken: ``unconstrained`` (no bound
+    def solve(
+        self, H: np.ndarray, f: np.ndarray, lower: np.ndarray, rows: BlockRows | None = None
+    ) -> tuple[QPSolution, str]:
+        """Solve; returns the solution and the path taken: ``unconstrained`` (no bound or row
         active) or ``ldp`` (daqp)."""
         start = time.perf_counter()
         lp = self._lapack
@@ -168,22 +214,29 @@ class DaqpBoxSolver:
             nan = np.full(len(f), np.nan)
             return QPSolution(nan, Status.ERROR, 0, time.perf_counter() - start), "factorization"
         x, _ = lp.dpotrs(chol, -f, lower=1)
-        if np.all(x >= lower - tol):
+        if np.all(x >= lower - tol) and (rows is None or rows.feasible(x, tol)):
             return QPSolution(x, Status.OK, 0, time.perf_counter() - start), "unconstrained"
         linv, _ = lp.dtrtri(chol, lower=1)
         a = np.ascontiguousarray(linv.T)  # w = L^{-T} z
         q = linv @ f
         n = len(f)
+        lo = np.where(np.isfinite(lower), lower, -DAQP_INF)
         up = np.full(n, DAQP_INF)
+        if rows is not None:
+            nb, r, b = rows.blocks.shape
+            a_rows = (rows.blocks @ a.reshape(nb, b, n)).reshape(nb * r, n)
+            a = np.vstack((a, a_rows))
+            lo = np.concatenate((lo, np.where(np.isfinite(rows.lower), rows.lower, -DAQP_INF)))
+            up = np.concatenate((up, np.where(np.isfinite(rows.upper), rows.upper, DAQP_INF)))
         if self.model is None:
             self.model = self._daqp.Model()
-            self.model.setup(np.eye(n), q, a, up, lower.copy(), np.zeros(n, dtype=np.int32))
+            self.model.setup(np.eye(n), q, a, up, lo, np.zeros(len(lo), dtype=np.int32))
             _settings(self.model, self.primal_tol, self.max_iter)
         else:
-            self.model.update(f=q, A=a, bupper=up, blower=lower.copy())
+            self.model.update(f=q, A=a, bupper=up, blower=lo)
         z, _fval, exitflag, info = self.model.solve()
         status = STATUS.get(exitflag, Status.ERROR)
-        w = a @ z
+        w = linv.T @ z
         if status is Status.OK and not finite(w):
             status = Status.ERROR
         return QPSolution(w, status, info["iterations"], time.perf_counter() - start), "ldp"
