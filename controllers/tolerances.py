@@ -13,7 +13,7 @@ __all__ = [
     "BASIS_RANK_RTOL",
     "CLARABEL_REDUCED_TOL",
     "CLARABEL_TOL",
-    "CVXPY_REFERENCE_STATIC_REG",
+    "CVXPY_REFERENCE_STATIC_REGS",
     "CVXPY_REFERENCE_TOL",
     "DAQP_PRIMAL_TOL",
     "FRICTION_MARGIN",
@@ -96,9 +96,9 @@ DAQP_PRIMAL_TOL = 1e-9
 #: must be stricter than every solver it checks; plans agree to ~sqrt(tol) = 1e-6.
 CVXPY_REFERENCE_TOL = 1e-12
 
-#: Clarabel's KKT static regularization in the cvxpy reference [-] (default 1e-8), lowered so
-#: that the reference reaches CVXPY_REFERENCE_TOL instead of stalling ("insufficient
-#: progress" or "almost solved"): 1e-8 leaves the hard test instance at ~2e-6 of the exact
-#: plan, 1e-10 stalls on the relinearized model once the effort rows are in; 1e-9 reaches
-#: the tolerance on every test instance with and without them.
-CVXPY_REFERENCE_STATIC_REG = 1e-9
+#: Clarabel's KKT static regularization in the cvxpy reference [-] (default 1e-8), tried in
+#: this order until a solve ends "optimal" (not "almost solved") at CVXPY_REFERENCE_TOL: low
+#: regularization reaches the strict tolerance on most test instances (1e-8 leaves the hard
+#: instance at ~5e-6 of the exact plan), but stalls on some with the effort rows, where the
+#: next value reaches it.
+CVXPY_REFERENCE_STATIC_REGS = (1e-10, 1e-9, 1e-8)

@@ -416,7 +416,7 @@ class RecordingMPC(MPCBackend):
         return res
 
 
-def _recorded_leap(monkeypatch, variant, controller_model=None, **options):
+def _recorded_leap(monkeypatch, variant, controller_model=None, run_kwargs=None, **options):
     made = []
 
     def factory(name, **opts):
@@ -427,7 +427,11 @@ def _recorded_leap(monkeypatch, variant, controller_model=None, **options):
 
     monkeypatch.setattr(scenario_base, "make_backend", factory)
     run = MONOPED.run(
-        backend="mpc", variant=variant, controller_model=controller_model, backend_options=options
+        backend="mpc",
+        variant=variant,
+        controller_model=controller_model,
+        backend_options=options,
+        **(run_kwargs or {}),
     )
     assert len(made) == 1
     return run, made[0]
@@ -487,15 +491,31 @@ def _liftoff(run):
     )
 
 
+#: App. D as printed: its weights and a constant per-mode target.
+APP_D = {"weights": "paper", "reference": "constant"}
+#: The paper's setting for the App. D tests: pinned toes and a robot without actuator limits
+#: (the paper gives none; the catalog's limits are this study's, and the paper template's
+#: push asks for several times them, see ``test_mpc_leap_under_the_limits_is_realizable``).
+PAPER_ROBOT = plants.offset_hip_monoped(effort_limit=(math.inf, math.inf))
+PAPER_SETTING = {
+    "config": dataclasses.replace(MONOPED.default_config(), contact_model="pinned"),
+    "plant": PAPER_ROBOT,
+    "controller_model": PAPER_ROBOT,
+}
+
+
 def test_mpc_leap_with_paper_weights(monkeypatch, record_property):
-    """Paper variant, total-momentum guard, pinned toes, App. D weights: lifts off in push
-    (template_mode 2 at the last logged step), relinearizing at the measured state at least
-    every recompute period (10 steps), |phi - phi*| <= 0.1 rad at liftoff, the liftoff
-    velocity within 0.3 m/s of the decoupled backend's on the same template controller and
-    within 0.4 m/s of the target (issue bounds). The wait target is the template's wait
-    height over the toe (``CFALeap._reference``); with the touchdown height instead the
-    target error was 0.41 m/s."""
-    run, b = _recorded_leap(monkeypatch, "paper")
+    """Paper variant, total-momentum guard, App. D weights and constant targets, in the
+    paper's setting (pinned toes, no actuator limits): lifts off in push (template_mode 2 at
+    the last logged step), relinearizing at the measured state at least every recompute
+    period (10 steps), |phi - phi*| <= 0.1 rad at liftoff, the liftoff velocity within
+    0.3 m/s of the decoupled backend's on the same template controller and within 0.4 m/s
+    of the target (issue bounds). The wait target is the template's wait height over the toe
+    (``CFALeap._reference``); with the touchdown height instead the target error was
+    0.41 m/s."""
+    setting = dict(PAPER_SETTING)
+    own = setting.pop("controller_model")
+    run, b = _recorded_leap(monkeypatch, "paper", own, setting, **APP_D)
     tr = run.trajectory
     assert tr.termination == "liftoff"
     assert tr.diagnostics["template_mode"][-1] == 2
@@ -503,11 +523,17 @@ def test_mpc_leap_with_paper_weights(monkeypatch, record_property):
     replans = np.flatnonzero(tr.diagnostics["replanned"] == 1)
     assert replans[0] == stance[0]
     assert np.diff(replans).max() <= round(b.options.recompute_period / b.task.control_period)
-    assert len(b.log) == len(replans)
+    logged = [t for t, *_ in b.log]
+    assert_array_equal(logged[: len(replans)], tr.t[replans])
+    # a re-plan at the release instant itself is the trial's last call, whose row the
+    # simulator does not log (the trial ends at that liftoff)
+    assert logged[len(replans) :] in ([], [tr.final_state.t])
     for _, _, _, ups0 in b.log:
         assert not ups0.any()  # default: Upsilon0 = 0 at the measured state
     v, v_err, phi_err = _liftoff(run)
-    v_dec, v_err_dec, _ = _liftoff(MONOPED.run(backend="decoupled", variant="paper"))
+    v_dec, v_err_dec, _ = _liftoff(
+        MONOPED.run(backend="decoupled", variant="paper", **PAPER_SETTING)
+    )
     record_property("mpc_paper_weights_liftoff_velocity", v.tolist())
     record_property("mpc_paper_weights_target_error", v_err)
     record_property("mpc_paper_weights_pitch_error", phi_err)
@@ -521,11 +547,13 @@ def test_mpc_leap_with_paper_weights(monkeypatch, record_property):
 
 def test_mpc_leap_tuned_push_weights_meets_the_target(record_property):
     """With push weights (0, 0, 50, 2000, 2000, 10), R = (0.002, 0.002, 0) (App. D's wait
-    weights kept) the MPC leap lifts off within 0.4 m/s of (-2, 2), in push, |phi - phi*|
-    <= 0.1 rad."""
+    weights and constant targets kept), in the paper's setting, the MPC leap lifts off
+    within 0.4 m/s of (-2, 2), in push, |phi - phi*| <= 0.1 rad."""
     tuned = MONOPED.variant("paper_tuned").options(MONOPED.default_config(), "mpc")
     assert tuned == TUNED_WEIGHTS  # the study's paper_tuned variant runs these weights
-    run = MONOPED.run(backend="mpc", variant="paper", backend_options=TUNED_WEIGHTS)
+    run = MONOPED.run(
+        backend="mpc", variant="paper", backend_options={**APP_D, **tuned}, **PAPER_SETTING
+    )
     assert run.trajectory.termination == "liftoff"
     assert run.trajectory.diagnostics["template_mode"][-1] == 2
     v, v_err, phi_err = _liftoff(run)

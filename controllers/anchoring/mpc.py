@@ -47,9 +47,16 @@ Mode weights Q = P and R for ``wait`` and ``push``: the named set ``weights`` (`
 study's default, :data:`LEAP_WEIGHTS`; ``"paper"``, App. D's :data:`PAPER_WEIGHTS`), each
 entry replaceable by ``q_wait``, ``r_wait``, ``q_push``, ``r_push``. The target y* comes from
 the template controller's command: the template's own rollout over the horizon
-(``reference="rollout"``, the default) or a constant per-mode target (``"constant"``, App. D's
-reading). On a solver failure the previous plan, shifted, is used (``fallback="previous
-plan"``) or zero force if none.
+(``reference="rollout"``, the default: a reference it can follow when the template plans
+within the limits) or a constant per-mode target (``"constant"``, App. D's reading). The
+input cost |u_k - u*_k|_R^2 is taken about the force the reference itself needs,
+u*_k = -m_b (a*_k + g e_z) from the reference's accelerations, with the rollout, and about
+App. D's u* = 0 with a constant target: about zero force, R pulls every plan below a
+reference that needs 60-140 N (R m_b g^2 alone is worth a 0.13 m/s velocity error per stage
+at App. D's R = 0.01), so the MPC lags a rollout it could follow (measured on the monoped
+leap tracking the oracle's plan: 0.22 m/s at liftoff about zero, 0.004 m/s about u*). On a
+solver failure the previous plan, shifted, is used (``fallback="previous plan"``) or zero
+force if none.
 
 The control period comes with every stance's :class:`~controllers.interface.AnchoringTask`;
 the re-plan period must be a multiple of it. The pitch gains of the task are not used (the
@@ -70,6 +77,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.linalg
 
+from controllers.anchoring.limits import StanceLimits, check_friction_margin
 from controllers.anchoring.mpc_model import (
     CondensedCost,
     LinearModel,
@@ -103,12 +111,11 @@ from controllers.solvers.daqp_ import BlockRows, DaqpBoxSolver, DaqpSolver
 from controllers.tolerances import (
     ACTIVE_ROW_ATOL,
     FRICTION_MARGIN,
-    MAX_FRICTION_MARGIN,
     PERIOD_MULTIPLE_RTOL,
     REMAP_ATOL,
     REPLAN_DUE_RTOL,
 )
-from plants import FloatingTorsoModel, HybridState, effort_bounds
+from plants import FloatingTorsoModel, HybridState
 
 __all__ = [
     "GEOMETRY_STRIDE",
@@ -128,7 +135,13 @@ PAPER_WEIGHTS = {
     "push": ((0.0, 0.0, 10.0, 500.0, 500.0, 10.0), (0.01, 0.01, 0.0)),
 }
 
-#: This study's weights for the leap under the actuator limits (``weights="leap"``).
+#: This study's weights for the leap under the actuator limits (``weights="leap"``): App. D's,
+#: with the push mode's pitch weight raised from 10 to the wait mode's 2000 1/rad^2. Why:
+#: under the limits the pitch and the push compete for the same hip torque, and with 10 the
+#: push trades the pitch away (a 0.1 rad error costs 0.1 per stage against 5 for 0.1 m/s of
+#: velocity error at 500 s^2/m^2; the issue measured 0.3-0.7 rad lost on short stances).
+#: 2000 prices the two task tolerances alike, 2000 x 0.05^2 = 500 x 0.1^2 (0.05 rad and
+#: 0.1 m/s at liftoff), so neither is dropped for the other.
 LEAP_WEIGHTS = {
     "wait": ((0.0, 5000.0, 2000.0, 0.0, 50.0, 2.0), (0.01, 0.01, 0.0)),
     "push": ((0.0, 0.0, 2000.0, 500.0, 500.0, 10.0), (0.01, 0.01, 0.0)),
@@ -178,15 +191,11 @@ class MPCOptions:
     recompute_period : float
         Re-solve every this long [s], > 0; a multiple of the control period (paper: 10 ms).
     friction : bool
-        Include the friction rows (paper: on), with mu_c = (1 - friction_margin) mu of the
-        controller's model.
+        Include the friction rows (paper: on).
     friction_margin : float
-        Relative friction margin [-], from 0 to
-        :data:`~controllers.tolerances.MAX_FRICTION_MARGIN` (default
-        :data:`~controllers.tolerances.FRICTION_MARGIN`, with its reason).
+        The rows' mu_c = (1 - friction_margin) mu [-] (:mod:`controllers.anchoring.limits`).
     actuator_limits : bool
-        Include the effort rows with the controller's model's actuator limits and re-map
-        every step's force onto them (module docstring); False: App. D's problem.
+        Effort rows and the per-step re-map (module docstring); False: App. D's problem.
     form : {"fast", "paper"}
         QP form (module docstring).
     cone : bool
@@ -244,13 +253,7 @@ class MPCOptions:
             "recompute_on_mode_change",
         ):
             check_option_bool(name, getattr(self, name))
-        check_option_range(
-            "friction_margin",
-            self.friction_margin,
-            low=0.0,
-            low_inclusive=True,
-            high=MAX_FRICTION_MARGIN,
-        )
+        check_friction_margin(self.friction_margin)
         check_option_choice("form", self.form, ("fast", "paper"))
         check_option_choice("solver", self.solver, SOLVERS, UnknownSolver)
         check_option_choice("reference", self.reference, ("rollout", "constant"))
@@ -295,6 +298,20 @@ class _QP(NamedTuple):
     a_upper: np.ndarray
     a_pattern: np.ndarray
     rows: BlockRows | None
+
+
+def _interpolation(knots: np.ndarray, n: int) -> np.ndarray:
+    """(n, K) matrix of the piecewise-linear interpolation of values at ``knots`` (sorted,
+    first 0, last n - 1) onto the stages 0..n-1."""
+    if len(knots) == 1:
+        return np.ones((n, 1))
+    stages = np.arange(n)
+    j = np.clip(np.searchsorted(knots, stages, side="right") - 1, 0, len(knots) - 2)
+    a = (stages - knots[j]) / (knots[j + 1] - knots[j])
+    out = np.zeros((n, len(knots)))
+    out[stages, j] = 1.0 - a
+    out[stages, j + 1] = a
+    return out
 
 
 class MPCBackend(AnchoringBackend):
@@ -351,16 +368,20 @@ class MPCBackend(AnchoringBackend):
         if self.form == "fast" and self.cone and self.friction and self.mu <= 0:
             raise ControllerError("cone coordinates need mu > 0; use cone=False for mu = 0")
         self.params = (self.model.mass, self.model.inertia, self.model.gravity)
-        peaks = self.model.effort_limits
-        on = self.options.actuator_limits
-        self.limited = np.flatnonzero(np.isfinite(peaks)) if on else np.zeros(0, dtype=int)
-        self.peaks = peaks[self.limited]
-        self.no_load = self.model.no_load_speeds[self.limited]
-        self.speed_limited = bool(np.isfinite(self.no_load).any())
+        self.limits = StanceLimits.of(
+            self.model.effort_limits, self.model.no_load_speeds, self.options.actuator_limits
+        )
+        self.limited, self.speed_limited = self.limits.limited, self.limits.speed_limited
+        self.peak_bounds = np.array(self.limits.bounds())
+        self.row_lower, self.row_upper = (np.tile(b, self.N) for b in self.peak_bounds)
+        self.knots = np.unique(np.r_[np.arange(0, self.N, GEOMETRY_STRIDE), self.N - 1])
+        self.interp = _interpolation(self.knots, self.N)
         self.cone_rows = np.array([[-1.0, -self.mu], [1.0, -self.mu]])  # T: T Upsilon >= 0
         self.plan: np.ndarray | None = None  # (N, 2) toe forces Upsilon
         self.predicted: np.ndarray | None = None  # (N + 1, 6) states the plan predicts
         self.t_plan = -math.inf
+        self.t_start: float | None = None  # the stance's first re-plan [s]
+        self._rotation = 0
         self.mode: str | None = None
         self.solver: QPSolver | None = None
         self.box: DaqpBoxSolver | None = None
@@ -379,52 +400,43 @@ class MPCBackend(AnchoringBackend):
         the torque-speed line at the joint speeds of (2) with the toe fixed,
         W theta_dot = -(pdot + phidot J (a - p))."""
         if not self.speed_limited:
-            return np.array((-self.peaks, self.peaks))
+            return self.peak_bounds
         rx, rz = toe[0] - y[0], toe[1] - y[1]
         toe_velocity = np.array([y[3] - y[5] * rz, y[4] + y[5] * rx])
         speeds = -np.linalg.solve(jac, toe_velocity)
-        bounds = effort_bounds(self.peaks, self.no_load, speeds[self.limited])
-        return np.array((bounds.lower, bounds.upper))
+        return np.array(self.limits.bounds(speeds[self.limited]))
 
-    def _geometry_states(self, t: float, y0: np.ndarray) -> np.ndarray:
-        """(N, 6) states for the effort rows: the previous plan's prediction shifted to t
-        (beyond its horizon extrapolated at its last velocity) and offset to start at y0; y0
-        throughout without a previous plan (module docstring)."""
+    def _geometry_states(self, t: float, y0: np.ndarray, stages: np.ndarray) -> np.ndarray:
+        """(len(stages), 6) states for the effort rows at ``stages``: the previous plan's
+        prediction shifted to t (beyond its horizon extrapolated at its last velocity) and
+        offset to start at y0; y0 throughout without a previous plan (module docstring)."""
         n = self.N
         prev = self.predicted
         if prev is None:
-            return np.tile(y0, (n, 1))
+            return np.tile(y0, (len(stages), 1))
         shift = max(0, round((t - self.t_plan) / self.dt))
-        stage = np.arange(n) + shift
-        states = prev[np.minimum(stage, n)].copy()
-        beyond = np.maximum(stage - n, 0) * self.dt
+        at = stages + shift
+        states = prev[np.minimum(at, n)].copy()
+        beyond = np.maximum(at - n, 0) * self.dt
         states[:, :3] += beyond[:, None] * prev[n, 3:]
         states += y0 - prev[min(shift, n)]
         return states
 
     def _limit_rows(self, t: float, y0: np.ndarray, toe: np.ndarray) -> BlockRows | None:
         """The effort rows tau_k = W_k^T Upsilon_k of the limited actuators over the horizon,
-        in Upsilon coordinates (None without limits)."""
+        in Upsilon coordinates (None without limits): W exactly at the knots, linear between
+        (``interp``, module docstring)."""
         if not self.limited.size:
             return None
-        n = self.N
-        states = self._geometry_states(t, y0)
-        knots = np.unique(np.r_[np.arange(0, n, GEOMETRY_STRIDE), n - 1])
-        jac = np.array([self._jacobian(states[k, :3], toe) for k in knots])  # (K, 2, 2)
-        bounds = np.array([self._bounds(states[k], toe, j) for k, j in zip(knots, jac)])
-        stages = np.arange(n)
-        if len(knots) == n:
-            w, b = jac, bounds
-        else:
-            w = np.empty((n, 2, 2))
-            for i in range(2):
-                for j in range(2):
-                    w[:, i, j] = np.interp(stages, knots, jac[:, i, j])
-            b = np.empty((n, 2, len(self.limited)))
-            for i in range(2):
-                for j in range(len(self.limited)):
-                    b[:, i, j] = np.interp(stages, knots, bounds[:, i, j])
+        n, knots = self.N, self.knots
+        states = self._geometry_states(t, y0, knots)
+        jac = np.array([self._jacobian(y[:3], toe) for y in states])  # (K, 2, 2)
+        w = (self.interp @ jac.reshape(len(knots), 4)).reshape(n, 2, 2)
         blocks = np.ascontiguousarray(w.transpose(0, 2, 1)[:, self.limited, :])  # W^T rows
+        if not self.speed_limited:
+            return BlockRows(blocks, self.row_lower, self.row_upper)
+        bounds = np.array([self._bounds(y, toe, j) for y, j in zip(states, jac)])  # (K, 2, r)
+        b = (self.interp @ bounds.reshape(len(knots), -1)).reshape(n, 2, -1)
         return BlockRows(blocks, b[:, 0].ravel(), b[:, 1].ravel())
 
     # ------------------------------------------------------------------ QP assembly
@@ -496,7 +508,7 @@ class MPCBackend(AnchoringBackend):
             if self.box is None:
                 self.box = DaqpBoxSolver(**self._solver_settings)
             bounds = qp.lower_x if qp.lower_x is not None else np.full(nv, -np.inf)
-            sol, path = self.box.solve(qp.h, qp.f, bounds, qp.rows)
+            sol, path = self.box.solve(qp.h, qp.f, bounds, qp.rows, self.N, self._rotation)
             return sol.x, sol.status, sol.iterations, 0.0, sol.solve_time_s, path
         mats, lower, upper, pattern = [qp.a], [qp.a_lower], [qp.a_upper], [qp.a_pattern]
         if qp.lower_x is not None:
@@ -520,18 +532,30 @@ class MPCBackend(AnchoringBackend):
         sol = self.solver.solve()
         return sol.x, sol.status, sol.iterations, update, sol.solve_time_s, self.options.solver
 
-    def _condense(self, lin: LinearModel, y0, ref, q, r) -> CondensedCost:
+    def _reference_forces(self, ref: np.ndarray) -> np.ndarray | None:
+        """u*_k of the input cost: the toe force the reference itself needs,
+        Upsilon*_k = -m_b ((pdot*_{k+1} - pdot*_k) / dt + g e_z) (from M_x xddot + G =
+        -A_x^T Upsilon), for the rollout; None (App. D's u* = 0) for a constant target."""
+        if self.options.reference != "rollout":
+            return None
+        mass, _, gravity = self.params
+        acc = np.diff(ref[:, 3:5], axis=0) / self.dt
+        return -mass * (acc + np.array([0.0, gravity]))
+
+    def _condense(self, lin: LinearModel, y0, ref, q, r, u_ref: np.ndarray | None) -> CondensedCost:
         """The condensed cost of the form: the paper's 3 inputs, or u_3 = 1 substituted (an
-        affine column), in cone coordinates w_k = T Upsilon_k condensed with B T^-1 and
-        R' = T^-T R T^-1 directly."""
+        affine column), in cone coordinates w_k = T Upsilon_k condensed with B T^-1,
+        R' = T^-T R T^-1 and w*_k = T Upsilon*_k directly."""
         if self.form == "paper":
-            return condensed_cost(lin, self.N, y0, ref, q, q, r)
+            u3 = None if u_ref is None else np.column_stack((u_ref, np.ones(self.N)))
+            return condensed_cost(lin, self.N, y0, ref, q, q, r, u_ref=u3)
         b_u, r_u = lin.B[:, :2], r[:2, :2]
         if self.friction and self.cone:
             tinv = self._transform()
             b_u, r_u = b_u @ tinv, tinv.T @ r_u @ tinv
+            u_ref = None if u_ref is None else u_ref @ self.cone_rows.T
         return condensed_cost(
-            LinearModel(lin.A, b_u), self.N, y0, ref, q, q, r_u, affine=lin.B[:, 2]
+            LinearModel(lin.A, b_u), self.N, y0, ref, q, q, r_u, u_ref=u_ref, affine=lin.B[:, 2]
         )
 
     def _forces(self, x: np.ndarray) -> np.ndarray:
@@ -560,22 +584,23 @@ class MPCBackend(AnchoringBackend):
         return size
 
     def _plan_condensed(
-        self, start: float, lin, y0, ref, q, r, mode: str, rows: BlockRows | None
+        self, start: float, lin, y0, ref, q, r, u_ref, mode: str, rows: BlockRows | None
     ) -> _Plan:
         """Condense, assemble and solve the QP of the form."""
-        cost = self._condense(lin, y0, ref, q, r)
+        cost = self._condense(lin, y0, ref, q, r, u_ref)
         qp = self._qp(cost, rows)
         build = time.perf_counter() - start
         x, status, iters, update, solve_time, path = self._solve_dense(qp)
         size = self._structural_size(mode, cost, qp)
         return _Plan(self._forces(x), status, iters, build + update, solve_time, size, path)
 
-    def _plan_reference(self, start: float, lin, y0, ref, q, r, rows: BlockRows | None) -> _Plan:
+    def _plan_reference(
+        self, start: float, lin, y0, ref, q, r, u_ref, rows: BlockRows | None
+    ) -> _Plan:
         """The non-condensed cvxpy reference (:mod:`controllers.anchoring.mpc_reference`)."""
         build = time.perf_counter() - start
-        sol = solve_reference(
-            lin, y0, ref, q, r, self.mu if self.friction else None, self.options.max_iter, rows
-        )
+        mu = self.mu if self.friction else None
+        sol = solve_reference(lin, y0, ref, q, r, mu, self.options.max_iter, rows, u_ref)
         n = self.N
         n_rows = 0 if rows is None else rows.lower.size
         size = self._size(8 * n + 6, 9 * n + 6 + n_rows, 8 * n, 0, 0)
@@ -596,7 +621,8 @@ class MPCBackend(AnchoringBackend):
         ok = plan.status in (Status.OK, Status.INACCURATE) and np.all(np.isfinite(plan.forces))
         if ok:
             self.plan = plan.forces
-            self.predicted = predict(lin, y0, plan.forces)
+            if self.limited.size:  # the next re-plan's effort-row geometry
+                self.predicted = predict(lin, y0, plan.forces)
             self.t_plan = t
             return ""
         fallback = "previous plan" if self.plan is not None else "zero toe force"
@@ -628,12 +654,16 @@ class MPCBackend(AnchoringBackend):
         lin = discretize(linearize(y0, ups0, toe, self.params), self.dt)
         mode = command.mode if command.mode in self.weights else "push"
         q, r = self.weights[mode]
+        if self.t_start is None:
+            self.t_start = t
+        self._rotation = round((t - self.t_start) / self.dt) % self.N  # absolute stage order
         ref = self._reference(command, y0)
+        u_ref = self._reference_forces(ref)
         rows = self._limit_rows(t, y0, toe)
         if self.options.solver == CVXPY.name:
-            plan = self._plan_reference(start, lin, y0, ref, q, r, rows)
+            plan = self._plan_reference(start, lin, y0, ref, q, r, u_ref, rows)
         else:
-            plan = self._plan_condensed(start, lin, y0, ref, q, r, mode, rows)
+            plan = self._plan_condensed(start, lin, y0, ref, q, r, u_ref, mode, rows)
         fallback = self._store(t, plan, lin, y0)
         self.size = plan.size
         fric, lim = self._active_rows(plan.forces, rows) if not fallback else (math.nan, math.nan)
@@ -674,36 +704,35 @@ class MPCBackend(AnchoringBackend):
         jac = self._jacobian(state.x, toe)
         tau = jac.T @ lam
         limited = self.limited
-        if not limited.size and not self.friction:
-            return lam, tau, 0.0
-        excess = 0.0
-        if self.friction:
-            excess = max(excess, float(-np.min(self.cone_rows @ lam)))
-        if limited.size:
-            y = np.concatenate((state.x, state.xdot))
-            lo, hi = self._bounds(y, toe, jac)
-            got = tau[limited]
-            excess = max(excess, float(np.max(got - hi)), float(np.max(lo - got)))
+        fx, fz = lam.tolist()  # cone rows T Upsilon = (-fx - mu fz, fx - mu fz) >= 0
+        excess = max(fx + self.mu * fz, self.mu * fz - fx) if self.friction else -math.inf
+        if not limited.size:
+            if excess <= REMAP_ATOL:
+                return lam, tau, 0.0
+            applied = self._project(lam, jac[:, :0], np.zeros(0), np.zeros(0))
+            return applied, jac.T @ applied, float(np.linalg.norm(applied - lam))
+        lo, hi = self._bounds(np.concatenate((state.x, state.xdot)), toe, jac)
+        got = tau[limited]
+        excess = max(excess, float(np.max(got - hi)), float(np.max(lo - got)))
         applied = lam
         if excess > REMAP_ATOL:
-            applied = self._project(lam, jac, lo, hi) if limited.size else self._project(lam)
+            applied = self._project(lam, jac[:, limited], lo, hi)
             tau = jac.T @ applied
-        if limited.size:
-            tau[limited] = np.minimum(np.maximum(tau[limited], lo), hi)
+        tau[limited] = np.minimum(np.maximum(tau[limited], lo), hi)
         return applied, tau, float(np.linalg.norm(applied - lam))
 
-    def _project(self, lam, jac=None, lo=None, hi=None) -> np.ndarray:
+    def _project(
+        self, lam: np.ndarray, columns: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> np.ndarray:
         """The force nearest to ``lam`` with T Upsilon >= 0 (friction on) and
-        lo <= (W^T Upsilon)_limited <= hi: min |U - lam|^2, a two-variable QP (daqp)."""
-        rows, lower, upper = [], [], []
+        lo <= columns^T Upsilon <= hi (``columns``: the world Jacobian's columns of the
+        limited actuators): min |U - lam|^2, a two-variable QP (daqp); zero force, always
+        realizable, if it fails."""
+        rows, lower, upper = [columns.T], [lo], [hi]
         if self.friction:
             rows.append(self.cone_rows)
             lower.append(np.zeros(2))
             upper.append(np.full(2, np.inf))
-        if jac is not None:
-            rows.append(jac.T[self.limited])
-            lower.append(lo)
-            upper.append(hi)
         a, lo_all, up_all = np.vstack(rows), np.concatenate(lower), np.concatenate(upper)
         f = -2.0 * lam
         if self.projector is None:
@@ -712,7 +741,7 @@ class MPCBackend(AnchoringBackend):
         else:
             self.projector.update(f=f, A=a, lower=lo_all, upper=up_all)
         sol = self.projector.solve()
-        if sol.status is not Status.OK:  # zero force is always realizable
+        if sol.status is not Status.OK:
             return np.zeros(2)
         return np.array(sol.x, dtype=float)
 

@@ -182,8 +182,8 @@ def condensed_cost(
         Stage and terminal state weights (symmetric PSD).
     R : ndarray, shape (m, m)
         Input weight.
-    u_ref : ndarray, shape (m,), optional
-        u* (App. D: 0).
+    u_ref : ndarray, shape (m,) or (N, m), optional
+        u* (App. D: 0), constant or per stage.
     affine : ndarray, shape (n,), optional
         A constant input column added every step, y_{k+1} = A y_k + B u_k + affine (the
         substituted third input u_3 = 1 of the fast form); it joins the free response.
@@ -213,7 +213,7 @@ def condensed_cost(
     idx = np.arange(nh)
     diag[idx, :, idx, :] += R
     if u_ref is not None:
-        grad = grad - np.tile(R @ np.asarray(u_ref, float), nh)
+        grad = grad - (np.broadcast_to(np.asarray(u_ref, float), (nh, m)) @ R.T).ravel()
     hess *= 2.0
     return CondensedCost(hess, 2.0 * grad, free)
 

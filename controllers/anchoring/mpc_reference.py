@@ -2,10 +2,12 @@
 
 Same cost and constraints as the condensed QP of :mod:`controllers.anchoring.mpc`: dynamics
 y_{k+1} = A y_k + B_U Upsilon_k + c (c the third, constant input column), friction rows
-|f_x| <= -mu f_z, f_z <= 0 in the lambda convention of App. D's A_mu, and the effort rows
-lower <= W_k^T Upsilon_k <= upper (given, as the backend builds them). Solved by Clarabel at
-strict tolerances (:data:`~controllers.tolerances.CVXPY_REFERENCE_TOL`); 20-50 ms per solve,
-so a reference for tests, not a solver for the loop.
+|f_x| <= -mu f_z, f_z <= 0 in the lambda convention of App. D's A_mu, the effort rows
+lower <= W_k^T Upsilon_k <= upper and the input cost about u*_k (both given, as the backend
+builds them). Solved by Clarabel at strict tolerances
+(:data:`~controllers.tolerances.CVXPY_REFERENCE_TOL`, the KKT regularizations
+:data:`~controllers.tolerances.CVXPY_REFERENCE_STATIC_REGS` tried in order after a stall);
+20-50 ms per solve, so a reference for tests, not a solver for the loop.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from controllers.anchoring.mpc_model import LinearModel
 from controllers.interface import Status
 from controllers.plugins import Entry
 from controllers.solvers.daqp_ import BlockRows
-from controllers.tolerances import CVXPY_REFERENCE_STATIC_REG, CVXPY_REFERENCE_TOL
+from controllers.tolerances import CVXPY_REFERENCE_STATIC_REGS, CVXPY_REFERENCE_TOL
 
 __all__ = ["CVXPY", "ReferenceSolution", "solve_reference"]
 
@@ -47,6 +49,7 @@ def solve_reference(
     friction_mu: float | None,
     max_iter: int = 0,
     rows: BlockRows | None = None,
+    u_ref: np.ndarray | None = None,
 ) -> ReferenceSolution:
     """Solve App. D's problem over the horizon N = len(reference) - 1.
 
@@ -66,39 +69,44 @@ def solve_reference(
         Clarabel's iteration limit; 0 keeps its default.
     rows : BlockRows, optional
         Effort rows on the forces, blocks (N, r, 2) [-], bounds [N or N m]; None: none.
+    u_ref : ndarray, shape (N, 2), optional
+        Forces u*_k the input cost is taken about [N]; None: 0 (App. D).
     """
     import cvxpy as cp
 
-    prob, forces = _problem(lin, y0, reference, Q, R, friction_mu, rows)
+    prob, forces = _problem(lin, y0, reference, Q, R, friction_mu, rows, u_ref)
     settings: dict[str, float | int] = {
         "tol_gap_abs": CVXPY_REFERENCE_TOL,
         "tol_gap_rel": CVXPY_REFERENCE_TOL,
         "tol_feas": CVXPY_REFERENCE_TOL,
-        "static_regularization_constant": CVXPY_REFERENCE_STATIC_REG,
     }
     if max_iter:
         settings["max_iter"] = max_iter
-    nan = np.full(forces.shape, np.nan)
-    start = time.perf_counter()
-    try:
-        prob.solve(solver=cp.CLARABEL, **settings)
-    except (cp.error.SolverError, ValueError) as err:  # NaN data, solver breakdown
-        return ReferenceSolution(
-            nan, Status.ERROR, 0, time.perf_counter() - start, f"{type(err).__name__}: {err}"
-        )
-    elapsed = time.perf_counter() - start
-    status = {
+    codes = {
         cp.OPTIMAL: Status.OK,
         cp.OPTIMAL_INACCURATE: Status.INACCURATE,
         cp.USER_LIMIT: Status.TIME_LIMIT,
         cp.INFEASIBLE: Status.INFEASIBLE,
         cp.INFEASIBLE_INACCURATE: Status.INFEASIBLE,
-    }.get(prob.status, Status.ERROR)
+    }
+    nan = np.full(forces.shape, np.nan)
+    start = time.perf_counter()
+    for reg in CVXPY_REFERENCE_STATIC_REGS:  # the next one only after a stall
+        try:
+            prob.solve(solver=cp.CLARABEL, static_regularization_constant=reg, **settings)
+        except (cp.error.SolverError, ValueError) as err:  # NaN data, solver breakdown
+            return ReferenceSolution(
+                nan, Status.ERROR, 0, time.perf_counter() - start, f"{type(err).__name__}: {err}"
+            )
+        status = codes.get(prob.status, Status.ERROR)
+        if status is not Status.INACCURATE:
+            break
+    elapsed = time.perf_counter() - start
     plan = np.asarray(forces.value).reshape(forces.shape) if forces.value is not None else nan
     return ReferenceSolution(plan, status, int(prob.solver_stats.num_iters or 0), elapsed, "")
 
 
-def _problem(lin: LinearModel, y0, reference, Q, R, friction_mu, rows):
+def _problem(lin: LinearModel, y0, reference, Q, R, friction_mu, rows, u_ref):
     """The cvxpy problem (states and forces as variables) and its force variable (N, 2)."""
     import cvxpy as cp
 
@@ -121,5 +129,6 @@ def _problem(lin: LinearModel, y0, reference, Q, R, friction_mu, rows):
         cons += [tau[finite_lo] >= rows.lower[finite_lo], tau[finite_up] <= rows.upper[finite_up]]
     err = ny - reference
     cost = sum(cp.quad_form(err[k], Q) for k in range(n)) + cp.quad_form(err[n], Q)
-    cost += sum(cp.quad_form(nu[k], R[:2, :2]) for k in range(n))
+    du = nu if u_ref is None else nu - u_ref
+    cost += sum(cp.quad_form(du[k], R[:2, :2]) for k in range(n))
     return cp.Problem(cp.Minimize(cost), cons), nu

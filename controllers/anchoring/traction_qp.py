@@ -47,6 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.anchoring.limits import StanceLimits, check_friction_margin
 from controllers.anchoring.pointwise import PointwiseBackend, PointwiseOptions, StanceGeometry
 from controllers.errors import (
     ControllerError,
@@ -66,8 +67,8 @@ from controllers.interface import (
     TemplateCommand,
 )
 from controllers.solvers import QPSolution, QPSolver, make_solver, solver_class
-from controllers.tolerances import ACTIVE_ROW_ATOL, FRICTION_MARGIN, MAX_FRICTION_MARGIN
-from plants import FloatingTorsoModel, HybridState, effort_bounds
+from controllers.tolerances import ACTIVE_ROW_ATOL, FRICTION_MARGIN
+from plants import FloatingTorsoModel, HybridState
 
 __all__ = ["SOLVERS", "TractionQPBackend", "TractionQPOptions"]
 
@@ -92,15 +93,11 @@ class TractionQPOptions(PointwiseOptions):
     reg : float
         eps of (27), relative regularization of v~ [-], >= 0.
     friction : bool
-        Include the friction rows (29), with mu_c = (1 - friction_margin) mu of the
-        controller's model.
+        Include the friction rows (29).
     friction_margin : float
-        Relative friction margin [-], from 0 to
-        :data:`~controllers.tolerances.MAX_FRICTION_MARGIN` (default
-        :data:`~controllers.tolerances.FRICTION_MARGIN`, with its reason).
+        mu_c = (1 - friction_margin) mu of (29) [-] (:mod:`controllers.anchoring.limits`).
     actuator_limits : bool
-        Include the effort rows with the controller's model's actuator limits (module
-        docstring); False: no effort rows.
+        The effort rows (module docstring); False: none.
     torque_limits : tuple of float
         Peak efforts per actuator of the whole model overriding the model's [N or N m], each
         > 0; empty: the model's ``effort_limits``. Needs ``actuator_limits``.
@@ -125,13 +122,7 @@ class TractionQPOptions(PointwiseOptions):
         check_option_range("q_v", self.q_v, low=0.0, unit="1/N^2")
         check_option_range("reg", self.reg, low=0.0, low_inclusive=True)
         check_option_bool("friction", self.friction)
-        check_option_range(
-            "friction_margin",
-            self.friction_margin,
-            low=0.0,
-            low_inclusive=True,
-            high=MAX_FRICTION_MARGIN,
-        )
+        check_friction_margin(self.friction_margin)
         check_option_bool("actuator_limits", self.actuator_limits)
         limits = check_option_floats(
             "torque_limits", self.torque_limits, low=0.0, low_inclusive=False, unit="N or N m"
@@ -193,9 +184,8 @@ class TractionQPBackend(PointwiseBackend):
         )
 
     def _stance_limits(self, model: FloatingTorsoModel) -> None:
-        """The limited actuators of the stance legs: ``limited`` (indices into the stance
-        efforts), their joints, peaks [N or N m] and no-load speeds, and whether the bounds
-        follow the joint speeds (a finite torque-speed line)."""
+        """The limited actuators of the stance legs (:class:`StanceLimits`), their joints
+        and whether the bounds follow the joint speeds (a finite torque-speed line)."""
         peaks = model.effort_limits
         if self.torque_limits is not None:
             if self.torque_limits.shape != (model.m,):
@@ -203,13 +193,11 @@ class TractionQPBackend(PointwiseBackend):
                     f"torque_limits has {self.torque_limits.size} entries; expected {model.m}"
                 )
             peaks = self.torque_limits
-        peaks = peaks[self.actuators]
         no_load = model.no_load_speeds[self.actuators]
-        on = self.options.actuator_limits
-        self.limited = np.flatnonzero(np.isfinite(peaks)) if on else np.zeros(0, dtype=int)
+        self.limits = StanceLimits.of(peaks[self.actuators], no_load, self.options.actuator_limits)
+        self.limited = self.limits.limited
         self.limit_joints = self.actuated[self.limited]
-        self.peaks, self.no_load = peaks[self.limited], no_load[self.limited]
-        self.speed_limited = bool(np.isfinite(self.no_load).any())
+        self.speed_limited = self.limits.speed_limited
 
     def _layout(self, k: int) -> None:
         """Row blocks: (28), Prop. 1 realizability per passive joint, (29) (plus -f_z <= 0
@@ -265,8 +253,7 @@ class TractionQPBackend(PointwiseBackend):
         self.upper[: 1 + len(self.passive)] = 0.0
         self.tau_lo = self.lower[self.tau_row :]  # views: the effort bounds of this step
         self.tau_hi = self.upper[self.tau_row :]
-        self.tau_lo[:] = -self.peaks
-        self.tau_hi[:] = self.peaks
+        self.tau_lo[:], self.tau_hi[:] = self.limits.bounds()
         if self.use_friction:  # the entries of (29) that do not move (k = 1 fast path)
             r = self.fric_row
             for j in range(k):
@@ -281,9 +268,7 @@ class TractionQPBackend(PointwiseBackend):
         """The effort bounds at this step's joint speeds (torque-speed line, (2) with the toes
         fixed), written into the bound vectors."""
         speeds = self.model.joint_velocities(state.x, state.xdot, state.toes[self._leg_slice])
-        bounds = effort_bounds(self.peaks, self.no_load, speeds[self.limit_joints])
-        self.tau_lo[:] = bounds.lower
-        self.tau_hi[:] = bounds.upper
+        self.tau_lo[:], self.tau_hi[:] = self.limits.bounds(speeds[self.limit_joints])
 
     def _assemble(self, geo: StanceGeometry, u_des: float, v_des: np.ndarray) -> None:
         """Fill f, A, bounds for this step (H is constant)."""

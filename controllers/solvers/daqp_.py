@@ -168,6 +168,20 @@ class BlockRows(NamedTuple):
         return np.kron(np.eye(n, dtype=bool), np.ones((r, b), dtype=bool))
 
 
+def _roll(
+    a: np.ndarray, lower: np.ndarray, upper: np.ndarray, stages: int, rotation: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows (and their bounds) in ``stages`` equal blocks, block k moved to block
+    (k + rotation) mod stages; C-contiguous."""
+    if rotation % stages == 0:
+        return np.ascontiguousarray(a), lower, upper
+    n = a.shape[1]
+    a = np.roll(a.reshape(stages, -1, n), rotation, axis=0).reshape(-1, n)
+    lower = np.roll(lower.reshape(stages, -1), rotation, axis=0).ravel()
+    upper = np.roll(upper.reshape(stages, -1), rotation, axis=0).ravel()
+    return a, lower, upper
+
+
 class DaqpBoxSolver:
     """The QP  min 1/2 w^T H w + f^T w  s.t. w >= lower and optional block-diagonal rows
     ``rows.lower <= C w <= rows.upper`` (:class:`BlockRows`), for a dense H that changes
@@ -201,10 +215,23 @@ class DaqpBoxSolver:
         self.model: Any = None  # a daqp.Model once the first LDP is set up
 
     def solve(
-        self, H: np.ndarray, f: np.ndarray, lower: np.ndarray, rows: BlockRows | None = None
+        self,
+        H: np.ndarray,
+        f: np.ndarray,
+        lower: np.ndarray,
+        rows: BlockRows | None = None,
+        stages: int = 1,
+        rotation: int = 0,
     ) -> tuple[QPSolution, str]:
         """Solve; returns the solution and the path taken: ``unconstrained`` (no bound or row
-        active) or ``ldp`` (daqp)."""
+        active) or ``ldp`` (daqp).
+
+        ``stages`` and ``rotation``: the decision vector is ``stages`` equal chunks (the
+        horizon's stages, as the rows' blocks), and the LDP's constraints are ordered with
+        the stage blocks rolled by ``rotation`` (a horizon that starts ``rotation`` stages
+        later keeps each absolute stage's constraints at the same index). daqp starts from
+        its last working set, so aligned indices carry the active set of the previous plan
+        over to the shifted one instead of a misaligned guess."""
         start = time.perf_counter()
         lp = self._lapack
         tol = self.primal_tol
@@ -217,17 +244,21 @@ class DaqpBoxSolver:
         if np.all(x >= lower - tol) and (rows is None or rows.feasible(x, tol)):
             return QPSolution(x, Status.OK, 0, time.perf_counter() - start), "unconstrained"
         linv, _ = lp.dtrtri(chol, lower=1)
-        a = np.ascontiguousarray(linv.T)  # w = L^{-T} z
+        linv_t = linv.T  # w = L^{-T} z
         q = linv @ f
         n = len(f)
         lo = np.where(np.isfinite(lower), lower, -DAQP_INF)
         up = np.full(n, DAQP_INF)
+        a, lo, up = _roll(linv_t, lo, up, stages, rotation)
         if rows is not None:
             nb, r, b = rows.blocks.shape
-            a_rows = (rows.blocks @ a.reshape(nb, b, n)).reshape(nb * r, n)
+            a_rows = (rows.blocks @ linv_t.reshape(nb, b, n)).reshape(nb * r, n)
+            lo_r = np.where(np.isfinite(rows.lower), rows.lower, -DAQP_INF)
+            up_r = np.where(np.isfinite(rows.upper), rows.upper, DAQP_INF)
+            a_rows, lo_r, up_r = _roll(a_rows, lo_r, up_r, nb, rotation)
             a = np.vstack((a, a_rows))
-            lo = np.concatenate((lo, np.where(np.isfinite(rows.lower), rows.lower, -DAQP_INF)))
-            up = np.concatenate((up, np.where(np.isfinite(rows.upper), rows.upper, DAQP_INF)))
+            lo = np.concatenate((lo, lo_r))
+            up = np.concatenate((up, up_r))
         if self.model is None:
             self.model = self._daqp.Model()
             self.model.setup(np.eye(n), q, a, up, lo, np.zeros(len(lo), dtype=np.int32))
@@ -236,7 +267,7 @@ class DaqpBoxSolver:
             self.model.update(f=q, A=a, bupper=up, blower=lo)
         z, _fval, exitflag, info = self.model.solve()
         status = STATUS.get(exitflag, Status.ERROR)
-        w = linv.T @ z
+        w = linv_t @ z
         if status is Status.OK and not finite(w):
             status = Status.ERROR
         return QPSolution(w, status, info["iterations"], time.perf_counter() - start), "ldp"
