@@ -41,8 +41,9 @@ BASIS_RANK_RTOL = 1e-9
 #: times max(1, |c_phi|^2) [-]: (42) would divide by round-off.
 PROP3_MIN_RTOL = 1e-12
 
-#: A friction or torque row of the traction QP counts as active within this of its bound
-#: [N or N m] (diagnostic ``active_constraints`` only; 100x the solvers' primal tolerances).
+#: A friction or effort row of the traction QP or the MPC counts as active within this of its bound
+#: [N or N m] (diagnostics ``active_friction_rows``, ``active_limit_rows`` only; 100x the
+#: solvers' primal tolerances).
 ACTIVE_ROW_ATOL = 1e-7
 
 #: The MPC re-plans when the time since the last plan reaches the re-plan period up to this
@@ -62,13 +63,14 @@ PERIOD_MULTIPLE_RTOL = 1e-9
 
 # ----------------------------------------------------------------------------- contact
 #: Default relative friction margin of the traction QP and the MPC [-]: they plan with
-#: mu_c = (1 - margin) mu. Why: the plant holds the efforts over a control period (ZOH),
-#: and under a held effort the toe force turns with the leg (f = -A_theta^{-T} B tau): at
-#: the leap's joint rates (shank ~2 m/s on 0.3 m, hip and pitch ~10 rad/s) by up to ~1e-2
-#: rad per 1 ms. A force planned on the boundary of the cone of half-angle atan(mu) then
-#: leaves it. The margin narrows the cone by ~margin mu / (1 + mu^2) rad (0.025 rad at
-#: mu = 1), above that turn and well below the uncertainty of a real mu (a few per cent
-#: of which this is a fraction); the simulator's contact tolerance (1e-5) cannot absorb it.
+#: mu_c = (1 - margin) mu. Why: the plant holds the efforts over a control period (ZOH), and
+#: under a held effort the toe force turns with the leg (f = -A_theta^{-T} B tau): on the
+#: monoped leaps (shank ~2 m/s on 0.3 m, hip and pitch ~10 rad/s) by up to 0.012 rad per
+#: 1 ms period (|f_x| / f_z changes by up to 0.018), measured on the traction QP's and the
+#: MPC's closed loops. A force planned on the boundary of the cone of half-angle atan(mu)
+#: then leaves it, and the simulator's contact tolerance (1e-5) rightly does not absorb it.
+#: The margin narrows the cone by ~margin mu / (1 + mu^2) rad (0.025 rad at mu = 1), twice
+#: that turn at 1 kHz, and stays below the uncertainty of a real mu (a few per cent).
 FRICTION_MARGIN = 0.05
 
 #: Largest friction margin accepted [-]: mu_c = 0.1 mu still spans a cone (the MPC's cone

@@ -399,11 +399,17 @@ def test_cvxpy_reference_is_strict_by_default(case):
 
 # ------------------------------------------------------------------- closed-loop helper
 class RecordingMPC(MPCBackend):
-    """The MPC backend, keeping (t, result, plan, linearization force) of every replan."""
+    """The MPC backend, keeping (t, result, plan, linearization force) and the effort rows
+    of every replan."""
 
     def __init__(self, options):
         super().__init__(options)
         self.log = []
+        self.rows_log = []  # the effort rows of every replan (None without limits)
+
+    def _limit_rows(self, t, y0, toe):
+        self.last_rows = super()._limit_rows(t, y0, toe)
+        return self.last_rows
 
     def replan(self, t, state, command):
         ups0 = (
@@ -413,6 +419,7 @@ class RecordingMPC(MPCBackend):
         )
         res = super().replan(t, state, command)
         self.log.append((t, res, self.plan.copy(), ups0))
+        self.rows_log.append(self.last_rows)
         return res
 
 
@@ -578,7 +585,6 @@ def test_mpc_leap_paper_literal_alpha_guard_is_reported(record_property):
 
 
 # ------------------------------------------------------------------- 8. fallbacks
-@pytest.mark.filterwarnings("ignore:Solution may be inaccurate:UserWarning")  # cvxpy's
 @pytest.mark.parametrize("solver", solver_params(MPCBackend.solvers))
 def test_iteration_limit_without_previous_plan_falls_back_to_zero_force(case, solver):
     """A solve stopped at one iteration (``max_iter=1``) on the hard instance (the cone
@@ -650,6 +656,14 @@ BAD_OPTIONS = [
     ({"max_iter": -1}, ParameterError, r"^max_iter = -1; allowed: an integer from 0 to"),
     ({"control_period": 1e-3}, ParameterError, r"backend 'mpc' has no option 'control_period'"),
     ({"mu": 0.3}, ParameterError, r"backend 'mpc' has no option 'mu'"),
+    (
+        {"friction_margin": 0.95},
+        ParameterError,
+        r"^friction_margin = 0\.95 is out of range; allowed: >= 0 and <= 0\.9$",
+    ),
+    ({"friction_margin": -0.01}, ParameterError, r"^friction_margin = -0\.01 is out of range"),
+    ({"actuator_limits": "yes"}, ParameterError, r"^actuator_limits = 'yes'; allowed: true or"),
+    ({"weights": "papr"}, ParameterError, r"^weights = 'papr': .*did you mean 'paper'"),
 ]
 
 
@@ -777,3 +791,270 @@ def test_rollout_reference_starts_at_the_state_and_drives_a_leap():
     assert abs(ref[-1, 4] - ref[0, 4]) > 1e-3
     run = MONOPED.run(backend="mpc", variant="paper", backend_options={"reference": "rollout"})
     assert run.trajectory.termination == "liftoff"
+
+
+# ------------------------------------------------------------------- 11. realizability
+#: The monoped task of issue 10 under unilateral contact and the catalog's actuator limits.
+UNILATERAL = dataclasses.replace(MONOPED.default_config(), contact_model="unilateral")
+#: The task's success tolerances on the liftoff velocity [m/s] and pitch [rad].
+VELOCITY_TOL, PITCH_TOL = 0.1, 0.05
+
+
+def realizable(run) -> dict[str, float]:
+    """Assert the trial's contact and efforts were physically realizable and return its
+    numbers: lifted off, no slip, the normal force never below -eps m_b g (the plant's one
+    contact tolerance), no command clipped by the plant (the backend kept its efforts inside
+    the limits itself), peak efforts within the limits."""
+    tr, plant = run.trajectory, run.plant
+    assert tr.termination == "liftoff", tr.termination
+    assert not tr.events_named("slip")
+    weight = plant.mass * plant.gravity
+    assert np.min(tr.contact_extremes.min_normal_force) >= -plants.CONTACT_TOLERANCE * weight
+    assert_array_equal(tr.tau, tr.tau_commanded)
+    peaks = np.abs(tr.tau).max(axis=0)
+    assert np.all(peaks <= plant.effort_limits)
+    _, v_err, phi_err = _liftoff(run)
+    return {"v_err": v_err, "phi_err": phi_err, "peak_shank": peaks[0], "peak_hip": peaks[1]}
+
+
+def test_mpc_leap_under_the_limits_is_realizable(monkeypatch, record_property):
+    """The scenario's leap (default template and MPC options) with unilateral contact and the
+    catalog's limits: realizable (:func:`realizable`); every recorded plan keeps its stages'
+    efforts inside the limits with the stages' own geometry and some stages on them (the rows
+    bind), and every applied toe force at a control instant lies in the planning cone mu_c
+    (the plant's force at the instant is the applied one: same model). The liftoff errors are
+    recorded, not asserted: this template's rollout is planned without the limits (its push
+    servo asks for several times the 150 N the shank has), so it is no reference the MPC can
+    follow; ``test_mpc_meets_the_task_tracking_a_feasible_reference`` shows the MPC meets the
+    task when it has one."""
+    run, b = _recorded_leap(monkeypatch, None, run_kwargs={"config": UNILATERAL})
+    numbers = realizable(run)
+    for key, value in numbers.items():
+        record_property(key, value)
+    assert run.trajectory.diagnostics["template_mode"][-1] == 2
+    binding = 0
+    for (_, res, plan, _), rows in zip(b.log, b.rows_log):
+        assert res.status is Status.OK and rows is not None
+        tau = rows.apply(plan.ravel())
+        tol = TOLERANCES["daqp"].primal(float(np.abs(plan).max())) + RTOL_ROUNDOFF * rows.upper
+        assert np.all(tau <= rows.upper + tol) and np.all(tau >= rows.lower - tol)
+        binding += int(np.any(np.abs(tau) >= rows.upper - tol))
+        assert res.extras["active_limit_rows"] >= 0 and res.extras["active_friction_rows"] >= 0
+    record_property("plans_with_binding_limits", binding)
+    assert binding >= 1
+    tr = run.trajectory
+    stance = tr.contact[:, 0].astype(bool)
+    f = tr.toe_forces[stance, 0]
+    scale = float(np.abs(f).max())
+    assert np.all(np.abs(f[:, 0]) <= b.mu * f[:, 1] + 1e-9 * scale)
+    record_property("remap_clipped_steps", float(np.nansum(tr.diagnostics["remap_clipped"])))
+
+
+def _oracle_reference(model, state):
+    """The oracle's plan from ``state`` (:mod:`controllers.oracle`) as a TemplateController
+    whose horizon reference is the plan's states (linear between its 1 ms boundaries,
+    ballistic after its end) and which releases the leg when the plan ends."""
+    from controllers.interface import TemplateController
+    from controllers.oracle import OracleTask, solve_oracle
+
+    cfg = UNILATERAL
+    task = OracleTask(
+        target_velocity=cfg.target_velocity, phi_target=cfg.phi_target, max_reach=cfg.rho_liftoff
+    )
+    plan = solve_oracle(model, state, task)
+    assert plan.converged
+    period, steps, end = plan.control_period, plan.steps, plan.states[-1]
+    g = model.gravity
+
+    def states_at(t: np.ndarray) -> np.ndarray:
+        i = np.clip(t / period, 0.0, steps)
+        lo = np.minimum(np.floor(i).astype(int), steps - 1)
+        a = (i - lo)[:, None]
+        out = (1 - a) * plan.states[lo] + a * plan.states[lo + 1]
+        s = np.maximum(t - plan.duration, 0.0)[:, None]  # ballistic after the plan
+        flight = end + s * np.r_[end[3:], 0.0, -g, 0.0] - np.r_[0, 0.5 * g, 0, 0, 0, 0] * s**2
+        return np.where(s > 0, flight, out)
+
+    class OracleTrack(TemplateController):
+        template = "CFA"
+        uses_template_coordinates = False
+        phi_target = cfg.phi_target
+
+        def flight(self, model, state):
+            return TemplateCommand("flight", self.phi_target, "CFA")
+
+        def touchdown(self, model, state, ts):
+            self.t0 = state.t
+
+        def stance(self, model, state, ts, *, reference=False):
+            t = state.t - self.t0
+            target = np.array([0.0, 0.0, self.phi_target, *cfg.target_velocity, 0.0])
+
+            def rollout(y0, n, dt):
+                return states_at(t + dt * np.arange(n + 1))
+
+            return TemplateCommand(
+                "push",
+                self.phi_target,
+                "CFA",
+                reference=TemplateReference(target, rollout),
+                release=t >= plan.duration - 0.5 * period,
+            )
+
+    return OracleTrack(), plan
+
+
+def test_mpc_meets_the_task_tracking_a_feasible_reference(record_property):
+    """Given a reference it can follow - the oracle's plan on the same model and limits,
+    from the touchdown state - the MPC (default options: push weights, the input cost about
+    the reference's own force, effort rows, re-map) meets the monoped task by the study's
+    realizable definition: liftoff velocity within 0.1 m/s, pitch within 0.05 rad, no slip,
+    no pull, no clipped command, efforts within the limits."""
+    from controllers.stack import ControlStack
+    from study.scenarios.monoped_leap import initial_state
+
+    model = plants.offset_hip_monoped()
+    cfg = dataclasses.replace(UNILATERAL, time_before_touchdown=0.0)
+    state = initial_state(model, cfg)
+    template, plan = _oracle_reference(model, state)
+    stack = ControlStack(
+        model,
+        template,
+        make_backend("mpc"),
+        control_period=cfg.control_period,
+        pitch_gains=cfg.pitch_gains,
+    )
+    options = MONOPED.simulation_options(cfg)
+    traj = plants.simulate(model, state, stack, options)
+    run = scenario_base.ScenarioRun(
+        scenario="monoped_leap",
+        backend="mpc",
+        solver="daqp",
+        variant="oracle_reference",
+        trajectory=traj,
+        plant=model,
+        controller_model=model,
+        phi_target=cfg.phi_target,
+        target_velocity=cfg.target_velocity,
+        template="CFA",
+        capabilities=MPCBackend.capabilities,
+        reference=None,
+    )
+    numbers = realizable(run)
+    for key, value in numbers.items():
+        record_property(key, value)
+    record_property("oracle_peak_efforts", plan.peak_efforts.tolist())
+    assert numbers["v_err"] <= VELOCITY_TOL
+    assert numbers["phi_err"] <= PITCH_TOL
+
+
+def test_remap_keeps_the_applied_force_realizable_between_replans(case):
+    """Between re-plans the planned force of the step goes through the current geometry:
+    (a) at the re-plan state it is applied as planned (stage 0's rows are exact), no re-map;
+    (b) at a state whose leg geometry differs (body pitched 0.3 rad back), a planned
+    force on the hip-torque limit leaves it: the step re-maps (``remap_clipped`` 1) to the
+    nearest force inside the limits and the mu_c cone (the same two-variable projection
+    solved here by cvxpy), with the efforts exactly within the limits; (c) a planned force
+    outside the cone is projected into it."""
+    model, state, command = _instance(case, "hard")
+    b = backend(model, state)
+    first = b.compute(0.0, state, command)
+    assert first.extras["remap_clipped"] == 0.0 and first.extras["remap_correction"] == 0.0
+    assert_array_equal(first.u_T, b.plan[0])
+    peaks = model.effort_limits
+    x = state.x + np.array([0.0, 0.0, 0.3])
+    moved = plants.initial_state(model, x, state.xdot, toes=state.toes.copy())
+    jac = model.restrict(state.stance_legs).A_theta(moved.x, moved.toes).T  # W^T
+    k = next(i for i in range(1, 10) if np.any(np.abs(jac @ b.plan[i]) > peaks * (1 + 1e-3)))
+    res = b.compute(k * b.dt, moved, command)
+    assert res.extras["replanned"] == 0.0 and res.extras["remap_clipped"] == 1.0
+    assert np.all(np.abs(res.tau) <= peaks)  # exactly: the plant clips nothing
+    applied = res.u_T
+    assert np.all(cone_slack(applied[None, :], b.mu) >= -1e-9 * np.abs(applied).max())
+    cp = pytest.importorskip("cvxpy")
+    u = cp.Variable(2)
+    cons = [jac @ u <= peaks, jac @ u >= -peaks]
+    cons += [-u[0] - b.mu * u[1] >= 0, u[0] - b.mu * u[1] >= 0]
+    cp.Problem(cp.Minimize(cp.sum_squares(u - b.plan[k])), cons).solve(solver=cp.CLARABEL)
+    assert_allclose(applied, u.value, rtol=0, atol=1e-6 * np.abs(applied).max())
+    assert res.extras["remap_correction"] == pytest.approx(np.linalg.norm(applied - b.plan[k]))
+    b.plan[k + 1] = np.array([-50.0, -10.0])  # |f_x| = 5 f_z: far outside the cone
+    out = b.compute((k + 1) * b.dt, state, command)
+    assert out.extras["remap_clipped"] == 1.0
+    assert np.all(cone_slack(out.u_T[None, :], b.mu) >= -1e-9 * 50.0)
+    assert np.all(np.abs(out.tau) <= peaks)
+
+
+def test_predict_equals_the_stepwise_rollout(case):
+    """mpc_model.predict (closed form for A = I + E, E^2 = 0; steps otherwise) equals
+    y_{k+1} = A y_k + B_U Upsilon_k + c stepped N times, to round-off."""
+    from controllers.anchoring.mpc_model import predict
+
+    _, _, _, y0, toe, params = case
+    rng = np.random.default_rng(3)
+    forces = rng.normal(0, 60.0, (N, 2))
+    for ups0 in (np.zeros(2), UPS_NONZERO):
+        lin = discretize(linearize(y0, ups0, toe, params), DT)
+        ys = [y0]
+        for k in range(N):
+            ys.append(lin.A @ ys[-1] + lin.B[:, :2] @ forces[k] + lin.B[:, 2])
+        assert rel_err(predict(lin, y0, forces), np.array(ys)) <= RTOL_ROUNDOFF
+
+
+def test_the_effort_rows_count_in_the_problem_size(case):
+    """Cone form with the monoped's two limited actuators: 2N bounds and 2N effort rows
+    (block-diagonal, 4 entries per stage); without limits only the bounds."""
+    model, state, command, *_ = case
+    with_rows = backend(model, state).compute(0.0, state, command).problem
+    without = backend(model, state, actuator_limits=False).compute(0.0, state, command).problem
+    assert without.constraints == 2 * N and without.nnz_constraints == 2 * N
+    assert with_rows.constraints == 4 * N and with_rows.nnz_constraints == 2 * N + 4 * N
+    assert with_rows.nnz_paper == without.nnz_paper  # H does not change
+
+
+def test_weight_sets_and_overrides():
+    """``weights`` names App. D's set or this study's (push pitch 2000 instead of 10, the rest
+    App. D's); an explicit ``q_push`` replaces the set's entry, an empty one keeps it."""
+    from controllers.anchoring.mpc import LEAP_WEIGHTS, WEIGHT_SETS
+
+    assert WEIGHT_SETS["paper"] is PAPER_WEIGHTS
+    assert LEAP_WEIGHTS["wait"] == PAPER_WEIGHTS["wait"]
+    q_leap, q_paper = np.array(LEAP_WEIGHTS["push"][0]), np.array(PAPER_WEIGHTS["push"][0])
+    assert np.flatnonzero(q_leap != q_paper).tolist() == [2] and q_leap[2] == 2000.0
+    opts = MPCBackend.Options(weights="paper", q_push=TUNED_WEIGHTS["q_push"])
+    assert opts.mode_weights("push") == (TUNED_WEIGHTS["q_push"], PAPER_WEIGHTS["push"][1])
+    assert opts.mode_weights("wait") == PAPER_WEIGHTS["wait"]
+    assert MPCBackend.Options().mode_weights("push") == LEAP_WEIGHTS["push"]
+
+
+def test_box_solver_with_effort_rows_matches_a_general_solver():
+    """DaqpBoxSolver with block-diagonal rows (the cone form with effort rows): the same
+    minimizer as OSQP on the explicit problem A = [I; C] (to OSQP's plan tolerance), the
+    bounds and rows met to daqp's primal tolerance, and the row order (``rotation``, only for
+    the warm start) changes nothing but round-off."""
+    from controllers.solvers import make_solver
+    from controllers.solvers.daqp_ import BlockRows, DaqpBoxSolver
+
+    rng = np.random.default_rng(11)
+    n_stages, n = 40, 80
+    f_h = rng.normal(size=(n, n))
+    h = f_h @ f_h.T / n + 0.1 * np.eye(n)
+    f = rng.normal(size=n) * 3.0
+    blocks = rng.normal(size=(n_stages, 2, 2))
+    rows = BlockRows(blocks, np.full(2 * n_stages, -0.5), np.full(2 * n_stages, 0.5))
+    lower = np.zeros(n)
+    x0, path = DaqpBoxSolver().solve(h, f, lower, rows, n_stages, 0)
+    assert path == "ldp" and x0.status is Status.OK
+    x1, _ = DaqpBoxSolver().solve(h, f, lower, rows, n_stages, 17)
+    assert_allclose(x1.x, x0.x, rtol=0, atol=1e-9 * np.abs(x0.x).max())
+    tol = TOLERANCES["daqp"].primal(1.0)
+    assert np.all(x0.x >= lower - tol) and rows.feasible(x0.x, tol)
+    assert np.any(np.abs(rows.apply(x0.x)) >= 0.5 - tol)  # some rows bind
+    osqp = make_solver("osqp")
+    a = np.vstack((np.eye(n), rows.dense()))
+    lo = np.concatenate((lower, rows.lower))
+    up = np.concatenate((np.full(n, np.inf), rows.upper))
+    osqp.setup(h, f, a, lo, up, pattern=np.vstack((np.eye(n, dtype=bool), rows.pattern())))
+    ref = osqp.solve()
+    assert ref.status is Status.OK
+    assert rel_err(x0.x, ref.x) <= TOLERANCES["osqp"].plan_rtol

@@ -750,3 +750,154 @@ def test_one_persistent_solver_per_stance(solver):
     assert paper.h_norm(x_of(res) - x_fresh) <= 2 * paper.h_radius(
         x_fresh, solver_tol(solver, fresh.status)
     )
+
+
+# ---------------------------------------------------------------------- 9. the model's limits
+INACC = "inaccurate solution used"
+#: The backend's default friction margin (controllers.tolerances.FRICTION_MARGIN).
+FRICTION_MARGIN = controllers.make_backend("traction_qp").options.friction_margin
+
+
+def make_default_qp(solver: str, **options):
+    """The backend as the study runs it: the friction margin and the model's limits."""
+    return controllers.make_backend("traction_qp", solver=solver, q_phi=Q_PHI, q_v=Q_V, **options)
+
+
+@pytest.mark.parametrize("template", TEMPLATES)
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
+def test_the_models_limits_bound_the_efforts_exactly(solver, template):
+    """By default the effort rows carry the controller's model's ``effort_limits``: the
+    returned efforts never exceed them (exactly - the round-off of the solver's primal
+    tolerance is clipped, ``limit_roundoff`` within it), so the plant clips nothing; where
+    the unlimited QP needs more, the solution sits on the boundary of an effort or friction
+    row (reported in ``active_limit_rows`` / ``active_friction_rows``)."""
+    instances = random_instances(template, 8, seed=400 + TEMPLATES.index(template))
+    model, legs = instances[0].model, instances[0].legs
+    peaks = model.effort_limits
+    limited = np.isfinite(peaks)
+    free = started(make_qp(solver, friction_margin=FRICTION_MARGIN), model, legs)
+    qp = started(make_default_qp(solver), model, legs)
+    mu_c = (1 - FRICTION_MARGIN) * model.friction
+    cut = 0
+    for inst in instances:
+        res = qp.compute(0.0, inst.state, inst.command)
+        assert res.status in (Status.OK, Status.INACCURATE) and res.fallback in ("", INACC)
+        assert np.all(np.abs(res.tau[limited]) <= peaks[limited])
+        ftol = feasibility_tol(solver, res.status, res)
+        assert res.extras["limit_roundoff"] <= ftol
+        assert cone_violation(res.toe_forces, mu_c) <= ftol
+        tau_free = free.compute(0.0, inst.state, inst.command).tau
+        if np.any(np.abs(tau_free[limited]) > peaks[limited] + ftol):
+            cut += 1
+            on_limit = np.max(np.abs(res.tau[limited]) - peaks[limited]) >= -ftol
+            on_cone = cone_violation(res.toe_forces, mu_c) >= -ftol
+            assert on_limit or on_cone, (res.tau, res.toe_forces)
+            assert res.extras["active_limit_rows"] + res.extras["active_friction_rows"] >= 1
+    assert cut >= 3  # the limits bind in most of these instances (not a vacuous check)
+
+
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
+def test_a_finite_torque_speed_line_derates_the_bounds_at_the_joint_speeds(solver):
+    """With finite no-load speeds the bounds are the plant's own (plants.effort_bounds at the
+    joint speeds of (2) with the toe fixed, as the plant evaluates them at the control
+    instant): the efforts stay within them exactly and some bind on a derated bound."""
+    model = plants.offset_hip_monoped(no_load_speed=(1.5, 20.0))
+    rng = np.random.default_rng(17)
+    qp = None
+    derated = 0
+    for _ in range(12):
+        inst = sample_state("CFA", rng)
+        state = plants.initial_state(model, inst.state.x, inst.state.xdot, toes=inst.state.toes)
+        command = TemplateCommand(
+            "push", rng.uniform(-1, 1), "CFA", force=rng.uniform([-150, 0], [150, 250])
+        )
+        if qp is None:
+            qp = started(make_default_qp(solver), model, state.stance_legs)
+        res = qp.compute(0.0, state, command)
+        speeds = model.joint_velocities(state.x, state.xdot, state.toes)
+        bounds = plants.effort_bounds(model.effort_limits, model.no_load_speeds, speeds)
+        assert np.all(res.tau >= bounds.lower) and np.all(res.tau <= bounds.upper)
+        ftol = feasibility_tol(solver, res.status, res)
+        below_peak = np.minimum(-bounds.lower, bounds.upper) < model.effort_limits
+        on = (res.tau >= bounds.upper - ftol) | (res.tau <= bounds.lower + ftol)
+        derated += int(np.any(on & below_peak))
+    assert derated >= 1
+
+
+@pytest.mark.parametrize("template", TEMPLATES)
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
+def test_the_friction_margin_is_honoured(solver, template):
+    """The rows (29) use mu_c = (1 - friction_margin) mu: on the hard instances the toe
+    forces stay in the mu_c cone, so inside the model's cone by margin mu f_z; where Prop. 1's
+    net force is outside every cone the solution is on the mu_c boundary, not on mu's."""
+    p = pool(template)
+    model, legs = p.hard[0][0].model, p.hard[0][0].legs
+    mu = model.friction
+    mu_c = (1 - FRICTION_MARGIN) * mu
+    qp = started(make_qp(solver, friction_margin=FRICTION_MARGIN), model, legs)
+    for inst, _, _ in p.hard:
+        res = qp.compute(0.0, inst.state, inst.command)
+        ftol = feasibility_tol(solver, res.status, res)
+        f = res.toe_forces
+        assert cone_violation(f, mu_c) <= ftol
+        assert np.all(mu * f[:, 1] - np.abs(f[:, 0]) >= FRICTION_MARGIN * mu * f[:, 1] - ftol)
+    for inst, _ in p.net_infeasible:
+        res = qp.compute(0.0, inst.state, inst.command)
+        f = res.toe_forces
+        # on the mu_c boundary to sqrt(tol) (an interior point stays inside by ~sqrt(tol)),
+        # far from the mu boundary, margin mu f_z away
+        scale = max(1.0, float(np.abs(f).max()))
+        tol = math.sqrt(solver_tol(solver, res.status)) * scale
+        assert abs(cone_violation(f, mu_c)) <= tol
+        assert tol < 0.1 * FRICTION_MARGIN * mu * f[:, 1].max()
+
+
+@pytest.mark.parametrize(
+    "options, shown",
+    [
+        ({"friction_margin": 0.95}, "friction_margin = 0.95 is out of range; allowed: >= 0"),
+        ({"actuator_limits": "yes"}, "actuator_limits = 'yes'; allowed: true or false"),
+        (
+            {"actuator_limits": False, "torque_limits": (10.0, 10.0)},
+            "torque_limits = (10.0, 10.0) with actuator_limits = false; allowed: torque_limits",
+        ),
+    ],
+)
+def test_bad_limit_options_name_the_field(options, shown):
+    with pytest.raises(ControllerError) as info:
+        controllers.make_backend("traction_qp", **options)
+    assert str(info.value).startswith(shown), str(info.value)
+
+
+# ---------------------------------------------------------------------- 10. the monoped leap
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
+def test_monoped_leap_under_the_limits_is_realizable(solver, record_property):
+    """The scenario's leap with unilateral contact and the catalog's limits: no slip, no
+    pull (f_z >= -eps m_b g), no command clipped by the plant, efforts within the limits,
+    every applied toe force at a control instant in the mu_c cone. The liftoff errors are
+    recorded, not asserted: the QP is pointwise and trades, step by step, the template force
+    it is given against the pitch (Q_phi >> Q_v) inside the limits; this template's push
+    servo asks for several times the shank's 150 N, so no pointwise anchoring of it can meet
+    the target (the oracle shows the task itself is feasible)."""
+    from study.scenarios import get_scenario
+
+    spec = get_scenario("monoped_leap")
+    cfg = dataclasses.replace(spec.default_config(), contact_model="unilateral")
+    run = spec.run(cfg, "traction_qp", solver)
+    tr, plant = run.trajectory, run.plant
+    assert tr.termination == "liftoff" and not tr.events_named("slip")
+    weight = plant.mass * plant.gravity
+    assert np.min(tr.contact_extremes.min_normal_force) >= -plants.CONTACT_TOLERANCE * weight
+    assert np.array_equal(tr.tau, tr.tau_commanded)
+    peaks = np.abs(tr.tau).max(axis=0)
+    assert np.all(peaks <= plant.effort_limits)
+    stance = tr.contact[:, 0].astype(bool)
+    f = tr.toe_forces[stance, 0]
+    mu_c = (1 - FRICTION_MARGIN) * plant.friction
+    tol = SAFETY * TOLERANCES[solver].accuracy[Status.OK] * float(np.abs(f).max())
+    assert np.all(np.abs(f[:, 0]) <= mu_c * f[:, 1] + tol)
+    lo = run.liftoff
+    record_property("liftoff_velocity", list(lo.xdot[:2]))
+    record_property("velocity_error", float(np.hypot(*(np.array(lo.xdot[:2]) - (-2.0, 2.0)))))
+    record_property("pitch_error", float(abs(lo.x[2] - run.phi_target)))
+    record_property("peak_efforts", peaks.tolist())

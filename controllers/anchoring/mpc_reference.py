@@ -13,6 +13,7 @@ builds them). Solved by Clarabel at strict tolerances
 from __future__ import annotations
 
 import time
+import warnings
 from typing import NamedTuple
 
 import numpy as np
@@ -93,7 +94,9 @@ def solve_reference(
     start = time.perf_counter()
     for reg in CVXPY_REFERENCE_STATIC_REGS:  # the next one only after a stall
         try:
-            prob.solve(solver=cp.CLARABEL, static_regularization_constant=reg, **settings)
+            with warnings.catch_warnings():  # a stall is reported as INACCURATE, or retried
+                warnings.filterwarnings("ignore", "Solution may be inaccurate", UserWarning)
+                prob.solve(solver=cp.CLARABEL, static_regularization_constant=reg, **settings)
         except (cp.error.SolverError, ValueError) as err:  # NaN data, solver breakdown
             return ReferenceSolution(
                 nan, Status.ERROR, 0, time.perf_counter() - start, f"{type(err).__name__}: {err}"
