@@ -111,14 +111,24 @@ class Instance(NamedTuple):
     command: TemplateCommand
 
 
-def sample_state(template: str, rng: np.random.Generator) -> Instance:
-    """A random stance state near the standard case (legs far from singular).
+def without_limits(model: plants.FloatingTorsoModel) -> plants.FloatingTorsoModel:
+    """The model with unlimited actuators: the paper's robots (it gives no limits), on which
+    the pointwise laws the QP is compared with (Prop. 1) apply their efforts unsaturated."""
+    unlimited = (math.inf, math.inf)
+    legs = tuple(dataclasses.replace(leg, effort_limit=unlimited) for leg in model.legs)
+    return dataclasses.replace(model, legs=legs)
+
+
+def sample_state(template: str, rng: np.random.Generator, limited: bool = False) -> Instance:
+    """A random stance state near the standard case (legs far from singular), on the
+    catalog robot (``limited``) or the same robot without actuator limits.
 
     The hopper's CoM is only lowered (pz offset <= 0), so its spring (rest length 0.3 m) stays
     compressed and the leg tilts < 20 deg: f_0 lies inside the mu = 1 cone and zero commanded
     force is feasible for (29), as the paper assumes (Sec. III-B).
     """
     model, base, command = standard_case(template)
+    model = model if limited else without_limits(model)
     low = np.array([-0.03, -0.03, -0.5])  # [m, m, rad] around the standard case
     high = np.array([0.03, 0.0 if template == "UA" else 0.03, 0.5])
     x = base.x + rng.uniform(low, high)
@@ -318,12 +328,14 @@ def pool(template: str) -> Pool:
     return Pool(hard, net, inside)
 
 
-def random_instances(template: str, n: int, seed: int) -> list[Instance]:
+def random_instances(template: str, n: int, seed: int, limited: bool = False) -> list[Instance]:
     rng = np.random.default_rng(seed)
     model, state, command = standard_case(template)
+    model = model if limited else without_limits(model)
+    state = plants.initial_state(model, state.x, state.xdot, toes=state.toes)
     out = [Instance(model, state.stance_legs, state, command)]
     for _ in range(n):
-        base = sample_state(template, rng)
+        base = sample_state(template, rng, limited)
         out.append(
             with_command(base, rng.uniform(-1.0, 1.0), rng.uniform([-150.0, 0.0], [150.0, 250.0]))
         )
@@ -771,7 +783,7 @@ def test_the_models_limits_bound_the_efforts_exactly(solver, template):
     tolerance is clipped, ``limit_roundoff`` within it), so the plant clips nothing; where
     the unlimited QP needs more, the solution sits on the boundary of an effort or friction
     row (reported in ``active_limit_rows`` / ``active_friction_rows``)."""
-    instances = random_instances(template, 8, seed=400 + TEMPLATES.index(template))
+    instances = random_instances(template, 8, seed=400 + TEMPLATES.index(template), limited=True)
     model, legs = instances[0].model, instances[0].legs
     peaks = model.effort_limits
     limited = np.isfinite(peaks)
@@ -806,7 +818,7 @@ def test_a_finite_torque_speed_line_derates_the_bounds_at_the_joint_speeds(solve
     qp = None
     derated = 0
     for _ in range(12):
-        inst = sample_state("CFA", rng)
+        inst = sample_state("CFA", rng, limited=True)
         state = plants.initial_state(model, inst.state.x, inst.state.xdot, toes=inst.state.toes)
         command = TemplateCommand(
             "push", rng.uniform(-1, 1), "CFA", force=rng.uniform([-150, 0], [150, 250])
