@@ -30,11 +30,17 @@ Friction and actuator limits (issue 10):
   N m of hip torque at 100 N), the prediction only by how far the body left the previous plan
   in one re-plan period. The first plan of a stance has no prediction and uses the re-plan
   state's geometry. W is evaluated exactly every :data:`GEOMETRY_STRIDE` stages and
-  interpolated linearly between (an O(stride^2) error, ~1e-3 relative).
+  interpolated linearly between (an O(stride^2) error, ~1e-3 relative). What this leaves:
+  the stages applied before the next re-plan see the geometry of where the body was
+  predicted to be, off by its deviation from that prediction (mm and mrad in 10 ms), which
+  the re-map below absorbs and reports (corrections of at most ~0.3 N on the monoped leap).
   In cone coordinates the bound-constrained QP becomes a QP with 2N block-diagonal rows;
   with daqp it keeps the fast path (:class:`~controllers.solvers.daqp_.DaqpBoxSolver`: one
   Cholesky factorization; if the unconstrained minimizer meets the bounds and the rows it is
-  the optimum, else daqp's least-distance problem with the rows as C L^{-T}).
+  the optimum, else daqp's least-distance problem with the rows as C L^{-T}, ordered by
+  absolute stage so that daqp's warm start, its last working set, stays aligned with the
+  receding horizon). The cost: 2N more rows in that problem, and more re-plans need it when
+  the limits bind.
 * Re-map between re-plans: at every control step the planned force of the step goes through
   the *current* geometry; if its efforts leave the limits at the current joint speeds or
   the force leaves the mu_c cone (beyond :data:`~controllers.tolerances.REMAP_ATOL`), it is
@@ -52,7 +58,7 @@ within the limits) or a constant per-mode target (``"constant"``, App. D's readi
 input cost |u_k - u*_k|_R^2 is taken about the force the reference itself needs,
 u*_k = -m_b (a*_k + g e_z) from the reference's accelerations, with the rollout, and about
 App. D's u* = 0 with a constant target: about zero force, R pulls every plan below a
-reference that needs 60-140 N (R m_b g^2 alone is worth a 0.13 m/s velocity error per stage
+reference that needs 60-140 N (R (m_b g)^2 alone is worth a 0.13 m/s velocity error per stage
 at App. D's R = 0.01), so the MPC lags a rollout it could follow (measured on the monoped
 leap tracking the oracle's plan: 0.22 m/s at liftoff about zero, 0.004 m/s about u*). On a
 solver failure the previous plan, shifted, is used (``fallback="previous plan"``) or zero
@@ -260,7 +266,7 @@ class MPCOptions:
         check_option_choice("weights", self.weights, tuple(WEIGHT_SETS))
         for name, size in (("q_wait", 6), ("r_wait", 3), ("q_push", 6), ("r_push", 3)):
             value = getattr(self, name)
-            if len(value) if isinstance(value, tuple | list) else True:
+            if not (isinstance(value, tuple | list) and len(value) == 0):  # empty: the set's
                 object.__setattr__(self, name, check_option_floats(name, value, size=size))
         check_option_int("max_iter", self.max_iter, 0, MAX_ITER_LIMIT)
 
@@ -480,7 +486,9 @@ class MPCBackend(AnchoringBackend):
             if rows is not None:
                 cone_rows = BlockRows(rows.blocks @ self._transform(), rows.lower, rows.upper)
             empty = np.zeros((0, 2 * n))
-            return _QP(h, f, np.zeros(2 * n), empty, np.zeros(0), np.zeros(0), empty, cone_rows)
+            return _QP(
+                h, f, np.zeros(2 * n), empty, np.zeros(0), np.zeros(0), empty != 0, cone_rows
+            )
         if not self.friction:
             empty = np.zeros((0, 2 * n))
             return _QP(h, f, None, empty, np.zeros(0), np.zeros(0), empty != 0, rows)
@@ -711,15 +719,20 @@ class MPCBackend(AnchoringBackend):
                 return lam, tau, 0.0
             applied = self._project(lam, jac[:, :0], np.zeros(0), np.zeros(0))
             return applied, jac.T @ applied, float(np.linalg.norm(applied - lam))
-        lo, hi = self._bounds(np.concatenate((state.x, state.xdot)), toe, jac)
+        if self.speed_limited:
+            lo, hi = self._bounds(np.concatenate((state.x, state.xdot)), toe, jac)
+        else:
+            lo, hi = self.peak_bounds
         got = tau[limited]
         excess = max(excess, float(np.max(got - hi)), float(np.max(lo - got)))
-        applied = lam
+        change = 0.0
         if excess > REMAP_ATOL:
             applied = self._project(lam, jac[:, limited], lo, hi)
             tau = jac.T @ applied
+            change = float(np.linalg.norm(applied - lam))
+            lam = applied
         tau[limited] = np.minimum(np.maximum(tau[limited], lo), hi)
-        return applied, tau, float(np.linalg.norm(applied - lam))
+        return lam, tau, change
 
     def _project(
         self, lam: np.ndarray, columns: np.ndarray, lo: np.ndarray, hi: np.ndarray
