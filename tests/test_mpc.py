@@ -1058,3 +1058,27 @@ def test_box_solver_with_effort_rows_matches_a_general_solver():
     ref = osqp.solve()
     assert ref.status is Status.OK
     assert rel_err(x0.x, ref.x) <= TOLERANCES["osqp"].plan_rtol
+
+
+def test_the_remap_projection_is_the_nearest_realizable_force(case):
+    """The re-map's projection (one violated half-plane's boundary when that point is
+    feasible, else daqp's two-variable QP for a vertex) equals cvxpy's nearest point of
+    {T U >= 0, |W^T U| <= tau_max} for forces scattered around the polygon, vertex cases
+    (two constraints active at the answer) included."""
+    cp = pytest.importorskip("cvxpy")
+    model, state, *_ = case
+    b = backend(model, state)
+    peaks = model.effort_limits
+    jac = model.restrict(state.stance_legs).A_theta(state.x, state.toes)  # W
+    rng = np.random.default_rng(5)
+    vertex = 0
+    for lam in rng.uniform(-300.0, 300.0, (40, 2)):
+        got = b._project(lam, jac, -peaks, peaks)
+        u = cp.Variable(2)
+        cons = [jac.T @ u <= peaks, jac.T @ u >= -peaks, b.cone_rows @ u >= 0]
+        cp.Problem(cp.Minimize(cp.sum_squares(u - lam)), cons).solve(solver=cp.CLARABEL)
+        assert_allclose(got, u.value, rtol=0, atol=1e-6 * (1 + np.abs(lam).max()))
+        slack = np.r_[peaks - jac.T @ got, jac.T @ got + peaks, b.cone_rows @ got]
+        assert np.all(slack >= -1e-9 * (1 + np.abs(lam).max()))
+        vertex += int(np.count_nonzero(slack <= 1e-6 * (1 + np.abs(lam).max())) >= 2)
+    assert vertex >= 3

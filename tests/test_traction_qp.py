@@ -913,3 +913,22 @@ def test_monoped_leap_under_the_limits_is_realizable(solver, record_property):
     record_property("velocity_error", float(np.hypot(*(np.array(lo.xdot[:2]) - (-2.0, 2.0)))))
     record_property("pitch_error", float(abs(lo.x[2] - run.phi_target)))
     record_property("peak_efforts", peaks.tolist())
+
+
+@pytest.mark.parametrize("solver", SOLVER_PARAMS)
+def test_the_scalar_path_reports_the_general_paths_active_rows(solver):
+    """The one-leg scalar path counts its active friction and effort rows from the forces
+    and efforts it computes; the general path from the rows of A: the same counts."""
+    instances = random_instances("CFA", 10, seed=500, limited=True)
+    model, legs = instances[0].model, instances[0].legs
+    fast, general = (started(make_default_qp(solver), model, legs) for _ in range(2))
+    assert fast.fast
+    general.fast = False
+    seen = set()
+    for inst in instances:
+        a = fast.compute(0.0, inst.state, inst.command).extras
+        b = general.compute(0.0, inst.state, inst.command).extras
+        for key in ("active_friction_rows", "active_limit_rows"):
+            assert a[key] == b[key], (key, a, b)
+        seen.add((a["active_friction_rows"] > 0, a["active_limit_rows"] > 0))
+    assert len(seen) >= 2  # different row sets bind across the instances

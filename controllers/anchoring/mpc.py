@@ -116,6 +116,7 @@ from controllers.solvers import QPSolver, make_solver, solver_class
 from controllers.solvers.daqp_ import BlockRows, DaqpBoxSolver, DaqpSolver
 from controllers.tolerances import (
     ACTIVE_ROW_ATOL,
+    DAQP_PRIMAL_TOL,
     FRICTION_MARGIN,
     PERIOD_MULTIPLE_RTOL,
     REMAP_ATOL,
@@ -739,20 +740,29 @@ class MPCBackend(AnchoringBackend):
     ) -> np.ndarray:
         """The force nearest to ``lam`` with T Upsilon >= 0 (friction on) and
         lo <= columns^T Upsilon <= hi (``columns``: the world Jacobian's columns of the
-        limited actuators): min |U - lam|^2, a two-variable QP (daqp); zero force, always
-        realizable, if it fails."""
-        rows, lower, upper = [columns.T], [lo], [hi]
-        if self.friction:
-            rows.append(self.cone_rows)
-            lower.append(np.zeros(2))
-            upper.append(np.full(2, np.inf))
-        a, lo_all, up_all = np.vstack(rows), np.concatenate(lower), np.concatenate(upper)
+        limited actuators): min |U - lam|^2 over a convex polygon {n_i . U <= b_i}.
+
+        If the projection of ``lam`` onto the boundary line of one violated half-plane lies
+        in the polygon it is the answer (the polygon lies in that half-plane, so nothing in
+        it is closer): the usual case, one row violated by the geometry's drift. Otherwise
+        (a vertex is nearest) a two-variable QP (daqp); zero force, always realizable, if it
+        fails."""
+        normals = np.vstack((columns.T, -columns.T) + ((-self.cone_rows,) if self.friction else ()))
+        offsets = np.concatenate((hi, -lo, np.zeros(2 if self.friction else 0)))
+        excess = normals @ lam - offsets
+        for i in np.argsort(-excess):
+            if excess[i] <= 0:
+                break
+            candidate = lam - excess[i] / float(normals[i] @ normals[i]) * normals[i]
+            if np.all(normals @ candidate - offsets <= DAQP_PRIMAL_TOL):
+                return candidate
         f = -2.0 * lam
+        no_lower = np.full(len(offsets), -np.inf)
         if self.projector is None:
             self.projector = DaqpSolver(**self._solver_settings)
-            self.projector.setup(2.0 * np.eye(2), f, a, lo_all, up_all)
+            self.projector.setup(2.0 * np.eye(2), f, normals, no_lower, offsets)
         else:
-            self.projector.update(f=f, A=a, lower=lo_all, upper=up_all)
+            self.projector.update(f=f, A=normals, lower=no_lower, upper=offsets)
         sol = self.projector.solve()
         if sol.status is not Status.OK:
             return np.zeros(2)

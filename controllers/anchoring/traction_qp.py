@@ -320,23 +320,24 @@ class TractionQPBackend(PointwiseBackend):
             self._effort_bounds(state)
         return super().compute(t, state, command)
 
-    def _limited_efforts(self, tau: np.ndarray) -> tuple[np.ndarray, float]:
-        """``tau`` with the limited efforts clipped to this step's bounds exactly, and the
-        largest change [N or N m] (the solver's primal tolerance, module docstring)."""
-        if not self.limited.size:
-            return tau, 0.0
-        got = tau[self.limited]
-        clipped = np.minimum(np.maximum(got, self.tau_lo), self.tau_hi)
-        tau[self.limited] = clipped
-        return tau, float(np.max(np.abs(clipped - got)))
+    def _limited_efforts(self, tau: list[float]) -> tuple[np.ndarray, float, float]:
+        """``tau`` (the stance efforts, as floats) with the limited ones clipped to this
+        step's bounds exactly, the largest change [N or N m] (the solver's primal tolerance,
+        module docstring) and how many effort rows are within ACTIVE_ROW_ATOL of a bound."""
+        change = active = 0.0
+        tol = ACTIVE_ROW_ATOL
+        for i, lo, hi in zip(self.limited.tolist(), self.tau_lo.tolist(), self.tau_hi.tolist()):
+            got = tau[i]
+            tau[i] = lo if got < lo else hi if got > hi else got
+            change = max(change, abs(tau[i] - got))
+            active += got >= hi - tol or got <= lo + tol
+        return np.array(tau), change, active
 
-    def _active_rows(self, x: np.ndarray) -> tuple[float, float]:
-        """(friction rows, effort rows) within ACTIVE_ROW_ATOL of a bound at ``x``."""
-        rows = self.A[self.fric_row :] @ x
-        lo, up = self.lower[self.fric_row :], self.upper[self.fric_row :]
-        active = (rows >= up - ACTIVE_ROW_ATOL) | (rows <= lo + ACTIVE_ROW_ATOL)
-        n_fric = self.tau_row - self.fric_row
-        return float(np.sum(active[:n_fric])), float(np.sum(active[n_fric:]))
+    def _friction_active(self, x: np.ndarray) -> float:
+        """How many friction rows are within ACTIVE_ROW_ATOL of their bound at ``x``."""
+        r, n = self.fric_row, self.tau_row - self.fric_row
+        slack = self.upper[r : r + n] - self.A[r : r + n] @ x
+        return float(np.count_nonzero(slack <= ACTIVE_ROW_ATOL))
 
     def _compute_general(
         self, start: float, command: TemplateCommand, geo: StanceGeometry, u_des: float
@@ -348,14 +349,14 @@ class TractionQPBackend(PointwiseBackend):
         if sol.status in (Status.OK, Status.INACCURATE):
             u_phi, v = float(sol.x[0]), sol.x[1:]
             lam = geo.c * (u_phi / geo.c_sq) + v
-            active = self._active_rows(sol.x)
+            fric = self._friction_active(sol.x)
         else:
             u_phi, v = 0.0, np.zeros(2 * len(self.legs))
             lam = np.zeros(2 * len(self.legs))
             fallback = "zero toe force"
-            active = (math.nan, math.nan)
+            fric = math.nan
         gen = self.joint_forces(geo, lam)
-        tau, roundoff = self._limited_efforts(gen[self.actuated])
+        tau, roundoff, limits = self._limited_efforts(gen[self.actuated].tolist())
         return self.result(
             start,
             geo,
@@ -369,15 +370,18 @@ class TractionQPBackend(PointwiseBackend):
             problem=self.size,
             iterations=sol.iterations,
             fallback=fallback,
-            extras=self._extras(u_des, active, roundoff),
+            extras=self._extras(u_des, fric, limits, fallback, roundoff),
         )
 
     @staticmethod
-    def _extras(u_des: float, active: tuple[float, float], roundoff: float) -> dict[str, float]:
+    def _extras(
+        u_des: float, fric: float, limits: float, fallback: str, roundoff: float
+    ) -> dict[str, float]:
+        """The call's extras (module docstring); no active rows after a zero-force fallback."""
         return {
             "u_phi_des": u_des,
-            "active_friction_rows": active[0],
-            "active_limit_rows": active[1],
+            "active_friction_rows": fric,
+            "active_limit_rows": math.nan if fallback == "zero toe force" else limits,
             "limit_roundoff": roundoff,
         }
 
@@ -429,17 +433,21 @@ class TractionQPBackend(PointwiseBackend):
             a[row, 2] = a1
         build, sol = self._solve(start, bounds=False)
         fallback = "inaccurate solution used" if sol.status is Status.INACCURATE else ""
+        fric = math.nan
         if sol.status is Status.OK or sol.status is Status.INACCURATE:
             u_phi, vx, vz = sol.x.tolist()
-            active = self._active_rows(sol.x)
         else:
             u_phi = vx = vz = 0.0
             fallback = "zero toe force"
-            active = (math.nan, math.nan)
         k = u_phi / leg.c_sq
         lx, lz = cx * k + vx, cz * k + vz
-        tau = np.array([leg.a00 * lx + leg.a10 * lz, leg.a01 * lx + leg.a11 * lz])
-        tau, roundoff = self._limited_efforts(tau)
+        if self.use_friction and fallback != "zero toe force":  # rows F(mu) f <= 0, f = -lambda
+            mu, tol = self.mu, -ACTIVE_ROW_ATOL
+            fric = float(mu * lz - lx >= tol) + float(lx + mu * lz >= tol)
+            fric += float(lz >= tol) if mu == 0 else 0.0
+        tau, roundoff, limits = self._limited_efforts(
+            [leg.a00 * lx + leg.a10 * lz, leg.a01 * lx + leg.a11 * lz]
+        )
         return self.single_result(
             start,
             tau,
@@ -452,5 +460,5 @@ class TractionQPBackend(PointwiseBackend):
             problem=self.size,
             iterations=sol.iterations,
             fallback=fallback,
-            extras=self._extras(u_des, active, roundoff),
+            extras=self._extras(u_des, fric, limits, fallback, roundoff),
         )
