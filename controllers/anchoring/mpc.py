@@ -380,6 +380,8 @@ class MPCBackend(AnchoringBackend):
         )
         self.limited, self.speed_limited = self.limits.limited, self.limits.speed_limited
         self.peak_bounds = np.array(self.limits.bounds())
+        self.peak_lists = self.peak_bounds.tolist()  # the per-step re-map's bounds, as floats
+        self.limited_list = self.limited.tolist()
         self.row_lower, self.row_upper = (np.tile(b, self.N) for b in self.peak_bounds)
         self.knots = np.unique(np.r_[np.arange(0, self.N, GEOMETRY_STRIDE), self.N - 1])
         self.interp = _interpolation(self.knots, self.N)
@@ -709,31 +711,31 @@ class MPCBackend(AnchoringBackend):
         """(Upsilon, efforts of the leg, |change| [N]) of the planned force ``lam`` at this
         step: through the current geometry, replaced by the nearest force inside the mu_c
         cone and the current effort bounds when it leaves them by more than REMAP_ATOL, the
-        efforts then clipped to the bounds exactly (module docstring)."""
+        efforts then clipped to the bounds exactly (module docstring). Scalar code: it runs
+        every control step."""
         jac = self._jacobian(state.x, toe)
-        tau = jac.T @ lam
-        limited = self.limited
-        fx, fz = lam.tolist()  # cone rows T Upsilon = (-fx - mu fz, fx - mu fz) >= 0
+        (a00, a01), (a10, a11) = jac.tolist()
+        fx, fz = lam.tolist()
+        tau = [a00 * fx + a10 * fz, a01 * fx + a11 * fz]  # W^T Upsilon
+        # cone rows T Upsilon = (-fx - mu fz, fx - mu fz) >= 0
         excess = max(fx + self.mu * fz, self.mu * fz - fx) if self.friction else -math.inf
-        if not limited.size:
-            if excess <= REMAP_ATOL:
-                return lam, tau, 0.0
-            applied = self._project(lam, jac[:, :0], np.zeros(0), np.zeros(0))
-            return applied, jac.T @ applied, float(np.linalg.norm(applied - lam))
         if self.speed_limited:
-            lo, hi = self._bounds(np.concatenate((state.x, state.xdot)), toe, jac)
+            lo, hi = self._bounds(np.concatenate((state.x, state.xdot)), toe, jac).tolist()
         else:
-            lo, hi = self.peak_bounds
-        got = tau[limited]
-        excess = max(excess, float(np.max(got - hi)), float(np.max(lo - got)))
+            lo, hi = self.peak_lists
+        limited = self.limited_list
+        for i, low, high in zip(limited, lo, hi):
+            excess = max(excess, tau[i] - high, low - tau[i])
         change = 0.0
         if excess > REMAP_ATOL:
-            applied = self._project(lam, jac[:, limited], lo, hi)
-            tau = jac.T @ applied
+            applied = self._project(lam, jac[:, self.limited], np.array(lo), np.array(hi))
             change = float(np.linalg.norm(applied - lam))
             lam = applied
-        tau[limited] = np.minimum(np.maximum(tau[limited], lo), hi)
-        return lam, tau, change
+            fx, fz = lam.tolist()
+            tau = [a00 * fx + a10 * fz, a01 * fx + a11 * fz]
+        for i, low, high in zip(limited, lo, hi):
+            tau[i] = low if tau[i] < low else high if tau[i] > high else tau[i]
+        return lam, np.array(tau), change
 
     def _project(
         self, lam: np.ndarray, columns: np.ndarray, lo: np.ndarray, hi: np.ndarray
@@ -747,15 +749,23 @@ class MPCBackend(AnchoringBackend):
         it is closer): the usual case, one row violated by the geometry's drift. Otherwise
         (a vertex is nearest) a two-variable QP (daqp); zero force, always realizable, if it
         fails."""
-        normals = np.vstack((columns.T, -columns.T) + ((-self.cone_rows,) if self.friction else ()))
-        offsets = np.concatenate((hi, -lo, np.zeros(2 if self.friction else 0)))
-        excess = normals @ lam - offsets
-        for i in np.argsort(-excess):
+        rows = []  # (n_x, n_z, b) of n . U <= b
+        for (cx, cz), low, high in zip(columns.T.tolist(), lo.tolist(), hi.tolist()):
+            rows += [(cx, cz, high), (-cx, -cz, -low)]
+        if self.friction:  # -T U <= 0
+            rows += [(1.0, self.mu, 0.0), (-1.0, self.mu, 0.0)]
+        fx, fz = lam.tolist()
+        excess = [nx * fx + nz * fz - b for nx, nz, b in rows]
+        for i in sorted(range(len(rows)), key=excess.__getitem__, reverse=True):
             if excess[i] <= 0:
                 break
-            candidate = lam - excess[i] / float(normals[i] @ normals[i]) * normals[i]
-            if np.all(normals @ candidate - offsets <= DAQP_PRIMAL_TOL):
-                return candidate
+            nx, nz, _ = rows[i]
+            step = excess[i] / (nx * nx + nz * nz)
+            px, pz = fx - step * nx, fz - step * nz
+            if all(mx * px + mz * pz - mb <= DAQP_PRIMAL_TOL for mx, mz, mb in rows):
+                return np.array([px, pz])
+        normals = np.array([r[:2] for r in rows])
+        offsets = np.array([r[2] for r in rows])
         f = -2.0 * lam
         no_lower = np.full(len(offsets), -np.inf)
         if self.projector is None:
