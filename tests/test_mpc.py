@@ -823,10 +823,11 @@ def test_mpc_leap_under_the_limits_is_realizable(monkeypatch, record_property):
     efforts inside the limits with the stages' own geometry and some stages on them (the rows
     bind), and every applied toe force at a control instant lies in the planning cone mu_c
     (the plant's force at the instant is the applied one: same model). The liftoff errors are
-    recorded, not asserted: this template's rollout is planned without the limits (its push
-    servo asks for several times the 150 N the shank has), so it is no reference the MPC can
-    follow; ``test_mpc_meets_the_task_tracking_a_feasible_reference`` shows the MPC meets the
-    task when it has one."""
+    recorded, not asserted: they are the template's as much as the MPC's. A leap template
+    that plans its push without the limits (a push servo asking for several times the 150 N
+    the shank has) gives no reference the MPC can follow and misses the target;
+    ``test_mpc_meets_the_task_tracking_a_feasible_reference`` shows the MPC meets the task
+    when its reference is feasible."""
     run, b = _recorded_leap(monkeypatch, None, run_kwargs={"config": UNILATERAL})
     numbers = realizable(run)
     for key, value in numbers.items():

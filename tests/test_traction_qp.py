@@ -888,9 +888,10 @@ def test_monoped_leap_under_the_limits_is_realizable(solver, record_property):
     pull (f_z >= -eps m_b g), no command clipped by the plant, efforts within the limits,
     every applied toe force at a control instant in the mu_c cone. The liftoff errors are
     recorded, not asserted: the QP is pointwise and trades, step by step, the template force
-    it is given against the pitch (Q_phi >> Q_v) inside the limits; this template's push
-    servo asks for several times the shank's 150 N, so no pointwise anchoring of it can meet
-    the target (the oracle shows the task itself is feasible)."""
+    it is given against the pitch (Q_phi >> Q_v) inside the limits, so it meets the target
+    exactly when the template's forces are realizable; a leap template whose push servo asks
+    for several times the shank's 150 N cannot be anchored to the target by any pointwise
+    law (the oracle shows the task itself is feasible)."""
     from study.scenarios import get_scenario
 
     spec = get_scenario("monoped_leap")

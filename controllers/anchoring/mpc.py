@@ -400,14 +400,16 @@ class MPCBackend(AnchoringBackend):
 
     # ------------------------------------------------------------------ geometry and limits
     def _jacobian(self, x: np.ndarray, toe: np.ndarray) -> np.ndarray:
-        """World leg Jacobian W = R(phi) D g(theta) at body configuration x (3,), toe fixed."""
+        """World leg Jacobian W = R(phi) D g(theta) (the A_theta block of (3)) at body
+        configuration x = (p [m], phi [rad]) with the toe at ``toe`` [m]; columns per joint."""
         assert self.model is not None
         return self.model.leg_jacobians(x, toe[None, :])[0]
 
     def _bounds(self, y: np.ndarray, toe: np.ndarray, jac: np.ndarray) -> np.ndarray:
-        """(2, r) effort bounds of the limited actuators at body state y (6,): the peaks, or
-        the torque-speed line at the joint speeds of (2) with the toe fixed,
-        W theta_dot = -(pdot + phidot J (a - p))."""
+        """(2, r) effort bounds (lower, upper) [N or N m] of the limited actuators at body
+        state y = (p, phi, pdot, phidot) [m, rad, m/s, rad/s]: the peaks, or the torque-speed
+        line at the joint speeds of (2) with the toe fixed, W theta_dot = -(pdot + phidot
+        J (a - p))."""
         if not self.speed_limited:
             return self.peak_bounds
         rx, rz = toe[0] - y[0], toe[1] - y[1]
@@ -416,7 +418,8 @@ class MPCBackend(AnchoringBackend):
         return np.array(self.limits.bounds(speeds[self.limited]))
 
     def _geometry_states(self, t: float, y0: np.ndarray, stages: np.ndarray) -> np.ndarray:
-        """(len(stages), 6) states for the effort rows at ``stages``: the previous plan's
+        """(len(stages), 6) states y [m, rad, m/s, rad/s] for the effort rows at ``stages``
+        (indices of the horizon, re-plan at t [s], measured y0): the previous plan's
         prediction shifted to t (beyond its horizon extrapolated at its last velocity) and
         offset to start at y0; y0 throughout without a previous plan (module docstring)."""
         n = self.N
@@ -432,9 +435,9 @@ class MPCBackend(AnchoringBackend):
         return states
 
     def _limit_rows(self, t: float, y0: np.ndarray, toe: np.ndarray) -> BlockRows | None:
-        """The effort rows tau_k = W_k^T Upsilon_k of the limited actuators over the horizon,
-        in Upsilon coordinates (None without limits): W exactly at the knots, linear between
-        (``interp``, module docstring)."""
+        """The effort rows tau_k = W_k^T Upsilon_k [N or N m] of the limited actuators over
+        the horizon, in Upsilon coordinates, with their bounds (None without limits): W
+        exactly at the knots, linear between (``interp``, module docstring)."""
         if not self.limited.size:
             return None
         n, knots = self.N, self.knots
@@ -645,15 +648,16 @@ class MPCBackend(AnchoringBackend):
         return fallback
 
     def _active_rows(self, forces: np.ndarray, rows: BlockRows | None) -> tuple[float, float]:
-        """(friction rows, effort rows) of a plan within ACTIVE_ROW_ATOL of a bound."""
+        """(friction rows, effort rows) of a plan (forces (N, 2) [N]) within ACTIVE_ROW_ATOL
+        of a bound, over the horizon."""
         fric = 0.0
         if self.friction:
-            fric = float(np.sum(forces @ self.cone_rows.T <= ACTIVE_ROW_ATOL))
+            fric = float(np.count_nonzero(forces @ self.cone_rows.T <= ACTIVE_ROW_ATOL))
         if rows is None:
             return fric, 0.0
         tau = rows.apply(forces.ravel())
         near = (tau >= rows.upper - ACTIVE_ROW_ATOL) | (tau <= rows.lower + ACTIVE_ROW_ATOL)
-        return fric, float(np.sum(near))
+        return fric, float(np.count_nonzero(near))
 
     def replan(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         """Relinearize, condense, solve; store the plan. Returns the timing/status record."""
