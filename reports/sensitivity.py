@@ -97,6 +97,8 @@ def one_factor(
     ``nominal`` gives each factor's nominal value (0 by default: mismatches and noise)."""
     nominal = nominal or {}
     factors = _factors(df)
+    # a trial at a factor's base value stores no value for it (one factor at a time)
+    df = df.fillna({f: nominal.get(f[2:], 0.0) for f in factors})
     out = []
     for cell, g in df.groupby("cell"):
         g = g[pd.to_numeric(g[metric], errors="coerce").notna()]

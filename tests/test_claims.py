@@ -153,3 +153,26 @@ def test_fig3_grid_compares_the_virtual_and_physical_com_with_slip():
     small = values["virtual@e0=0.25,kappa=1x"]
     large = values["virtual@e0=1,kappa=1x"]
     assert small < large
+
+
+def test_the_model_reliance_verdict_is_computed_from_a_sweep(tmp_path):
+    """A small one-factor-at-a-time sweep of the body mass error, traction QP and MPC: the
+    claim's totals are each backend's swing from its own nominal trial, and its verdict is
+    the rule applied to them."""
+    from study.sweep import load_sweep, run_sweep
+    from study.sweep.verdict import model_reliance_claim
+
+    path = tmp_path / "s.toml"
+    path.write_text(
+        '[sweep]\nscenario = "monoped_leap"\nbackends = ["traction_qp:daqp", "mpc:daqp"]\n'
+        'variants = ["improved"]\n[sweep.oat]\n"mismatch.mass" = [-0.2, 0.2]\n'
+    )
+    run_sweep(load_sweep(path), tmp_path / "o")
+    claim = model_reliance_claim(tmp_path / "o", {})
+    data = claim.to_json()
+    assert data["values"]["numerator"] is not None and data["values"]["denominator"] is not None
+    assert verdict_of(data["comparison"], data["values"]) == data["verdict"] != ""
+    assert {k for k in data["values"] if ":" in k} == {
+        "monoped_leap:traction_qp/daqp",
+        "monoped_leap:mpc/daqp",
+    }
