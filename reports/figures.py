@@ -1,266 +1,300 @@
-"""Report figures (matplotlib, Agg): analogs of Figs. 3, 4 and 6, step-time CDF, problem size."""
+"""Report figures (matplotlib, Agg), one scenario at a time (scenarios are never pooled).
+
+Per scenario: the paper-analog figures that ``scenarios.json`` names for it (``fig3``,
+``fig4``, ``fig4_snapshots``, ``fig6``; a scenario without names gets the generic traces),
+stick-figure snapshots and an animation (:mod:`reports.snapshots`), toe forces against the
+friction cone and efforts against actuator limits (:mod:`reports.contact`), controller time
+by phase (:mod:`reports.timing`) and an MPC's predicted horizons (:mod:`reports.horizon`).
+Then the figures across scenarios: problem size and the benchmarks.
+"""
 
 from __future__ import annotations
 
-import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.lines import Line2D
 
-from reports.plotting import plain, plt, save_figure
+from reports.columns import axis_label, is_missing
+from reports.plotting import legend_below, plain, plt, save_figure
 from reports.results import Results
+from reports.style import mark_events, styles
+from reports.trials import Trial, contact, legs, ran, stance, trials
 
-__all__ = ["make_figures"]
+__all__ = ["PAPER_FIGURES", "Figure", "figure_path", "make_figures", "variants"]
 
-_COLORS = {
-    "decoupled": "tab:blue",
-    "feedback_linearizing": "tab:orange",
-    "traction_qp": "tab:green",
-    "mpc": "tab:purple",
+
+@dataclass(frozen=True)
+class Figure:
+    """One figure of the report.
+
+    Attributes
+    ----------
+    key : str
+        What it is (``fig4``, ``snapshots``, ``contact``, ...); unique within its scenario
+        together with ``variant``.
+    caption : str
+        Caption shown under it (says what is drawn and, for timing, what was timed).
+    path : Path
+        The PNG (or GIF) file.
+    scenario : str or None
+        Its scenario; None for a figure across scenarios.
+    variant : str
+        The template variant it is restricted to ("" when it shows all).
+    media : str
+        ``all``, ``screen`` (an animation) or ``print`` (the animation's frame strip).
+    """
+
+    key: str
+    caption: str
+    path: Path
+    scenario: str | None = None
+    variant: str = ""
+    media: str = "all"
+
+
+def figure_path(out: Path, scenario: str | None, key: str, suffix: str = ".png") -> Path:
+    """``figures/<scenario>__<key>.png`` (or ``<key>.png`` across scenarios)."""
+    stem = f"{scenario}__{key}" if scenario else key
+    return out / f"{stem.replace('/', '_')}{suffix}"
+
+
+def variants(results: Results, scenario: str) -> list[str]:
+    """The template variants of ``scenario`` that ran, in ``scenarios.json`` order."""
+    rows = ran(results, scenario)
+    present = list(dict.fromkeys(rows["variant"])) if "variant" in rows else [""]
+    declared = results.scenarios.get(scenario, {}).get("variants", [])
+    listed = [v for v in declared if v in present] if isinstance(declared, list) else []
+    return listed + [v for v in present if v not in listed]
+
+
+def _of_variant(results: Results, scenario: str, variant: str) -> list[Trial]:
+    rows = ran(results, scenario)
+    if "variant" in rows:
+        rows = rows[rows["variant"] == variant]
+    return trials(results, rows)
+
+
+def _toe_centroid(traj: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """x, z of the centroid of the toes in contact per sample (NaN in flight)."""
+    xs, zs, ns = np.zeros(len(traj)), np.zeros(len(traj)), np.zeros(len(traj))
+    for j in legs(traj):
+        on = contact(traj, j)
+        if f"toe{j}_x" in traj:
+            xs += np.where(on, traj[f"toe{j}_x"].to_numpy(float), 0.0)
+            zs += np.where(on, traj[f"toe{j}_z"].to_numpy(float), 0.0)
+            ns += on
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(ns > 0, xs / ns, np.nan), np.where(ns > 0, zs / ns, np.nan)
+
+
+def _stance_series(traj: pd.DataFrame, values: np.ndarray) -> np.ndarray:
+    return np.where(stance(traj), values, np.nan)
+
+
+def _alpha(traj: pd.DataFrame) -> np.ndarray:
+    """alpha (31) of the virtual CoM per sample [m^2/s] (NaN in flight or without r)."""
+    if not {"rx", "rz", "rvx", "rvz"} <= set(traj.columns):
+        return np.full(len(traj), np.nan)
+    a = traj["rx"] * traj["rvz"] - traj["rz"] * traj["rvx"]
+    return _stance_series(traj, a.to_numpy(float))
+
+
+def _column(traj: pd.DataFrame, name: str) -> np.ndarray:
+    return traj[name].to_numpy(float) if name in traj else np.full(len(traj), np.nan)
+
+
+def _target(ax: Axes, value: object, label: str) -> None:
+    if not is_missing(value) and np.isfinite(float(value)):  # type: ignore[arg-type]
+        ax.axhline(float(value), color="0.3", ls="--", lw=1.1, label=label)  # type: ignore[arg-type]
+
+
+def _first(trs: list[Trial], column: str) -> object:
+    return next((t.row.get(column) for t in trs if not is_missing(t.row.get(column))), None)
+
+
+def fig3(results: Results, scenario: str, out: Path) -> list[Figure]:
+    """Fig. 3 analog: pitch; the virtual CoM (solid), physical CoM (dotted) and the template
+    reference (SLIP (26), dashed) relative to the toe; alpha (31) over the stance."""
+    trs = _of_variant(results, scenario, variants(results, scenario)[0])
+    if not trs:
+        return []
+    looks = styles(trs, key=lambda t: _column(t.traj, "phi"))
+    fig, ax = plt.subplots(1, 3, figsize=(13, 4.8), layout="constrained")
+    reference = None
+    for trial, look in zip(trs, looks):
+        traj = trial.traj
+        t = traj["t"]
+        ax[0].plot(t, traj["phi"], **look.kw())
+        cx, cz = _toe_centroid(traj)
+        ax[1].plot(_column(traj, "rx"), _column(traj, "rz"), **look.kw(label=False))
+        ax[1].plot(
+            traj["px"] - cx, traj["pz"] - cz, color=look.color, ls=":", lw=1.2, marker="none"
+        )
+        ax[2].plot(t, _alpha(traj), **look.kw(label=False))
+        if reference is None and "slip_x" in traj:
+            reference = traj
+    if reference is not None:
+        ax[1].plot(
+            reference["slip_x"], reference["slip_z"], color="m", ls="--", lw=1.6, label="SLIP (26)"
+        )
+    _target(ax[0], _first(trs, "pitch_target"), "target φ*")
+    marks = mark_events([ax[0], ax[2]], trs, looks)
+    ax[0].set(xlabel=axis_label("t"), ylabel=axis_label("phi"), title="pitch")
+    ax[1].set(
+        xlabel="CoM x rel. toe [m]",
+        ylabel="CoM z rel. toe [m]",
+        title="CoM traces: virtual (solid), physical (dotted), SLIP (26) (magenta dashed)",
+    )
+    ax[1].title.set_fontsize(9)
+    ax[1].set_aspect("equal", "datalim")
+    ax[2].set(xlabel=axis_label("t"), ylabel=axis_label("alpha"), title="angular momentum")
+    legend_below(fig, ax[0], [*ax[1].get_legend_handles_labels()[0], *marks])
+    path = save_figure(fig, figure_path(out, scenario, "fig3"))
+    return [
+        Figure(
+            "fig3",
+            "Fig. 3 analog: pitch (left), the virtual CoM (19) (solid) and the physical CoM "
+            "(dotted) relative to the toe against the SLIP (26) started from the virtual CoM's "
+            "touchdown state (magenta, dashed), and α (31) of the virtual CoM over the stance.",
+            path,
+            scenario,
+        )
+    ]
+
+
+def fig4(results: Results, scenario: str, out: Path) -> list[Figure]:
+    """Fig. 4 analog, one figure per template variant: rho, xdot, zdot, chi_p, alpha, phi."""
+    made = []
+    rho_lo = results.config.get(scenario, {}).get("rho_liftoff")
+    for variant in variants(results, scenario):
+        trs = _of_variant(results, scenario, variant)
+        if not trs:
+            continue
+        looks = styles(trs, key=lambda t: _column(t.traj, "phi"))
+        fig, axes = plt.subplots(2, 3, figsize=(13, 7.4), layout="constrained")
+        ax = axes.ravel()
+        for trial, look in zip(trs, looks):
+            traj = trial.traj
+            t = traj["t"]
+            rho = np.hypot(_column(traj, "rx"), _column(traj, "rz"))
+            ax[0].plot(t, _stance_series(traj, rho), **look.kw())
+            ax[1].plot(t, traj["vx"], **look.kw(label=False))
+            ax[2].plot(t, traj["vz"], **look.kw(label=False))
+            ax[3].plot(t, _stance_series(traj, _column(traj, "chi")), **look.kw(label=False))
+            ax[4].plot(t, _alpha(traj), **look.kw(label=False))
+            ax[5].plot(t, traj["phi"], **look.kw(label=False))
+        if isinstance(rho_lo, int | float):
+            _target(ax[0], rho_lo, "ρ at liftoff (config)")
+        _target(ax[1], _first(trs, "target_vx"), "target")
+        _target(ax[2], _first(trs, "target_vz"), "target")
+        _target(ax[5], _first(trs, "pitch_target"), "target φ*")
+        marks = mark_events(list(ax[1:]), trs, looks)
+        for a, quantity in zip(ax, ("rho", "vx", "vz", "chi", "alpha", "phi")):
+            a.set(xlabel=axis_label("t"), ylabel=axis_label(quantity))
+        legend_below(fig, ax[0], marks)
+        fig.suptitle(plain(f"{scenario}, template variant '{variant}'"), fontsize=10)
+        key = f"fig4_{variant}" if variant else "fig4"
+        made.append(
+            Figure(
+                "fig4",
+                f"Fig. 4 analog, template variant '{variant}': template states of every "
+                "backend overlaid (ρ, χ_p and α over the stance only); dashed grey: the "
+                "targets; vertical lines: touchdown, the wait-to-push switch, liftoff.",
+                save_figure(fig, figure_path(out, scenario, key)),
+                scenario,
+                variant,
+            )
+        )
+    return made
+
+
+def traces(results: Results, scenario: str, out: Path) -> list[Figure]:
+    """Fig. 6 analog (and the traces of any scenario): pitch and CoM velocity, one row of
+    panels per template variant (the paper's left and right columns)."""
+    rows = [(v, _of_variant(results, scenario, v)) for v in variants(results, scenario)]
+    rows = [(v, trs) for v, trs in rows if trs]
+    if not rows:
+        return []
+    fig, axes = plt.subplots(
+        len(rows), 3, figsize=(13, 3.4 * len(rows) + 1.2), squeeze=False, layout="constrained"
+    )
+    marks: list[Line2D] = []
+    for ax, (variant, trs) in zip(axes, rows):
+        looks = styles(trs, key=lambda t: _column(t.traj, "phi"))
+        for trial, look in zip(trs, looks):
+            t = trial.traj["t"]
+            for a, quantity in zip(ax, ("phi", "vx", "vz")):
+                a.plot(t, trial.traj[quantity], **look.kw(label=a is ax[0]))
+        _target(ax[0], _first(trs, "pitch_target"), "target φ*")
+        _target(ax[1], _first(trs, "target_vx"), "target")
+        _target(ax[2], _first(trs, "target_vz"), "target")
+        marks = mark_events(list(ax), trs, looks) or marks
+        for a, quantity in zip(ax, ("phi", "vx", "vz")):
+            a.set(xlabel=axis_label("t"), ylabel=axis_label(quantity))
+        ax[0].set_title(plain(f"variant: {variant}" if variant else scenario), loc="left")
+        ax[0].legend(fontsize=7, loc="best")
+    legend_below(fig, axes[0, 1], marks)
+    return [
+        Figure(
+            "fig6",
+            "Pitch and CoM velocity of every backend (Fig. 6 analog for the biped), one row "
+            "per template variant; dashed grey: the servo targets.",
+            save_figure(fig, figure_path(out, scenario, "traces")),
+            scenario,
+        )
+    ]
+
+
+Drawer = Callable[[Results, str, Path], list[Figure]]
+
+
+def _snapshots(results: Results, scenario: str, out: Path) -> list[Figure]:
+    from reports.snapshots import snapshots
+
+    return snapshots(results, scenario, out)
+
+
+#: Paper-analog figures by the names ``scenarios.json`` lists per scenario.
+PAPER_FIGURES: dict[str, Drawer] = {
+    "fig3": fig3,
+    "fig4": fig4,
+    "fig4_snapshots": _snapshots,
+    "fig6": traces,
 }
 
 
-def _label(row: pd.Series) -> str:
-    return plain(" / ".join(p for p in (row["backend"], row["solver"], row["variant"]) if p))
+def _scenario_figures(results: Results, scenario: str, out: Path) -> list[Figure]:
+    from reports.contact import contact_figure, effort_figure
+    from reports.horizon import horizon_figures
+    from reports.snapshots import animation
+    from reports.timing import scenario_timing
+
+    entry = results.scenarios.get(scenario, {})
+    names = [n for n in entry.get("figures", []) if n in PAPER_FIGURES] or ["fig6"]
+    drawers: list[Drawer] = [PAPER_FIGURES[n] for n in dict.fromkeys(names)]
+    if not any(n.endswith("snapshots") for n in names):
+        drawers.append(_snapshots)
+    drawers += [animation, contact_figure, effort_figure, scenario_timing, horizon_figures]
+    made: list[Figure] = []
+    for draw in drawers:
+        made += draw(results, scenario, out)
+    return made
 
 
-def _ran(results: Results, scenario: str) -> pd.DataFrame:
-    df = results.summary
-    return df[(df["scenario"] == scenario) & (df["status"] == "ok")]
+def make_figures(results: Results, out: Path) -> list[Figure]:
+    """Every figure the results allow, per scenario, then across scenarios."""
+    from reports.timing import bench_figure, problem_size, timing_pass_figures
 
-
-def _stance(traj: pd.DataFrame) -> pd.DataFrame:
-    cols = [c for c in traj.columns if c.startswith("contact_") and c != "contact_mode"]
-    return traj[traj[cols].any(axis=1)] if cols else traj
-
-
-def fig3(results: Results, out: Path) -> Path | None:
-    """Hopper: pitch; virtual CoM vs physical CoM vs SLIP (relative to the toe); alpha."""
-    rows = _ran(results, "hopper_slip")
-    if rows.empty:
-        return None
-    fig, ax = plt.subplots(1, 3, figsize=(12, 3.4))
-    slip_drawn = False
-    for _, row in rows.iterrows():
-        traj = results.trajectory(row["scenario"], row["backend"], row["solver"], row["variant"])
-        if traj is None:
-            continue
-        color = _COLORS.get(row["backend"], "k")
-        ax[0].plot(traj["t"], traj["phi"], color=color, label=_label(row))
-        st = _stance(traj)
-        ax[1].plot(st["rx"], st["rz"], color=color, label=f"virtual CoM, {_label(row)}")
-        ax[1].plot(
-            st["px"] - st["toe0_x"],
-            st["pz"] - st["toe0_z"],
-            color=color,
-            ls=":",
-            label=f"physical CoM, {_label(row)}",
-        )
-        if not slip_drawn and "slip_x" in traj:
-            ax[1].plot(traj["slip_x"], traj["slip_z"], "m--", label="SLIP (26)")
-            slip_drawn = True
-        alpha = st["rx"] * st["rvz"] - st["rz"] * st["rvx"]
-        ax[2].plot(st["t"], alpha, color=color)
-    ax[0].axhline(results.summary["pitch_target"].dropna().iloc[0], color="grey", ls="--")
-    ax[0].set(xlabel="t [s]", ylabel="phi [rad]", title="pitch")
-    ax[1].set(xlabel="x rel. toe [m]", ylabel="z rel. toe [m]", title="CoM traces")
-    ax[1].set_aspect("equal", "datalim")
-    ax[2].set(xlabel="t [s]", ylabel="alpha [m^2/s]", title="angular momentum (31)")
-    ax[0].legend(fontsize=7)
-    ax[1].legend(fontsize=6)
-    return save_figure(fig, out / "fig3_hopper.png")
-
-
-def fig4(results: Results, out: Path, variant: str) -> Path | None:
-    """Leap: template states per backend overlaid (rho, rdot_x, rdot_z, chi_p, alpha, phi)."""
-    rows = _ran(results, "monoped_leap")
-    rows = rows[rows["variant"] == variant]
-    if rows.empty:
-        return None
-    fig, ax = plt.subplots(2, 3, figsize=(12, 6))
-    ax = ax.ravel()
-    for _, row in rows.iterrows():
-        traj = results.trajectory(row["scenario"], row["backend"], row["solver"], row["variant"])
-        if traj is None:
-            continue
-        color = _COLORS.get(row["backend"], "k")
-        st = _stance(traj)
-        kw = {
-            "color": color,
-            "label": _label(row),
-            "ls": "-" if row["solver"] in ("", "daqp") else "--",
-        }
-        ax[0].plot(st["t"], np.hypot(st["rx"], st["rz"]), **kw)
-        ax[1].plot(traj["t"], traj["vx"], **kw)
-        ax[2].plot(traj["t"], traj["vz"], **kw)
-        if "chi" in st:
-            ax[3].plot(st["t"], st["chi"], **kw)
-        ax[4].plot(st["t"], st["rx"] * st["rvz"] - st["rz"] * st["rvx"], **kw)
-        ax[5].plot(traj["t"], traj["phi"], **kw)
-    target = rows.iloc[0]
-    ax[1].axhline(target["target_vx"], color="grey", ls="--")
-    ax[2].axhline(target["target_vz"], color="grey", ls="--")
-    ax[5].axhline(target["pitch_target"], color="grey", ls="--")
-    titles = [
-        "virtual leg length rho [m]",
-        "xdot [m/s]",
-        "zdot [m/s]",
-        "chi_p (30)",
-        "alpha (31) [m^2/s]",
-        "phi [rad]",
-    ]
-    for a, title in zip(ax, titles):
-        a.set(title=title, xlabel="t [s]")
-    ax[0].legend(fontsize=6)
-    return save_figure(fig, out / f"fig4_leap_{variant}.png")
-
-
-def fig4_snapshots(results: Results, out: Path) -> Path | None:
-    """Snapshots of the monoped with the virtual leg (decoupled, improved variant)."""
-    traj = results.trajectory("monoped_leap", "decoupled", "", "improved")
-    if traj is None:
-        return None
-    st = _stance(traj)
-    if st.empty:
-        return None
-    fig, ax = plt.subplots(figsize=(10, 3.2))
-    for i in np.linspace(0, len(st) - 1, 7).astype(int):
-        s = st.iloc[i]
-        c, sn = math.cos(s["phi"]), math.sin(s["phi"])
-        half = 0.18
-        ax.plot(
-            [s["px"] - half * c, s["px"] + half * c],
-            [s["pz"] - half * sn, s["pz"] + half * sn],
-            "k-",
-            lw=4,
-        )
-        ax.plot([s["hip0_x"], s["toe0_x"]], [s["hip0_z"], s["toe0_z"]], "k-", lw=1.5)
-        ax.plot(
-            [s["toe0_x"], s["toe0_x"] + s["rx"]], [s["toe0_z"], s["toe0_z"] + s["rz"]], "b-", lw=1.2
-        )
-    ax.axhline(0, color="grey", lw=0.8)
-    ax.set_aspect("equal")
-    ax.set(
-        title="monoped leap, decoupled + improved template: body, leg (black), virtual leg (blue)",
-        xlabel="x [m]",
-        ylabel="z [m]",
-    )
-    return save_figure(fig, out / "fig4_snapshots.png")
-
-
-def fig6(results: Results, out: Path) -> Path | None:
-    """Biped: pitch and CoM velocity per case and backend."""
-    rows = _ran(results, "biped_leap")
-    if rows.empty:
-        return None
-    fig, ax = plt.subplots(1, 3, figsize=(12, 3.4))
-    for _, row in rows.iterrows():
-        traj = results.trajectory(row["scenario"], row["backend"], row["solver"], row["variant"])
-        if traj is None:
-            continue
-        kw = {
-            "color": _COLORS.get(row["backend"], "k"),
-            "label": _label(row),
-            "ls": "-" if row["variant"] == "unlevel" else "--",
-        }
-        ax[0].plot(traj["t"], traj["phi"], **kw)
-        ax[1].plot(traj["t"], traj["vx"], **kw)
-        ax[2].plot(traj["t"], traj["vz"], **kw)
-    first = rows.iloc[0]
-    ax[1].axhline(first["target_vx"], color="grey", ls=":")
-    ax[2].axhline(first["target_vz"], color="grey", ls=":")
-    for a, title in zip(ax, ["phi [rad]", "xdot [m/s]", "zdot [m/s]"]):
-        a.set(title=title, xlabel="t [s]")
-    ax[0].legend(fontsize=6)
-    return save_figure(fig, out / "fig6_biped.png")
-
-
-def step_time_cdf(results: Results, out: Path) -> Path | None:
-    """Per backend / solver CDF of the controller time per step (log axis)."""
-    df = results.summary[results.summary["status"] == "ok"]
-    fig, ax = plt.subplots(figsize=(7, 4))
-    drawn = False
-    for (backend, solver), group in df.groupby(["backend", "solver"]):
-        times = []
-        for _, row in group.iterrows():
-            traj = results.trajectory(row["scenario"], backend, solver, row["variant"])
-            if traj is not None:
-                times.append(traj["step_time_us"].to_numpy())
-        if not times:
-            continue
-        t = np.sort(np.concatenate(times))
-        ax.plot(
-            t,
-            np.arange(1, len(t) + 1) / len(t),
-            color=_COLORS.get(backend, "k"),
-            ls="-" if solver in ("", "daqp") else "--",
-            label=plain(" / ".join(p for p in (backend, solver) if p)),
-        )
-        drawn = True
-    if not drawn:
-        plt.close(fig)
-        return None
-    ax.axvline(1000, color="red", ls=":", label="1 ms deadline")
-    ax.set_xscale("log")
-    ax.set(
-        xlabel="controller time per step [us]",
-        ylabel="fraction of steps",
-        title="step-time CDF (all scenarios)",
-    )
-    ax.legend(fontsize=7)
-    return save_figure(fig, out / "step_time_cdf.png")
-
-
-def problem_size(results: Results, out: Path) -> Path | None:
-    """Nonzeros per backend problem, with the paper's 11 and ~70000 marked."""
-    df = results.summary[(results.summary["status"] == "ok")].dropna(subset=["qp_nnz"])
-    if df.empty:
-        return None
-    labels, values = [], []
-    for (scenario, backend), g in df.groupby(["scenario", "backend"]):
-        labels.append(f"{backend}\n{scenario}")
-        values.append(float(g["qp_nnz"].iloc[0]))
-    mpc = results.claims.get("mpc_paper_form")
-    if mpc:
-        labels.append("mpc paper form\nmonoped_leap")
-        values.append(float(mpc["nnz_H"]))
-    fig, ax = plt.subplots(figsize=(7, 3.6))
-    ax.bar(range(len(values)), values, color="tab:gray")
-    ax.set_xticks(range(len(values)), labels, fontsize=7)
-    ax.set_yscale("log")
-    ax.axhline(11, color="tab:green", ls="--", label="paper: QP, 11")
-    ax.axhline(70000, color="tab:purple", ls="--", label="paper: MPC, ~70000")
-    ax.set(ylabel="nonzeros", title="problem size")
-    ax.legend(fontsize=7)
-    return save_figure(fig, out / "problem_size.png")
-
-
-def make_figures(results: Results, out: Path) -> list[tuple[str, Path]]:
-    """Write every figure that the results allow; returns (caption, path) pairs."""
     out.mkdir(parents=True, exist_ok=True)
-    made = [
-        (
-            "Fig. 3 analog: anchored Raibert hopper (virtual CoM solid, physical dotted, SLIP "
-            "dashed)",
-            fig3(results, out),
-        ),
-    ]
-    for variant in ("paper", "improved"):
-        made.append(
-            (
-                f"Fig. 4 analog: monoped leap, {variant} template controller, backends "
-                "overlaid (dashed: other solvers)",
-                fig4(results, out, variant),
-            )
-        )
-    made.append(("Fig. 4 snapshots", fig4_snapshots(results, out)))
-    made.append(
-        (
-            "Fig. 6 analog: biped leap (solid: unlevel pitch, dashed: uneven footing)",
-            fig6(results, out),
-        )
-    )
-    made.append(("Controller time per step, CDF", step_time_cdf(results, out)))
-    made.append(("Problem size (nonzeros, log scale)", problem_size(results, out)))
-    return [(caption, path) for caption, path in made if path is not None]
+    made: list[Figure] = []
+    for scenario in results.scenario_names():
+        made += _scenario_figures(results, scenario, out)
+    made += timing_pass_figures(results, out)
+    for draw in (problem_size, bench_figure):
+        made += draw(results, out)
+    return made

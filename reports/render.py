@@ -1,70 +1,126 @@
-"""HTML (self-contained, figures embedded) and PDF (WeasyPrint, from the same HTML)."""
+"""HTML (self-contained, figures embedded) and PDF (WeasyPrint, from the same HTML).
+
+``report.html`` reads top-down: a table of contents, the headline panel (each backend's
+best row per scenario, the paper's values beside it), the paper-vs-study claims, one
+section per scenario (its tables, a CSV of all its rows, its figures), the figures across
+scenarios, the pairings that did not run, downloads, provenance and the resolved config.
+Next to it: ``figures/`` and ``tables/`` (CSV, headers ``name [unit]``).
+"""
 
 from __future__ import annotations
 
 import base64
 import json
+import re
 from pathlib import Path
+from typing import Any
 
 from common.files import write_atomic, write_atomic_with
 from reports.errors import ReportError
-from reports.figures import make_figures
+from reports.figures import Figure, make_figures
+from reports.html import REPORT, SWEEP
 from reports.results import Results, load_results, read_json
-from reports.tables import TABLES, claims_table, tables
+from reports.tables import (
+    bench_table,
+    claims_table,
+    headline,
+    paper_beside,
+    scenario_tables,
+    skipped_table,
+    timing_pass_table,
+    write_csvs,
+)
 
 __all__ = ["ReportError", "render_report"]
 
-
-_TEMPLATE = """<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8">
-<title>anchoring-study report</title>
-<style>
- @page { size: A4 landscape; margin: 1cm; }
- body { font-family: sans-serif; margin: 1.5em; font-size: 11px; }
- h1 { font-size: 20px; } h2 { font-size: 15px; margin-top: 1.6em; }
- table { border-collapse: collapse; margin: 0.4em 0 1em; font-size: 8px; }
- th, td { border: 1px solid #bbb; padding: 1px 3px; text-align: right; }
- th { background: #eee; } td.text { text-align: left; }
- img { max-width: 100%; } figure { margin: 1em 0; page-break-inside: avoid; }
- pre { background: #f6f6f6; padding: 0.6em; font-size: 9px; white-space: pre-wrap; }
- .caption { color: #444; }
-</style></head><body>
-<h1>Anchoring strategies compared: De et al., IEEE Access 2022</h1>
-<p>{{ rows_ok }} trials simulated, {{ rows_skipped }} pairings skipped or failed.
-Generated from stored results in <code>{{ directory }}</code>.</p>
-
-<h2>Paper vs this study</h2>
-{{ claims | safe }}
-
-{% for t in tables %}
-<h2 id="{{ t.name }}">{{ t.title }}</h2>
-<p class="caption">{{ t.caption }}</p>
-{{ t.html | safe }}
-{% endfor %}
-
-<h2>Skipped and failed pairings</h2>
-{{ skipped | safe }}
-
-<h2>Figures</h2>
-{% for f in figures %}
-<figure><img src="data:image/png;base64,{{ f.data }}" alt="{{ f.caption }}">
-<figcaption class="caption">{{ f.caption }}</figcaption></figure>
-{% endfor %}
-
-<h2>Provenance</h2>
-<pre>{{ provenance }}</pre>
-<h2>Resolved configuration</h2>
-<pre>{{ config }}</pre>
-</body></html>
-"""
+_MIME = {".png": "image/png", ".gif": "image/gif"}
 
 
-def _html_table(df) -> str:
-    return df.to_html(index=False, border=0, escape=True, na_rep="")
+def _figure(f: Figure) -> dict[str, str]:
+    parts = [p for p in ("fig", f.scenario, f.key, f.variant) if p]
+    return {
+        "id": re.sub(r"[^A-Za-z0-9_-]+", "-", "-".join(parts)),
+        "caption": f.caption,
+        "media": f.media,
+        "mime": _MIME.get(f.path.suffix, "application/octet-stream"),
+        "data": base64.b64encode(f.path.read_bytes()).decode("ascii"),
+    }
+
+
+def _run_line(results: Results) -> str:
+    p = results.provenance
+    bits = [
+        p.get("date", ""),
+        f"commit {str(p.get('git_commit', ''))[:10]}" if p.get("git_commit") else "",
+    ]
+    return ", ".join(b for b in bits if b)
+
+
+def _scenario(
+    results: Results, name: str, figures: list[Figure], csv: Path, root: Path
+) -> dict[str, Any]:
+    entry = results.scenarios.get(name, {})
+    tables = scenario_tables(results, name)
+    timing_pass = timing_pass_table(results, name)
+    if timing_pass is not None:
+        tables.append(timing_pass)
+    return {
+        "name": name,
+        "summary": entry.get("summary", "") if isinstance(entry, dict) else "",
+        "template": entry.get("template", "") if isinstance(entry, dict) else "",
+        "headline": headline(results, name),
+        "paper": paper_beside(results, name),
+        "tables": tables,
+        "csv": csv.relative_to(root).as_posix(),
+        "figures": [_figure(f) for f in figures if f.scenario == name],
+    }
+
+
+def _toc(scenarios: list[dict[str, Any]], across: bool) -> list[dict[str, Any]]:
+    def item(id_: str, title: str, children: list[dict[str, Any]] | None = None):
+        return {"id": id_, "title": title, "children": children or []}
+
+    toc = [
+        item("glance", "At a glance", [item(f"glance-{s['name']}", s["name"]) for s in scenarios]),
+        item("claims", "Paper vs this study"),
+    ]
+    for s in scenarios:
+        children = [item(f"{t.name}-title", t.title) for t in s["tables"]]
+        children.append(item(f"figures-{s['name']}", "Figures"))
+        toc.append(item(f"scenario-{s['name']}", s["name"], children))
+    if across:
+        toc.append(item("across", "Across scenarios"))
+    toc += [
+        item("skipped", "Skipped and failed pairings"),
+        item("downloads", "Downloads"),
+        item("provenance", "Provenance"),
+        item("config", "Resolved configuration"),
+    ]
+    return toc
+
+
+def _downloads(results: Results, csvs: dict[str, Path]) -> list[dict[str, str]]:
+    root = results.directory
+    out = [
+        {"href": path.relative_to(root).as_posix(), "what": f"{name}, headers with units"}
+        for name, path in csvs.items()
+    ]
+    for name, what in (
+        ("summary.csv", "the study's own summary (units: study/metrics.py)"),
+        ("claims.json", "the claims as the study wrote them"),
+        ("config.toml", "the resolved configuration"),
+        ("provenance.json", "machine, packages, commit"),
+        ("bench.json", "benchmarks"),
+        ("timing.json", "the timing pass"),
+    ):
+        if (root / name).exists():
+            out.append({"href": name, "what": what})
+    return out
 
 
 def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
-    """Render ``figures/``, ``report.html`` and (if ``pdf``) ``report.pdf`` in ``directory``.
+    """Render ``figures/``, ``tables/``, ``report.html`` and (if ``pdf``) ``report.pdf`` in
+    ``directory`` (a sweep folder gets ``sweep_report.html``, :func:`render_sweep_report`).
 
     Raises
     ------
@@ -79,26 +135,31 @@ def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
     results: Results = load_results(d)
     try:
         figures = make_figures(results, d / "figures")
+        csvs = write_csvs(results, d / "tables")
     except OSError as err:
-        raise ReportError(f"cannot write figures in {d}: {err.strerror}") from None
-    tabs = tables(results)
-    env = Environment(autoescape=True)
-    html = env.from_string(_TEMPLATE).render(
-        directory=str(d),
-        rows_ok=int((results.summary["status"] == "ok").sum()),
-        rows_skipped=int((results.summary["status"] != "ok").sum()),
-        claims=_html_table(claims_table(results)),
-        tables=[
-            {"name": name, "title": title, "caption": caption, "html": _html_table(tabs[name])}
-            for name, (title, _cols, caption) in TABLES.items()
-        ],
-        skipped=_html_table(tabs["skipped"]),
-        figures=[
-            {"caption": caption, "data": base64.b64encode(path.read_bytes()).decode("ascii")}
-            for caption, path in figures
-        ],
-        provenance=json.dumps(results.provenance, indent=1),
-        config=results.config_text,
+        raise ReportError(f"cannot write figures or tables in {d}: {err.strerror}") from None
+    scenarios = [
+        _scenario(results, name, figures, csvs[name], d) for name in results.scenario_names()
+    ]
+    across = [_figure(f) for f in figures if f.scenario is None]
+    html = (
+        Environment(autoescape=True)
+        .from_string(REPORT)
+        .render(
+            directory=str(d),
+            run=_run_line(results),
+            rows_ok=int((results.summary["status"] == "ok").sum()),
+            rows_skipped=int((results.summary["status"] != "ok").sum()),
+            toc=_toc(scenarios, bool(across)),
+            scenarios=scenarios,
+            claims=claims_table(results),
+            across=across,
+            bench=bench_table(results),
+            skipped=skipped_table(results),
+            downloads=_downloads(results, csvs),
+            provenance=json.dumps(results.provenance, indent=1),
+            config=results.config_text,
+        )
     )
     return _write(html, d, "report", pdf)
 
@@ -119,76 +180,38 @@ def _write(html: str, directory: Path, stem: str, pdf: bool) -> dict[str, Path]:
     return out
 
 
-_SWEEP_TEMPLATE = """<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>anchoring-study sweep</title>
-<style>
- @page { size: A4 landscape; margin: 1cm; }
- body { font-family: sans-serif; margin: 1.5em; font-size: 11px; }
- table { border-collapse: collapse; margin: 0.4em 0 1em; font-size: 8px; }
- th, td { border: 1px solid #bbb; padding: 2px 5px; } th { background: #eee; }
- img { max-width: 100%; } pre { background: #f6f6f6; padding: 0.6em; white-space: pre-wrap; }
-</style></head><body>
-<h1>Robustness sweep: {{ scenario }}</h1>
-<p>{{ n }} of {{ planned }} planned trials stored ({{ errors }} with status error)
-{%- if n < planned %}: a partial sweep; run the same command again to finish it{% endif %}.</p>
-<h2>Success rate per cell</h2>
-{{ rates | safe }}
-<h2>Failure reasons</h2>
-{{ reasons | safe }}
-<h2>Figures</h2>
-{% for f in figures %}
-<figure><img src="data:image/png;base64,{{ f.data }}" alt="{{ f.caption }}">
-<figcaption>{{ f.caption }}</figcaption></figure>
-{% endfor %}
-<h2>Sweep definition</h2>
-<pre>{{ definition }}</pre>
-</body></html>
-"""
-
-
 def render_sweep_report(directory: Path, pdf: bool = True) -> dict[str, Path]:
-    """``sweep_report.html`` (and ``.pdf``) of a sweep directory (``results.sqlite``)."""
+    """``sweep_report.html`` (and ``.pdf``) of a sweep directory (``results.sqlite``), with
+    ``sweep_results.csv`` (and ``.parquet`` when pyarrow is installed) beside it."""
     from jinja2 import Environment
 
-    from reports.sweep import load_sweep_results, sweep_figures
+    from reports.sweep import export, failure_causes, load_sweep_results, rates, sweep_figures
 
     df = load_sweep_results(directory)
     if df.empty:
         raise ReportError(f"{directory}/results.sqlite holds no trials yet")
-    figures = sweep_figures(df, directory / "figures")
-    cell = df["backend"] + df["solver"].map(lambda s: f"/{s}" if s else "")
-    rates = (
-        df.assign(cell=cell, success=df["success"].fillna(False).astype(bool))
-        .groupby("cell")["success"]
-        .agg(["count", "sum", "mean"])
-        .rename(columns={"count": "trials", "sum": "successes", "mean": "success rate"})
-        .reset_index()
-    )
-    reasons = (
-        df[~df["success"].fillna(False).astype(bool)]
-        .assign(cell=cell, reason=df["failure_reason"].fillna("").str.split(";").str[0])
-        .groupby(["cell", "reason"])
-        .size()
-        .rename("trials")
-        .reset_index()
-    )
     definition_path = directory / "sweep.json"
     definition = definition_path.read_text() if definition_path.exists() else ""
-    planned = read_json(definition_path, dict).get("trials", len(df)) if definition else len(df)
+    spec = read_json(definition_path, dict) if definition else {}
+    try:
+        figures = sweep_figures(df, directory / "figures", spec)
+        exported = export(df, directory, spec)
+    except OSError as err:
+        raise ReportError(
+            f"cannot write figures or tables in {directory}: {err.strerror}"
+        ) from None
     html = (
         Environment(autoescape=True)
-        .from_string(_SWEEP_TEMPLATE)
+        .from_string(SWEEP)
         .render(
             scenario=str(df["scenario"].iloc[0]),
             n=len(df),
-            planned=int(planned),
+            planned=int(spec.get("trials", len(df))),
             errors=int((df["status"] != "ok").sum()),
-            rates=_html_table(rates),
-            reasons=_html_table(reasons),
-            figures=[
-                {"caption": c, "data": base64.b64encode(p.read_bytes()).decode("ascii")}
-                for c, p in figures
-            ],
+            rates=rates(df),
+            reasons=failure_causes(df),
+            figures=[_figure(f) for f in figures],
+            downloads=[{"href": p.name} for p in exported],
             definition=definition,
         )
     )

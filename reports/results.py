@@ -1,4 +1,16 @@
-"""Loading a study output directory (the schema written by ``study.runner``)."""
+"""Loading a study output directory (the schema written by ``study.runner``).
+
+Besides ``summary.json`` (required) a folder may hold, each optional and each read as
+untrusted input (a damaged file is one :class:`ReportError` naming it):
+``claims.json`` (a list of claim objects, :mod:`reports.claims`, or the older dict of
+numbers), ``scenarios.json`` (per scenario: summary, template, variants, figure names and,
+if the study records it, ``robot``: ``friction`` [-] and ``actuators``), ``config.toml``,
+``provenance.json``, ``bench.json`` (``python -m study bench``), ``timing.json`` (the
+controller timing pass: a list of rows ``scenario, backend, solver, variant, phase,
+median_us, p90_us, p99_us, max_us`` and optionally ``ci_low_us, ci_high_us, repeats,
+samples``), ``trajectories/<trial>.csv`` and ``horizons/<trial>.csv`` (an MPC's predicted
+horizons: ``t_plan`` [s], ``t`` [s] and any of ``px, pz, phi, vx, vz, phidot``).
+"""
 
 from __future__ import annotations
 
@@ -12,7 +24,7 @@ import pandas as pd
 from common.toml import read_toml
 from reports.errors import ReportError
 
-__all__ = ["REQUIRED_COLUMNS", "Results", "load_results", "read_json"]
+__all__ = ["REQUIRED_COLUMNS", "Results", "load_results", "read_json", "trial_name"]
 
 
 @dataclass
@@ -21,31 +33,56 @@ class Results:
 
     directory: Path
     summary: pd.DataFrame
-    claims: dict[str, Any]
+    claims: dict[str, Any] | list[dict[str, Any]]
     config: dict[str, Any]
     config_text: str
     provenance: dict[str, Any]
-    trajectories: dict[str, pd.DataFrame] = field(default_factory=dict)
+    scenarios: dict[str, Any] = field(default_factory=dict)
+    bench: dict[str, Any] = field(default_factory=dict)
+    timing: list[dict[str, Any]] = field(default_factory=list)
+    trajectories: dict[str, pd.DataFrame | None] = field(default_factory=dict)
 
-    def trajectory(self, scenario: str, backend: str, solver: str = "", variant: str = ""):
+    def trajectory(
+        self, scenario: str, backend: str, solver: str = "", variant: str = ""
+    ) -> pd.DataFrame | None:
         """The trajectory table of one row, or None if it was not run."""
-        name = "__".join([scenario, backend] + [p for p in (solver, variant) if p])
-        if name not in self.trajectories:
-            path = self.directory / "trajectories" / f"{name}.csv"
+        return self._table("trajectories", trial_name(scenario, backend, solver, variant))
+
+    def horizon(
+        self, scenario: str, backend: str, solver: str = "", variant: str = ""
+    ) -> pd.DataFrame | None:
+        """The predicted horizons of one row (``horizons/<trial>.csv``), or None."""
+        return self._table("horizons", trial_name(scenario, backend, solver, variant))
+
+    def _table(self, folder: str, name: str) -> pd.DataFrame | None:
+        key = f"{folder}/{name}"
+        if key not in self.trajectories:
+            path = self.directory / folder / f"{name}.csv"
             if not path.exists():
+                self.trajectories[key] = None
                 return None
             try:
-                self.trajectories[name] = pd.read_csv(path)
+                self.trajectories[key] = pd.read_csv(path)
             except (OSError, UnicodeDecodeError, pd.errors.ParserError) as err:
                 raise ReportError(f"{path}: not a trajectory table ({err})") from None
-        return self.trajectories[name]
+        return self.trajectories[key]
+
+    def scenario_names(self) -> list[str]:
+        """Scenarios in the order of ``scenarios.json``, then any others of the summary."""
+        listed = [s for s in self.scenarios if s in set(self.summary["scenario"])]
+        return listed + [s for s in dict.fromkeys(self.summary["scenario"]) if s not in listed]
+
+
+def trial_name(scenario: str, backend: str, solver: str = "", variant: str = "") -> str:
+    """File stem of a trial: ``<scenario>__<backend>[__<solver>][__<variant>]``."""
+    return "__".join([scenario, backend] + [p for p in (solver, variant) if p])
 
 
 #: Columns every summary row carries (the keys of a row and whether it ran).
 REQUIRED_COLUMNS = ("scenario", "backend", "solver", "variant", "status")
 
 
-def read_json(path: Path, kind: type) -> Any:
+def read_json(path: Path, kind: type | tuple[type, ...]) -> Any:
     """A JSON file of the results folder, or ReportError naming the file and the problem."""
     try:
         data = json.loads(path.read_bytes().decode("utf-8"))
@@ -54,12 +91,22 @@ def read_json(path: Path, kind: type) -> Any:
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         raise ReportError(f"{path}: not valid JSON ({err})") from None
     if not isinstance(data, kind):
-        raise ReportError(f"{path}: expected a JSON {kind.__name__}, got {type(data).__name__}")
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        expected = " or ".join(k.__name__ for k in kinds)
+        raise ReportError(f"{path}: expected a JSON {expected}, got {type(data).__name__}")
     return data
 
 
-def _optional(path: Path, kind: type, empty: Any) -> Any:
+def _optional(path: Path, kind: type | tuple[type, ...], empty: Any) -> Any:
     return read_json(path, kind) if path.exists() else empty
+
+
+def _rows(path: Path, kind: type | tuple[type, ...]) -> Any:
+    """A JSON file that is ``kind``; if it is a list, every item must be an object."""
+    data = _optional(path, kind, [] if kind is list else {})
+    if isinstance(data, list) and not all(isinstance(r, dict) for r in data):
+        raise ReportError(f"{path}: every item must be a JSON object")
+    return data
 
 
 def _summary(path: Path) -> pd.DataFrame:
@@ -79,7 +126,7 @@ def _summary(path: Path) -> pd.DataFrame:
 
 
 def load_results(directory: str | Path) -> Results:
-    """Read ``summary.json``, ``claims.json``, ``config.toml``, ``provenance.json``.
+    """Read a results folder (module docstring): ``summary.json`` and the optional files.
 
     Raises
     ------
@@ -92,9 +139,18 @@ def load_results(directory: str | Path) -> Results:
     if not summary_path.exists():
         raise ReportError(f"{d} has no summary.json (not a study output directory)")
     summary = _summary(summary_path)
-    claims = _optional(d / "claims.json", dict, {})
+    claims = _rows(d / "claims.json", (list, dict))
     config_path = d / "config.toml"
     config = read_toml(config_path, "results", ReportError) if config_path.exists() else {}
     config_text = config_path.read_text(encoding="utf-8-sig") if config_path.exists() else ""
-    provenance = _optional(d / "provenance.json", dict, {})
-    return Results(d, summary, claims, config, config_text, provenance)
+    return Results(
+        d,
+        summary,
+        claims,
+        config,
+        config_text,
+        _optional(d / "provenance.json", dict, {}),
+        scenarios=_optional(d / "scenarios.json", dict, {}),
+        bench=_optional(d / "bench.json", dict, {}),
+        timing=_rows(d / "timing.json", list),
+    )

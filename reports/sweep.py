@@ -2,22 +2,58 @@
 
 Reads ``results.sqlite`` (written by ``study.sweep``); runs no simulation. Success rates get
 Wilson 95 % intervals; errors their mean with a 95 % normal interval of the mean; two swept
-parameters also get a success-rate heat map per backend.
+parameters also get a success-rate heat map per backend. Failure reasons are grouped by
+cause (a reason with its numbers taken out, or the event name before ``:``). Every trial
+is exported to ``sweep_results.csv`` (and ``sweep_results.parquet`` when pyarrow is
+installed) with units in the column names.
+
+Units of swept keys come from ``sweep.json`` (``units``: key -> unit) when the study writes
+them, else from the key: ``noise.<state>`` has the state's unit, ``mismatch.hip_offset_*``
+and ``mismatch.toe_x`` are in m, other ``mismatch.*`` are relative errors [-],
+``delay.steps`` is in control periods and ``env.friction`` is mu [-].
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
+import re
 import sqlite3
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from common.files import write_atomic, write_atomic_with
+from reports.columns import csv_header, header, trace
+from reports.figures import Figure, figure_path
 from reports.plotting import plain, plt, save_figure
+from reports.tables import Cell, Table
 
-__all__ = ["load_sweep_results", "sweep_figures", "wilson"]
+__all__ = [
+    "export",
+    "failure_causes",
+    "load_sweep_results",
+    "param_unit",
+    "rates",
+    "sweep_figures",
+    "wilson",
+]
+
+#: Metrics of a trial's summary row kept per trial.
+METRICS = (
+    "success",
+    "liftoff_velocity_error",
+    "pitch_error_at_liftoff",
+    "failure_reason",
+    "step_time_median_us",
+    "step_time_p99_us",
+    "step_time_max_us",
+    "min_normal_force",
+    "cone_violations",
+)
 
 
 def load_sweep_results(directory: Path) -> pd.DataFrame:
@@ -30,34 +66,48 @@ def load_sweep_results(directory: Path) -> pd.DataFrame:
     rows = []
     for _, r in raw.iterrows():
         row = {
-            "key": r["key"],
-            "scenario": r["scenario"],
-            "backend": r["backend"],
-            "solver": r["solver"],
-            "variant": r["variant"],
-            "seed": r["seed"],
-            "status": r["status"],
-            "error": r["error"],
-            "seconds": r["seconds"],
+            k: r[k]
+            for k in (
+                "key",
+                "scenario",
+                "backend",
+                "solver",
+                "variant",
+                "seed",
+                "status",
+                "error",
+                "seconds",
+            )
         }
         for k, v in json.loads(r["params"]).items():
             if k != "_sample":
                 row[f"p:{k}"] = v if not isinstance(v, list) else float(np.linalg.norm(v))
         metrics = json.loads(r["row"]) if r["row"] not in (None, "null") else None
-        for k in (
-            "success",
-            "liftoff_velocity_error",
-            "pitch_error_at_liftoff",
-            "failure_reason",
-            "step_time_median_us",
-            "min_normal_force",
-        ):
+        for k in METRICS:
             row[k] = metrics.get(k) if metrics else None
         if not metrics:
             row["success"] = False
             row["failure_reason"] = r["error"]
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def param_unit(key: str, spec: dict[str, Any] | None = None) -> str:
+    """Unit of swept key ``key`` (module docstring); "" when unknown."""
+    units = (spec or {}).get("units")
+    if isinstance(units, dict) and isinstance(units.get(key), str):
+        return units[key]
+    group, _, name = key.partition(".")
+    if group == "noise":
+        return trace(name).unit
+    if group == "mismatch":
+        return "m" if name.startswith("hip_offset") or name == "toe_x" else "-"
+    return {"delay.steps": "control periods", "env.friction": "-"}.get(key, "")
+
+
+def _param_label(p: str, spec: dict[str, Any]) -> str:
+    unit = param_unit(p[2:], spec)
+    return f"{p[2:]} [{unit}]" if unit else p[2:]
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -72,7 +122,11 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def _cell(df: pd.DataFrame) -> pd.Series:
-    return df["backend"] + df["solver"].map(lambda s: f"/{s}" if s else "")
+    return df["backend"] + df["solver"].fillna("").map(lambda s: f"/{s}" if s else "")
+
+
+def _success(df: pd.DataFrame) -> pd.Series:
+    return df["success"].fillna(False).astype(bool)
 
 
 def _mean_ci(values: pd.Series) -> tuple[float, float]:
@@ -84,14 +138,14 @@ def _mean_ci(values: pd.Series) -> tuple[float, float]:
     return float(vals.mean()), float(half)
 
 
-def _parameter_figure(df: pd.DataFrame, p: str, out: Path) -> tuple[str, Path]:
+def _parameter_figure(df: pd.DataFrame, p: str, out: Path, spec: dict[str, Any]) -> Figure:
     """Success rate (Wilson band) and mean liftoff errors (95 % band) against parameter ``p``."""
     name = p[2:]
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.4))
+    fig, ax = plt.subplots(1, 3, figsize=(13, 4.2), layout="constrained")
     for cell, g in df.groupby("cell"):
         points = []
         for x, gx in g.groupby(p):
-            k = int(gx["success"].fillna(False).astype(bool).sum())
+            k = int(_success(gx).sum())
             points.append(
                 (
                     x,
@@ -108,71 +162,169 @@ def _parameter_figure(df: pd.DataFrame, p: str, out: Path) -> tuple[str, Path]:
         for a, m, c in ((ax[1], verr, vci), (ax[2], perr, pci)):
             a.plot(xs, m, marker="o", color=color)
             a.fill_between(xs, m - c, m + c, color=color, alpha=0.15)
-    label = plain(name)
+    label = plain(_param_label(p, spec))
     ax[0].set(
-        xlabel=label, ylabel="success rate", ylim=(-0.05, 1.05), title="success (Wilson 95 %)"
+        xlabel=label, ylabel="success rate [-]", ylim=(-0.05, 1.05), title="success (Wilson 95 %)"
     )
-    ax[1].set(xlabel=label, ylabel="[m/s]", title="liftoff velocity error")
-    ax[2].set(xlabel=label, ylabel="[rad]", title="pitch error at liftoff")
-    ax[0].legend(fontsize=7)
-    path = save_figure(fig, out / f"sweep_{name.replace('.', '_')}.png")
-    return f"Success rate and liftoff errors vs {name} (bands: 95 %)", path
+    for a, metric in ((ax[1], "liftoff_velocity_error"), (ax[2], "pitch_error_at_liftoff")):
+        a.set(xlabel=label, ylabel=header(metric), title="mean (95 % interval)")
+    ax[0].legend(fontsize=8)
+    path = save_figure(fig, figure_path(out, None, f"sweep_{name.replace('.', '_')}"))
+    return Figure("sweep", f"Success rate and liftoff errors vs {name} (bands: 95 %)", path)
 
 
-def _heatmap(df: pd.DataFrame, params: list[str], out: Path) -> tuple[str, Path]:
-    """Success rate over two swept parameters, one panel per cell."""
+def _heatmap(df: pd.DataFrame, params: list[str], out: Path, spec: dict[str, Any]) -> Figure:
+    """Success rate over two swept parameters, one panel per cell, rates printed."""
     cells = sorted(df["cell"].unique())
-    fig, axes = plt.subplots(1, len(cells), figsize=(3.6 * len(cells), 3.2), squeeze=False)
-    for ax, cell in zip(axes[0], cells):
-        table = df[df["cell"] == cell].pivot_table(
-            index=params[1],
-            columns=params[0],
-            values="success",
-            aggfunc=lambda s: float(np.mean(s.astype(bool))),
-        )
-        im = ax.imshow(
-            table.to_numpy(dtype=float),
-            origin="lower",
-            vmin=0,
-            vmax=1,
-            cmap="viridis",
-            aspect="auto",
-        )
-        ax.set_xticks(range(len(table.columns)), [f"{v:g}" for v in table.columns])
-        ax.set_yticks(range(len(table.index)), [f"{v:g}" for v in table.index])
-        ax.set(title=plain(cell), xlabel=plain(params[0][2:]), ylabel=plain(params[1][2:]))
-    fig.colorbar(im, ax=axes[0].tolist(), label="success rate")
-    return "Success rate over both swept parameters", save_figure(fig, out / "sweep_heatmap.png")
-
-
-def _step_times(df: pd.DataFrame, out: Path) -> tuple[str, Path] | None:
-    """Histogram of the trials' median controller time per step, per cell."""
-    times = pd.to_numeric(df["step_time_median_us"], errors="coerce")
-    if not times.notna().any():
-        return None
-    fig, ax = plt.subplots(figsize=(6, 3.4))
-    for cell, g in df.assign(t=times).groupby("cell"):
-        vals = g["t"].dropna()
-        if len(vals):
-            ax.hist(vals, bins=20, alpha=0.5, label=plain(cell))
-    ax.set(
-        xlabel="median controller time per step of a trial [us]",
-        ylabel="trials",
-        title="step time across trials",
+    fig, axes = plt.subplots(
+        1, len(cells), figsize=(4.4 * len(cells) + 1, 4.2), squeeze=False, layout="constrained"
     )
-    ax.legend(fontsize=7)
-    return "Step-time distribution across trials", save_figure(fig, out / "sweep_step_times.png")
+    im = None
+    for ax, cell in zip(axes[0], cells):
+        table = (
+            df[df["cell"] == cell]
+            .assign(ok=lambda g: _success(g).astype(float))
+            .pivot_table(index=params[1], columns=params[0], values="ok", aggfunc="mean")
+        )
+        values = table.to_numpy(dtype=float)
+        im = ax.imshow(values, origin="lower", vmin=0, vmax=1, cmap="viridis", aspect="auto")
+        for (i, j), v in np.ndenumerate(values):
+            if np.isfinite(v):
+                shade = "white" if v < 0.5 else "black"
+                ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=8, color=shade)
+        ax.set_xticks(range(len(table.columns)), [f"{v:g}" for v in table.columns], fontsize=8)
+        ax.set_yticks(range(len(table.index)), [f"{v:g}" for v in table.index], fontsize=8)
+        ax.set(
+            title=plain(cell),
+            xlabel=plain(_param_label(params[0], spec)),
+            ylabel=plain(_param_label(params[1], spec)),
+        )
+    if im is not None:
+        fig.colorbar(im, ax=axes[0].tolist(), label="success rate [-]")
+    path = save_figure(fig, figure_path(out, None, "sweep_heatmap"))
+    return Figure("sweep_heatmap", "Success rate over both swept parameters (printed).", path)
 
 
-def sweep_figures(df: pd.DataFrame, out: Path) -> list[tuple[str, Path]]:
+def _step_times(df: pd.DataFrame, out: Path) -> Figure | None:
+    """Per-trial median and p99 controller time per step, histogram per cell."""
+    panels = [c for c in ("step_time_median_us", "step_time_p99_us") if c in df]
+    frames = {c: pd.to_numeric(df[c], errors="coerce") for c in panels}
+    panels = [c for c in panels if frames[c].notna().any()]
+    if not panels:
+        return None
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 3.8), squeeze=False)
+    for ax, metric in zip(axes[0], panels):
+        for cell, g in df.assign(_t=frames[metric]).groupby("cell"):
+            vals = g["_t"].dropna()
+            if len(vals):
+                ax.hist(vals, bins=20, alpha=0.5, label=plain(cell))
+        ax.set(xlabel=f"a trial's {header(metric)}", ylabel="trials [-]")
+        ax.legend(fontsize=7)
+    return Figure(
+        "sweep_step_times",
+        "Controller time per step across trials: each trial's median (left; it hides the "
+        "rare slow steps such as an MPC's re-plans) and p99 (right). Python wall clock in "
+        "the sweep's worker processes, so other load on the machine shows here.",
+        save_figure(fig, figure_path(out, None, "sweep_step_times")),
+    )
+
+
+def sweep_figures(df: pd.DataFrame, out: Path, spec: dict[str, Any] | None = None) -> list[Figure]:
     """Line plots with bands per parameter, heat maps for two parameters, step times."""
     out.mkdir(parents=True, exist_ok=True)
+    spec = spec or {}
     params = [c for c in df.columns if c.startswith("p:")]
     df = df.assign(cell=_cell(df))
-    made = [_parameter_figure(df, p, out) for p in params]
+    made = [_parameter_figure(df, p, out, spec) for p in params]
     if len(params) == 2:
-        made.append(_heatmap(df, params, out))
+        made.append(_heatmap(df, params, out, spec))
     times = _step_times(df, out)
     if times is not None:
         made.append(times)
     return made
+
+
+def rates(df: pd.DataFrame) -> Table:
+    """Trials, successes and the success rate (Wilson 95 %) per cell."""
+    table = Table(
+        "rates",
+        "Success rate per cell",
+        "",
+        ["cell", "trials [-]", "successes [-]", "success rate [-]", "Wilson 95 % [-]"],
+    )
+    for cell, g in df.assign(cell=_cell(df)).groupby("cell"):
+        k, n = int(_success(g).sum()), len(g)
+        lo, hi = wilson(k, n)
+        table.rows.append(
+            [
+                Cell(str(cell), "text"),
+                Cell(str(n)),
+                Cell(str(k)),
+                Cell(f"{k / n:.3f}"),
+                Cell(f"{lo:.3f} to {hi:.3f}"),
+            ]
+        )
+    return table
+
+
+def cause(reason: str) -> str:
+    """The cause of one failure clause: the event name before ``:``, else the clause with
+    its numbers replaced by ``#`` (``pitch error 0.051 rad > 0.05`` -> ``pitch error # rad >
+    #``)."""
+    clause = reason.strip()
+    head, sep, _ = clause.partition(":")
+    if sep and head and " " not in head.strip():
+        return head.strip()
+    return re.sub(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?", "#", clause)
+
+
+def failure_causes(df: pd.DataFrame) -> Table:
+    """Failed trials grouped by cause and cell (a trial missing two bounds counts under
+    both), with one example reason each."""
+    failed = df[~_success(df)].assign(cell=_cell(df))
+    counts: dict[tuple[str, str], list[str]] = {}
+    for _, r in failed.iterrows():
+        text = str(r["failure_reason"] or r["error"] or "no reason recorded")
+        for clause in (c for c in text.split(";") if c.strip()):
+            counts.setdefault((cause(clause), str(r["cell"])), []).append(clause.strip())
+    table = Table(
+        "reasons",
+        "Failure reasons",
+        "Trials that missed the task, grouped by cause (numbers taken out of the reason) and "
+        "cell; a trial missing several bounds counts under each.",
+        ["cause", "cell", "trials [-]", "share of the cell's trials [-]", "example"],
+    )
+    sizes = df.assign(cell=_cell(df)).groupby("cell").size()
+    for (why, cell), examples in sorted(counts.items(), key=lambda kv: (-len(kv[1]), kv[0])):
+        table.rows.append(
+            [
+                Cell(why, "text"),
+                Cell(cell, "text"),
+                Cell(str(len(examples))),
+                Cell(f"{len(examples) / sizes[cell]:.2f}"),
+                Cell(examples[0], "text small"),
+            ]
+        )
+    return table
+
+
+def _sweep_header(name: str, spec: dict[str, Any]) -> str:
+    if name.startswith("p:"):
+        return _param_label(name, spec)
+    return csv_header(name)
+
+
+def export(df: pd.DataFrame, directory: Path, spec: dict[str, Any] | None = None) -> list[Path]:
+    """``sweep_results.csv`` (and ``.parquet`` with pyarrow) with ``name [unit]`` columns."""
+    spec = spec or {}
+    table = df.rename(columns=lambda c: _sweep_header(c, spec))
+    paths = [write_atomic(directory / "sweep_results.csv", table.to_csv(index=False))]
+    if importlib.util.find_spec("pyarrow") is not None:
+
+        def write(tmp: Path) -> None:
+            table.astype({c: str for c in table.columns if table[c].dtype == object}).to_parquet(
+                tmp, index=False
+            )
+
+        paths.append(write_atomic_with(directory / "sweep_results.parquet", write))
+    return paths

@@ -1,48 +1,122 @@
-"""Report tables from the summary, and the paper-vs-study claims table."""
+"""Report tables: the headline panel, one set of summary tables per scenario, the claims,
+the skipped and failed pairings, and their CSV downloads.
+
+Every header is ``label [unit]`` and every number is formatted by its column
+(:mod:`reports.columns`); a column that a results folder lacks, or that is empty for a
+scenario, is left out; a summary column no group names is shown under "Other columns".
+"""
 
 from __future__ import annotations
 
-import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
+from common.files import write_atomic
+from reports.claims import Claim, claim_list, legacy_rows, mentions, verdict_class
+from reports.columns import column, csv_header, format_value, header, is_missing
 from reports.results import Results
+from reports.timing import REPLAN, phases
+from reports.trials import best_rows, ran, trials
 
-__all__ = ["TABLES", "claims_table", "tables"]
+__all__ = [
+    "GROUPS",
+    "HEADLINE",
+    "Cell",
+    "Table",
+    "bench_table",
+    "claims_table",
+    "headline",
+    "paper_beside",
+    "scenario_tables",
+    "skipped_table",
+    "timing_pass_table",
+    "write_csvs",
+]
 
-_KEYS = ["scenario", "backend", "solver", "variant"]
+KEYS = ("backend", "solver", "variant")
 
-#: Table name -> (title, columns after the keys, caption with units).
-TABLES = {
-    "accuracy": (
+
+@dataclass(frozen=True)
+class Cell:
+    """One table cell: its text and CSS classes (``num``, ``text``, ``bad``, ``v-...``)."""
+
+    text: str
+    css: str = "num"
+
+
+@dataclass
+class Table:
+    """A rendered table: headers and rows of :class:`Cell`."""
+
+    name: str
+    title: str
+    caption: str
+    headers: list[str]
+    rows: list[list[Cell]] = field(default_factory=list)
+    starts: set[int] = field(default_factory=set)  # rows that start a template variant
+
+
+@dataclass(frozen=True)
+class Group:
+    """A topic of the summary tables: its title, columns and caption."""
+
+    title: str
+    columns: tuple[str, ...]
+    caption: str
+
+
+#: Summary tables per scenario, by name (each shows the row keys first).
+GROUPS: dict[str, Group] = {
+    "accuracy": Group(
         "Accuracy",
-        [
+        (
             "success",
             "liftoff_time_s",
             "liftoff_vx",
             "liftoff_vz",
+            "target_vx",
+            "target_vz",
             "liftoff_velocity_error",
+            "pitch_target",
+            "pitch_at_liftoff",
             "pitch_error_at_liftoff",
             "pitch_rate_at_liftoff",
             "alpha_touchdown",
             "alpha_liftoff",
             "alpha_std",
             "virtual_vs_template_rms_m",
-        ],
-        "Liftoff velocity [m/s] and its error against the target; pitch error [rad] and rate "
-        "[rad/s] at liftoff; alpha (31) of the virtual CoM [m^2/s]; RMS gap between the "
-        "virtual CoM and its template model [m].",
+            "failure_reason",
+        ),
+        "The task: liftoff velocity against its target, pitch error and rate at liftoff, "
+        "α (31) of the virtual CoM, and the virtual CoM's RMS gap to its template model.",
     ),
-    "traction": (
-        "Traction",
-        ["min_normal_force", "max_friction_ratio", "cone_violations"],
-        "Smallest normal toe force [N], largest |f_x|/f_z, and stance steps outside the "
-        "friction cone (pinned toes record, not enforce, violations).",
+    "traction": Group(
+        "Traction and contact",
+        (
+            "contact_model",
+            "min_normal_force",
+            "min_friction_margin",
+            "max_friction_ratio",
+            "cone_violations",
+            "slip_events",
+        ),
+        "Ground forces over the stance: a negative normal force is a toe pulling on the "
+        "ground; steps outside the cone need more friction than the floor has (pinned toes "
+        "record, not enforce, both).",
     ),
-    "timing": (
-        "Timing",
-        [
+    "efforts": Group(
+        "Efforts",
+        ("peak_shank_force", "peak_hip_torque", "saturated_steps"),
+        "Peak actuator efforts and the steps where an actuator saturated.",
+    ),
+    "timing": Group(
+        "Timing (closed loop)",
+        (
             "step_time_median_us",
             "step_time_p90_us",
             "step_time_p99_us",
@@ -50,132 +124,346 @@ TABLES = {
             "deadline_misses",
             "solves",
             "solve_time_median_us",
-        ],
-        "Controller time per 1 kHz step (template + anchoring) [us]; steps over 1 ms; QP "
-        "solves and their median solver time [us], measured in the closed loop.",
+        ),
+        "Python wall clock of the controller call (template + anchoring) per control step "
+        "inside the closed loop, and the solver's own time per solve.",
     ),
-    "size": (
+    "size": Group(
         "Problem size",
-        ["qp_variables", "qp_constraints", "qp_nnz"],
-        "Variables, constraint rows and nonzeros in the paper's counting (Sec. IV-B2.b: the "
-        "QP's objective upper triangle plus the orthogonality row; the MPC's nnz(H)).",
+        ("qp_variables", "qp_constraints", "qp_nnz"),
+        "Variables, constraint rows and nonzeros in the paper's counting (the QP's "
+        "objective upper triangle plus the orthogonality row; the MPC's nnz(H)).",
     ),
 }
 
+#: Columns of the headline panel (those the results hold), after the row keys.
+HEADLINE = (
+    "success",
+    "liftoff_velocity_error",
+    "pitch_error_at_liftoff",
+    "min_normal_force",
+    "min_friction_margin",
+    "max_friction_ratio",
+    "cone_violations",
+    "slip_events",
+    "peak_shank_force",
+    "peak_hip_torque",
+    "saturated_steps",
+    "step_time_median_us",
+    "step_time_p90_us",
+    "replan_step_median_us",
+    "contact_model",
+)
+_TEXT_COLUMNS = {
+    *KEYS,
+    "scenario",
+    "status",
+    "failure_reason",
+    "contact_model",
+    "success",
+    "name",
+    "phase",
+}
 
-def _fmt(value: Any) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return ""
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        if value == int(value) and abs(value) < 1e6:
-            return f"{int(value)}" if abs(value) >= 100 else f"{value:.4g}"
-        return f"{value:.4g}"
-    return str(value)
+
+def _bad(column: str, value: Any) -> bool:
+    """Physically unrealizable or a missed task (shown in red)."""
+    if isinstance(value, bool | np.bool_):
+        return column == "success" and not value
+    if not isinstance(value, int | float) or is_missing(value):
+        return False
+    if column in ("min_normal_force", "min_friction_margin"):
+        return value < 0
+    return column in ("cone_violations", "slip_events", "saturated_steps", "deadline_misses") and (
+        value > 0
+    )
 
 
-def tables(results: Results) -> dict[str, pd.DataFrame]:
-    """The four summary tables (ran rows only) and the skipped/failed pairings."""
-    df = results.summary
-    ran = df[df["status"] == "ok"]
-    out = {}
-    for name, (_title, cols, _caption) in TABLES.items():
-        keep = [c for c in cols if c in ran.columns]
-        out[name] = ran[_KEYS + keep].map(_fmt)
-    skipped = df[df["status"] != "ok"]
-    out["skipped"] = skipped[[*_KEYS, "status", "failure_reason"]].map(_fmt)
+def _cell(column: str, value: Any) -> Cell:
+    css = "text" if column in _TEXT_COLUMNS else "num"
+    return Cell(format_value(column, value), f"{css} bad" if _bad(column, value) else css)
+
+
+def _present(rows: pd.DataFrame, columns: tuple[str, ...] | list[str]) -> list[str]:
+    """``columns`` that ``rows`` hold with at least one value."""
+    return [c for c in columns if c in rows and rows[c].map(lambda v: not is_missing(v)).any()]
+
+
+def _table(
+    name: str,
+    title: str,
+    caption: str,
+    rows: pd.DataFrame,
+    columns: list[str],
+    keys: tuple[str, ...] = KEYS,
+) -> Table:
+    """A :class:`Table` of ``rows``: the ``keys`` columns that hold values, then ``columns``."""
+    cols = [*_present(rows, keys), *columns]
+    out = Table(name, title, caption, [header(c) for c in cols])
+    previous = None
+    for i, (_, row) in enumerate(rows.iterrows()):
+        out.rows.append([_cell(c, row.get(c)) for c in cols])
+        if i and "variant" in cols and row.get("variant") != previous:
+            out.starts.add(i)
+        previous = row.get("variant")
     return out
 
 
-def _row(df: pd.DataFrame, **match) -> pd.Series | None:
-    sel = df
-    for k, v in match.items():
-        sel = sel[sel[k] == v]
-    sel = sel[sel["status"] == "ok"]
-    return None if sel.empty else sel.iloc[0]
+def _constant(rows: pd.DataFrame, columns: list[str]) -> tuple[list[str], str]:
+    """Split off the numeric columns with one value in every row (several rows): returns the
+    other columns and a caption sentence naming the constant ones with their value."""
+    if len(rows) < 2:
+        return columns, ""
+    keep, same = [], []
+    for c in columns:
+        values = rows[c]
+        numeric = pd.to_numeric(values, errors="coerce")
+        if c not in _TEXT_COLUMNS and numeric.notna().all() and numeric.nunique() == 1:
+            unit = column(c).unit
+            same.append(f"{column(c).label} = {format_value(c, values.iloc[0])} {unit}".strip())
+        else:
+            keep.append(c)
+    return keep, (f" Same in every row: {'; '.join(same)}." if same else "")
 
 
-def claims_table(results: Results) -> pd.DataFrame:
-    """Each quantitative claim of the paper beside what this study measured, with a verdict."""
-    df = results.summary
-    rows = []
-
-    def add(claim: str, paper: str, ours: str, verdict: str) -> None:
-        rows.append({"claim": claim, "paper": paper, "this study": ours, "verdict": verdict})
-
-    qp = _row(df, scenario="biped_leap", backend="traction_qp")
-    if qp is not None:
-        nnz = qp["qp_nnz"]
-        add(
-            "Sec. III-B QP size (nnz, two toes)",
-            "11",
-            _fmt(nnz),
-            "reproduced" if nnz == 11 else "differs",
-        )
-    mpc = results.claims.get("mpc_paper_form")
-    if mpc:
-        nnz = mpc["nnz_H"]
-        add(
-            "App. D MPC nnz(H), N = 100",
-            "approximately 70000",
-            str(nnz),
-            "reproduced (exactly 7/9 of 300^2)" if nnz == 70000 else "differs",
-        )
-    mono_qp = _row(df, scenario="monoped_leap", backend="traction_qp", solver="daqp")
-    if mono_qp is not None:
-        us = mono_qp["solve_time_median_us"]
-        add(
-            "Sec. III-B QP solve time",
-            "a few hundred us (Cortex-M4, 180 MHz, C + OSQP)",
-            f"{_fmt(us)} us median (daqp, Python, desktop CPU)",
-            "consistent: far below a 1 ms control period",
-        )
-    mono_mpc = _row(df, scenario="monoped_leap", backend="mpc", variant="paper")
-    if mono_mpc is not None:
-        add(
-            "App. D MPC solve time",
-            "about 120 ms (MATLAB, desktop)",
-            f"{_fmt(mono_mpc['solve_time_median_us'] / 1000)} ms median solve, "
-            f"{_fmt(mono_mpc['solves'])} re-plans per stance",
-            "MPC far faster here (condensed, warm-started) but still 10-100x the QP",
-        )
-    dec = _row(df, scenario="monoped_leap", backend="decoupled", variant="paper")
-    if dec is not None and mono_mpc is not None:
-        gap = math.hypot(
-            dec["liftoff_vx"] - mono_mpc["liftoff_vx"], dec["liftoff_vz"] - mono_mpc["liftoff_vz"]
-        )
-        add(
-            "MPC and hierarchical anchoring: 'similar performance' (Fig. 4)",
-            "similar template traces",
-            f"liftoff velocities differ by {gap:.3f} m/s; pitch errors "
-            f"{dec['pitch_error_at_liftoff']:.3f} vs {mono_mpc['pitch_error_at_liftoff']:.3f} rad",
-            "reproduced" if gap < 0.3 else "not reproduced",
-        )
-    hop = _row(df, scenario="hopper_slip", backend="decoupled")
-    if hop is not None:
-        add(
-            "Anchored hopper resembles SLIP (Fig. 3)",
-            "virtual CoM close to SLIP",
-            f"RMS gap virtual CoM vs SLIP {1000 * hop['virtual_vs_template_rms_m']:.2f} mm",
-            "reproduced" if hop["virtual_vs_template_rms_m"] < 0.01 else "weak",
-        )
-    for variant in ("paper", "improved"):
-        leap = _row(df, scenario="monoped_leap", backend="decoupled", variant=variant)
-        if leap is not None:
-            add(
-                f"Leap task met, decoupled + {variant} template (Fig. 4)",
-                "target liftoff velocity reached",
-                f"velocity error {leap['liftoff_velocity_error']:.3f} m/s, pitch error "
-                f"{leap['pitch_error_at_liftoff']:.3f} rad",
-                "met" if leap["success"] else "missed (see docs/errata.md E10)",
+def scenario_tables(results: Results, scenario: str) -> list[Table]:
+    """The summary tables of the simulated rows of ``scenario``, one per group (and "Other
+    columns" for summary columns no group names)."""
+    rows = ran(results, scenario)
+    if rows.empty:
+        return []
+    out = []
+    named = {c for g in GROUPS.values() for c in g.columns}
+    for name, group in GROUPS.items():
+        cols = _present(rows, group.columns)
+        if cols:
+            cols, same = _constant(rows, cols)
+            out.append(_table(f"{scenario}-{name}", group.title, group.caption + same, rows, cols))
+    other = [
+        c
+        for c in rows.columns
+        if c not in named and c not in (*KEYS, "scenario", "status") and not c.startswith("_")
+    ]
+    other = _present(rows, other)
+    if other:
+        out.append(
+            _table(
+                f"{scenario}-other",
+                "Other columns",
+                "Summary columns this report does not group (labels and units from their names).",
+                rows,
+                other,
             )
-    biped = df[(df["scenario"] == "biped_leap") & (df["status"] == "ok")]
-    if not biped.empty:
-        add(
-            "Biped levels the pitch while servoing the CoM (Fig. 6)",
-            "qualitative",
-            f"{int(biped['success'].sum())} of {len(biped)} runs within tolerance",
-            "reproduced" if bool(biped["success"].all()) else "partly",
         )
-    return pd.DataFrame(rows, columns=["claim", "paper", "this study", "verdict"])
+    return out
+
+
+def _replan_median(results: Results, rows: pd.DataFrame) -> pd.Series:
+    """Median controller time of the re-plan steps per row [us] (NaN without re-plans)."""
+    values = {}
+    for trial in trials(results, rows):
+        traj = trial.traj
+        if "step_time_us" in traj and "replanned" in traj:
+            times = traj.loc[phases(traj) == REPLAN, "step_time_us"].dropna()
+            if len(times):
+                values[trial.row.name] = float(times.median())
+    return pd.Series(values, index=rows.index, dtype=float)
+
+
+def headline(results: Results, scenario: str) -> Table | None:
+    """Each backend's best row of ``scenario`` (:func:`reports.trials.best_rows`) on
+    accuracy, contact feasibility, efforts and time per step and per re-plan."""
+    rows = best_rows(results, scenario)
+    if rows.empty:
+        return None
+    rows = rows.assign(replan_step_median_us=_replan_median(results, rows))
+    return _table(
+        f"{scenario}-headline",
+        scenario,
+        "Each backend's best row (task met first, then the smallest liftoff velocity "
+        "error, then pitch error); red: a missed task, a pulling toe, force outside the "
+        "cone, a saturated actuator.",
+        rows,
+        _present(rows, HEADLINE),
+    )
+
+
+def claims_table(results: Results, scenario: str | None = None) -> Table:
+    """ "Paper vs this study": the claims of ``claims.json`` as written (those resting on
+    ``scenario`` only, when given); the older dict form as a key / value table."""
+    claims = claim_list(results.claims)
+    if claims is None:
+        table = Table(
+            "claims",
+            "Paper vs this study",
+            "claims.json holds numbers without verdicts (the older form), shown as stored.",
+            ["quantity", "value"],
+        )
+        table.rows = [[Cell(k, "text"), Cell(v)] for k, v in legacy_rows(results.claims)]
+        return table
+    if scenario is not None:
+        claims = [c for c in claims if mentions(c, scenario)]
+    table = Table(
+        "claims" if scenario is None else f"{scenario}-claims",
+        "Paper vs this study",
+        "Each claim of the paper, what this study measured, the comparison and why its "
+        "threshold, and the verdict the study computed from those numbers (claims.json).",
+        [
+            "section",
+            "the paper says",
+            "quantity [unit]",
+            "this study",
+            "paper's value",
+            "rule",
+            "threshold",
+            "why this threshold",
+            "verdict",
+            "rests on",
+            "notes",
+        ],
+    )
+    table.rows = [_claim_row(c) for c in claims]
+    return table
+
+
+def paper_beside(results: Results, scenario: str) -> Table | None:
+    """The claims resting on ``scenario``, compact, for the headline panel (None without
+    list-form claims about it)."""
+    claims = [c for c in claim_list(results.claims) or [] if mentions(c, scenario)]
+    if not claims:
+        return None
+    table = Table(
+        f"{scenario}-paper",
+        "The paper beside it",
+        "The claims of claims.json that rest on this scenario.",
+        ["the paper says", "paper's value", "this study", "verdict"],
+    )
+    table.rows = [
+        [
+            Cell(f"{c.section}: {c.statement}" if c.section else c.statement, "text quote"),
+            Cell(c.shown_reference()),
+            Cell("\n".join(c.shown_values()), "num lines"),
+            Cell(c.verdict, f"text verdict {verdict_class(c.verdict)}"),
+        ]
+        for c in claims
+    ]
+    return table
+
+
+def _claim_row(c: Claim) -> list[Cell]:
+    quantity = f"{c.quantity} [{c.unit}]" if c.unit else c.quantity
+    return [
+        Cell(c.section or c.id, "text"),
+        Cell(c.statement, "text quote"),
+        Cell(quantity, "text"),
+        Cell("\n".join(c.shown_values()), "num lines"),
+        Cell(c.shown_reference()),
+        Cell(c.rule, "text"),
+        Cell(c.shown_threshold()),
+        Cell(c.reason, "text"),
+        Cell(c.verdict, f"text verdict {verdict_class(c.verdict)}"),
+        Cell("\n".join(c.rests_on), "text lines small"),
+        Cell(c.notes, "text small"),
+    ]
+
+
+def skipped_table(results: Results) -> Table:
+    """Pairings that did not simulate, grouped by their reason."""
+    df = results.summary
+    rest = df[df["status"] != "ok"]
+    table = Table(
+        "skipped",
+        "Skipped and failed pairings",
+        "Rows that did not simulate (skipped: the backend does not support the pairing; "
+        "failed: the trial ended on an error), grouped by reason.",
+        ["status", "reason", "rows", "pairings"],
+    )
+    reason = rest.get("failure_reason", pd.Series("", index=rest.index)).fillna("")
+    for (status, why), g in rest.assign(_why=reason).groupby(["status", "_why"], sort=False):
+        pairs = [
+            " / ".join(str(r[k]) for k in ("scenario", *KEYS) if not is_missing(r.get(k)))
+            for _, r in g.iterrows()
+        ]
+        table.rows.append(
+            [
+                Cell(str(status), "text"),
+                Cell(str(why), "text"),
+                Cell(str(len(g))),
+                Cell("\n".join(pairs), "text lines small"),
+            ]
+        )
+    return table
+
+
+def timing_pass_table(results: Results, scenario: str) -> Table | None:
+    """The timing pass rows of ``scenario`` (``timing.json``), as stored, with units."""
+    rows = pd.DataFrame(results.timing)
+    if rows.empty or "scenario" not in rows:
+        return None
+    rows = rows[rows["scenario"] == scenario].drop(columns="scenario")
+    if rows.empty:
+        return None
+    cols = [c for c in rows.columns if c not in KEYS]
+    return _table(
+        f"{scenario}-timing-pass",
+        "Timing pass",
+        "The controller replayed alone on its recorded states (timing.json), per phase.",
+        rows,
+        _present(rows, cols),
+    )
+
+
+def bench_table(results: Results) -> Table | None:
+    """The rows of ``bench.json`` (None without one)."""
+    rows = pd.DataFrame([r for r in results.bench.get("results", []) if isinstance(r, dict)])
+    if rows.empty or "name" not in rows:
+        return None
+    cols = [c for c in rows.columns if c != "name"]
+    return _table(
+        "bench",
+        "Benchmarks",
+        "python -m study bench (bench.json).",
+        rows,
+        _present(rows, cols),
+        keys=("name",),
+    )
+
+
+def _csv(df: pd.DataFrame) -> str:
+    return df.rename(columns=csv_header).to_csv(index=False)
+
+
+def write_csvs(results: Results, out: Path) -> dict[str, Path]:
+    """``tables/<scenario>.csv`` (every summary row of the scenario), ``tables/summary.csv``
+    (all rows) and ``tables/claims.csv`` (list-form claims), headers ``name [unit]`` in the
+    stored units; returns the paths by name."""
+    out.mkdir(parents=True, exist_ok=True)
+    df = results.summary
+    paths = {"summary": write_atomic(out / "summary.csv", _csv(df))}
+    for scenario in results.scenario_names():
+        stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", scenario)
+        paths[scenario] = write_atomic(out / f"{stem}.csv", _csv(df[df["scenario"] == scenario]))
+    claims = claim_list(results.claims)
+    if claims:
+        frame = pd.DataFrame(
+            [
+                {
+                    "id": c.id,
+                    "section": c.section,
+                    "statement": c.statement,
+                    "quantity": c.quantity,
+                    "unit": c.unit,
+                    **{f"value: {k}": v for k, v in c.values},
+                    "rule": c.rule,
+                    "reference": c.reference,
+                    "threshold": c.threshold,
+                    "reason": c.reason,
+                    "verdict": c.verdict,
+                    "rests_on": "; ".join(c.rests_on),
+                    "notes": c.notes,
+                }
+                for c in claims
+            ]
+        )
+        paths["claims"] = write_atomic(out / "claims.csv", frame.to_csv(index=False))
+    return paths

@@ -1,0 +1,268 @@
+"""Timing figures: what is timed is said in every caption, and scenarios are never pooled.
+
+* Closed loop (every scenario): the controller time per 1 kHz step (``step_time_us``: Python
+  wall clock of the template + anchoring call, measured inside the simulation loop) by phase:
+  the template mode of the step (``mode``) and, for a horizon backend, its re-plan steps
+  (``replanned == 1``) apart from the steps between re-plans.
+* Timing pass (``timing.json``, when present): per scenario x backend x phase the median,
+  p90, p99 and max of the controller replayed alone on its recorded states.
+* Benchmarks (``bench.json``, when present) and the problem sizes across scenarios.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from reports.claims import claim_list
+from reports.columns import US, column, is_missing
+from reports.figures import Figure, figure_path
+from reports.plotting import plain, plt, save_figure
+from reports.results import Results
+from reports.style import styles
+from reports.trials import Trial, ran, stance, trials
+
+__all__ = [
+    "bench_figure",
+    "deadline_us",
+    "phases",
+    "problem_size",
+    "scenario_timing",
+    "timed_what",
+    "timing_pass_figures",
+]
+
+REPLAN = "re-plan"
+
+
+def deadline_us(results: Results) -> float | None:
+    """The control deadline of the study [us] (``study.deadline`` in config.toml [s])."""
+    value = results.config.get("study", {}).get("deadline")
+    return float(value) * 1e6 if isinstance(value, int | float) and value > 0 else None
+
+
+def timed_what(results: Results) -> str:
+    """The machine of the run, from provenance.json: CPU, cores, BLAS threads, Python."""
+    p = results.provenance
+    if not p:
+        return "machine not recorded (no provenance.json)"
+    blas = p.get("openblas_num_threads") or "not pinned"
+    return (
+        f"CPU {p.get('cpu', '?')} ({p.get('cpu_count', '?')} cores), OPENBLAS_NUM_THREADS = "
+        f"{blas}, Python {p.get('python', '?')}"
+    )
+
+
+def phases(traj: pd.DataFrame) -> pd.Series:
+    """The phase of every sample: its template mode (``flight`` where none is logged and
+    no toe touches), or :data:`REPLAN` where a horizon backend re-planned."""
+    mode = traj["mode"].fillna("").astype(str) if "mode" in traj else pd.Series("", traj.index)
+    mode = mode.where(mode != "", np.where(stance(traj), "stance", "flight"))
+    if "replanned" in traj:
+        mode = mode.where(traj["replanned"].fillna(0).to_numpy() != 1, REPLAN)
+    return mode
+
+
+def _cells(trs: Sequence[Trial]) -> dict[str, list[Trial]]:
+    """Trials grouped by ``backend / solver`` (template variants pooled)."""
+    out: dict[str, list[Trial]] = {}
+    for t in trs:
+        solver = t.row.get("solver", "")
+        out.setdefault(" / ".join(p for p in (t.backend, solver) if not is_missing(p)), []).append(
+            t
+        )
+    return out
+
+
+def scenario_timing(results: Results, scenario: str, out: Path) -> list[Figure]:
+    """CDF of the closed-loop controller time per step, one panel per phase, one curve per
+    backend / solver of ``scenario``."""
+    trs = [t for t in trials(results, ran(results, scenario)) if "step_time_us" in t.traj]
+    if not trs:
+        return []
+    cells = _cells(trs)
+    samples: dict[str, dict[str, np.ndarray]] = {}
+    order: list[str] = []
+    for cell, group in cells.items():
+        frame = pd.concat(
+            [pd.DataFrame({"phase": phases(t.traj), "us": t.traj["step_time_us"]}) for t in group]
+        ).dropna()
+        for phase, g in frame.groupby("phase", sort=False):
+            samples.setdefault(str(phase), {})[cell] = np.sort(g["us"].to_numpy(float))
+        order += [p for p in frame["phase"].unique() if p not in order]
+    firsts = [group[0] for group in cells.values()]
+    looks = dict(zip(cells, styles(firsts)))
+    limit = deadline_us(results)
+    cols = 2 if len(order) == 4 else min(len(order), 3)
+    rows = -(-len(order) // cols)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(4.4 * cols + 0.6, 3.6 * rows), squeeze=False, sharex=True
+    )
+    for ax in axes.ravel()[len(order) :]:
+        ax.set_visible(False)
+    for ax, phase in zip(axes.ravel(), order):
+        for cell, values in samples[phase].items():
+            look = looks[cell]
+            frac = np.arange(1, len(values) + 1) / len(values)
+            kw = look.kw(label=False) | {"marker": "none", "lw": 1.8}
+            ax.plot(values, frac, label=plain(f"{cell} (n = {len(values)})"), **kw)
+            ax.plot([np.median(values)], [0.5], "o", color=look.color, ms=4)
+        if limit:
+            ax.axvline(limit, color="tab:red", ls=":", label=f"deadline {limit:g} {US}")
+        ax.set_xscale("log")
+        ax.set(
+            xlabel=f"{column('step_time_us').label} [{US}]",
+            ylabel="fraction of steps [-]",
+            title=plain(f"phase: {phase}"),
+        )
+        ax.legend(fontsize=7, loc="lower right")
+    return [
+        Figure(
+            "timing",
+            f"{scenario}: distribution (CDF; dot: median) of the controller time per control "
+            "step by phase (template mode; an MPC's re-plan steps apart), per backend / "
+            "solver with the template variants pooled. Timed: Python wall clock "
+            "(perf_counter) of the template + anchoring call inside the closed loop, trials "
+            f"run in worker processes; {timed_what(results)}. OS jitter from other processes "
+            "shows in the tails; the timing pass (when present) measures the controller alone.",
+            save_figure(fig, figure_path(out, scenario, "timing")),
+            scenario,
+        )
+    ]
+
+
+def _number(row: dict[str, Any], key: str) -> float:
+    value = row.get(key)
+    return (
+        float(value) if isinstance(value, int | float) and not isinstance(value, bool) else np.nan
+    )
+
+
+def timing_pass_figures(results: Results, out: Path) -> list[Figure]:
+    """Per scenario of ``timing.json``: median (dot, with its interval across repeats when
+    given), p90 (bar), p99 (triangle) and max (x) per backend row, one panel per phase."""
+    made = []
+    frame = pd.DataFrame(results.timing)
+    if frame.empty or not {"scenario", "phase", "median_us"} <= set(frame.columns):
+        return []
+    for scenario, rows in frame.groupby("scenario", sort=False):
+        phase_names = list(dict.fromkeys(rows["phase"].astype(str)))
+        fig, axes = plt.subplots(
+            1, len(phase_names), figsize=(4.4 * len(phase_names) + 1.5, 3.6), squeeze=False
+        )
+        for ax, phase in zip(axes[0], phase_names):
+            part = rows[rows["phase"].astype(str) == phase].to_dict("records")
+            labels = [
+                " / ".join(str(r[k]) for k in ("backend", "solver", "variant") if r.get(k))
+                for r in part
+            ]
+            y = np.arange(len(part))
+            med = np.array([_number(r, "median_us") for r in part])
+            lo = np.array([_number(r, "ci_low_us") for r in part])
+            hi = np.array([_number(r, "ci_high_us") for r in part])
+            ax.errorbar(
+                med,
+                y,
+                xerr=np.nan_to_num(np.abs(np.vstack([med - lo, hi - med]))),
+                fmt="o",
+                color="k",
+                capsize=3,
+                label="median (interval across repeats)",
+            )
+            for key, marker, name in (("p90_us", "|", "p90"), ("p99_us", "^", "p99")):
+                ax.plot([_number(r, key) for r in part], y, marker, color="tab:blue", label=name)
+            ax.plot([_number(r, "max_us") for r in part], y, "x", color="tab:red", label="max")
+            limit = deadline_us(results)
+            if limit:
+                ax.axvline(limit, color="tab:red", ls=":", label=f"deadline {limit:g} {US}")
+            ax.set_yticks(y, [plain(lab) for lab in labels], fontsize=7)
+            ax.set_xscale("log")
+            ax.set(xlabel=f"controller time [{US}]", title=plain(f"phase: {phase}"))
+            ax.legend(fontsize=6, loc="lower right")
+        made.append(
+            Figure(
+                "timing_pass",
+                f"{scenario}: the timing pass (timing.json): each controller replayed alone "
+                "in one process on its recorded states, with repeats; Python wall clock; "
+                f"{timed_what(results)}.",
+                save_figure(fig, figure_path(out, str(scenario), "timing_pass")),
+                str(scenario),
+            )
+        )
+    return made
+
+
+def bench_figure(results: Results, out: Path) -> list[Figure]:
+    """``bench.json``: median (bar), p90 (|) and p99 (triangle) of every benchmark."""
+    rows = [r for r in results.bench.get("results", []) if isinstance(r, dict) and r.get("name")]
+    if not rows:
+        return []
+    fig, ax = plt.subplots(figsize=(11, 0.32 * len(rows) + 1.4))
+    y = np.arange(len(rows))[::-1]
+    ax.barh(y, [_number(r, "median_us") for r in rows], color="0.7", label="median")
+    ax.plot([_number(r, "p90_us") for r in rows], y, "|", color="k", ms=10, label="p90")
+    ax.plot([_number(r, "p99_us") for r in rows], y, "^", color="tab:red", ms=5, label="p99")
+    limit = deadline_us(results)
+    if limit:
+        ax.axvline(limit, color="tab:red", ls=":", label=f"deadline {limit:g} {US}")
+    ax.set_yticks(y, [plain(r["name"]) for r in rows], fontsize=8)
+    ax.set_xscale("log")
+    ax.set(xlabel=f"time per call [{US}]", title="python -m study bench")
+    ax.legend(fontsize=7, loc="lower right")
+    b = results.bench
+    return [
+        Figure(
+            "bench",
+            "Benchmarks (bench.json, python -m study bench: one process, benchmarks "
+            f"interleaved): Python {b.get('python', '?')} on {b.get('machine', '?')}; the "
+            f"compare run's machine: {timed_what(results)} (bench.json does not record its "
+            "own CPU).",
+            save_figure(fig, figure_path(out, None, "bench")),
+        )
+    ]
+
+
+def problem_size(results: Results, out: Path) -> list[Figure]:
+    """Nonzeros of each backend's problem per scenario (log axis), with the paper's
+    values where ``claims.json`` states them (claims with unit ``nnz`` or ``nonzeros``)."""
+    df = results.summary
+    if "qp_nnz" not in df:
+        return []
+    df = df[(df["status"] == "ok") & pd.to_numeric(df["qp_nnz"], errors="coerce").notna()]
+    if df.empty:
+        return []
+    first = df.groupby(["scenario", "backend", "solver"], sort=False).first().reset_index()
+    labels = [
+        "\n".join(str(p) for p in (r.backend, r.solver, r.scenario) if not is_missing(p))
+        for r in first.itertuples()
+    ]
+    values = first["qp_nnz"].astype(float).to_numpy()
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.bar(range(len(values)), values, color="0.6")
+    for i, v in enumerate(values):
+        ax.text(i, v, f"{v:.0f}", ha="center", va="bottom", fontsize=8)
+    ax.set_xticks(range(len(values)), [plain(x) for x in labels], fontsize=8)
+    papers = [
+        c
+        for c in claim_list(results.claims) or []
+        if c.unit.lower() in ("nnz", "nonzeros") and isinstance(c.reference, int | float)
+    ]
+    for c, ls in zip(papers, ("--", "-.", ":", (0, (5, 1)))):
+        ax.axhline(float(c.reference), color="tab:red", ls=ls, lw=1, label=plain(f"paper: {c.id}"))
+    ax.set_yscale("log")
+    ax.set(ylabel="nonzeros [-]", title="problem size (one bar per scenario and backend)")
+    if papers:
+        ax.legend(fontsize=7)
+    return [
+        Figure(
+            "problem_size",
+            "Nonzeros of each backend's problem in the paper's counting (the QP's objective "
+            "upper triangle plus the orthogonality row; the MPC's nnz(H)), one bar per "
+            "scenario and backend; red lines: the paper's values as claims.json states them.",
+            save_figure(fig, figure_path(out, None, "problem_size")),
+        )
+    ]
