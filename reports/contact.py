@@ -15,8 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from reports.columns import axis_label
-from reports.figures import Figure, figure_path
-from reports.plotting import legend_below, plt, save_figure
+from reports.plotting import Figure, figure_path, legend_below, plt, save_figure
 from reports.results import Results
 from reports.style import mark_events, styles
 from reports.trials import Trial, actuators, best_rows, contact, friction, legs, trials
@@ -44,6 +43,7 @@ def contact_figure(results: Results, scenario: str, out: Path) -> list[Figure]:
     for ax, j in zip(axes, js):
         top = 0.0
         ratios: list[np.ndarray] = []
+        spread: list[np.ndarray] = []
         for trial, look in zip(trs, looks):
             traj = trial.traj
             if f"f{j}_z" not in traj:
@@ -53,6 +53,7 @@ def contact_figure(results: Results, scenario: str, out: Path) -> list[Figure]:
             fz = np.where(on, traj[f"f{j}_z"].to_numpy(float), np.nan)
             t = traj["t"]
             top = max(top, float(np.nanmax(np.abs(np.r_[fx, fz, 0.0]))))
+            spread.append(np.abs(np.r_[fx, fz]))
             ax[0].plot(fx, fz, **look.kw())
             ax[1].plot(t, fz, **look.kw(label=False))
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -72,6 +73,9 @@ def contact_figure(results: Results, scenario: str, out: Path) -> list[Figure]:
             ax[0].plot(mu * fz_line, fz_line, color="tab:green", lw=1)
         for a in (ax[0], ax[1]):
             a.axhline(0, color="tab:red", lw=1, ls="--")
+        bulk = np.nanpercentile(np.concatenate(spread), 98) * 1.3 if spread else np.nan
+        if np.isfinite(bulk) and 0 < bulk < top:  # impact spikes would squash the rest
+            ax[0].set(xlim=(-bulk, bulk), ylim=(-0.1 * bulk, bulk))
         if mu is not None:
             ax[2].axhline(0, color="tab:red", lw=1, ls="--")
         else:  # |f_x| / f_z explodes as f_z -> 0: show the bulk, say where it is cut
@@ -100,7 +104,8 @@ def contact_figure(results: Results, scenario: str, out: Path) -> list[Figure]:
         Figure(
             "contact",
             f"Ground force on each stance toe of each backend's best trial against {bound}; "
-            "a pinned toe records, not enforces, these bounds.",
+            "a pinned toe records, not enforces, these bounds. Left: the force path, axes "
+            "cut at 1.3x the 98th percentile of |f| (impact spikes show on the right).",
             save_figure(fig, figure_path(out, scenario, "contact")),
             scenario,
         )
@@ -140,7 +145,8 @@ def effort_figure(results: Results, scenario: str, out: Path) -> list[Figure]:
                 ax.plot(t.iloc[sat], trial.traj[act.column].iloc[sat], "x", color=look.color)
         if math.isfinite(info.limit):
             for sign in (1, -1):
-                ax.axhline(sign * info.limit, color="tab:red", ls="--", lw=1)
+                label = "peak limit" if sign > 0 and i == 0 else None
+                ax.axhline(sign * info.limit, color="tab:red", ls="--", lw=1, label=label)
             limits.add(f"{info.name} ±{info.limit:g} {info.unit}")
         ax.set(xlabel=axis_label("t"), ylabel=f"effort [{info.unit}]", title=info.name)
     marks = mark_events(list(flat[:n]), trs, looks)

@@ -11,56 +11,31 @@ Then the figures across scenarios: problem size and the benchmarks.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 
 from reports.columns import axis_label, is_missing
-from reports.plotting import legend_below, plain, plt, save_figure
+from reports.contact import contact_figure, effort_figure
+from reports.horizon import horizon_figures
+from reports.plotting import Figure, figure_path, legend_below, plain, plt, save_figure
 from reports.results import Results
+from reports.snapshots import animation, snapshots
 from reports.style import mark_events, styles
+from reports.timing import (
+    bench_figure,
+    problem_size,
+    scenario_timing,
+    timing_pass_figures,
+)
 from reports.trials import Trial, contact, legs, ran, stance, trials
 
-__all__ = ["PAPER_FIGURES", "Figure", "figure_path", "make_figures", "variants"]
-
-
-@dataclass(frozen=True)
-class Figure:
-    """One figure of the report.
-
-    Attributes
-    ----------
-    key : str
-        What it is (``fig4``, ``snapshots``, ``contact``, ...); unique within its scenario
-        together with ``variant``.
-    caption : str
-        Caption shown under it (says what is drawn and, for timing, what was timed).
-    path : Path
-        The PNG (or GIF) file.
-    scenario : str or None
-        Its scenario; None for a figure across scenarios.
-    variant : str
-        The template variant it is restricted to ("" when it shows all).
-    media : str
-        ``all``, ``screen`` (an animation) or ``print`` (the animation's frame strip).
-    """
-
-    key: str
-    caption: str
-    path: Path
-    scenario: str | None = None
-    variant: str = ""
-    media: str = "all"
-
-
-def figure_path(out: Path, scenario: str | None, key: str, suffix: str = ".png") -> Path:
-    """``figures/<scenario>__<key>.png`` (or ``<key>.png`` across scenarios)."""
-    stem = f"{scenario}__{key}" if scenario else key
-    return out / f"{stem.replace('/', '_')}{suffix}"
+__all__ = ["PAPER_FIGURES", "listed_figures", "make_figures", "variants"]
 
 
 def variants(results: Results, scenario: str) -> list[str]:
@@ -152,6 +127,7 @@ def fig3(results: Results, scenario: str, out: Path) -> list[Figure]:
     )
     ax[1].title.set_fontsize(9)
     ax[1].set_aspect("equal", "datalim")
+    ax[1].xaxis.set_major_locator(MaxNLocator(5))
     ax[2].set(xlabel=axis_label("t"), ylabel=axis_label("alpha"), title="angular momentum")
     legend_below(fig, ax[0], [*ax[1].get_legend_handles_labels()[0], *marks])
     path = save_figure(fig, figure_path(out, scenario, "fig3"))
@@ -253,43 +229,40 @@ def traces(results: Results, scenario: str, out: Path) -> list[Figure]:
 Drawer = Callable[[Results, str, Path], list[Figure]]
 
 
-def _snapshots(results: Results, scenario: str, out: Path) -> list[Figure]:
-    from reports.snapshots import snapshots
-
-    return snapshots(results, scenario, out)
-
-
 #: Paper-analog figures by the names ``scenarios.json`` lists per scenario.
 PAPER_FIGURES: dict[str, Drawer] = {
     "fig3": fig3,
     "fig4": fig4,
-    "fig4_snapshots": _snapshots,
+    "fig4_snapshots": snapshots,
     "fig6": traces,
 }
 
 
-def _scenario_figures(results: Results, scenario: str, out: Path) -> list[Figure]:
-    from reports.contact import contact_figure, effort_figure
-    from reports.horizon import horizon_figures
-    from reports.snapshots import animation
-    from reports.timing import scenario_timing
-
+def listed_figures(results: Results, scenario: str) -> list[str]:
+    """The paper-analog figure names ``scenarios.json`` lists for ``scenario`` that this
+    report draws (``fig6``, the generic traces, when it lists none)."""
     entry = results.scenarios.get(scenario, {})
-    names = [n for n in entry.get("figures", []) if n in PAPER_FIGURES] or ["fig6"]
-    drawers: list[Drawer] = [PAPER_FIGURES[n] for n in dict.fromkeys(names)]
-    if not any(n.endswith("snapshots") for n in names):
-        drawers.append(_snapshots)
-    drawers += [animation, contact_figure, effort_figure, scenario_timing, horizon_figures]
+    names = entry.get("figures", []) if isinstance(entry, dict) else []
+    known = [n for n in names if isinstance(n, str) and n in PAPER_FIGURES]
+    return list(dict.fromkeys(known)) or ["fig6"]
+
+
+def _scenario_figures(results: Results, scenario: str, out: Path) -> list[Figure]:
+    """The listed paper analogs (keyed by their listed name), snapshots unless listed, the
+    animation, contact, effort, timing and horizon figures of ``scenario``."""
+    names = listed_figures(results, scenario)
     made: list[Figure] = []
-    for draw in drawers:
+    for name in names:
+        made += [replace(f, key=name) for f in PAPER_FIGURES[name](results, scenario, out)]
+    generic: list[Drawer] = [] if any(n.endswith("snapshots") for n in names) else [snapshots]
+    generic += [animation, contact_figure, effort_figure, scenario_timing, horizon_figures]
+    for draw in generic:
         made += draw(results, scenario, out)
     return made
 
 
 def make_figures(results: Results, out: Path) -> list[Figure]:
     """Every figure the results allow, per scenario, then across scenarios."""
-    from reports.timing import bench_figure, problem_size, timing_pass_figures
-
     out.mkdir(parents=True, exist_ok=True)
     made: list[Figure] = []
     for scenario in results.scenario_names():

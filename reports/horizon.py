@@ -13,8 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from reports.columns import axis_label
-from reports.figures import Figure, figure_path
-from reports.plotting import plain, plt, save_figure
+from reports.plotting import Figure, figure_path, plain, plt, save_figure
 from reports.results import Results
 from reports.style import mark_events, styles
 from reports.trials import ran, trials

@@ -27,8 +27,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.lines import Line2D
 
 from common.files import write_atomic_with
-from reports.figures import Figure, figure_path
-from reports.plotting import plain, plt, save_figure
+from reports.plotting import Figure, figure_path, plain, plt, save_figure
 from reports.results import Results
 from reports.style import styles
 from reports.trials import Trial, best_rows, contact, events, legs, trials
@@ -160,23 +159,39 @@ def _nearest(traj: pd.DataFrame, times: Sequence[float] | np.ndarray) -> list[in
 
 
 def _strip(trs: list[Trial], whole: bool, title: str) -> plt.Figure:
-    """One row per trial: frames evenly spaced in time, left to right (module docstring)."""
+    """One row per trial: frames evenly spaced in time, left to right (module docstring);
+    each row as tall as the robot drawn to scale needs."""
     looks = styles(trs)
-    fig, axes = plt.subplots(len(trs), 1, figsize=(13, 2.5 * len(trs) + 0.4), squeeze=False)
-    for ax, trial, look in zip(axes[:, 0], trs, looks):
-        traj = trial.traj
-        geo = _Geometry.of(traj)
+    rows = []
+    for trial in trs:
+        traj, geo = trial.traj, _Geometry.of(trial.traj)
         t = traj["t"]
         start, end = (float(t.iloc[0]), float(t.iloc[-1])) if whole else _stance_window(trial)
         idx = _nearest(traj, np.linspace(start, end, SNAPSHOTS))
-        lo, hi, _, _ = _extent(traj, geo, idx)
+        lo, hi, bottom, top = _extent(traj, geo, idx)
+        rows.append((trial, geo, idx, lo, hi, bottom, top))
+    width = 13.0
+    heights = [
+        width * (top - bottom) / (SNAPSHOTS * (hi - lo + 0.08)) + 0.6
+        for _, _, _, lo, hi, bottom, top in rows
+    ]
+    fig, axes = plt.subplots(
+        len(trs),
+        1,
+        figsize=(width, sum(heights) + 0.9),
+        squeeze=False,
+        layout="constrained",
+        gridspec_kw={"height_ratios": heights},
+    )
+    for ax, (trial, geo, idx, lo, hi, bottom, top), look in zip(axes[:, 0], rows, looks):
         spacing = hi - lo + 0.08
         for k, i in enumerate(idx):
-            _Robot(ax, traj, geo, look.color).show(i, k * spacing)
+            _Robot(ax, trial.traj, geo, look.color).show(i, k * spacing)
+        t = trial.traj["t"]
         ax.set_xticks(
             [k * spacing for k in range(len(idx))], [f"t = {t.iloc[i]:.3f} s" for i in idx]
         )
-        ax.set_xlim(lo - 0.02, (len(idx) - 1) * spacing + hi + 0.02)
+        ax.set(xlim=(lo - 0.02, (len(idx) - 1) * spacing + hi + 0.02), ylim=(bottom, top))
         ax.set_aspect("equal")
         ax.set_ylabel("z [m]")
         ax.set_title(plain(trial.label), loc="left", fontsize=9, color=look.color)

@@ -28,8 +28,7 @@ import pandas as pd
 
 from common.files import write_atomic, write_atomic_with
 from reports.columns import csv_header, header, trace
-from reports.figures import Figure, figure_path
-from reports.plotting import plain, plt, save_figure
+from reports.plotting import Figure, figure_path, plain, plt, save_figure
 from reports.tables import Cell, Table
 
 __all__ = [

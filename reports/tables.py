@@ -210,20 +210,24 @@ def _table(
 
 
 def _constant(rows: pd.DataFrame, columns: list[str]) -> tuple[list[str], str]:
-    """Split off the numeric columns with one value in every row (several rows): returns the
-    other columns and a caption sentence naming the constant ones with their value."""
+    """Split off the columns with one value in every row (of several rows; row keys, the
+    task outcome and its reason always stay): returns the other columns and a caption
+    sentence naming the constant ones with their value. Nothing is split off when every
+    column is constant."""
     if len(rows) < 2:
         return columns, ""
     keep, same = [], []
     for c in columns:
-        values = rows[c]
-        numeric = pd.to_numeric(values, errors="coerce")
-        if c not in _TEXT_COLUMNS and numeric.notna().all() and numeric.nunique() == 1:
-            unit = column(c).unit
-            same.append(f"{column(c).label} = {format_value(c, values.iloc[0])} {unit}".strip())
-        else:
-            keep.append(c)
-    return keep, (f" Same in every row: {'; '.join(same)}." if same else "")
+        values = rows[c].map(lambda v: None if is_missing(v) else v)
+        if c not in (*KEYS, "success", "failure_reason") and values.notna().all():
+            if values.astype(str).nunique() == 1:
+                unit = column(c).unit
+                same.append(f"{column(c).label} = {format_value(c, values.iloc[0])} {unit}")
+                continue
+        keep.append(c)
+    if not keep:
+        return columns, ""
+    return keep, (f" Same in every row: {'; '.join(x.strip() for x in same)}." if same else "")
 
 
 def scenario_tables(results: Results, scenario: str) -> list[Table]:
@@ -277,14 +281,15 @@ def headline(results: Results, scenario: str) -> Table | None:
     if rows.empty:
         return None
     rows = rows.assign(replan_step_median_us=_replan_median(results, rows))
+    cols, same = _constant(rows, _present(rows, HEADLINE))
     return _table(
         f"{scenario}-headline",
         scenario,
         "Each backend's best row (task met first, then the smallest liftoff velocity "
         "error, then pitch error); red: a missed task, a pulling toe, force outside the "
-        "cone, a saturated actuator.",
+        "cone, a saturated actuator." + same,
         rows,
-        _present(rows, HEADLINE),
+        cols,
     )
 
 

@@ -20,8 +20,7 @@ import pandas as pd
 
 from reports.claims import claim_list
 from reports.columns import US, column, is_missing
-from reports.figures import Figure, figure_path
-from reports.plotting import plain, plt, save_figure
+from reports.plotting import Figure, figure_path, legend_below, plain, plt, save_figure
 from reports.results import Results
 from reports.style import styles
 from reports.trials import Trial, ran, stance, trials
@@ -151,8 +150,14 @@ def timing_pass_figures(results: Results, out: Path) -> list[Figure]:
         return []
     for scenario, rows in frame.groupby("scenario", sort=False):
         phase_names = list(dict.fromkeys(rows["phase"].astype(str)))
+        n = max(len(g) for _, g in rows.groupby("phase"))
         fig, axes = plt.subplots(
-            1, len(phase_names), figsize=(4.4 * len(phase_names) + 1.5, 3.6), squeeze=False
+            1,
+            len(phase_names),
+            figsize=(4.4 * len(phase_names) + 2.5, 0.45 * n + 2.2),
+            squeeze=False,
+            sharex=True,
+            layout="constrained",
         )
         for ax, phase in zip(axes[0], phase_names):
             part = rows[rows["phase"].astype(str) == phase].to_dict("records")
@@ -179,10 +184,15 @@ def timing_pass_figures(results: Results, out: Path) -> list[Figure]:
             limit = deadline_us(results)
             if limit:
                 ax.axvline(limit, color="tab:red", ls=":", label=f"deadline {limit:g} {US}")
-            ax.set_yticks(y, [plain(lab) for lab in labels], fontsize=7)
+            ax.set_yticks(y, [plain(lab) for lab in labels], fontsize=8)
+            ax.set_ylim(-0.6, len(part) - 0.4)
             ax.set_xscale("log")
-            ax.set(xlabel=f"controller time [{US}]", title=plain(f"phase: {phase}"))
-            ax.legend(fontsize=6, loc="lower right")
+            ax.set(
+                xlabel=f"controller time per call [{US}]",
+                ylabel="trial (backend / solver / variant)",
+                title=plain(f"phase: {phase}"),
+            )
+        legend_below(fig, axes[0, 0])
         made.append(
             Figure(
                 "timing_pass",
@@ -211,7 +221,7 @@ def bench_figure(results: Results, out: Path) -> list[Figure]:
         ax.axvline(limit, color="tab:red", ls=":", label=f"deadline {limit:g} {US}")
     ax.set_yticks(y, [plain(r["name"]) for r in rows], fontsize=8)
     ax.set_xscale("log")
-    ax.set(xlabel=f"time per call [{US}]", title="python -m study bench")
+    ax.set(xlabel=f"time per call [{US}]", ylabel="benchmark", title="python -m study bench")
     ax.legend(fontsize=7, loc="lower right")
     b = results.bench
     return [
@@ -254,7 +264,11 @@ def problem_size(results: Results, out: Path) -> list[Figure]:
     for c, ls in zip(papers, ("--", "-.", ":", (0, (5, 1)))):
         ax.axhline(float(c.reference), color="tab:red", ls=ls, lw=1, label=plain(f"paper: {c.id}"))
     ax.set_yscale("log")
-    ax.set(ylabel="nonzeros [-]", title="problem size (one bar per scenario and backend)")
+    ax.set(
+        xlabel="backend / solver / scenario",
+        ylabel="nonzeros [-]",
+        title="problem size (one bar per scenario and backend)",
+    )
     if papers:
         ax.legend(fontsize=7)
     return [

@@ -1,13 +1,26 @@
-"""The report layer reads a results folder it did not write as untrusted input: every damaged
-file is one ``ReportError`` naming the file, never a traceback from json, tomllib or pandas."""
+"""The report layer: it reads a results folder it did not write as untrusted input (every
+damaged file is one ``ReportError`` naming the file, never a traceback from json, tomllib or
+pandas), renders the claims exactly as claims.json states them, and its tables carry units,
+one format per column, a table of contents and CSV downloads, on old, new and partial
+folders alike."""
 
 from __future__ import annotations
 
+import ast
 import json
+import re
+import shutil
+from html import unescape
+from pathlib import Path
 
+import pandas as pd
 import pytest
+from report_data import UNHEARD_OF, VERDICTS, synthetic_claims
 
-from reports import ReportError, load_results
+from reports import ReportError, load_results, render_report
+from reports.claims import verdict_class
+from reports.columns import SUMMARY, format_value, header
+from reports.tables import GROUPS, claims_table, headline, scenario_tables
 
 ROW = {"scenario": "s", "backend": "b", "solver": "", "variant": "", "status": "ok"}
 
@@ -77,3 +90,167 @@ def test_labels_with_dollar_signs_are_not_mathtext(tmp_path):
     ax.legend()
     path = save_figure(fig, tmp_path / "f.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# --- the rendered report ------------------------------------------------------------------
+
+
+REPORTS = Path(__file__).resolve().parents[1] / "reports"
+
+
+def cells(html: str, table_id: str) -> list[list[str]]:
+    """The text of every body cell of one table of the HTML, row by row."""
+    m = re.search(rf'<table id="{re.escape(table_id)}">(.*?)</table>', html, re.S)
+    assert m, f"no table {table_id}"
+    rows = re.findall(r"<tr[^>]*>(.*?)</tr>", m.group(1), re.S)
+    return [[unescape(c) for c in re.findall(r"<td[^>]*>(.*?)</td>", r, re.S)] for r in rows[1:]]
+
+
+def test_list_form_claims_come_through_as_written(rich_run):
+    """Every verdict, value, reference, threshold and reason of claims.json reaches the
+    table unchanged, coloured by its verdict; an unknown verdict is shown too."""
+    html = (rich_run / "report.html").read_text()
+    body = cells(html, "claims")
+    claims = synthetic_claims()
+    assert len(body) == len(claims)
+    for claim, row in zip(claims, body):
+        text = " ".join(row)
+        assert claim["verdict"] in row
+        if claim["verdict"]:
+            css = f'class="text verdict {verdict_class(claim["verdict"])}"'
+            assert css in html
+        comparison = claim["comparison"]
+        assert f"{comparison['reference']:.4g} {claim['unit']}" in text
+        for label, value in claim.get("values", {}).items():
+            assert f"{label}: {value:.4g} {claim['unit']}" in text
+        if "threshold" in comparison:
+            assert f"{comparison['threshold']:.4g}" in text
+            assert comparison["reason"] in text and comparison["rule"] in text
+    assert UNHEARD_OF in html and set(VERDICTS) <= {r[8] for r in body}
+
+
+def test_no_verdict_is_a_literal_of_the_report_code():
+    """No string constant of the reports package is a verdict word: verdicts only come
+    from claims.json (the stylesheet colours them by a derived CSS class)."""
+    words = {v.lower() for v in (*VERDICTS, "consistent", "met", "weak", "differs")}
+    for path in REPORTS.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                assert node.value.strip().lower() not in words, (path.name, node.value)
+
+
+def test_the_headline_puts_the_papers_values_beside_each_scenario(rich_run):
+    html = (rich_run / "report.html").read_text()
+    paper = cells(html, "monoped_leap-paper")
+    assert [r[3] for r in paper] == ["reproduced", "refuted"]  # those resting on monoped_leap
+    assert cells(html, "hopper_slip-paper")[0][3] == "partly"
+    assert 'id="monoped_leap-headline"' in html
+
+
+def test_the_headline_has_one_best_row_per_backend_and_the_oracle(rich_run):
+    from reports import load_results
+
+    res = load_results(rich_run)
+    table = headline(res, "monoped_leap")
+    backends = [row[0].text for row in table.rows]
+    assert backends == ["decoupled", "feedback_linearizing", "traction_qp", "mpc", "oracle"]
+    for name in ("peak shank force [N]", "peak hip torque [N m]", "saturated steps [steps]"):
+        assert name in table.headers
+    assert "re-plan step time, median [µs]" in table.headers
+    mpc = table.rows[3][table.headers.index("re-plan step time, median [µs]")].text
+    assert re.fullmatch(r"\d+\.\d", mpc)
+
+
+def test_old_dict_claims_render_as_a_key_value_table(compare_run):
+    html = (compare_run / "report.html").read_text()
+    body = cells(html, "claims")
+    assert ["mpc_paper_form.nnz_H", "70000"] in body
+
+
+def test_every_numeric_header_has_a_unit_and_numbers_share_a_format(compare_run):
+    from reports import load_results
+
+    res = load_results(compare_run)
+    for scenario in res.scenario_names():
+        for table in scenario_tables(res, scenario):
+            for h in table.headers:
+                name = next((c for c in SUMMARY if header(c) == h), None)
+                if name and SUMMARY[name].numeric:
+                    assert h.endswith("]"), h
+    for column in SUMMARY:
+        col = SUMMARY[column]
+        if col.fmt.startswith("."):
+            decimals = int(col.fmt[1:-1])
+            assert re.fullmatch(rf"−?\d+\.\d{{{decimals}}}", format_value(column, 1.5)), column
+
+
+def test_tables_are_grouped_per_scenario_with_a_toc_and_csv_links(compare_run):
+    html = (compare_run / "report.html").read_text()
+    toc = re.search(r'<nav class="toc">(.*?)</nav>', html, re.S).group(1)
+    for target in re.findall(r'href="#([^"]+)"', toc):
+        assert f'id="{target}"' in html, target
+    for scenario in ("hopper_slip", "monoped_leap", "biped_leap"):
+        assert f'href="#scenario-{scenario}"' in toc
+        for group in ("accuracy", "timing"):
+            assert f'<table id="{scenario}-{group}">' in html
+        href = f"tables/{scenario}.csv"
+        assert f'href="{href}"' in html
+        df = pd.read_csv(compare_run / href)
+        assert set(df.iloc[:, 0]) == {scenario}
+        assert "liftoff_velocity_error [m/s]" in df.columns
+        assert "virtual_vs_template_rms_m [m]" in df.columns  # stored unit, not the shown mm
+    for title in (g.title for g in GROUPS.values() if g.title != "Efforts"):
+        assert f">{title}</h4>" in html
+
+
+def test_text_is_never_smaller_than_10_px():
+    from reports.html import REPORT, SWEEP
+
+    for template in (REPORT, SWEEP):
+        px = [float(v) for v in re.findall(r"font-size:\s*([\d.]+)px", template)]
+        pt = [float(v) for v in re.findall(r"font-size:\s*([\d.]+)pt", template)]
+        assert px and min(px) >= 10 and min(pt) * 4 / 3 >= 10
+
+
+def _partial(compare_run: Path, tmp_path: Path) -> Path:
+    """The compare output with rows that never lifted off, a failed row and columns gone."""
+    d = tmp_path / "partial"
+    shutil.copytree(compare_run, d)
+    df = pd.read_json(d / "summary.json")
+    lift = [c for c in df.columns if "liftoff" in c] + ["success"]
+    df[lift] = df[lift].astype(object)
+    df.loc[df["scenario"] == "biped_leap", lift] = None
+    df = df.drop(columns=["qp_nnz", "solve_time_median_us", "alpha_std"])
+    failed = df.iloc[[0]].assign(status="failed", failure_reason="controller_error: boom")
+    pd.concat([df, failed]).to_json(d / "summary.json", orient="records")
+    return d
+
+
+def test_rows_without_liftoff_failed_rows_and_missing_columns_render(compare_run, tmp_path):
+    d = _partial(compare_run, tmp_path)
+    render_report(d, pdf=False)
+    html = (d / "report.html").read_text()
+    for bad in (">nan<", ">None<", ">NaN<"):
+        assert bad not in html
+    assert "controller_error: boom" in cells(html, "skipped")[-1][1] or "boom" in html
+    biped = cells(html, "biped_leap-accuracy")
+    assert biped and all(row[-1] == "" or "liftoff" not in row[-1] for row in biped)
+    assert 'id="fig-biped_leap-fig6"' in html
+
+
+def test_a_minimal_folder_renders(tmp_path):
+    """Only the required summary columns and a trajectory of the body state: no figure or
+    table needs anything else."""
+    d = folder(tmp_path)
+    t = [0.0, 0.001, 0.002]
+    pd.DataFrame(
+        {"t": t, "px": t, "pz": [0.3] * 3, "phi": [0.0] * 3, "vx": [1.0] * 3, "vz": [0.0] * 3}
+    ).to_csv(d / "trajectories" / "s__b.csv", index=False)
+    out = render_report(d, pdf=False)
+    html = out["html"].read_text()
+    assert 'href="#scenario-s"' in html and 'id="fig-s-fig6"' in html
+
+
+def test_claims_table_without_claims_is_empty(tmp_path):
+    res = load_results(folder(tmp_path))
+    assert claims_table(res).rows == []
