@@ -59,9 +59,9 @@ def enrich(d: Path) -> None:
     }
     (d / "scenarios.json").write_text(json.dumps(manifest))
     rows = json.loads((d / "summary.json").read_text())
-    for r in rows:
-        r.update(peak_shank_force=87.65, peak_hip_torque=4.321, min_friction_margin=-0.5)
-        r.update(saturated_steps=3, slip_events=0, contact_model="pinned")
+    for i, r in enumerate(rows):
+        r.update(peak_shank_force=80.5 + i, peak_hip_torque=4.25 + i, min_friction_margin=i - 5)
+        r.update(saturated_steps=i % 3, slip_events=0, contact_model="pinned")
     oracle = next(r for r in rows if r["scenario"] == "monoped_leap" and r["status"] == "ok")
     rows.append({**oracle, "backend": "oracle", "solver": "", "variant": oracle["variant"]})
     (d / "summary.json").write_text(json.dumps(rows))
