@@ -196,10 +196,11 @@ def _strip(trs: list[Trial], whole: bool, title: str) -> plt.Figure:
         ax.set_ylabel("z [m]")
         ax.set_title(plain(trial.label), loc="left", fontsize=9, color=look.color)
         ax.tick_params(axis="x", labelsize=8)
-    axes[-1, 0].set_xlabel(
-        "frames in time order, left to right; within a frame x − x(stance toe at touchdown), "
-        "to scale [m] (tick: the frame's x = 0)"
-    )
+        ax.set_xlabel(
+            "frames left to right in time (tick: frame time, at the frame's x = 0); "
+            "within a frame x − x(stance toe at touchdown), to scale [m]",
+            fontsize=8,
+        )
     fig.suptitle(plain(title), fontsize=10)
     return fig
 

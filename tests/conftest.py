@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from report_data import enrich
+from report_data import describe, enrich
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,13 +35,28 @@ def compare_run(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def rich_run(compare_run, tmp_path_factory) -> Path:
     """A copy of :func:`compare_run` with everything the study may add later
-    (:func:`report_data.enrich`), rendered (HTML only)."""
+    (:func:`report_data.enrich`), rendered (HTML only); what every figure drew (labels,
+    ticks, legends: :func:`report_data.describe`) is kept in ``drawn.json`` beside it."""
+    import json
     import shutil
+
+    import matplotlib.pyplot as plt
 
     from reports import render_report
 
     d = tmp_path_factory.mktemp("rich") / "out"
     shutil.copytree(compare_run, d)
     enrich(d)
-    render_report(d, pdf=False)
+    drawn: list[dict] = []
+    close = plt.close
+
+    def record(fig=None):
+        if fig is not None and hasattr(fig, "axes"):
+            drawn.append(describe(fig))
+        close(fig)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(plt, "close", record)
+        render_report(d, pdf=False)
+    (d.parent / "drawn.json").write_text(json.dumps(drawn))
     return d

@@ -102,3 +102,27 @@ def enrich(d: Path) -> None:
         plans.append(plan)
     (d / "horizons").mkdir()
     pd.concat(plans).to_csv(d / "horizons" / "monoped_leap__mpc__daqp__improved.csv", index=False)
+
+
+def describe(fig) -> dict:
+    """What a matplotlib figure shows in words: its title, legends and, per visible axes
+    (colour bars left out), labels, title, x tick labels and legend entries."""
+
+    def texts(legend) -> list[str]:
+        return [t.get_text() for t in legend.get_texts()] if legend else []
+
+    axes = []
+    for ax in fig.axes:
+        if not ax.get_visible() or ax.get_label() == "<colorbar>":
+            continue
+        axes.append(
+            {
+                "xlabel": ax.get_xlabel(),
+                "ylabel": ax.get_ylabel(),
+                "title": ax.get_title() or ax.get_title(loc="left"),
+                "xticks": [t.get_text() for t in ax.get_xticklabels()],
+                "legend": texts(ax.get_legend()),
+            }
+        )
+    title = fig.get_suptitle()
+    return {"title": title, "legend": [x for leg in fig.legends for x in texts(leg)], "axes": axes}
