@@ -10,6 +10,7 @@ and draws no bound instead of assuming one.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,10 @@ def contact_figure(results: Results, scenario: str, out: Path) -> list[Figure]:
         return []
     mu = friction(results, scenario)
     js = sorted({j for t in trs for j in legs(t.traj)})
-    looks = styles(trs, key=lambda t: t.traj[f"f{js[0]}_z"].to_numpy(float))
+    looks = styles(
+        trs,
+        key=lambda t: [t.traj[c].to_numpy(float) for c in t.traj if re.fullmatch(r"f\d+_[xz]", c)],
+    )
     fig, axes = plt.subplots(
         len(js), 3, figsize=(13, 3.4 * len(js) + 1.0), squeeze=False, layout="constrained"
     )
@@ -123,7 +127,7 @@ def effort_figure(results: Results, scenario: str, out: Path) -> list[Figure]:
     n = max(len(acts[t.label]) for t in trs)
     cols = min(n, 2)
     rows = math.ceil(n / cols)
-    looks = styles(trs, key=lambda t: t.traj[acts[t.label][0].column].to_numpy(float))
+    looks = styles(trs, key=lambda t: [t.traj[a.column].to_numpy(float) for a in acts[t.label]])
     fig, axes = plt.subplots(
         rows, cols, figsize=(6.5 * cols, 3.2 * rows + 1.0), squeeze=False, layout="constrained"
     )

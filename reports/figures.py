@@ -48,6 +48,7 @@ def variants(results: Results, scenario: str) -> list[str]:
 
 
 def _of_variant(results: Results, scenario: str, variant: str) -> list[Trial]:
+    """The simulated trials of one template variant of ``scenario``."""
     rows = ran(results, scenario)
     if "variant" in rows:
         rows = rows[rows["variant"] == variant]
@@ -80,15 +81,23 @@ def _alpha(traj: pd.DataFrame) -> np.ndarray:
 
 
 def _column(traj: pd.DataFrame, name: str) -> np.ndarray:
+    """A trajectory column as floats (NaN when the file lacks it)."""
     return traj[name].to_numpy(float) if name in traj else np.full(len(traj), np.nan)
 
 
+def _columns(traj: pd.DataFrame, *names: str) -> list[np.ndarray]:
+    """Several trajectory columns (:func:`_column`)."""
+    return [_column(traj, n) for n in names]
+
+
 def _target(ax: Axes, value: object, label: str) -> None:
+    """A dashed target line at ``value`` (nothing when it is missing)."""
     if not is_missing(value) and np.isfinite(float(value)):  # type: ignore[arg-type]
         ax.axhline(float(value), color="0.3", ls="--", lw=1.1, label=label)  # type: ignore[arg-type]
 
 
 def _first(trs: list[Trial], column: str) -> object:
+    """The first value of a summary column among ``trs`` (None if none has one)."""
     return next((t.row.get(column) for t in trs if not is_missing(t.row.get(column))), None)
 
 
@@ -98,7 +107,7 @@ def fig3(results: Results, scenario: str, out: Path) -> list[Figure]:
     trs = _of_variant(results, scenario, variants(results, scenario)[0])
     if not trs:
         return []
-    looks = styles(trs, key=lambda t: _column(t.traj, "phi"))
+    looks = styles(trs, key=lambda t: _columns(t.traj, "phi", "rx", "rz", "px", "pz"))
     fig, ax = plt.subplots(1, 3, figsize=(13, 4.8), layout="constrained")
     reference = None
     for trial, look in zip(trs, looks):
@@ -151,7 +160,7 @@ def fig4(results: Results, scenario: str, out: Path) -> list[Figure]:
         trs = _of_variant(results, scenario, variant)
         if not trs:
             continue
-        looks = styles(trs, key=lambda t: _column(t.traj, "phi"))
+        looks = styles(trs, key=lambda t: _columns(t.traj, "phi", "vx", "vz", "rx", "rz", "chi"))
         fig, axes = plt.subplots(2, 3, figsize=(13, 7.4), layout="constrained")
         ax = axes.ravel()
         for trial, look in zip(trs, looks):
@@ -201,7 +210,7 @@ def traces(results: Results, scenario: str, out: Path) -> list[Figure]:
     )
     marks: list[Line2D] = []
     for ax, (variant, trs) in zip(axes, rows):
-        looks = styles(trs, key=lambda t: _column(t.traj, "phi"))
+        looks = styles(trs, key=lambda t: _columns(t.traj, "phi", "vx", "vz"))
         for trial, look in zip(trs, looks):
             t = trial.traj["t"]
             for a, quantity in zip(ax, ("phi", "vx", "vz")):
@@ -212,8 +221,10 @@ def traces(results: Results, scenario: str, out: Path) -> list[Figure]:
         marks = mark_events(list(ax), trs, looks) or marks
         for a, quantity in zip(ax, ("phi", "vx", "vz")):
             a.set(xlabel=axis_label("t"), ylabel=axis_label(quantity))
+            a.xaxis.set_major_locator(MaxNLocator(5))
         ax[0].set_title(plain(f"variant: {variant}" if variant else scenario), loc="left")
-        ax[0].legend(fontsize=7, loc="best")
+        handles, labels = ax[0].get_legend_handles_labels()
+        ax[2].legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     legend_below(fig, axes[0, 1], marks)
     return [
         Figure(

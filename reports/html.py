@@ -37,7 +37,9 @@ _STYLE = """
  @media print {
   body { font-size: 10pt; margin: 0; max-width: none; }
   table { font-size: 8pt; } td.small { font-size: 7.5pt; } .caption, figcaption { font-size: 9pt; }
-  h2 { page-break-before: always; } h2.first { page-break-before: avoid; }
+  h2.scenario, h2.appendix { page-break-before: always; }
+  figure img { max-height: 16cm; max-width: 100%; width: auto; }
+  table { page-break-inside: auto; } tr { page-break-inside: avoid; }
   .screen { display: none; } .print { display: block; }
   a { color: inherit; text-decoration: none; }
  }
@@ -98,7 +100,7 @@ simulated.</p>{% endif %}</div>
 {{ table(claims) }}
 
 {% for s in scenarios %}
-<h2 id="scenario-{{ s.name }}">{{ s.name }}</h2>
+<h2 id="scenario-{{ s.name }}" class="scenario">{{ s.name }}</h2>
 {% if s.summary %}<p>{{ s.summary }}
 {%- if s.template %} (template {{ s.template }}){% endif %}.</p>{% endif %}
 <p>Full table: <a href="{{ s.csv }}">{{ s.csv }}</a> (every row, stored units in the headers).</p>
@@ -113,7 +115,7 @@ simulated.</p>{% endif %}</div>
 {% endfor %}
 
 {% if across %}
-<h2 id="across">Across scenarios</h2>
+<h2 id="across" class="scenario">Across scenarios</h2>
 {% for f in across %}{{ figure(f) }}
 {% endfor %}
 {% if bench %}<h3 id="bench">{{ bench.title }}</h3><p class="caption">{{ bench.caption }}</p>
@@ -128,7 +130,7 @@ simulated.</p>{% endif %}</div>
 <ul>{% for d in downloads %}<li><a href="{{ d.href }}">{{ d.href }}</a>: {{ d.what }}</li>
 {% endfor %}</ul>
 
-<h2 id="provenance">Provenance</h2>
+<h2 id="provenance" class="appendix">Provenance</h2>
 <pre>{{ provenance }}</pre>
 <h2 id="config">Resolved configuration</h2>
 <pre>{{ config }}</pre>

@@ -37,6 +37,7 @@ _MIME = {".png": "image/png", ".gif": "image/gif"}
 
 
 def _figure(f: Figure) -> dict[str, str]:
+    """The template's view of a figure: its HTML id, caption, media and embedded data."""
     parts = [p for p in ("fig", f.scenario, f.key, f.variant) if p]
     return {
         "id": re.sub(r"[^A-Za-z0-9_-]+", "-", "-".join(parts)),
@@ -48,6 +49,7 @@ def _figure(f: Figure) -> dict[str, str]:
 
 
 def _run_line(results: Results) -> str:
+    """When and from which commit the results were computed (provenance.json)."""
     p = results.provenance
     bits = [
         p.get("date", ""),
@@ -77,6 +79,8 @@ def _scenario(
 
 
 def _toc(scenarios: list[dict[str, Any]], across: bool) -> list[dict[str, Any]]:
+    """The table of contents: sections, and per scenario its tables and figures."""
+
     def item(id_: str, title: str, children: list[dict[str, Any]] | None = None):
         return {"id": id_, "title": title, "children": children or []}
 
@@ -100,6 +104,7 @@ def _toc(scenarios: list[dict[str, Any]], across: bool) -> list[dict[str, Any]]:
 
 
 def _downloads(results: Results, csvs: dict[str, Path]) -> list[dict[str, str]]:
+    """Links to the CSV tables written beside the report and to the raw result files."""
     root = results.directory
     out = [
         {"href": path.relative_to(root).as_posix(), "what": f"{name}, headers with units"}

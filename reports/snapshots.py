@@ -154,6 +154,7 @@ def _stance_window(trial: Trial) -> tuple[float, float]:
 
 
 def _nearest(traj: pd.DataFrame, times: Sequence[float] | np.ndarray) -> list[int]:
+    """The sample index nearest to each of ``times``."""
     t = traj["t"].to_numpy(float)
     return [int(np.argmin(np.abs(t - x))) for x in times]
 

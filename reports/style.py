@@ -65,32 +65,38 @@ class Style:
         return out
 
 
-def coincident(curves: Sequence[np.ndarray]) -> list[int | None]:
-    """For each curve, the index of the first earlier curve it coincides with, or None."""
+def _same(y: np.ndarray, other: np.ndarray) -> bool:
+    """Whether two curves have the same samples within :data:`COINCIDE_RTOL` of the range."""
+    if len(other) != len(y) or not len(y):
+        return False
+    both = np.isfinite(y) & np.isfinite(other)
+    if not both.any() or not np.array_equal(np.isfinite(y), np.isfinite(other)):
+        return False
+    span = float(np.ptp(y[both])) or 1.0
+    return bool(np.max(np.abs(y[both] - other[both])) <= COINCIDE_RTOL * span)
+
+
+def coincident(curves: Sequence[Sequence[np.ndarray]]) -> list[int | None]:
+    """For each trial's curves (one per quantity drawn), the index of the first earlier
+    trial whose every curve it coincides with, or None."""
     out: list[int | None] = []
-    for i, y in enumerate(curves):
+    for i, mine in enumerate(curves):
         match = None
         for k in range(i):
-            other = curves[k]
-            if out[k] is not None or len(other) != len(y) or not len(y):
-                continue
-            both = np.isfinite(y) & np.isfinite(other)
-            if not both.any() or not np.array_equal(np.isfinite(y), np.isfinite(other)):
-                continue
-            span = float(np.ptp(y[both])) or 1.0
-            if np.max(np.abs(y[both] - other[both])) <= COINCIDE_RTOL * span:
-                match = k
-                break
+            if out[k] is None and len(mine) == len(curves[k]):
+                if all(_same(y, other) for y, other in zip(mine, curves[k])):
+                    match = k
+                    break
         out.append(match)
     return out
 
 
 def styles(
-    trials: Sequence[Trial], key: Callable[[Trial], np.ndarray] | None = None
+    trials: Sequence[Trial], key: Callable[[Trial], Sequence[np.ndarray]] | None = None
 ) -> list[Style]:
     """One :class:`Style` per trial: colour by backend, line style by the trial's place
-    among its backend's trials; with ``key`` (the curve that decides, e.g. the pitch), a
-    trial whose curve coincides with an earlier one is drawn dashed and thinner with offset
+    among its backend's trials; with ``key`` (the curves a figure draws of a trial), a trial
+    whose curves all coincide with an earlier one's is drawn dashed and thinner with offset
     markers and labelled ``= <that trial>``."""
     same = coincident([key(t) for t in trials]) if key else [None] * len(trials)
     seen: dict[str, int] = {}

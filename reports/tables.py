@@ -180,6 +180,7 @@ def _bad(column: str, value: Any) -> bool:
 
 
 def _cell(column: str, value: Any) -> Cell:
+    """A formatted cell, right-aligned for numbers, red where :func:`_bad`."""
     css = "text" if column in _TEXT_COLUMNS else "num"
     return Cell(format_value(column, value), f"{css} bad" if _bad(column, value) else css)
 
@@ -356,6 +357,7 @@ def paper_beside(results: Results, scenario: str) -> Table | None:
 
 
 def _claim_row(c: Claim) -> list[Cell]:
+    """One row of the claims table, every cell as claims.json states it."""
     quantity = f"{c.quantity} [{c.unit}]" if c.unit else c.quantity
     return [
         Cell(c.section or c.id, "text"),
@@ -435,6 +437,7 @@ def bench_table(results: Results) -> Table | None:
 
 
 def _csv(df: pd.DataFrame) -> str:
+    """``df`` as CSV with ``name [unit]`` headers."""
     return df.rename(columns=csv_header).to_csv(index=False)
 
 

@@ -135,6 +135,7 @@ def scenario_timing(results: Results, scenario: str, out: Path) -> list[Figure]:
 
 
 def _number(row: dict[str, Any], key: str) -> float:
+    """A numeric field of a timing row (NaN when absent or not a number)."""
     value = row.get(key)
     return (
         float(value) if isinstance(value, int | float) and not isinstance(value, bool) else np.nan

@@ -212,6 +212,7 @@ _JOINT_UNITS = {"shank": "N", "hip": "N m"}
 
 
 def _robot(results: Results, scenario: str) -> dict[str, Any]:
+    """The ``robot`` entry of ``scenarios.json`` for ``scenario`` ({} when absent)."""
     entry = results.scenarios.get(scenario, {})
     robot = entry.get("robot", {}) if isinstance(entry, dict) else {}
     return robot if isinstance(robot, dict) else {}

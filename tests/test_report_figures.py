@@ -162,9 +162,10 @@ def test_replan_steps_are_their_own_phase():
 
 def test_coinciding_curves_get_other_styles_and_a_note():
     y = np.linspace(0, 1, 50)
-    assert coincident([y, y + 1e-6, y + 0.5, y + 0.5]) == [None, 0, None, 2]
+    assert coincident([[y], [y + 1e-6], [y + 0.5], [y + 0.5]]) == [None, 0, None, 2]
+    assert coincident([[y, y], [y, y + 0.5]]) == [None, None]  # all quantities must agree
     trials = [_trial(t=y, phi=v) for v in (y, y.copy(), y + 0.5)]
-    looks = styles(trials, key=lambda tr: tr.traj["phi"].to_numpy())
+    looks = styles(trials, key=lambda tr: [tr.traj["phi"].to_numpy()])
     assert looks[1].label.endswith("(= decoupled)") and looks[2].label == "decoupled"
     assert looks[1].linestyle != looks[0].linestyle and looks[1].linewidth < looks[0].linewidth
 
