@@ -1,8 +1,15 @@
 """Results -> tables, figures, HTML and PDF. Reads stored results; runs no simulation.
 
-``render_report(directory)`` rebuilds ``figures/``, ``report.html`` and (optionally)
-``report.pdf`` from what ``python -m study compare`` wrote. This package imports neither
-``plants`` nor ``controllers``.
+``render_report(directory)`` rebuilds ``figures/``, ``tables/`` (CSV, ``name [unit]``
+headers), ``report.html`` and (optionally) ``report.pdf`` from what ``python -m study
+compare`` wrote (a sweep folder gets ``sweep_report.html`` and ``sweep_results.csv``). Any
+results folder renders, old or new or partial: what a folder lacks is left out or said to
+be absent, never assumed. Module map: :mod:`reports.results` (reading the folder),
+:mod:`reports.columns` (labels, units, formats), :mod:`reports.claims` (claims.json as
+written), :mod:`reports.tables`, :mod:`reports.figures` (per scenario) with
+:mod:`reports.snapshots`, :mod:`reports.contact`, :mod:`reports.timing`,
+:mod:`reports.horizon`, :mod:`reports.sweep`, and :mod:`reports.render` (HTML, PDF). This
+package imports only ``common`` and itself.
 """
 
 from reports.errors import ReportError
