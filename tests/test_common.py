@@ -86,6 +86,16 @@ def test_atomic_write_replaces_a_link_not_its_target(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt", "precious.txt"]
 
 
+def test_atomic_writes_get_the_ordinary_permissions(tmp_path):
+    """Readable like any file the user creates (umask applied), not mkstemp's 0600."""
+    umask = os.umask(0o022)
+    try:
+        path = write_atomic(tmp_path / "report.html", "x")
+    finally:
+        os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o644
+
+
 def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
     from common.files import write_atomic_with
 
