@@ -452,8 +452,7 @@ def _switch_gap(ta: Any, tb: Any) -> float | None:
 
 
 def _biped_claim(rows: list[Mapping[str, Any]]) -> Claim:
-    ran = _rows(rows, scenario="biped_leap")
-    dec = [r for r in ran if r["backend"] == "decoupled"]
+    dec = _rows(rows, scenario="biped_leap", backend="decoupled")
     return Claim(
         "fig6_biped",
         "Sec. V-B, Fig. 6",
