@@ -62,7 +62,9 @@ def fig3(results: Results, out: Path) -> Path | None:
             slip_drawn = True
         alpha = st["rx"] * st["rvz"] - st["rz"] * st["rvx"]
         ax[2].plot(st["t"], alpha, color=color)
-    ax[0].axhline(results.summary["pitch_target"].dropna().iloc[0], color="grey", ls="--")
+    targets = pd.to_numeric(rows["pitch_target"], errors="coerce").dropna()
+    if len(targets):
+        ax[0].axhline(targets.iloc[0], color="grey", ls="--")
     ax[0].set(xlabel="t [s]", ylabel="phi [rad]", title="pitch")
     ax[1].set(xlabel="x rel. toe [m]", ylabel="z rel. toe [m]", title="CoM traces")
     ax[1].set_aspect("equal", "datalim")

@@ -6,6 +6,8 @@ import base64
 import json
 from pathlib import Path
 
+import pandas as pd
+
 from common.files import write_atomic, write_atomic_with
 from reports.errors import ReportError
 from reports.figures import make_figures
@@ -32,6 +34,9 @@ _TEMPLATE = """<!DOCTYPE html>
 <h1>Anchoring strategies compared: De et al., IEEE Access 2022</h1>
 <p>{{ rows_ok }} trials simulated, {{ rows_skipped }} pairings skipped or failed.
 Generated from stored results in <code>{{ directory }}</code>.</p>
+{% if planned and rows_total < planned %}<p><strong>Partial results: {{ rows_total }} of
+{{ planned }} planned trials</strong> (the run was interrupted or could not write; run
+compare again with --force to complete it).</p>{% endif %}
 
 <h2>Paper vs this study</h2>
 {{ claims | safe }}
@@ -43,6 +48,8 @@ Generated from stored results in <code>{{ directory }}</code>.</p>
 {% endfor %}
 
 <h2>Skipped and failed pairings</h2>
+<p class="caption">Status: skipped (unsupported pairing), failed (refused, a controller or
+plant error, or no control step), error (an unexpected exception, with its type).</p>
 {{ skipped | safe }}
 
 <h2>Figures</h2>
@@ -66,6 +73,11 @@ def _html_table(df) -> str:
 def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
     """Render ``figures/``, ``report.html`` and (if ``pdf``) ``report.pdf`` in ``directory``.
 
+    Returns
+    -------
+    dict of str to Path
+        ``html``, ``pdf`` (if rendered) and ``figures/<name>`` for every figure written.
+
     Raises
     ------
     ReportError
@@ -87,6 +99,8 @@ def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
         directory=str(d),
         rows_ok=int((results.summary["status"] == "ok").sum()),
         rows_skipped=int((results.summary["status"] != "ok").sum()),
+        rows_total=len(results.summary),
+        planned=_planned(results.provenance),
         claims=_html_table(claims_table(results)),
         tables=[
             {"name": name, "title": title, "caption": caption, "html": _html_table(tabs[name])}
@@ -100,7 +114,15 @@ def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
         provenance=json.dumps(results.provenance, indent=1),
         config=results.config_text,
     )
-    return _write(html, d, "report", pdf)
+    written = _write(html, d, "report", pdf)
+    written.update((f"figures/{path.name}", path) for _caption, path in figures)
+    return written
+
+
+def _planned(provenance: dict) -> int:
+    """The trials the run planned (``provenance.json``), 0 if it does not say."""
+    planned = provenance.get("planned_trials")
+    return planned if isinstance(planned, int) and not isinstance(planned, bool) else 0
 
 
 def _write(html: str, directory: Path, stem: str, pdf: bool) -> dict[str, Path]:
@@ -132,6 +154,8 @@ _SWEEP_TEMPLATE = """<!DOCTYPE html>
 <p>{{ n }} of {{ planned }} planned trials stored ({{ errors }} with status error)
 {%- if n < planned %}: a partial sweep; run the same command again to finish it{% endif %}.</p>
 <h2>Success rate per cell</h2>
+<p>With the solves of all its trials that were inaccurate or fell back (the solver's
+fallback applied instead of its solution).</p>
 {{ rates | safe }}
 <h2>Failure reasons</h2>
 {{ reasons | safe }}
@@ -146,6 +170,10 @@ _SWEEP_TEMPLATE = """<!DOCTYPE html>
 """
 
 
+#: Solver status counts summed per cell in the sweep report (column -> heading).
+_DEGRADED = {"solves_inaccurate": "inaccurate solves", "fallbacks": "fallbacks"}
+
+
 def render_sweep_report(directory: Path, pdf: bool = True) -> dict[str, Path]:
     """``sweep_report.html`` (and ``.pdf``) of a sweep directory (``results.sqlite``)."""
     from jinja2 import Environment
@@ -155,15 +183,20 @@ def render_sweep_report(directory: Path, pdf: bool = True) -> dict[str, Path]:
     df = load_sweep_results(directory)
     if df.empty:
         raise ReportError(f"{directory}/results.sqlite holds no trials yet")
-    figures = sweep_figures(df, directory / "figures")
+    try:
+        figures = sweep_figures(df, directory / "figures")
+    except OSError as err:
+        raise ReportError(f"cannot write figures in {directory}: {err.strerror}") from None
     cell = df["backend"] + df["solver"].map(lambda s: f"/{s}" if s else "")
     rates = (
         df.assign(cell=cell, success=df["success"].fillna(False).astype(bool))
         .groupby("cell")["success"]
         .agg(["count", "sum", "mean"])
         .rename(columns={"count": "trials", "sum": "successes", "mean": "success rate"})
-        .reset_index()
     )
+    counts = df[list(_DEGRADED)].apply(pd.to_numeric, errors="coerce").assign(cell=cell)
+    degraded = counts.groupby("cell").sum(min_count=1)
+    rates = rates.join(degraded).rename(columns=_DEGRADED).reset_index()
     reasons = (
         df[~df["success"].fillna(False).astype(bool)]
         .assign(cell=cell, reason=df["failure_reason"].fillna("").str.split(";").str[0])
@@ -173,8 +206,11 @@ def render_sweep_report(directory: Path, pdf: bool = True) -> dict[str, Path]:
         .reset_index()
     )
     definition_path = directory / "sweep.json"
-    definition = definition_path.read_text() if definition_path.exists() else ""
-    planned = read_json(definition_path, dict).get("trials", len(df)) if definition else len(df)
+    stored = read_json(definition_path, dict) if definition_path.exists() else {}
+    definition = json.dumps(stored, indent=1) if stored else ""
+    planned = stored.get("trials", len(df))
+    if isinstance(planned, bool) or not isinstance(planned, int):
+        raise ReportError(f"{definition_path}: trials = {planned!r}; expected a count")
     html = (
         Environment(autoescape=True)
         .from_string(_SWEEP_TEMPLATE)

@@ -11,24 +11,70 @@ import json
 import math
 import sqlite3
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from reports.errors import ReportError
 from reports.plotting import plain, plt, save_figure
 
 __all__ = ["load_sweep_results", "sweep_figures", "wilson"]
 
+#: Columns of the store's ``trials`` table the report reads.
+_STORE_COLUMNS = (
+    "key", "scenario", "backend", "solver", "variant", "seed", "params", "status", "error",
+    "row", "seconds",
+)  # fmt: skip
+#: Summary columns of each stored row the report reads (the solver status counts too).
+_METRICS = (
+    "success", "liftoff_velocity_error", "pitch_error_at_liftoff", "failure_reason",
+    "step_time_median_us", "min_normal_force", "solves_ok", "solves_inaccurate",
+    "solves_time_limit", "solves_infeasible", "solves_error", "fallbacks",
+)  # fmt: skip
+
+
+def _stored(path: Path) -> pd.DataFrame:
+    """The ``trials`` table of a sweep store, opened read-only; ReportError naming the file
+    for anything that is not one (corrupt, truncated, foreign)."""
+    try:
+        con = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+        try:
+            raw = pd.read_sql_query("SELECT * FROM trials", con)
+        finally:
+            con.close()
+    except (sqlite3.Error, pd.errors.DatabaseError) as err:
+        raise ReportError(f"{path}: not a sweep results store ({err})") from None
+    missing = [c for c in _STORE_COLUMNS if c not in raw.columns]
+    if missing:
+        raise ReportError(f"{path}: not a sweep results store (no column {missing[0]})")
+    return raw
+
+
+def _json(text: object, where: str) -> Any:
+    try:
+        return json.loads(text) if isinstance(text, str) else None
+    except json.JSONDecodeError as err:
+        raise ReportError(f"{where}: not valid JSON ({err})") from None
+
 
 def load_sweep_results(directory: Path) -> pd.DataFrame:
-    """One row per stored trial: cell, swept parameters (``p:<key>``), status and metrics."""
-    con = sqlite3.connect(directory / "results.sqlite")
-    try:
-        raw = pd.read_sql_query("SELECT * FROM trials", con)
-    finally:
-        con.close()
+    """One row per stored trial: cell, swept parameters (``p:<key>``), status and metrics.
+
+    Raises
+    ------
+    ReportError
+        If ``results.sqlite`` is not a sweep store or a stored row is damaged.
+    """
+    path = directory / "results.sqlite"
+    raw = _stored(path)
     rows = []
     for _, r in raw.iterrows():
+        where = f"{path}: trial {r['key']}"
+        params = _json(r["params"], f"{where} params")
+        metrics = _json(r["row"], f"{where} row")
+        if not isinstance(params, dict) or not isinstance(metrics, dict | None):
+            raise ReportError(f"{where}: damaged row (params or metrics not a JSON object)")
         row = {
             "key": r["key"],
             "scenario": r["scenario"],
@@ -40,18 +86,10 @@ def load_sweep_results(directory: Path) -> pd.DataFrame:
             "error": r["error"],
             "seconds": r["seconds"],
         }
-        for k, v in json.loads(r["params"]).items():
+        for k, v in params.items():
             if k != "_sample":
                 row[f"p:{k}"] = v if not isinstance(v, list) else float(np.linalg.norm(v))
-        metrics = json.loads(r["row"]) if r["row"] not in (None, "null") else None
-        for k in (
-            "success",
-            "liftoff_velocity_error",
-            "pitch_error_at_liftoff",
-            "failure_reason",
-            "step_time_median_us",
-            "min_normal_force",
-        ):
+        for k in _METRICS:
             row[k] = metrics.get(k) if metrics else None
         if not metrics:
             row["success"] = False

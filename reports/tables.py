@@ -54,6 +54,22 @@ TABLES = {
         "Controller time per 1 kHz step (template + anchoring) [us]; steps over 1 ms; QP "
         "solves and their median solver time [us], measured in the closed loop.",
     ),
+    "solver": (
+        "Solver status",
+        [
+            "solves",
+            "solves_ok",
+            "solves_inaccurate",
+            "solves_time_limit",
+            "solves_infeasible",
+            "solves_error",
+            "fallbacks",
+        ],
+        "Solves by the solver's status (time_limit: an iteration or time limit) and those "
+        "that fell back (infeasible, time_limit or error: the backend's fallback, zero toe "
+        "force or the previous plan, was applied). A trial with more than 5 % of its solves "
+        "inaccurate or fallen back is not a success.",
+    ),
     "size": (
         "Problem size",
         ["qp_variables", "qp_constraints", "qp_nnz"],
@@ -61,6 +77,22 @@ TABLES = {
         "QP's objective upper triangle plus the orthogonality row; the MPC's nnz(H)).",
     ),
 }
+
+
+def _num(value: Any) -> float:
+    """``value`` as a float; NaN for a missing or non-numeric value."""
+    if isinstance(value, bool):
+        return float(value)
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _fixed(value: Any, digits: int = 3, scale: float = 1.0) -> str:
+    """``value * scale`` with ``digits`` decimals, ``n/a`` when missing."""
+    v = _num(value) * scale
+    return f"{v:.{digits}f}" if math.isfinite(v) else "n/a"
 
 
 def _fmt(value: Any) -> str:
@@ -96,6 +128,12 @@ def _row(df: pd.DataFrame, **match) -> pd.Series | None:
     return None if sel.empty else sel.iloc[0]
 
 
+def _claim_errors(claims: dict[str, Any]) -> dict[str, str]:
+    """The scenarios whose claims could not be computed (``claims.json``'s ``errors``)."""
+    errors = claims.get("errors")
+    return {str(k): str(v) for k, v in errors.items()} if isinstance(errors, dict) else {}
+
+
 def claims_table(results: Results) -> pd.DataFrame:
     """Each quantitative claim of the paper beside what this study measured, with a verdict."""
     df = results.summary
@@ -106,7 +144,7 @@ def claims_table(results: Results) -> pd.DataFrame:
 
     qp = _row(df, scenario="biped_leap", backend="traction_qp")
     if qp is not None:
-        nnz = qp["qp_nnz"]
+        nnz = _num(qp["qp_nnz"])
         add(
             "Sec. III-B QP size (nnz, two toes)",
             "11",
@@ -114,7 +152,7 @@ def claims_table(results: Results) -> pd.DataFrame:
             "reproduced" if nnz == 11 else "differs",
         )
     mpc = results.claims.get("mpc_paper_form")
-    if mpc:
+    if isinstance(mpc, dict) and "nnz_H" in mpc:
         nnz = mpc["nnz_H"]
         add(
             "App. D MPC nnz(H), N = 100",
@@ -136,29 +174,32 @@ def claims_table(results: Results) -> pd.DataFrame:
         add(
             "App. D MPC solve time",
             "about 120 ms (MATLAB, desktop)",
-            f"{_fmt(mono_mpc['solve_time_median_us'] / 1000)} ms median solve, "
+            f"{_fixed(mono_mpc['solve_time_median_us'], 2, 1e-3)} ms median solve, "
             f"{_fmt(mono_mpc['solves'])} re-plans per stance",
             "MPC far faster here (condensed, warm-started) but still 10-100x the QP",
         )
     dec = _row(df, scenario="monoped_leap", backend="decoupled", variant="paper")
     if dec is not None and mono_mpc is not None:
         gap = math.hypot(
-            dec["liftoff_vx"] - mono_mpc["liftoff_vx"], dec["liftoff_vz"] - mono_mpc["liftoff_vz"]
+            _num(dec["liftoff_vx"]) - _num(mono_mpc["liftoff_vx"]),
+            _num(dec["liftoff_vz"]) - _num(mono_mpc["liftoff_vz"]),
         )
         add(
             "MPC and hierarchical anchoring: 'similar performance' (Fig. 4)",
             "similar template traces",
-            f"liftoff velocities differ by {gap:.3f} m/s; pitch errors "
-            f"{dec['pitch_error_at_liftoff']:.3f} vs {mono_mpc['pitch_error_at_liftoff']:.3f} rad",
+            f"liftoff velocities differ by {_fixed(gap)} m/s; pitch errors "
+            f"{_fixed(dec['pitch_error_at_liftoff'])} vs "
+            f"{_fixed(mono_mpc['pitch_error_at_liftoff'])} rad",
             "reproduced" if gap < 0.3 else "not reproduced",
         )
     hop = _row(df, scenario="hopper_slip", backend="decoupled")
     if hop is not None:
+        rms = _num(hop["virtual_vs_template_rms_m"])
         add(
             "Anchored hopper resembles SLIP (Fig. 3)",
             "virtual CoM close to SLIP",
-            f"RMS gap virtual CoM vs SLIP {1000 * hop['virtual_vs_template_rms_m']:.2f} mm",
-            "reproduced" if hop["virtual_vs_template_rms_m"] < 0.01 else "weak",
+            f"RMS gap virtual CoM vs SLIP {_fixed(rms, 2, 1000)} mm",
+            "reproduced" if rms < 0.01 else "weak",
         )
     for variant in ("paper", "improved"):
         leap = _row(df, scenario="monoped_leap", backend="decoupled", variant=variant)
@@ -166,16 +207,18 @@ def claims_table(results: Results) -> pd.DataFrame:
             add(
                 f"Leap task met, decoupled + {variant} template (Fig. 4)",
                 "target liftoff velocity reached",
-                f"velocity error {leap['liftoff_velocity_error']:.3f} m/s, pitch error "
-                f"{leap['pitch_error_at_liftoff']:.3f} rad",
-                "met" if leap["success"] else "missed (see docs/errata.md E10)",
+                f"velocity error {_fixed(leap['liftoff_velocity_error'])} m/s, pitch error "
+                f"{_fixed(leap['pitch_error_at_liftoff'])} rad",
+                "met" if bool(leap["success"]) else "missed (see docs/errata.md E10)",
             )
     biped = df[(df["scenario"] == "biped_leap") & (df["status"] == "ok")]
     if not biped.empty:
         add(
             "Biped levels the pitch while servoing the CoM (Fig. 6)",
             "qualitative",
-            f"{int(biped['success'].sum())} of {len(biped)} runs within tolerance",
-            "reproduced" if bool(biped["success"].all()) else "partly",
+            f"{int(biped['success'].astype(bool).sum())} of {len(biped)} runs within tolerance",
+            "reproduced" if bool(biped["success"].astype(bool).all()) else "partly",
         )
+    for scenario, reason in _claim_errors(results.claims).items():
+        add(f"Claims of {scenario}", "", f"not computed: {reason}", "not computed")
     return pd.DataFrame(rows, columns=["claim", "paper", "this study", "verdict"])

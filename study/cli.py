@@ -5,7 +5,9 @@ Commands
 compare
     Run the study (every scenario x applicable backend x solver x variant), write the
     results, figures, ``report.html`` and ``report.pdf`` to ``--out`` (default
-    ``./study-output``).
+    ``./study-output``): a missing or empty folder, or with ``--force`` an earlier compare
+    output, whose files (and only those) are replaced (:mod:`study.outputs`). A trial that
+    fails is a row with its reason; the study goes on.
 list
     Scenarios and their variants, backends and their solvers, and whether each is available
     (and why not).
@@ -13,7 +15,9 @@ report DIR
     Re-render the report from stored results, without simulating (a sweep directory gets
     the sweep report).
 sweep --config FILE.toml
-    A robustness sweep (``study.sweep``): resumable SQLite store, local process pool or Dask.
+    A robustness sweep (``study.sweep``): resumable SQLite store, local process pool or Dask;
+    ``--dry-run`` (planned trials and a timed estimate), ``--limit N`` (a seeded subset),
+    ``--retry-errors``.
 bench
     Timing benchmarks in one process (``OPENBLAS_NUM_THREADS=1``), interleaved; prints a
     table of median / p90 / p99 / max [us] and, with ``--out DIR``, writes ``DIR/bench.json``.
@@ -25,40 +29,39 @@ The choices of ``--scenario``, ``--backend`` and ``--solver`` come from the regi
 (:data:`study.scenarios.SCENARIOS`, :func:`controllers.available_backends` and each
 backend's ``solvers``). User errors (unknown names, bad config keys or values, malformed
 TOML, unwritable paths) print one line ``error: ...`` to stderr and exit with code 2, before
-any work; there is no traceback.
+any work; there is no traceback. A file that cannot be written once the work started is one
+line too (exit code 2; what was written before is kept). ``--jobs`` is capped by the trials
+and the cores (said on one line of stderr when it is). Ctrl-C (SIGINT) and SIGTERM stop the
+worker processes and print one line (exit codes 130 and 143); workers die with the main
+process.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from common.errors import StudyError
+from common.files import write_atomic
 from common.suggest import unknown_choice
 from study.errors import UsageError
+from study.outputs import OutputFolder, probe_writable
+from study.workers import cores, worker_count
 
 if TYPE_CHECKING:
     from study.config import StudyConfig
 
 __all__ = ["build_parser", "main"]
-
-
-def _writable_dir(path: str) -> Path:
-    out = Path(path)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as err:
-        raise UsageError(f"--out {out}: cannot write there ({err.strerror})") from None
-    return out
 
 
 def _bar(desc: str) -> Any:
@@ -137,12 +140,27 @@ def _compare_config(args: argparse.Namespace) -> StudyConfig:
     return config
 
 
+def _capped(requested: int, work: int) -> int:
+    """:func:`study.workers.worker_count`, said on one line of stderr when it lowers
+    ``--jobs``."""
+    workers = worker_count(requested, work)
+    if workers < requested:
+        print(
+            f"--jobs {requested}: {workers} worker process{'es' * (workers > 1)} "
+            f"({work} trials, {cores()} cores)",
+            file=sys.stderr,
+        )
+    return workers
+
+
 def _compare(args: argparse.Namespace) -> int:
-    from reports import render_report
-    from study.runner import run_study
+    from reports import ReportError, render_report
+    from study.runner import plan_trials, run_study
 
     config = _compare_config(args)
-    out = _writable_dir(args.out)
+    folder = OutputFolder.prepare(args.out, force=args.force)
+    out = folder.path
+    jobs = _capped(args.jobs, len(plan_trials(config)))
     bar = _bar("compare")
 
     def progress(done: int, total: int) -> None:
@@ -152,16 +170,22 @@ def _compare(args: argparse.Namespace) -> int:
 
     start = time.perf_counter()
     try:
-        rows = run_study(config, out, jobs=args.jobs, progress=progress, argv=sys.argv)
+        rows = run_study(config, folder, jobs=jobs, progress=progress, argv=sys.argv)
     finally:
         if bar is not None:
             bar.close()
-    render_report(out, pdf=not args.no_pdf)
-    ok = sum(r["status"] == "ok" for r in rows)
+    folder.claim("report.html", *(("report.pdf",) if not args.no_pdf else ()))
+    try:
+        rendered = render_report(out, pdf=not args.no_pdf)
+    except ReportError as err:
+        raise UsageError(f"{err}; the results are kept in {out}") from None
+    folder.claim(*(str(p.relative_to(out)) for p in rendered.values()))
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "skipped", "failed", "error")}
     met = sum(bool(r["success"]) for r in rows if r["status"] == "ok")
     print(
-        f"{len(rows)} trials ({ok} run, {len(rows) - ok} skipped or failed), "
-        f"{met} met the task, in {time.perf_counter() - start:.1f} s"
+        f"{len(rows)} trials: {counts['ok']} run, {counts['skipped']} skipped, "
+        f"{counts['failed']} failed, {counts['error']} error; {met} met the task, "
+        f"in {time.perf_counter() - start:.1f} s"
     )
     print(
         f"wrote {out / 'summary.csv'}, {out / 'report.html'}"
@@ -208,18 +232,21 @@ def _report(args: argparse.Namespace) -> int:
         out = render_report(args.directory, pdf=not args.no_pdf)
     except ReportError as err:
         raise UsageError(str(err)) from None
-    print("wrote " + ", ".join(str(p) for p in out.values()))
+    print("wrote " + ", ".join(str(out[k]) for k in ("html", "pdf") if k in out))
     return 0
 
 
 def _bench(args: argparse.Namespace) -> int:
     from study.bench import print_table, run_benchmarks
 
-    out = _writable_dir(args.out) if args.out is not None else None
+    out = probe_writable(args.out) if args.out is not None else None
     results = run_benchmarks(repeats=args.repeats, quick=args.quick)
     print_table(results)
     if out is not None:
-        (out / "bench.json").write_text(json.dumps(results, indent=1))
+        try:
+            write_atomic(out / "bench.json", json.dumps(results, indent=1))
+        except OSError as err:
+            raise UsageError(f"cannot write {out / 'bench.json'} ({err.strerror})") from None
         print(f"wrote {out / 'bench.json'}")
     return 0
 
@@ -233,90 +260,114 @@ def _diff(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from concurrent.futures.process import BrokenProcessPool
-
     from study.sweep import load_sweep, run_sweep
+    from study.sweep.spec import planned_count
 
     spec = load_sweep(args.config)
-    factory = _executor_factory(args)
-    out = _writable_dir(args.out)
-    bar = _bar("sweep")
-
-    def progress(done: int, total: int, failures: int) -> None:
-        if bar is not None:
-            bar.total = total
-            bar.update(done - bar.n)
-            bar.set_postfix(failures=failures)
-
+    planned = planned_count(spec)
+    jobs = _capped(args.jobs, min(planned, args.limit or planned))
+    if args.dry_run:
+        return _dry_run(spec, args, jobs)
+    client = _dask_client(args, jobs) if args.scheduler or args.dask else None
     try:
-        outcome = run_sweep(spec, out, factory, progress)
-    except BrokenProcessPool as err:
-        print(
-            f"error: a worker process died ({err}); every finished trial is stored in "
-            f"{out / 'results.sqlite'}: run the same command again to resume",
-            file=sys.stderr,
-        )
-        return 1
+        out = probe_writable(args.out)
+        bar = _bar("sweep")
+
+        def progress(done: int, total: int, failures: int) -> None:
+            if bar is not None:
+                bar.total = total
+                bar.update(done - bar.n)
+                bar.set_postfix(failures=failures)
+
+        try:
+            outcome = run_sweep(
+                spec,
+                out,
+                _executor_factory(client, jobs),
+                progress,
+                retry_errors=args.retry_errors,
+                limit=args.limit,
+            )
+        finally:
+            if bar is not None:
+                bar.close()
     finally:
-        if bar is not None:
-            bar.close()
+        if client is not None:
+            _close_client(client)
+    chosen = f" ({outcome.selected} selected by --limit)" if args.limit else ""
     print(
-        f"{outcome.total} trials: {outcome.skipped} already stored, {outcome.computed} "
+        f"{outcome.total} trials{chosen}: {outcome.skipped} already stored, {outcome.computed} "
         f"computed in {outcome.seconds:.1f} s, {outcome.errors} with status error; "
         f"results in {out / 'results.sqlite'}"
     )
     return 0
 
 
-def _executor_factory(args: argparse.Namespace) -> Callable[[], Any] | None:
-    """A concurrent.futures executor factory: process pool, local Dask or a Dask scheduler."""
-    if args.scheduler or args.dask:
+def _dry_run(spec: Any, args: argparse.Namespace, jobs: int) -> int:
+    """``sweep --dry-run``: the planned trials, those stored and to run, and an estimate of
+    the time from one timed trial per cell (nothing is stored)."""
+    from study.sweep import estimate_sweep
+
+    plan = estimate_sweep(spec, Path(args.out) if args.out.strip() else None, args.limit)
+    chosen = f", {plan.selected} selected by --limit" if args.limit else ""
+    print(
+        f"{plan.planned} trials planned{chosen}: {plan.stored} already stored, {plan.todo} "
+        f"to run; about {plan.seconds / jobs:.0f} s on {jobs} worker process"
+        f"{'es' * (jobs > 1)} (one timed trial per cell: {plan.sample})"
+    )
+    return 0
+
+
+def _dask_client(args: argparse.Namespace, jobs: int) -> Any:
+    """A Dask client: of the scheduler at ``--scheduler`` (connected within ``--timeout``
+    seconds, whatever listens there) or of a local cluster of ``jobs`` workers."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise UsageError("Dask needs distributed: pip install 'anchoring-study[dask]'") from None
+    if not args.scheduler:
+        cluster = LocalCluster(
+            n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        return Client(cluster)
+    where = f"--scheduler {args.scheduler}"
+    result: dict[str, Any] = {}
+
+    def connect() -> None:  # in a thread: a non-Dask listener never finishes the handshake
         try:
-            from distributed import Client, LocalCluster
-        except ImportError:
-            raise UsageError(
-                "Dask needs distributed: pip install 'anchoring-study[dask]'"
-            ) from None
-        if args.scheduler:
-            try:
-                client = Client(args.scheduler, timeout=args.timeout)
-            except (OSError, TimeoutError) as err:
-                raise UsageError(
-                    f"--scheduler {args.scheduler}: no answer within {args.timeout:g} s ({err})"
-                ) from None
-        else:
-            cluster = LocalCluster(
-                n_workers=args.jobs, threads_per_worker=1, processes=True, dashboard_address=None
-            )
-            client = Client(cluster)
+            result["client"] = Client(args.scheduler, timeout=args.timeout)
+        except Exception as err:
+            result["error"] = err
 
-        def factory() -> _DaskExecutor:
-            return _DaskExecutor(client)
+    thread = threading.Thread(target=connect, name="dask-connect", daemon=True)
+    thread.start()
+    thread.join(args.timeout + 1.0)
+    if "client" in result:
+        return result["client"]
+    err = result.get("error")
+    if isinstance(err, ValueError):
+        raise UsageError(f"{where}: not a scheduler address, e.g. tcp://host:8786 ({err})")
+    cause = f" ({' '.join(str(err).split())})" if err is not None else ""
+    raise UsageError(f"{where}: no answer within {args.timeout:g} s{cause}")
 
-        return factory
-    if args.jobs > 1:
-        from concurrent.futures import ProcessPoolExecutor
 
-        return lambda: ProcessPoolExecutor(max_workers=args.jobs)
+def _close_client(client: Any) -> None:
+    cluster = getattr(client, "cluster", None)
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+def _executor_factory(client: Any, jobs: int) -> Callable[[], Any] | None:
+    """A concurrent.futures executor factory: the Dask client's, a process pool of ``jobs``
+    workers (:func:`study.workers.process_pool`), or None (this process)."""
+    if client is not None:
+        return lambda: client.get_executor(pure=False)
+    if jobs > 1:
+        from study.workers import process_pool
+
+        return lambda: process_pool(jobs)
     return None
-
-
-class _DaskExecutor:
-    """A Dask client's concurrent.futures executor that also closes the client."""
-
-    def __init__(self, client: Any) -> None:
-        self.client = client
-        self.executor = client.get_executor(pure=False)
-
-    def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
-        return self.executor.submit(fn, *args)
-
-    def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
-        self.executor.shutdown(wait=wait)
-        cluster = getattr(self.client, "cluster", None)
-        self.client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 def _positive_int(text: str) -> int:
@@ -329,6 +380,18 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _bounded_int(high: int) -> Callable[[str], int]:
+    """An argparse type: an integer from 1 to ``high``."""
+
+    def parse(text: str) -> int:
+        value = _positive_int(text)
+        if value > high:
+            raise argparse.ArgumentTypeError(f"{value} is out of range; allowed: 1 to {high}")
+        return value
+
+    return parse
+
+
 def _nonnegative_float(text: str) -> float:
     try:
         value = float(text)
@@ -339,11 +402,36 @@ def _nonnegative_float(text: str) -> float:
     return value
 
 
+#: Longest ``--timeout`` accepted [s].
+MAX_TIMEOUT = 3600.0
+#: Most ``bench --repeats`` (one float per sample and benchmark).
+MAX_REPEATS = 1_000_000
+
+
+def _timeout(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and 0 < value <= MAX_TIMEOUT):
+        raise argparse.ArgumentTypeError(
+            f"{value:g} is out of range; allowed: > 0 and <= {MAX_TIMEOUT:g} s"
+        )
+    return value
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (exit code 2, no usage dump)."""
+    """argparse with one-line errors (exit code 2, no usage dump) and "did you mean" for
+    every choice (subcommands included)."""
 
     def error(self, message: str):  # type: ignore[override]
         self.exit(2, f"error: {self.prog}: {message}\n")
+
+    def _check_value(self, action: argparse.Action, value: Any) -> None:
+        choices = action.choices
+        if choices is not None and value not in choices:
+            kind = action.dest if action.dest != argparse.SUPPRESS else "choice"
+            raise argparse.ArgumentError(action, unknown_choice(kind, value, choices))
 
 
 def _choice(kind: str, allowed: Iterable[str]) -> Callable[[str], str]:
@@ -390,7 +478,18 @@ def _add_compare(sub: Any, jobs: int) -> None:
         help="run only this solver (repeatable) with each selected backend that accepts it: "
         + "; ".join(f"{b}: {', '.join(s)}" for b, s in _solvers().items()),
     )
-    cmp_.add_argument("--out", default="study-output", help="output directory")
+    cmp_.add_argument(
+        "--out",
+        default="study-output",
+        help="output folder: missing or empty (results are never mixed), or an earlier "
+        "compare output with --force",
+    )
+    cmp_.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an earlier compare output in --out: the files it wrote (listed in "
+        "its outputs.json) are removed first, any other file is kept",
+    )
     cmp_.add_argument("--config", help="TOML file with config sections")
     cmp_.add_argument(
         "--set",
@@ -408,15 +507,37 @@ def _add_compare(sub: Any, jobs: int) -> None:
 def _add_sweep(sub: Any, jobs: int) -> None:
     sw = sub.add_parser("sweep", help="robustness sweep (resumable; local pool or Dask)")
     sw.add_argument("--config", required=True, help="sweep TOML file (see sweeps/example.toml)")
-    sw.add_argument("--out", default="sweep-output", help="output directory")
+    sw.add_argument(
+        "--out",
+        default="sweep-output",
+        help="output folder (resumable: a rerun computes only what is not stored)",
+    )
     _add_jobs(sw, jobs, "worker processes (local pool or local Dask cluster)")
     sw.add_argument("--dask", choices=("local",), help="run on a local Dask cluster")
     sw.add_argument("--scheduler", help="address of an existing Dask scheduler, tcp://host:port")
     sw.add_argument(
         "--timeout",
-        type=float,
+        type=_timeout,
         default=10.0,
-        help="seconds to wait for the Dask scheduler (default 10)",
+        help=f"seconds to wait for the Dask scheduler, up to {MAX_TIMEOUT:g} (default 10)",
+    )
+    sw.add_argument(
+        "--retry-errors",
+        action="store_true",
+        help="run the trials stored with status error again",
+    )
+    sw.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="print the planned trials, those already stored and an estimate of the time "
+        "(one timed trial per cell); store nothing",
+    )
+    sw.add_argument(
+        "--limit",
+        type=_positive_int,
+        metavar="N",
+        help="run only N trials of the plan, a subset drawn with the sweep's seed (the same "
+        "every time; for smoke tests)",
     )
     sw.set_defaults(func=_sweep)
 
@@ -442,9 +563,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--out", help="write DIR/bench.json")
     bench.add_argument(
         "--repeats",
-        type=_positive_int,
+        type=_bounded_int(MAX_REPEATS),
         default=2000,
-        help="samples per micro-benchmark (default 2000)",
+        help=f"samples per micro-benchmark, up to {MAX_REPEATS} (default 2000)",
     )
     bench.add_argument("--quick", action="store_true", help="fewer samples (smoke test)")
     bench.set_defaults(func=_bench)
@@ -465,21 +586,51 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C's KeyboardInterrupt (the same clean-up
+    runs: workers stopped, finished results kept)."""
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    raise Terminated
+
+
+def _kept(args: argparse.Namespace) -> str:
+    """Where the finished trials of an interrupted ``compare`` or ``sweep`` are."""
+    if args.func is _compare:
+        return f"; the finished trials are kept in {args.out} (--force runs it again)"
+    if args.func is _sweep:
+        return f"; every finished trial is stored in {args.out}: run the same command to resume"
+    return ""
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the process exit code (2 for user errors)."""
+    """Entry point; returns the process exit code (2 for user errors, 130 after SIGINT, 143
+    after SIGTERM)."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as stop:  # argparse: --help (0) or a bad option (2, one line)
         return int(stop.code or 0)
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if in_main else None
     try:
         return int(args.func(args))
     except StudyError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except Terminated:
+        print(f"terminated (SIGTERM){_kept(args)}", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        print(f"interrupted{_kept(args)}", file=sys.stderr)
         return 130
+    except BrokenProcessPool as err:  # a worker was killed (out of memory, a signal)
+        print(f"error: a worker process died ({err}){_kept(args)}", file=sys.stderr)
+        return 1
     except BrokenPipeError:  # the reader went away (``... | head``): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, previous)

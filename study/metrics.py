@@ -5,11 +5,19 @@ Columns of ``summary.csv`` (units; NaN where a column does not apply):
 =============================  ==========================================================
 scenario, backend, solver,     what ran (solver '' for backends without one)
 variant
-status                         ``ok`` (simulated), ``skipped`` (unsupported pairing),
-                               ``failed`` (the trial ended on an error)
+status                         ``ok`` (simulated: the controller ran), ``skipped``
+                               (unsupported pairing), ``failed`` (the trial ended on an
+                               error the project checks for: a refusal or bad input found
+                               while building it, a controller or plant error event, or a
+                               trial that ended before its first control step), ``error``
+                               (an unexpected exception inside the trial, recorded as
+                               ``Type: message``; the study goes on)
 success                        task met: liftoff with |v - v*| <= success_velocity_tol and
-                               |phi - phi*| <= success_pitch_tol (hopper: pitch only)
-failure_reason                 why not (terminal event, skip reason, or the missed bound)
+                               |phi - phi*| <= success_pitch_tol (hopper: pitch only), and
+                               at most :data:`MAX_DEGRADED_FRACTION` of the solves
+                               inaccurate or fallen back
+failure_reason                 why not (terminal event, skip reason, the missed bound, the
+                               solver's degraded solves, or the exception)
 liftoff_time_s                 [s]
 liftoff_vx, liftoff_vz         CoM velocity at liftoff [m/s]
 target_vx, target_vz           target liftoff velocity [m/s]
@@ -33,7 +41,19 @@ solves                         QP solves (traction QP: per stance step; MPC: re-
 solve_time_median_us           median solver time per solve [us]
 qp_variables, qp_constraints,  the backend's problem size; qp_nnz in the paper's counting
 qp_nnz                         (QP: objective upper triangle + orthogonality row; MPC: nnz H)
+solves_ok, solves_inaccurate,  solves by the backend's status (:class:`controllers.Status`;
+solves_time_limit,             time_limit: an iteration or time limit); every stance step of
+solves_infeasible,             a pointwise solver backend is one solve, a horizon backend's
+solves_error                   re-plans are its solves; 0 without a solver
+fallbacks                      solves whose result the backend did not use (status
+                               infeasible, time_limit or error): it applied its fallback
+                               instead (traction_qp: zero toe force; mpc: the previous plan
+                               or zero force). An inaccurate solution that was used counts
+                               in ``solves_inaccurate`` only.
 =============================  ==========================================================
+
+The trajectory's ``status`` column holds the status name of each stance step (``ok``,
+``inaccurate``, ...; empty in flight), not its code.
 """
 
 from __future__ import annotations
@@ -43,6 +63,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from controllers import Status
 from controllers.stack import MODE_CODES
 from controllers.templates.models import Rollout
 from controllers.templates.state import template_state
@@ -53,6 +74,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
 __all__ = [
+    "MAX_DEGRADED_FRACTION",
     "SUMMARY_COLUMNS",
     "TIMING_COLUMNS",
     "skipped_row",
@@ -69,7 +91,8 @@ SUMMARY_COLUMNS = [
     "virtual_vs_template_rms_m", "min_normal_force", "max_friction_ratio", "cone_violations",
     "step_time_median_us", "step_time_p90_us", "step_time_p99_us", "step_time_max_us",
     "deadline_misses", "solves", "solve_time_median_us", "qp_variables", "qp_constraints",
-    "qp_nnz",
+    "qp_nnz", "solves_ok", "solves_inaccurate", "solves_time_limit", "solves_infeasible",
+    "solves_error", "fallbacks",
 ]  # fmt: skip
 
 #: Columns that hold wall-clock measurements (they differ between identical runs).
@@ -79,6 +102,16 @@ TIMING_COLUMNS = [c for c in SUMMARY_COLUMNS if "time" in c and c != "liftoff_ti
 
 NAN = math.nan
 _MODE_NAMES = {v: k for k, v in MODE_CODES.items()}
+
+#: Largest fraction of a trial's solves that may be inaccurate or fallen back (``fallbacks``)
+#: for the trial to count as a success: beyond it the task was met on something other than
+#: the backend's own solutions, and the failure reason says so.
+MAX_DEGRADED_FRACTION = 0.05
+
+#: The status names in the order of their codes (the stack logs the index in ``Status``).
+_STATUS_NAMES = [s.value for s in Status]
+#: Statuses whose solution the backend replaced by its fallback.
+_FALLBACK_STATUSES = ("infeasible", "time_limit", "error")
 
 
 def virtual_com_series(run: ScenarioRun) -> dict[str, np.ndarray]:
@@ -122,7 +155,9 @@ def trajectory_table(
     virtual = virtual if virtual is not None else virtual_com_series(run)
     for key in ("rx", "rz", "rvx", "rvz"):
         df[key] = virtual[key]
-    df["step_time_us"] = diag["controller_time_s"] * 1e6
+    df["step_time_us"] = diag.get("controller_time_s", np.full(len(df), NAN)) * 1e6
+    if "status" in df:
+        df["status"] = _status_names(df["status"].to_numpy())
     tr = run.trajectory
     c, s = np.cos(tr.x[:, 2]), np.sin(tr.x[:, 2])
     for j, leg in enumerate(run.plant.legs):  # hip positions, for drawing the robot
@@ -228,7 +263,8 @@ def _outcome(
             status = "failed"
     lo = run.liftoff
     if (lo is None or lo.x is None or lo.xdot is None) and not terminal:
-        reasons.append(f"no liftoff before t = {tr.t[-1] if len(tr.t) else 0:.3f} s")
+        end = tr.final_state.t if tr.final_state is not None else tr.t[-1]
+        reasons.append(f"no liftoff before t = {end:.3f} s")
     if lo is not None:
         if row["pitch_error_at_liftoff"] > pitch_tol:
             reasons.append(f"pitch error {row['pitch_error_at_liftoff']:.3f} rad > {pitch_tol:g}")
@@ -302,6 +338,64 @@ def _solver_metrics(run: ScenarioRun) -> dict[str, Any]:
     return out
 
 
+# ----------------------------------------------------------------------------- solver status
+def _status_names(codes: np.ndarray) -> list[str]:
+    """The status name of each logged code ('' where no status was logged: flight)."""
+    return [
+        _STATUS_NAMES[int(c)] if math.isfinite(c) and 0 <= c < len(_STATUS_NAMES) else ""
+        for c in codes
+    ]
+
+
+def _solve_mask(run: ScenarioRun) -> np.ndarray:
+    """The steps that were solves: a horizon backend's re-plans, every stance step of a
+    pointwise backend with a solver; none without a solver."""
+    tr = run.trajectory
+    status = tr.diagnostics.get("status")
+    if status is None or not run.solver:
+        return np.zeros(len(tr), dtype=bool)
+    if run.capabilities.horizon:
+        return tr.diagnostics.get("replanned", np.zeros(len(tr))) == 1
+    return np.isfinite(status)
+
+
+def _status_metrics(run: ScenarioRun) -> dict[str, int]:
+    """``solves_<status>`` for every status and ``fallbacks`` (module docstring)."""
+    mask = _solve_mask(run)
+    names = _status_names(run.trajectory.diagnostics["status"][mask]) if mask.any() else []
+    out = {f"solves_{name}": names.count(name) for name in _STATUS_NAMES}
+    out["fallbacks"] = sum(names.count(name) for name in _FALLBACK_STATUSES)
+    return out
+
+
+def _degraded_outcome(row: dict[str, Any]) -> dict[str, Any]:
+    """Not a success when more than :data:`MAX_DEGRADED_FRACTION` of the solves were
+    inaccurate or fell back; the reason names the counts ({} when within the bound)."""
+    solved = sum(row[f"solves_{name}"] for name in _STATUS_NAMES)
+    degraded = row["solves_inaccurate"] + row["fallbacks"]
+    if not solved or degraded <= MAX_DEGRADED_FRACTION * solved:
+        return {}
+    reason = (
+        f"solver: {degraded} of {solved} solves degraded ({row['solves_inaccurate']} "
+        f"inaccurate, {row['fallbacks']} fell back; allowed: "
+        f"{MAX_DEGRADED_FRACTION:.0%})"
+    )
+    earlier = row["failure_reason"]
+    return {"success": False, "failure_reason": f"{earlier}; {reason}" if earlier else reason}
+
+
+# ----------------------------------------------------------------------------- no control step
+def _empty_trial_outcome(run: ScenarioRun) -> dict[str, Any]:
+    """A trial that logged no control step (it ended at its start: a fall, a slip or a
+    release in the initial state) is ``failed``, its reason the events at t = 0."""
+    events = "; ".join(f"{e.name} ({e.cause})" for e in run.trajectory.events) or "no event"
+    return {
+        "status": "failed",
+        "success": False,
+        "failure_reason": f"ended at its start, before the first control step: {events}",
+    }
+
+
 def summary_row(
     run: ScenarioRun,
     success_velocity_tol: float,
@@ -311,11 +405,15 @@ def summary_row(
 ) -> dict[str, Any]:
     """One ``summary.csv`` row for a simulated trial (see the module docstring): the
     liftoff state, the scenario's own metrics (:meth:`Scenario.metrics`), the outcome
-    against the tolerances [m/s, rad], stance, traction, timing (``deadline`` [s]) and
-    solver metrics."""
-    virtual = virtual if virtual is not None else virtual_com_series(run)
+    against the tolerances [m/s, rad], stance, traction, timing (``deadline`` [s]), solver
+    metrics and the solver status counts (a trial with too many degraded solves is not a
+    success). A trial that logged no control step is ``failed``."""
     row = _blank_row(run.scenario, run.backend, run.solver, run.variant)
     row["pitch_target"] = run.phi_target
+    if not len(run.trajectory):
+        row.update(_empty_trial_outcome(run))
+        return row
+    virtual = virtual if virtual is not None else virtual_com_series(run)
     row.update(_liftoff_metrics(run))
     row.update(get_scenario(run.scenario).metrics(run))
     row.update(_outcome(run, row, success_velocity_tol, success_pitch_tol))
@@ -323,6 +421,8 @@ def summary_row(
     row.update(_traction_metrics(run))
     row.update(_timing_metrics(run, deadline))
     row.update(_solver_metrics(run))
+    row.update(_status_metrics(run))
+    row.update(_degraded_outcome(row))
     return row
 
 

@@ -5,7 +5,15 @@ Output directory layout (stable; tests and downstream users parse it):
 ``trajectories/<scenario>__<backend>[__<solver>][__<variant>].csv``, ``claims.json`` (the
 numbers behind the paper-vs-study table), ``config.toml`` (resolved), ``provenance.json``,
 ``scenarios.json`` (what each scenario declares: template, variants, report figures), and
-what :mod:`reports` renders: ``figures/``, ``report.html``, ``report.pdf``.
+what :mod:`reports` renders: ``figures/``, ``report.html``, ``report.pdf``; ``outputs.json``
+lists every file the run wrote (:mod:`study.outputs`).
+
+Every trial is isolated: whatever it raises becomes its row (status ``failed`` for the
+project's own errors while building it, ``error`` with ``Type: message`` for anything else)
+and the study goes on. Every file is written atomically; ``config.toml``,
+``provenance.json`` (with ``planned_trials``) and ``scenarios.json`` first, then after each
+finished trial its trajectory and the whole ``summary.csv`` / ``summary.json`` so far (rows
+in plan order), so an interrupted run keeps every finished trial; ``claims.json`` last.
 """
 
 from __future__ import annotations
@@ -16,8 +24,8 @@ import os
 import platform
 import subprocess
 import sys
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Generator
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import metadata
@@ -38,9 +46,19 @@ from study.metrics import (
     trajectory_table,
     virtual_com_series,
 )
+from study.outputs import OutputFolder
 from study.scenarios import ScenarioRun, get_scenario
+from study.workers import process_pool, stop_pool
 
-__all__ = ["Trial", "plan_trials", "provenance", "run_study", "trial_name"]
+__all__ = [
+    "Trial",
+    "TrialOutcome",
+    "execute",
+    "plan_trials",
+    "provenance",
+    "run_study",
+    "trial_name",
+]
 
 PACKAGES = (
     "numpy",
@@ -137,27 +155,40 @@ def run_trial(
     )
 
 
-def execute(config: StudyConfig, trial: Trial, out_dir: str | None) -> dict[str, Any]:
-    """Run a trial (or record why not) and write its trajectory; returns its summary row."""
+@dataclass(frozen=True)
+class TrialOutcome:
+    """What one trial left: its summary row and its trajectory table as CSV text (None when
+    it did not simulate)."""
+
+    row: dict[str, Any]
+    trajectory: str | None = None
+
+
+def _reason(err: BaseException) -> str:
+    """``Type: message`` on one line."""
+    return " ".join(f"{type(err).__name__}: {err}".split())
+
+
+def execute(config: StudyConfig, trial: Trial) -> TrialOutcome:
+    """Run a trial (or record why not); never raises an ``Exception`` (module docstring)."""
     s = config.study
     identity = (trial.scenario, trial.backend, trial.solver, trial.variant)
-    reason = support_reason(config, trial)
-    if reason:
-        return skipped_row(*identity, reason)
     try:
+        reason = support_reason(config, trial)
+        if reason:
+            return TrialOutcome(skipped_row(*identity, reason))
         run = run_trial(config, trial)
     except StudyError as err:  # a refusal or bad input found while building the trial
-        return skipped_row(*identity, f"{type(err).__name__}: {err}", status="failed")
-    virtual = virtual_com_series(run)
-    row = summary_row(run, s.success_velocity_tol, s.success_pitch_tol, s.deadline, virtual)
-    if out_dir is not None:
-        table = trajectory_table(run, virtual)
-        table.to_csv(Path(out_dir) / "trajectories" / f"{trial_name(trial)}.csv", index=False)
-    return row
-
-
-def _execute_star(args):
-    return execute(*args)
+        return TrialOutcome(skipped_row(*identity, _reason(err), status="failed"))
+    except Exception as err:  # anything else: recorded with its reason, the study goes on
+        return TrialOutcome(skipped_row(*identity, _reason(err), status="error"))
+    try:
+        virtual = virtual_com_series(run)
+        row = summary_row(run, s.success_velocity_tol, s.success_pitch_tol, s.deadline, virtual)
+        table = trajectory_table(run, virtual).to_csv(index=False)
+    except Exception as err:  # the metrics of this trial failed: so did the trial
+        return TrialOutcome(skipped_row(*identity, _reason(err), status="error"))
+    return TrialOutcome(row, table)
 
 
 def _git_commit() -> str:
@@ -214,22 +245,28 @@ def _json_safe(value):
     return value
 
 
-def write_summary(rows: list[dict[str, Any]], out: Path) -> None:
-    """``summary.csv`` and ``summary.json`` (NaN -> empty cell / null)."""
+def summary_files(rows: list[dict[str, Any]]) -> tuple[str, str]:
+    """The text of ``summary.csv`` and ``summary.json`` (NaN -> empty cell / null)."""
     import pandas as pd
 
-    df = pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
-    df.to_csv(out / "summary.csv", index=False)
+    csv = pd.DataFrame(rows, columns=SUMMARY_COLUMNS).to_csv(index=False)
     clean = [{k: _json_safe(r.get(k)) for k in SUMMARY_COLUMNS} for r in rows]
-    (out / "summary.json").write_text(json.dumps(clean, indent=1))
+    return csv, json.dumps(clean, indent=1)
 
 
 def claims(config: StudyConfig) -> dict[str, Any]:
     """Numbers that are not trial rows, from every scenario of the study
-    (:meth:`study.scenarios.base.Scenario.claims`)."""
+    (:meth:`study.scenarios.base.Scenario.claims`); a scenario whose claims raise is listed
+    under ``errors`` with the reason."""
     out: dict[str, Any] = {}
+    errors: dict[str, str] = {}
     for name in config.study.scenarios:
-        out.update(get_scenario(name).claims(config))
+        try:
+            out.update(get_scenario(name).claims(config))
+        except Exception as err:  # recorded (the report shows it); the other claims stay
+            errors[name] = _reason(err)
+    if errors:
+        out["errors"] = errors
     return out
 
 
@@ -248,33 +285,72 @@ def scenario_manifest(config: StudyConfig) -> dict[str, Any]:
     return out
 
 
+def _outcomes(
+    config: StudyConfig, trials: list[Trial], jobs: int
+) -> Generator[tuple[int, TrialOutcome], None, None]:
+    """(plan index, outcome) of every trial in completion order, on ``jobs`` worker
+    processes (:func:`study.workers.process_pool`) or in this one; an interruption stops
+    the workers at once."""
+    if jobs <= 1:
+        for index, trial in enumerate(trials):
+            yield index, execute(config, trial)
+        return
+    pool = process_pool(jobs)
+    try:
+        futures = {pool.submit(execute, config, t): i for i, t in enumerate(trials)}
+        for future in as_completed(futures):
+            yield futures.pop(future), future.result()
+    except BaseException:  # an interruption, a write failure of the caller, a dead worker
+        stop_pool(pool)
+        raise
+    pool.shutdown()
+
+
 def run_study(
     config: StudyConfig,
-    out_dir: str | Path,
+    out: OutputFolder,
     jobs: int = 1,
     progress: Callable[[int, int], None] | None = None,
     argv: list[str] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run every trial of ``config``, write the outputs to ``out_dir``; returns the rows."""
-    out = Path(out_dir)
-    (out / "trajectories").mkdir(parents=True, exist_ok=True)
-    (out / "config.toml").write_text(to_toml(config))
-    (out / "provenance.json").write_text(json.dumps(provenance(config, argv), indent=1))
-    (out / "scenarios.json").write_text(json.dumps(scenario_manifest(config), indent=1))
+    """Run every trial of ``config`` and write the outputs to ``out`` as they finish (module
+    docstring); returns the rows in plan order.
+
+    Parameters
+    ----------
+    config : StudyConfig
+        The resolved config.
+    out : OutputFolder
+        The prepared ``--out`` folder.
+    jobs : int
+        Worker processes (1: this process); the caller caps it
+        (:func:`study.workers.worker_count`).
+    progress : callable, optional
+        ``progress(done, total)`` after each finished trial.
+    argv : list of str, optional
+        The command line recorded in ``provenance.json``.
+    """
     trials = plan_trials(config)
-    args = [(config, t, str(out)) for t in trials]
-    rows: list[dict[str, Any]] = []
-    if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for i, row in enumerate(pool.map(_execute_star, args)):
-                rows.append(row)
-                if progress:
-                    progress(i + 1, len(trials))
-    else:
-        for i, a in enumerate(args):
-            rows.append(execute(*a))
+    names = [f"trajectories/{trial_name(t)}.csv" for t in trials]
+    out.claim("config.toml", "provenance.json", "scenarios.json", "summary.csv", "summary.json")
+    out.claim(*names, "claims.json")
+    out.write("config.toml", to_toml(config))
+    record = {**provenance(config, argv), "planned_trials": len(trials)}
+    out.write("provenance.json", json.dumps(record, indent=1))
+    out.write("scenarios.json", json.dumps(scenario_manifest(config), indent=1))
+    rows: dict[int, dict[str, Any]] = {}
+    generator = _outcomes(config, trials, jobs)
+    try:
+        for index, outcome in generator:
+            rows[index] = outcome.row
+            if outcome.trajectory is not None:
+                out.write(names[index], outcome.trajectory)
+            csv, data = summary_files([rows[i] for i in sorted(rows)])
+            out.write("summary.csv", csv)
+            out.write("summary.json", data)
             if progress:
-                progress(i + 1, len(trials))
-    write_summary(rows, out)
-    (out / "claims.json").write_text(json.dumps(claims(config), indent=1))
-    return rows
+                progress(len(rows), len(trials))
+    finally:
+        generator.close()  # stops the workers if the loop above ended early
+    out.write("claims.json", json.dumps(claims(config), indent=1))
+    return [rows[i] for i in sorted(rows)]

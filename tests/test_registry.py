@@ -165,7 +165,7 @@ def test_a_newly_registered_backend_joins_the_study(monkeypatch):
     )
     config = load_config(overrides=["study.backends=toy", "study.scenarios=monoped_leap"])
     assert config.study.backends == ("toy",)
-    row = execute(config, Trial("monoped_leap", "toy", "", "improved"), None)
+    row = execute(config, Trial("monoped_leap", "toy", "", "improved")).row
     assert row["status"] == "ok" and row["success"]
 
 
@@ -185,7 +185,7 @@ def test_a_newly_registered_scenario_joins_the_study():
     try:
         config = load_config(overrides=["study.scenarios=toy_hop", "toy_hop.phi_target=-0.9"])
         assert config.section("toy_hop").phi_target == -0.9
-        row = execute(config, Trial("toy_hop", "decoupled", "", ""), None)
+        row = execute(config, Trial("toy_hop", "decoupled", "", "")).row
     finally:
         del scenarios.SCENARIOS["toy_hop"]
     assert row["scenario"] == "toy_hop" and row["status"] == "ok"

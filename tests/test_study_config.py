@@ -70,7 +70,7 @@ def test_set_values_take_the_field_type(override, value):
         ("monoped_leap.target_velocity=1,2,3", "allowed: 2 values"),
         ("monoped_leap.tuned_q_push=1,2", "tuned_q_push has shape (2,)"),
         ("monoped_leap.tuned_r_push=1,-1,0", "tuned_r_push = [1.0, -1.0, 0.0]; allowed: 3"),
-        ("hopper_slip.substeps=0", "hopper_slip.substeps = 0; allowed: an integer >= 1"),
+        ("hopper_slip.substeps=0", "hopper_slip.substeps = 0; allowed: an integer from 1 to 100"),
         ("biped_leap.t_final=0", "biped_leap.t_final = 0 s is out of range"),
         ("biped_leap.phi_target=1.0", "biped_leap.phi_target = 1 rad is out of range"),
         ("monoped_leap.k_v=-1", "monoped_leap.k_v = -1 N s/m is out of range"),

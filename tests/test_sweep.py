@@ -156,7 +156,7 @@ def test_zero_mismatch_point_reproduces_compare(tmp_path):
     spec = load_sweep(write(tmp_path, SMALL.replace("[-0.2, 0.2]", "[0.0]")))
     run_sweep(spec, tmp_path / "o")
     (swept,) = rows(tmp_path / "o" / "results.sqlite").values()
-    reference = execute(StudyConfig(), Trial("monoped_leap", "decoupled", "", "improved"), None)
+    reference = execute(StudyConfig(), Trial("monoped_leap", "decoupled", "", "improved")).row
     for col in TIMING_COLUMNS:
         reference.pop(col)
     ref = {k: (None if isinstance(v, float) and v != v else v) for k, v in reference.items()}

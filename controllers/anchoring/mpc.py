@@ -16,8 +16,10 @@ Two QP forms with the same optimum:
 
 Mode weights Q = P and R for ``wait`` and ``push`` are App. D's; the target y* comes from the
 template controller's command: a constant per-mode target (``reference="constant"``) or the
-template's own rollout over the horizon (``reference="rollout"``). On a solver failure the
-previous plan, shifted, is used (``fallback="previous plan"``) or zero force if none.
+template's own rollout over the horizon (``reference="rollout"``). On a solver failure (a
+failed status, or an exception from the solver or LAPACK, reported as status ERROR with its
+message) the previous plan, shifted, is used (``fallback="previous plan"``) or zero force if
+none; a solver that raised is set up afresh at the next re-plan.
 
 The control period comes with every stance's :class:`~controllers.interface.AnchoringTask`;
 the re-plan period must be a multiple of it. The friction coefficient mu of the rows is the
@@ -352,8 +354,14 @@ class MPCBackend(AnchoringBackend):
         cost = self._condense(lin, y0, ref, q, r)
         h, f, a, lower, upper = self._qp(cost)
         build = time.perf_counter() - start
-        x, status, iters, update, solve_time, path = self._solve_dense(h, f, a, lower, upper)
         size = self._structural_size(mode, cost, h, a)
+        try:
+            x, status, iters, update, solve_time, path = self._solve_dense(h, f, a, lower, upper)
+        except Exception as err:  # a solver or LAPACK failure: fall back (see _store)
+            self.solver = self.box = None  # set up afresh at the next re-plan
+            nan = np.full((self.N, 2), np.nan)
+            reason = " ".join(f"{type(err).__name__}: {err}".split())
+            return _Plan(nan, Status.ERROR, 0, build, 0.0, size, self.options.solver, reason)
         return _Plan(self._forces(x), status, iters, build + update, solve_time, size, path)
 
     def _plan_reference(self, start: float, lin, y0, ref, q, r) -> _Plan:

@@ -75,18 +75,24 @@ class ScenarioConfig:
         Pitch gains of (15) [N m/rad, N m s/rad], kp > 0, kd >= 0; every backend and the
         improved leap planner receive them.
     t_final : float
-        Longest simulated time [s], > 0; the trial ends at the first liftoff.
+        Longest simulated time [s], at least one control period and at most
+        ``MAX_CONTROL_STEPS`` of them; the trial ends at the first liftoff.
     control_rate : float
         Control (zero-order hold) rate [Hz], > 0 (the paper: 1 kHz); its period reaches the
         backend.
     substeps : int
-        RK4 steps per control period, >= 1.
+        RK4 steps per control period, 1 to ``MAX_SUBSTEPS``.
     contact_model : {"pinned", "unilateral"}
         Toe contact model (the paper's simulations: pinned).
     """
 
     #: Largest |phi_target| and |phi_initial| the scenario accepts [rad].
     PHI_LIMIT: ClassVar[float] = 1.5
+    #: Most control steps of a trial (t_final * control_rate): the trajectory keeps one row
+    #: of ~100 floats per step (~80 MB at the limit) and a step costs up to ~1 ms.
+    MAX_CONTROL_STEPS: ClassVar[int] = 100_000
+    #: Most RK4 steps per control period (with MAX_CONTROL_STEPS: 10^7 RK4 steps a trial).
+    MAX_SUBSTEPS: ClassVar[int] = 100
 
     phi_target: float
     kp: float
@@ -103,10 +109,34 @@ class ScenarioConfig:
         check_range("kd", self.kd, low=0.0, low_inclusive=True, unit="N m s/rad")
         check_range("t_final", self.t_final, low=0.0, unit="s")
         check_range("control_rate", self.control_rate, low=0.0, unit="Hz")
+        self._check_steps()
         steps = self.substeps
-        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-            raise ParameterError(f"substeps = {steps!r}; allowed: an integer >= 1")
+        if (
+            isinstance(steps, bool)
+            or not isinstance(steps, int)
+            or not 1 <= steps <= (self.MAX_SUBSTEPS)
+        ):
+            raise ParameterError(
+                f"substeps = {steps!r}; allowed: an integer from 1 to {self.MAX_SUBSTEPS}"
+            )
         check_choice("contact_model", self.contact_model, [m.value for m in plants.ContactModel])
+
+    def _check_steps(self) -> None:
+        """t_final spans one control period at least (the simulator would silently run a
+        whole one) and ``MAX_CONTROL_STEPS`` at most."""
+        period, limit = 1.0 / self.control_rate, self.MAX_CONTROL_STEPS
+        if self.t_final < period * (1 - 1e-9):
+            raise ParameterError(
+                f"t_final = {self.t_final:g} s is shorter than one control period "
+                f"({period:g} s at control_rate = {self.control_rate:g} Hz); allowed: "
+                f">= {period:g} s"
+            )
+        if self.t_final * self.control_rate > limit:
+            raise ParameterError(
+                f"t_final = {self.t_final:g} s at control_rate = {self.control_rate:g} Hz is "
+                f"{self.t_final * self.control_rate:.3g} control steps; allowed: at most "
+                f"{limit} (t_final <= {limit * period:g} s)"
+            )
 
     @property
     def pitch_gains(self) -> tuple[float, float]:

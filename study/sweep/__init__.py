@@ -42,17 +42,25 @@ that raises is stored with status ``error`` and its message. Execution goes thro
 (``--dask local`` or ``--scheduler tcp://host:port``) - the same code path.
 """
 
-from study.sweep.execution import SweepOutcome, execute_trial, run_sweep
+from study.sweep.execution import (
+    SweepEstimate,
+    SweepOutcome,
+    estimate_sweep,
+    execute_trial,
+    run_sweep,
+)
 from study.sweep.spec import SPECIAL_KEYS, SweepSpec, SweepTrial, load_sweep, plan_sweep
 from study.sweep.store import StoreError, SweepStore
 
 __all__ = [
     "SPECIAL_KEYS",
     "StoreError",
+    "SweepEstimate",
     "SweepOutcome",
     "SweepSpec",
     "SweepStore",
     "SweepTrial",
+    "estimate_sweep",
     "execute_trial",
     "load_sweep",
     "plan_sweep",

@@ -1,7 +1,10 @@
 """Running sweep trials: one process, a local process pool or a Dask cluster, one code path.
 
 A trial never raises: an exception becomes status ``error`` with its reason, and every
-finished trial is stored at once in its own transaction (:mod:`study.sweep.store`).
+finished trial is stored at once in its own transaction (:mod:`study.sweep.store`). An
+interruption stops a local pool's workers at once (:func:`study.workers.stop_pool`).
+``limit`` runs a seeded subset of the plan (the same trials every time, for smoke tests);
+:func:`estimate_sweep` says what a run would do and about how long it would take.
 """
 
 from __future__ import annotations
@@ -11,7 +14,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Executor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -21,8 +24,12 @@ from study.config import StudyConfig, apply_overrides
 from study.sweep.perturb import MeasurementModel, perturbed_models
 from study.sweep.spec import NOISE_CHANNELS, SPECIAL, SweepSpec, SweepTrial, definition, plan_sweep
 from study.sweep.store import SweepStore
+from study.workers import stop_pool
 
-__all__ = ["SweepOutcome", "execute_trial", "run_sweep"]
+__all__ = ["SweepEstimate", "SweepOutcome", "estimate_sweep", "execute_trial", "run_sweep"]
+
+#: The random stream (:meth:`study.config.StudySettings.rng`) that picks ``limit`` trials.
+SUBSET_STREAM = (2**31 - 1,)
 
 
 def execute_trial(trial: SweepTrial) -> dict[str, Any]:
@@ -69,13 +76,26 @@ def _run(trial: SweepTrial) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class SweepOutcome:
-    """What :func:`run_sweep` did."""
+    """What :func:`run_sweep` did: trials planned, selected (``limit``; else all), already
+    stored among them, computed, stored with status ``error`` (all of the store) and the
+    wall time [s]."""
 
     total: int
+    selected: int
     skipped: int
     computed: int
     errors: int
     seconds: float
+
+
+def select(spec: SweepSpec, trials: list[SweepTrial], limit: int | None) -> list[SweepTrial]:
+    """``limit`` of ``trials`` drawn with the sweep's seed (:data:`SUBSET_STREAM`), in plan
+    order; all of them without a limit."""
+    if limit is None or limit >= len(trials):
+        return trials
+    rng = apply_overrides(StudyConfig(), list(spec.base)).study.rng(*SUBSET_STREAM)
+    chosen = sorted(rng.choice(len(trials), size=limit, replace=False).tolist())
+    return [trials[i] for i in chosen]
 
 
 def run_sweep(
@@ -86,6 +106,7 @@ def run_sweep(
     *,
     retry_errors: bool = False,
     window: int | None = None,
+    limit: int | None = None,
 ) -> SweepOutcome:
     """Run every trial of ``spec`` not yet stored in ``out_dir/results.sqlite``.
 
@@ -106,16 +127,20 @@ def run_sweep(
     window : int, optional
         Trials in flight at once on the executor (default: twice its workers); finished
         futures are dropped as soon as their result is stored, so memory stays bounded.
+    limit : int, optional
+        Run only this many trials of the plan, a seeded subset (:func:`select`); a later
+        run without it completes the plan.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     trials = plan_sweep(spec)
+    chosen = select(spec, trials, limit)
     store = SweepStore(out, definition(spec))
     try:
         if retry_errors:
             store.forget_errors()
         done = store.keys()
-        todo = [t for t in trials if t.key not in done]
+        todo = [t for t in chosen if t.key not in done]
         write_atomic(
             out / "sweep.json",
             json.dumps({**definition(spec), "trials": len(trials)}, indent=1, default=list),
@@ -127,15 +152,64 @@ def run_sweep(
                 results: Iterable[dict[str, Any]] = (execute_trial(t) for t in todo)
             else:
                 results = _windowed(executor, todo, window or 2 * _workers(executor))
-            _drain(results, store, progress, len(trials) - len(todo), len(trials))
-        finally:
+            _drain(results, store, progress, len(chosen) - len(todo), len(chosen))
+        except BaseException:  # an interruption or a dead worker: stop at once
             if executor is not None:
-                _shutdown(executor)
+                _stop(executor)
+            raise
+        if executor is not None:
+            _shutdown(executor)
         errors = store.count_errors()
     finally:
         store.close()
     return SweepOutcome(
-        len(trials), len(trials) - len(todo), len(todo), errors, time.perf_counter() - start
+        len(trials),
+        len(chosen),
+        len(chosen) - len(todo),
+        len(todo),
+        errors,
+        time.perf_counter() - start,
+    )
+
+
+@dataclass(frozen=True)
+class SweepEstimate:
+    """What a sweep run would do (:func:`estimate_sweep`): trials planned, selected,
+    already stored among them and to run, the estimated time on one worker [s] and how
+    it was sampled."""
+
+    planned: int
+    selected: int
+    stored: int
+    todo: int
+    seconds: float
+    sample: str
+
+
+def estimate_sweep(spec: SweepSpec, out_dir: Path | None, limit: int | None) -> SweepEstimate:
+    """Plan the sweep, count what ``out_dir`` already stores (a store of another definition
+    is refused, as a run would), and time one trial to run of each (backend, solver,
+    variant) cell in this process: the estimate is the sum over the trials to run of their
+    cell's time. Nothing is written."""
+    trials = plan_sweep(spec)
+    chosen = select(spec, trials, limit)
+    done: set[str] = set()
+    if out_dir is not None and (out_dir / "results.sqlite").is_file():
+        store = SweepStore(out_dir, definition(spec), lock=False)
+        try:
+            done = store.keys()
+        finally:
+            store.close()
+    todo = [t for t in chosen if t.key not in done]
+    cost: dict[tuple[str, str, str], float] = {}
+    for trial in todo:
+        cell = (trial.backend, trial.solver, trial.variant)
+        if cell not in cost:
+            cost[cell] = execute_trial(trial)["seconds"]
+    seconds = sum(cost[(t.backend, t.solver, t.variant)] for t in todo)
+    sample = ", ".join(f"{'/'.join(p for p in cell if p)} {s:.2f} s" for cell, s in cost.items())
+    return SweepEstimate(
+        len(trials), len(chosen), len(chosen) - len(todo), len(todo), seconds, sample or "none"
     )
 
 
@@ -173,6 +247,14 @@ def _drain(
         failures += result["status"] != "ok"
         if progress:
             progress(finished, total, failures)
+
+
+def _stop(executor: Executor) -> None:
+    """Stop at once: a process pool's workers are terminated, other executors shut down."""
+    if isinstance(executor, ProcessPoolExecutor):
+        stop_pool(executor)
+    else:
+        _shutdown(executor)
 
 
 def _shutdown(executor: Executor) -> None:
