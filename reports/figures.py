@@ -119,7 +119,11 @@ def fig4(results: Results, out: Path, variant: str) -> Path | None:
 
 
 def fig4_snapshots(results: Results, out: Path) -> Path | None:
-    """Snapshots of the monoped with the virtual leg (decoupled, improved variant)."""
+    """Snapshots of the monoped with the virtual leg (decoupled, improved variant), when the
+    summary has that trial as run (a trajectory file alone is not a result)."""
+    rows = _ran(results, "monoped_leap")
+    if rows[(rows["backend"] == "decoupled") & (rows["variant"] == "improved")].empty:
+        return None
     traj = results.trajectory("monoped_leap", "decoupled", "", "improved")
     if traj is None:
         return None

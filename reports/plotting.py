@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import matplotlib
@@ -25,7 +26,9 @@ def plain(text: object) -> str:
 
 def save_figure(fig: Figure, path: Path) -> Path:
     """Lay out, save atomically as PNG and close ``fig``; returns ``path``."""
-    fig.tight_layout()
+    with warnings.catch_warnings():  # axes with a colorbar: tight_layout does its best
+        warnings.simplefilter("ignore", UserWarning)
+        fig.tight_layout()
     try:
         write_atomic_with(path, lambda tmp: fig.savefig(tmp, dpi=DPI, format="png"))
     finally:

@@ -312,7 +312,7 @@ def _dry_run(spec: Any, args: argparse.Namespace, jobs: int) -> int:
     chosen = f", {plan.selected} selected by --limit" if args.limit else ""
     print(
         f"{plan.planned} trials planned{chosen}: {plan.stored} already stored, {plan.todo} "
-        f"to run; about {plan.seconds / jobs:.0f} s on {jobs} worker process"
+        f"to run; about {plan.seconds / jobs:.1f} s on {jobs} worker process"
         f"{'es' * (jobs > 1)} (one timed trial per cell: {plan.sample})"
     )
     return 0

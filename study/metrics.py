@@ -96,9 +96,9 @@ SUMMARY_COLUMNS = [
 ]  # fmt: skip
 
 #: Columns that hold wall-clock measurements (they differ between identical runs).
-TIMING_COLUMNS = [c for c in SUMMARY_COLUMNS if "time" in c and c != "liftoff_time_s"] + [
-    "deadline_misses"
-]
+TIMING_COLUMNS = [
+    c for c in SUMMARY_COLUMNS if "time" in c and c not in ("liftoff_time_s", "solves_time_limit")
+] + ["deadline_misses"]
 
 NAN = math.nan
 _MODE_NAMES = {v: k for k, v in MODE_CODES.items()}

@@ -48,7 +48,7 @@ from study.metrics import (
 )
 from study.outputs import OutputFolder
 from study.scenarios import ScenarioRun, get_scenario
-from study.workers import process_pool, stop_pool
+from study.workers import process_pool, stop_pool, uninterrupted
 
 __all__ = [
     "Trial",
@@ -343,11 +343,12 @@ def run_study(
     try:
         for index, outcome in generator:
             rows[index] = outcome.row
-            if outcome.trajectory is not None:
-                out.write(names[index], outcome.trajectory)
             csv, data = summary_files([rows[i] for i in sorted(rows)])
-            out.write("summary.csv", csv)
-            out.write("summary.json", data)
+            with uninterrupted():  # a trial is recorded whole or not at all
+                if outcome.trajectory is not None:
+                    out.write(names[index], outcome.trajectory)
+                out.write("summary.csv", csv)
+                out.write("summary.json", data)
             if progress:
                 progress(len(rows), len(trials))
     finally:

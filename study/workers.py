@@ -11,6 +11,9 @@ quiet on Ctrl-C, gone with their parent.
   orphaned workers behind.
 * :func:`stop_pool` cancels what has not started and terminates the running workers (an
   interrupted study does not wait for its trials to finish).
+* :func:`uninterrupted` holds SIGINT and SIGTERM while a finished trial is recorded, so an
+  interruption never leaves half a record (a trajectory without its summary row, a
+  rolled-back store insert).
 """
 
 from __future__ import annotations
@@ -20,9 +23,11 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 
-__all__ = ["cores", "process_pool", "stop_pool", "worker_count"]
+__all__ = ["cores", "process_pool", "stop_pool", "uninterrupted", "worker_count"]
 
 #: prctl option: the signal a process gets when its parent thread dies (linux/prctl.h).
 PR_SET_PDEATHSIG = 1
@@ -87,3 +92,20 @@ def stop_pool(pool: ProcessPoolExecutor) -> None:
             process.terminate()
     for process in processes:
         process.join(timeout=5)
+
+
+@contextmanager
+def uninterrupted() -> Iterator[None]:
+    """Block SIGINT and SIGTERM while the block runs (in the main thread, where Python
+    handles signals); one that arrives meanwhile is handled when the block ends."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(
+        signal, "pthread_sigmask"
+    ):
+        yield
+        return
+    held = {signal.SIGINT, signal.SIGTERM}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)

@@ -5,7 +5,6 @@ bad input. One subprocess smoke test per command; everything else calls
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import subprocess
@@ -15,38 +14,9 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from cli_helpers import ENV, ROOT, one_line_error, run_main, study
 
-from study.cli import main
 from study.metrics import SUMMARY_COLUMNS, TIMING_COLUMNS
-
-ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "CI": "1"}
-
-
-def study(*args: str, cwd: Path | None = None, timeout: int = 300) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "study", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=ENV,
-        cwd=cwd or ROOT,
-    )
-
-
-def run_main(capsys, *args: str) -> tuple[int, str, str]:
-    """``study.cli.main(args)`` in this process: (exit code, stdout, stderr)."""
-    code = main(list(args))
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-def one_line_error(code: int, err: str) -> str:
-    """The single stderr line of a user error (exit code 2, no traceback)."""
-    assert code == 2, err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1 and "Traceback" not in err, err
-    return lines[0]
 
 
 def pdf_pages(data: bytes) -> int:

@@ -24,7 +24,7 @@ from study.config import StudyConfig, apply_overrides
 from study.sweep.perturb import MeasurementModel, perturbed_models
 from study.sweep.spec import NOISE_CHANNELS, SPECIAL, SweepSpec, SweepTrial, definition, plan_sweep
 from study.sweep.store import SweepStore
-from study.workers import stop_pool
+from study.workers import stop_pool, uninterrupted
 
 __all__ = ["SweepEstimate", "SweepOutcome", "estimate_sweep", "execute_trial", "run_sweep"]
 
@@ -89,12 +89,13 @@ class SweepOutcome:
 
 
 def select(spec: SweepSpec, trials: list[SweepTrial], limit: int | None) -> list[SweepTrial]:
-    """``limit`` of ``trials`` drawn with the sweep's seed (:data:`SUBSET_STREAM`), in plan
-    order; all of them without a limit."""
+    """The first ``limit`` trials of a permutation of ``trials`` drawn with the sweep's seed
+    (:data:`SUBSET_STREAM`), in plan order: the same every time, and a smaller limit picks
+    a subset of a larger one's trials. All of them without a limit."""
     if limit is None or limit >= len(trials):
         return trials
     rng = apply_overrides(StudyConfig(), list(spec.base)).study.rng(*SUBSET_STREAM)
-    chosen = sorted(rng.choice(len(trials), size=limit, replace=False).tolist())
+    chosen = sorted(rng.permutation(len(trials))[:limit].tolist())
     return [trials[i] for i in chosen]
 
 
@@ -189,8 +190,8 @@ class SweepEstimate:
 def estimate_sweep(spec: SweepSpec, out_dir: Path | None, limit: int | None) -> SweepEstimate:
     """Plan the sweep, count what ``out_dir`` already stores (a store of another definition
     is refused, as a run would), and time one trial to run of each (backend, solver,
-    variant) cell in this process: the estimate is the sum over the trials to run of their
-    cell's time. Nothing is written."""
+    variant) cell in this process, after one untimed warm-up trial (imports, caches): the
+    estimate is the sum over the trials to run of their cell's time. Nothing is written."""
     trials = plan_sweep(spec)
     chosen = select(spec, trials, limit)
     done: set[str] = set()
@@ -202,6 +203,8 @@ def estimate_sweep(spec: SweepSpec, out_dir: Path | None, limit: int | None) -> 
             store.close()
     todo = [t for t in chosen if t.key not in done]
     cost: dict[tuple[str, str, str], float] = {}
+    if todo:
+        execute_trial(todo[0])  # warm-up: the first trial of a process pays for its imports
     for trial in todo:
         cell = (trial.backend, trial.solver, trial.variant)
         if cell not in cost:
@@ -242,7 +245,8 @@ def _drain(
 ) -> None:
     failures = 0
     for result in results:
-        store.add(result)
+        with uninterrupted():  # an interruption never rolls back a finished trial
+            store.add(result)
         finished += 1
         failures += result["status"] != "ok"
         if progress:
