@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from cli_helpers import ENV, ROOT, one_line_error, run_main, study
+from helpers import ENV, ROOT, one_line_error, run_main, study
 
 from study.metrics import SUMMARY_COLUMNS, TIMING_COLUMNS
 

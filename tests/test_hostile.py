@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from cli_helpers import one_line_error, run_main
+from helpers import one_line_error, run_main, write_file
 
 from study.cli import main
 from study.metrics import TIMING_COLUMNS
@@ -39,13 +39,15 @@ def summary(out: Path) -> pd.DataFrame:
     return pd.read_csv(out / "summary.csv", dtype=str, keep_default_na=False)
 
 
-def write(tmp_path: Path, name: str, content: str | bytes) -> Path:
-    path = tmp_path / name
-    if isinstance(content, bytes):
-        path.write_bytes(content)
-    else:
-        path.write_text(content)
-    return path
+def write(folder: Path, name: str, content: str | bytes) -> Path:
+    return write_file(folder / name, content)
+
+
+def ran(capsys, out: Path, *args: str) -> pd.DataFrame:
+    """``compare ARGS --out OUT`` that must succeed: its summary."""
+    code, _, err = compare(capsys, out, *args)
+    assert code == 0, err
+    return summary(out)
 
 
 # ------------------------------------------------------------------- refused before any work
@@ -165,9 +167,7 @@ def test_a_non_empty_out_is_refused_and_force_keeps_what_compare_did_not_write(t
     trials it no longer runs are gone), a user's file and a ``.write-test`` survive, and a
     link the first run's file was replaced by is removed, never its target."""
     out = tmp_path / "o"
-    code, _, err = compare(capsys, out, *SMALL)
-    assert code == 0, err
-    assert len(summary(out)) == 5
+    assert len(ran(capsys, out, *SMALL)) == 5
     (out / "notes.txt").write_text("mine")
     (out / ".write-test").write_text("mine too")
     outside = write(tmp_path, "outside.txt", "keep me")
@@ -178,9 +178,7 @@ def test_a_non_empty_out_is_refused_and_force_keeps_what_compare_did_not_write(t
     code, _, err = compare(capsys, out, *again)
     assert "not empty" in one_line_error(code, err) and "--force" in err
     assert len(summary(out)) == 5  # untouched
-    code, _, err = compare(capsys, out, *again, "--force")
-    assert code == 0, err
-    assert list(summary(out)["scenario"]) == ["hopper_slip"]
+    assert list(ran(capsys, out, *again, "--force")["scenario"]) == ["hopper_slip"]
     assert sorted(p.name for p in (out / "trajectories").iterdir()) == [
         "hopper_slip__decoupled.csv"
     ]
@@ -349,15 +347,13 @@ IN_TRIAL = [
 @pytest.mark.parametrize(("args", "status", "reason"), IN_TRIAL)
 def test_a_trial_that_ends_at_its_start_is_a_failed_row(args, status, reason, tmp_path, capsys):
     out = tmp_path / "o"
-    code, _, err = compare(capsys, out, *SMALL, *args)
-    assert code == 0, err
-    df = summary(out).set_index("scenario")
+    df = ran(capsys, out, *SMALL, *args).set_index("scenario")
     hop = df.loc["hopper_slip"]
     assert hop["status"] == "ok" and hop["success"] == "True"  # intact
     mono = df.loc[["monoped_leap"]]
-    ran = mono[mono["status"] != "skipped"]
-    assert len(ran) == 3 and (ran["status"] == status).all()
-    assert ran["failure_reason"].str.contains(reason).all()
+    tried = mono[mono["status"] != "skipped"]
+    assert len(tried) == 3 and (tried["status"] == status).all()
+    assert tried["failure_reason"].str.contains(reason).all()
     assert (out / "report.html").exists()
 
 
@@ -366,20 +362,16 @@ def test_biped_release_and_slip_at_t0_are_failed_rows(tmp_path, capsys):
     start (unilateral toes, feedback linearizing, pitched): failed rows; the rest intact."""
     out = tmp_path / "o"
     biped = ["--scenario", "biped_leap", "--backend", "decoupled"]
-    code, _, err = compare(
+    df = ran(
         capsys, out, *biped, "--backend", "feedback_linearizing",
         "--set", "biped_leap.phi_initial=0.3", "--set", "biped_leap.target_velocity=-0.75,1.65",
         "--set", "biped_leap.contact_model=unilateral",
-    )  # fmt: skip
-    assert code == 0, err
-    df = summary(out).set_index(["backend", "variant"])
+    ).set_index(["backend", "variant"])  # fmt: skip
     slip = df.loc[("feedback_linearizing", "unlevel")]
     assert slip["status"] == "failed" and "slip (" in slip["failure_reason"]
     assert (df.drop(index=[("feedback_linearizing", "unlevel")])["status"] == "ok").all()
     out2 = tmp_path / "o2"
-    code, _, err = compare(capsys, out2, *biped, "--set", "biped_leap.max_leg_length=0.01")
-    assert code == 0, err
-    rows = summary(out2)
+    rows = ran(capsys, out2, *biped, "--set", "biped_leap.max_leg_length=0.01")
     assert (rows["status"] == "failed").all()
     assert rows["failure_reason"].str.contains("liftoff (commanded)", regex=False).all()
 
@@ -414,12 +406,10 @@ def test_an_mpc_trial_that_falls_and_never_lifts_off_renders(tmp_path, capsys):
     """``rho_liftoff`` beyond the leg's reach: the MPC trials fall (rows ``ok``, not a
     success, the fall named); the report renders rows with no liftoff."""
     out = tmp_path / "o"
-    code, _, err = compare(
+    df = ran(
         capsys, out, "--scenario", "monoped_leap", "--backend", "mpc",
         "--set", "monoped_leap.rho_liftoff=100", "--set", "monoped_leap.variants=improved,paper",
     )  # fmt: skip
-    assert code == 0, err
-    df = summary(out)
     assert (df["status"] == "ok").all() and (df["success"] == "False").all()
     assert df["failure_reason"].str.contains("fall").all()
     assert (df["liftoff_vx"] == "").all()
@@ -431,13 +421,11 @@ def test_failed_solves_and_fallbacks_are_counted_and_never_a_silent_success(tmp_
     """``q_v = 1e-300, q_phi = 1e300``: every osqp solve fails and falls back to zero toe
     force; the row counts them, is not a success, and says why. daqp solves them."""
     out = tmp_path / "o"
-    code, _, err = compare(
+    df = ran(
         capsys, out, "--scenario", "hopper_slip", "--backend", "traction_qp",
         "--solver", "daqp", "--solver", "osqp",
         "--set", "traction_qp.q_v=1e-300", "--set", "traction_qp.q_phi=1e300",
-    )  # fmt: skip
-    assert code == 0, err
-    df = summary(out).set_index("solver")
+    ).set_index("solver")  # fmt: skip
     osqp, daqp = df.loc["osqp"], df.loc["daqp"]
     assert float(osqp["solves_error"]) == float(osqp["fallbacks"]) == float(osqp["solves"]) > 0
     assert osqp["success"] == "False" and "fell back" in osqp["failure_reason"]
@@ -452,12 +440,10 @@ def test_failed_solves_and_fallbacks_are_counted_and_never_a_silent_success(tmp_
 def test_mostly_inaccurate_solves_are_not_a_success(tmp_path, capsys):
     """The biped's traction QP with Clarabel: most solves INACCURATE, so not a success."""
     out = tmp_path / "o"
-    code, _, err = compare(
+    (row,) = ran(
         capsys, out, "--scenario", "biped_leap", "--backend", "traction_qp",
         "--solver", "clarabel", "--set", "biped_leap.variants=uneven",
-    )  # fmt: skip
-    assert code == 0, err
-    (row,) = summary(out).to_dict("records")
+    ).to_dict("records")  # fmt: skip
     assert float(row["solves_inaccurate"]) > 0.05 * float(row["solves"])
     assert row["success"] == "False" and "inaccurate" in row["failure_reason"]
 
@@ -478,12 +464,10 @@ def test_an_mpc_solver_that_raises_falls_back(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(DaqpBoxSolver, "solve", solve)
     out = tmp_path / "o"
-    code, _, err = compare(
+    (row,) = ran(
         capsys, out, "--scenario", "monoped_leap", "--backend", "mpc",
         "--set", "monoped_leap.variants=improved",
-    )  # fmt: skip
-    assert code == 0, err
-    (row,) = summary(out).to_dict("records")
+    ).to_dict("records")  # fmt: skip
     assert row["status"] == "ok" and float(row["solves_error"]) == float(row["fallbacks"]) > 0
     assert row["success"] == "False" and "fell back" in row["failure_reason"]
 

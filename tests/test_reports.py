@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from helpers import write_file
 
 from reports import ReportError, load_results
 
@@ -17,11 +18,7 @@ def folder(tmp_path, **files: bytes | str):
     (d / "trajectories").mkdir(parents=True)
     files.setdefault("summary.json", json.dumps([ROW]))
     for name, content in files.items():
-        path = d / name
-        if isinstance(content, bytes):
-            path.write_bytes(content)
-        else:
-            path.write_text(content)
+        write_file(d / name, content)
     return d
 
 

@@ -22,7 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from cli_helpers import ENV, ROOT, one_line_error, run_main
+from helpers import ENV, ROOT, one_line_error, run_main
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 

@@ -1,5 +1,5 @@
-"""What the CLI tests share: the command in a subprocess or in this process, and the check of
-a one-line user error."""
+"""What the tests of the command line and of result folders share: the command in a
+subprocess or in this process, the check of a one-line user error, writing a file."""
 
 from __future__ import annotations
 
@@ -39,3 +39,12 @@ def one_line_error(code: int, err: str) -> str:
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and "Traceback" not in err, err
     return lines[0]
+
+
+def write_file(path: Path, content: str | bytes) -> Path:
+    """Write text or bytes to ``path``; returns it."""
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content)
+    return path
