@@ -6,6 +6,9 @@
   section per scenario and per backend), TOML and ``--set``;
 * :mod:`study.runner`: the comparison (trials, output directory); :mod:`study.metrics`:
   the summary row and the trajectory table; :mod:`study.diff`: two outputs compared;
+* :mod:`study.outputs`: the ``--out`` folder of ``compare`` (what may be written there,
+  atomically, and what ``--force`` replaces); :mod:`study.workers`: worker processes
+  (capped, quiet on Ctrl-C, gone with their parent);
 * :mod:`study.sweep`: robustness sweeps; :mod:`study.bench`: timing benchmarks;
 * :mod:`study.cli`: ``python -m study --help``.
 """

@@ -48,14 +48,13 @@ import threading
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures.process import BrokenProcessPool
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from common.errors import StudyError
 from common.files import write_atomic
 from common.suggest import unknown_choice
 from study.errors import UsageError
-from study.outputs import OutputFolder, probe_writable
+from study.outputs import OutputFolder, output_path, probe_writable
 from study.workers import cores, worker_count
 
 if TYPE_CHECKING:
@@ -308,7 +307,7 @@ def _dry_run(spec: Any, args: argparse.Namespace, jobs: int) -> int:
     the time from one timed trial per cell (nothing is stored)."""
     from study.sweep import estimate_sweep
 
-    plan = estimate_sweep(spec, Path(args.out) if args.out.strip() else None, args.limit)
+    plan = estimate_sweep(spec, output_path(args.out), args.limit, args.retry_errors)
     chosen = f", {plan.selected} selected by --limit" if args.limit else ""
     print(
         f"{plan.planned} trials planned{chosen}: {plan.stored} already stored, {plan.todo} "

@@ -26,7 +26,14 @@ from pathlib import Path, PurePosixPath
 from common.files import write_atomic, write_atomic_with
 from study.errors import UsageError
 
-__all__ = ["MANIFEST", "SUBFOLDERS", "OutputError", "OutputFolder", "probe_writable"]
+__all__ = [
+    "MANIFEST",
+    "SUBFOLDERS",
+    "OutputError",
+    "OutputFolder",
+    "output_path",
+    "probe_writable",
+]
 
 #: The list of the files a compare run wrote, relative to its folder.
 MANIFEST = "outputs.json"
@@ -40,7 +47,8 @@ class OutputError(UsageError):
     line, exit code 2)."""
 
 
-def _folder(text: str, label: str) -> Path:
+def output_path(text: str, label: str = "--out") -> Path:
+    """``text`` as a folder path: not empty, not a file (:class:`OutputError` otherwise)."""
     if not text.strip():
         raise OutputError(f"{label} {text!r}: an empty path; name a folder")
     out = Path(text)
@@ -52,7 +60,7 @@ def _folder(text: str, label: str) -> Path:
 def probe_writable(text: str, label: str = "--out") -> Path:
     """Create the folder ``text`` if needed and check that a file can be created in it (a
     fresh :func:`tempfile.mkstemp` name, removed at once: no user's file is touched)."""
-    out = _folder(text, label)
+    out = output_path(text, label)
     try:
         out.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(dir=out, prefix=".write-probe-")
@@ -100,7 +108,7 @@ class OutputFolder:
     def prepare(cls, text: str, *, force: bool = False, label: str = "--out") -> OutputFolder:
         """The folder ``text``, checked and emptied of an earlier compare output if
         ``force`` (module docstring); :class:`OutputError` otherwise, before any work."""
-        out = _folder(text, label)
+        out = output_path(text, label)
         entries = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
         if entries and not force:
             raise OutputError(

@@ -11,9 +11,10 @@ lists every file the run wrote (:mod:`study.outputs`).
 Every trial is isolated: whatever it raises becomes its row (status ``failed`` for the
 project's own errors while building it, ``error`` with ``Type: message`` for anything else)
 and the study goes on. Every file is written atomically; ``config.toml``,
-``provenance.json`` (with ``planned_trials``) and ``scenarios.json`` first, then after each
-finished trial its trajectory and the whole ``summary.csv`` / ``summary.json`` so far (rows
-in plan order), so an interrupted run keeps every finished trial; ``claims.json`` last.
+``provenance.json`` (with ``planned_trials``), ``scenarios.json`` and an empty summary
+first, then after each finished trial its trajectory and the whole ``summary.csv`` /
+``summary.json`` so far (rows in plan order), so an interrupted run keeps every finished
+trial; ``claims.json`` last.
 """
 
 from __future__ import annotations
@@ -339,6 +340,8 @@ def run_study(
     out.write("provenance.json", json.dumps(record, indent=1))
     out.write("scenarios.json", json.dumps(scenario_manifest(config), indent=1))
     rows: dict[int, dict[str, Any]] = {}
+    for name, text in zip(("summary.csv", "summary.json"), summary_files([])):
+        out.write(name, text)  # no rows yet: nothing of an earlier run can be read as this one
     generator = _outcomes(config, trials, jobs)
     try:
         for index, outcome in generator:

@@ -388,10 +388,18 @@ def test_an_exception_inside_a_trial_is_an_error_row(tmp_path, capsys, monkeypat
             raise OverflowError("cannot convert float infinity to integer")
         return real(self, run)
 
+    def claims(self, config):
+        raise KeyError("mpc_paper_form")
+
     monkeypatch.setattr(MonopedLeap, "metrics", metrics)
+    monkeypatch.setattr(MonopedLeap, "claims", claims)  # the claims are isolated too
     out = tmp_path / "o"
     code, stdout, err = compare(capsys, out, *SMALL)
     assert code == 0, err
+    assert json.loads((out / "claims.json").read_text()) == {
+        "errors": {"monoped_leap": "KeyError: 'mpc_paper_form'"}
+    }
+    assert "not computed: KeyError" in (out / "report.html").read_text()
     df = summary(out).set_index(["scenario", "variant"])
     bad = df.loc[("monoped_leap", "paper")]
     assert bad["status"] == "error"
@@ -400,6 +408,33 @@ def test_an_exception_inside_a_trial_is_an_error_row(tmp_path, capsys, monkeypat
     assert df.loc[("hopper_slip", ""), "success"] == "True"
     assert "1 error" in stdout
     assert not (out / "trajectories" / "monoped_leap__decoupled__paper.csv").exists()
+
+
+def test_a_worker_that_dies_is_one_line_and_the_finished_trials_stay(tmp_path, capsys, monkeypatch):
+    """A worker process killed in the middle of a trial (``os._exit`` in the forked
+    worker): exit code 1, one line, the trials recorded before are kept."""
+    from study.scenarios.monoped_leap import MonopedLeap
+
+    real = MonopedLeap.metrics
+
+    def metrics(self, run):
+        if run.variant == "paper":
+            os._exit(1)
+        return real(self, run)
+
+    monkeypatch.setattr(MonopedLeap, "metrics", metrics)  # inherited by the forked workers
+    out = tmp_path / "o"
+    code, _, err = run_main(
+        capsys, "compare", *SMALL, "--no-pdf", "--jobs", "2", "--out", str(out)
+    )  # fmt: skip
+    lines = err.strip().splitlines()
+    assert code == 1 and len(lines) == 1 and "Traceback" not in err
+    assert lines[0].startswith("error: a worker process died") and str(out) in lines[0]
+    kept = summary(out)  # what finished before the pool broke, each row whole
+    assert (kept["status"] == "ok").all() and "paper" not in set(kept["variant"])
+    for _, row in kept.iterrows():
+        name = "__".join(p for p in (row["scenario"], "decoupled", row["variant"]) if p)
+        assert (out / "trajectories" / f"{name}.csv").is_file()
 
 
 def test_an_mpc_trial_that_falls_and_never_lifts_off_renders(tmp_path, capsys):

@@ -132,7 +132,7 @@ def test_compare_stopped_mid_run_keeps_whole_records_and_no_workers(sig, tmp_pat
         "--backend", "mpc", "--set", SLOW, "--no-pdf", "--jobs", "2", "--out", str(out),
     )  # fmt: skip
     summary = out / "summary.json"
-    workers, err = stop(proc, sig, summary.exists)
+    workers, err = stop(proc, sig, lambda: summary.exists() and summary.read_text() != "[]")
     check_stop_line(sig, proc.returncode, err)
     no_orphans(proc, workers)
     rows = json.loads(summary.read_text())  # written atomically: always whole

@@ -460,3 +460,44 @@ def test_the_executor_never_holds_more_than_its_window(tmp_path, monkeypatch):
     monkeypatch.setattr(SweepStore, "add", add)
     outcome = run_sweep(spec, tmp_path / "o", lambda: Counting(1), window=2)
     assert outcome.computed == 4 and counts["peak"] == 2
+
+
+def test_cli_dry_run_limit_and_retry_errors(tmp_path, capsys, monkeypatch):
+    """``--dry-run`` plans and times without storing; ``--limit 1`` runs one trial of the
+    plan (the same one every time; the report says 1 of 2); ``--retry-errors`` reruns the
+    trials stored as errors."""
+    from helpers import run_main
+
+    import study.sweep.execution as sweep_module
+
+    cfg = write(tmp_path, SMALL)
+    out = tmp_path / "o"
+    args = ["sweep", "--config", str(cfg), "--out", str(out), "--jobs", "1"]
+    code, text, err = run_main(capsys, *args, "--dry-run")
+    assert code == 0, err
+    assert text.startswith("2 trials planned: 0 already stored, 2 to run; about ")
+    assert "decoupled/improved" in text and not out.exists()
+    code, text, err = run_main(capsys, *args, "--limit", "1")
+    assert code == 0, err
+    first = rows(out / "results.sqlite")
+    assert "2 trials (1 selected by --limit): 0 already stored, 1 computed" in text
+    assert len(first) == 1
+    code, text, _ = run_main(capsys, *args, "--limit", "1")
+    assert "1 already stored, 0 computed" in text  # the same trial
+    code, text, _ = run_main(capsys, "report", str(out), "--no-pdf")
+    assert "1 of 2 planned trials stored" in (out / "sweep_report.html").read_text()
+    real = sweep_module._run
+
+    def flaky(trial):
+        raise RuntimeError("transient")
+
+    monkeypatch.setattr(sweep_module, "_run", flaky)
+    code, text, _ = run_main(capsys, *args)
+    assert "1 computed" in text and "1 with status error" in text
+    monkeypatch.setattr(sweep_module, "_run", real)
+    code, text, _ = run_main(capsys, *args, "--dry-run")
+    assert "2 already stored, 0 to run" in text
+    code, text, _ = run_main(capsys, *args, "--dry-run", "--retry-errors")
+    assert "1 already stored, 1 to run" in text
+    code, text, _ = run_main(capsys, *args, "--retry-errors")
+    assert "1 already stored, 1 computed" in text and "0 with status error" in text

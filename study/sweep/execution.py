@@ -187,7 +187,9 @@ class SweepEstimate:
     sample: str
 
 
-def estimate_sweep(spec: SweepSpec, out_dir: Path | None, limit: int | None) -> SweepEstimate:
+def estimate_sweep(
+    spec: SweepSpec, out_dir: Path | None, limit: int | None, retry_errors: bool = False
+) -> SweepEstimate:
     """Plan the sweep, count what ``out_dir`` already stores (a store of another definition
     is refused, as a run would), and time one trial to run of each (backend, solver,
     variant) cell in this process, after one untimed warm-up trial (imports, caches): the
@@ -198,7 +200,7 @@ def estimate_sweep(spec: SweepSpec, out_dir: Path | None, limit: int | None) -> 
     if out_dir is not None and (out_dir / "results.sqlite").is_file():
         store = SweepStore(out_dir, definition(spec), lock=False)
         try:
-            done = store.keys()
+            done = store.keys() - (store.keys("error") if retry_errors else set())
         finally:
             store.close()
     todo = [t for t in chosen if t.key not in done]
