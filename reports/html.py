@@ -75,6 +75,9 @@ REPORT = (
 <p>{{ rows_ok }} trials simulated, {{ rows_skipped }} pairings skipped or failed.
 {% if run %}Run {{ run }}.{% endif %}
 Generated from the stored results in <code>{{ directory }}</code>.</p>
+{% if planned and rows_total < planned %}<p><strong>Partial results: {{ rows_total }} of
+{{ planned }} planned trials</strong> (the run was interrupted or could not write; run
+compare again with --force to complete it).</p>{% endif %}
 
 <nav class="toc"><strong>Contents</strong><ul>
 {% for s in toc %}<li><a href="#{{ s.id }}">{{ s.title }}</a>

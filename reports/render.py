@@ -127,6 +127,11 @@ def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
     """Render ``figures/``, ``tables/``, ``report.html`` and (if ``pdf``) ``report.pdf`` in
     ``directory`` (a sweep folder gets ``sweep_report.html``, :func:`render_sweep_report`).
 
+    Returns
+    -------
+    dict of str to Path
+        ``html``, ``pdf`` (if rendered) and ``figures/<name>`` for every figure written.
+
     Raises
     ------
     ReportError
@@ -154,6 +159,8 @@ def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
             directory=str(d),
             run=_run_line(results),
             rows_ok=int((results.summary["status"] == "ok").sum()),
+            rows_total=len(results.summary),
+            planned=_planned(results.provenance),
             rows_skipped=int((results.summary["status"] != "ok").sum()),
             toc=_toc(scenarios, bool(across)),
             scenarios=scenarios,
@@ -166,7 +173,15 @@ def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
             config=results.config_text,
         )
     )
-    return _write(html, d, "report", pdf)
+    written = _write(html, d, "report", pdf)
+    written.update((f"figures/{f.path.name}", f.path) for f in figures)
+    return written
+
+
+def _planned(provenance: dict) -> int:
+    """The trials the run planned (``provenance.json``), 0 if it does not say."""
+    planned = provenance.get("planned_trials")
+    return planned if isinstance(planned, int) and not isinstance(planned, bool) else 0
 
 
 def _write(html: str, directory: Path, stem: str, pdf: bool) -> dict[str, Path]:

@@ -111,8 +111,17 @@ GROUPS: dict[str, Group] = {
     ),
     "efforts": Group(
         "Efforts",
-        ("peak_shank_force", "peak_hip_torque", "saturated_steps"),
-        "Peak actuator efforts and the steps where an actuator saturated.",
+        (
+            "peak_shank_force",
+            "peak_hip_torque",
+            "peak_power_w",
+            "positive_work_j",
+            "energy_j",
+            "saturated_steps",
+            "controller_saturated_steps",
+        ),
+        "Peak actuator efforts, mechanical power, work and energy per stance, the steps where "
+        "the plant clipped a command to its limits, and where the controller saturated its own.",
     ),
     "timing": Group(
         "Timing (closed loop)",
@@ -127,6 +136,22 @@ GROUPS: dict[str, Group] = {
         ),
         "Python wall clock of the controller call (template + anchoring) per control step "
         "inside the closed loop, and the solver's own time per solve.",
+    ),
+    "solver": Group(
+        "Solver status",
+        (
+            "solves",
+            "solves_ok",
+            "solves_inaccurate",
+            "solves_time_limit",
+            "solves_infeasible",
+            "solves_error",
+            "fallbacks",
+        ),
+        "Solves by the solver's status (time_limit: an iteration or time limit) and those "
+        "that fell back (the backend's fallback, zero toe force or the previous plan, was "
+        "applied). A trial with more than 5 % of its solves inaccurate or fallen back is not "
+        "a success.",
     ),
     "size": Group(
         "Problem size",

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from helpers import write_file
 from report_data import UNHEARD_OF, VERDICTS, synthetic_claims
 
 from reports import ReportError, load_results, render_report
@@ -30,11 +31,7 @@ def folder(tmp_path, **files: bytes | str):
     (d / "trajectories").mkdir(parents=True)
     files.setdefault("summary.json", json.dumps([ROW]))
     for name, content in files.items():
-        path = d / name
-        if isinstance(content, bytes):
-            path.write_bytes(content)
-        else:
-            path.write_text(content)
+        write_file(d / name, content)
     return d
 
 

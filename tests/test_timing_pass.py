@@ -201,7 +201,10 @@ def test_results_folder_replays_the_stored_trajectories(tmp_path):
     float precision) and reproduces the efforts and the re-plan steps."""
     config = CONFIG.replace("study", scenarios=("monoped_leap",), backends=("decoupled", "mpc"))
     config = config.replace("monoped_leap", variants=("paper",))
-    run_study(config, tmp_path)
+    from study.outputs import OutputFolder
+
+    run_study(config, OutputFolder.prepare(str(tmp_path / "o")))
+    tmp_path = tmp_path / "o"
     out = time_results_folder(tmp_path, repeats=1, warmup=0)
     assert [(c.backend, c.ok) for c in out.checks] == [("decoupled", True), ("mpc", True)]
     assert out.checks[1].replans_match is True
