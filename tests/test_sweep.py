@@ -156,7 +156,7 @@ def test_zero_mismatch_point_reproduces_compare(tmp_path):
     spec = load_sweep(write(tmp_path, SMALL.replace("[-0.2, 0.2]", "[0.0]")))
     run_sweep(spec, tmp_path / "o")
     (swept,) = rows(tmp_path / "o" / "results.sqlite").values()
-    reference = execute(StudyConfig(), Trial("monoped_leap", "decoupled", "", "improved"), None)
+    reference = execute(StudyConfig(), Trial("monoped_leap", "decoupled", "", "improved")).row
     for col in TIMING_COLUMNS:
         reference.pop(col)
     ref = {k: (None if isinstance(v, float) and v != v else v) for k, v in reference.items()}
@@ -499,3 +499,44 @@ def test_the_model_reliance_sweep_plans_at_least_2000_trials():
     backends = {c[1] for c in spec.cells}
     assert {"decoupled", "feedback_linearizing", "traction_qp", "mpc"} <= backends
     assert len(plan_sweep(spec)) >= 2000
+
+
+def test_cli_dry_run_limit_and_retry_errors(tmp_path, capsys, monkeypatch):
+    """``--dry-run`` plans and times without storing; ``--limit 1`` runs one trial of the
+    plan (the same one every time; the report says 1 of 2); ``--retry-errors`` reruns the
+    trials stored as errors."""
+    from helpers import run_main
+
+    import study.sweep.execution as sweep_module
+
+    cfg = write(tmp_path, SMALL)
+    out = tmp_path / "o"
+    args = ["sweep", "--config", str(cfg), "--out", str(out), "--jobs", "1"]
+    code, text, err = run_main(capsys, *args, "--dry-run")
+    assert code == 0, err
+    assert text.startswith("2 trials planned: 0 already stored, 2 to run; about ")
+    assert "decoupled/improved" in text and not out.exists()
+    code, text, err = run_main(capsys, *args, "--limit", "1")
+    assert code == 0, err
+    first = rows(out / "results.sqlite")
+    assert "2 trials (1 selected by --limit): 0 already stored, 1 computed" in text
+    assert len(first) == 1
+    code, text, _ = run_main(capsys, *args, "--limit", "1")
+    assert "1 already stored, 0 computed" in text  # the same trial
+    code, text, _ = run_main(capsys, "report", str(out), "--no-pdf")
+    assert "1 of 2 planned trials stored" in (out / "sweep_report.html").read_text()
+    real = sweep_module._run
+
+    def flaky(trial):
+        raise RuntimeError("transient")
+
+    monkeypatch.setattr(sweep_module, "_run", flaky)
+    code, text, _ = run_main(capsys, *args)
+    assert "1 computed" in text and "1 with status error" in text
+    monkeypatch.setattr(sweep_module, "_run", real)
+    code, text, _ = run_main(capsys, *args, "--dry-run")
+    assert "2 already stored, 0 to run" in text
+    code, text, _ = run_main(capsys, *args, "--dry-run", "--retry-errors")
+    assert "1 already stored, 1 to run" in text
+    code, text, _ = run_main(capsys, *args, "--retry-errors")
+    assert "1 already stored, 1 computed" in text and "0 with status error" in text

@@ -61,8 +61,9 @@ App. D's u* = 0 with a constant target: about zero force, R pulls every plan bel
 reference that needs 60-140 N (R (m_b g)^2 alone is worth a 0.13 m/s velocity error per stage
 at App. D's R = 0.01), so the MPC lags a rollout it could follow (measured on the monoped
 leap tracking the oracle's plan: 0.22 m/s at liftoff about zero, 0.004 m/s about u*). On a
-solver failure the previous plan, shifted, is used (``fallback="previous plan"``) or zero
-force if none.
+solver failure (a failed status, or an exception from the solver or LAPACK, reported as
+status ERROR with its message) the previous plan, shifted, is used (``fallback="previous
+plan"``) or zero force if none; a solver that raised is set up afresh at the next re-plan.
 
 The control period comes with every stance's :class:`~controllers.interface.AnchoringTask`;
 the re-plan period must be a multiple of it. The pitch gains of the task are not used (the
@@ -604,8 +605,14 @@ class MPCBackend(AnchoringBackend):
         cost = self._condense(lin, y0, ref, q, r, u_ref)
         qp = self._qp(cost, rows)
         build = time.perf_counter() - start
-        x, status, iters, update, solve_time, path = self._solve_dense(qp)
         size = self._structural_size(mode, cost, qp)
+        try:
+            x, status, iters, update, solve_time, path = self._solve_dense(qp)
+        except Exception as err:  # a solver or LAPACK failure: fall back (see _store)
+            self.solver = self.box = None  # set up afresh at the next re-plan
+            nan = np.full((self.N, 2), np.nan)
+            reason = " ".join(f"{type(err).__name__}: {err}".split())
+            return _Plan(nan, Status.ERROR, 0, build, 0.0, size, self.options.solver, reason)
         return _Plan(self._forces(x), status, iters, build + update, solve_time, size, path)
 
     def _plan_reference(
