@@ -104,7 +104,8 @@ def _first(trs: list[Trial], column: str) -> object:
 def fig3(results: Results, scenario: str, out: Path) -> list[Figure]:
     """Fig. 3 analog: pitch; the virtual CoM (solid), physical CoM (dotted) and the template
     reference (SLIP (26), dashed) relative to the toe; alpha (31) over the stance."""
-    trs = _of_variant(results, scenario, variants(results, scenario)[0])
+    ran = variants(results, scenario)
+    trs = _of_variant(results, scenario, ran[0]) if ran else []
     if not trs:
         return []
     looks = styles(trs, key=lambda t: _columns(t.traj, "phi", "rx", "rz", "px", "pz"))

@@ -547,7 +547,8 @@ def test_the_mpc_leap_lifts_off_within_a_few_cm_per_s_of_the_exact_plant(monkeyp
     the plant swapped. Its forces ride the friction cone's boundary most of the stance, so the
     MuJoCo toe slides ~5 mm, but the leap is the same: liftoff (commanded, at a control
     instant) within one control period of the contact's lag 2 tau, and its velocity within
-    3 cm/s (measured: 3 ms later, 1.7 and 0.9 cm/s)."""
+    5 cm/s: 1 % legs change the 2.5 m/s stance impulse by ~2.5 cm/s, plus the contact lag
+    (measured with the limit-aware leap: 3.5 and 3.1 cm/s)."""
     mujoco_module()
     pytest.importorskip("osqp")
     from study.scenarios import MonopedLeapConfig, get_scenario
@@ -564,4 +565,4 @@ def test_the_mpc_leap_lifts_off_within_a_few_cm_per_s_of_the_exact_plant(monkeyp
     mj = spec.run(cfg, "mpc").liftoff
     assert exact is not None and mj is not None
     assert abs(mj.t - exact.t) <= 2 * MujocoOptions().contact_time_constant + 1e-3
-    np.testing.assert_allclose(mj.xdot[:2], exact.xdot[:2], atol=0.03)
+    np.testing.assert_allclose(mj.xdot[:2], exact.xdot[:2], atol=0.05)

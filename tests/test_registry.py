@@ -183,7 +183,13 @@ def test_a_newly_registered_scenario_joins_the_study():
 
     scenarios.register_scenario(Toy())
     try:
-        config = load_config(overrides=["study.scenarios=toy_hop", "toy_hop.phi_target=-0.9"])
+        config = load_config(
+            overrides=[
+                "study.scenarios=toy_hop",
+                "toy_hop.phi_target=-0.9",
+                "toy_hop.contact_model=pinned",
+            ]
+        )
         assert config.section("toy_hop").phi_target == -0.9
         row = execute(config, Trial("toy_hop", "decoupled", "", "")).row
     finally:
