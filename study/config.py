@@ -101,6 +101,10 @@ class StudySettings:
         ... and the pitch within this of phi* [rad], > 0 (also the hopper's criterion).
     deadline : float
         Control deadline for ``deadline_misses`` [s], > 0 (the 1 kHz period).
+    oracle : bool
+        Also run the trajectory-optimization oracle of every scenario that defines one (a
+        ``backend = "oracle"`` row: not a feedback controller, the best any controller could
+        do on the same model and limits).
     seed : int
         Root seed of every random draw of the study, >= 0 (:meth:`rng`); the nominal
         comparison draws none and records it in ``provenance.json``.
@@ -112,6 +116,7 @@ class StudySettings:
     success_pitch_tol: float = 0.05
     deadline: float = 1e-3
     seed: int = 0
+    oracle: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scenarios", check_choices("scenarios", self.scenarios, SCENARIOS))

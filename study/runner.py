@@ -49,6 +49,7 @@ from study.metrics import (
 )
 from study.outputs import OutputFolder
 from study.scenarios import ScenarioRun, get_scenario
+from study.scenarios.base import ORACLE
 from study.workers import process_pool, stop_pool, uninterrupted
 
 __all__ = [
@@ -96,18 +97,30 @@ def plan_trials(config: StudyConfig) -> list[Trial]:
     """Every cell the config asks for, in a deterministic order: scenarios, backends,
     solvers (the backend's section), variants (the scenario's section)."""
     s = config.study
-    return [
+    trials = [
         Trial(scenario, backend, solver, variant)
         for scenario in s.scenarios
         for backend in s.backends
         for solver in config.selected(backend)
         for variant in config.selected(scenario)
     ]
+    if s.oracle:
+        for scenario in s.scenarios:
+            variants = config.selected(scenario)
+            if not get_scenario(scenario).oracle_per_variant:
+                variants = variants[:1]  # the variants share the initial state
+            trials += [Trial(scenario, ORACLE, "ipopt", v) for v in variants]
+    return trials
 
 
 def support_reason(config: StudyConfig, trial: Trial) -> str:
     """Why a pairing cannot run ('' when it can): the backend is not available here, the
     variant does not apply to it, or the backend refuses the scenario's robot or template."""
+    if trial.backend == ORACLE:
+        spec = get_scenario(trial.scenario)
+        cfg = config.section(trial.scenario)
+        task = spec.oracle_task(cfg, spec.variant(trial.variant), spec.robot())
+        return "" if task is not None else f"{trial.scenario} defines no oracle task"
     info = available_backends().get(trial.backend)
     if info is None:
         return unknown_choice("backend", trial.backend, available_backends())
@@ -142,6 +155,13 @@ def run_trial(
     """Simulate one trial (:meth:`study.scenarios.base.Scenario.run`); sweeps pass a
     mismatched ``plant`` / ``controller_model`` and a measurement model ``observe``."""
     spec = get_scenario(trial.scenario)
+    if trial.backend == ORACLE:  # not a feedback controller: its own run
+        return spec.run_oracle(
+            config.section(trial.scenario),
+            variant=trial.variant,
+            plant=plant,
+            controller_model=controller_model,
+        )
     opts = backend_options(config, trial)
     solver = opts.pop("solver", None)
     return spec.run(

@@ -325,7 +325,7 @@ def test_diff_names_what_differs_and_exits_1(quick_run, tmp_path):
     copy = tmp_path / "copy"
     shutil.copytree(quick_run, copy, ignore=shutil.ignore_patterns("trajectories", "figures"))
     df = pd.read_csv(copy / "summary.csv", keep_default_na=False)
-    first = df.index[df["status"] == "ok"][0]
+    first = df.index[(df["status"] == "ok") & (df["liftoff_vx"] != "")][0]
     df.loc[first, "liftoff_vx"] = repr(float(df.loc[first, "liftoff_vx"]) * (1 + 1e-9))
     df.loc[first, "step_time_max_us"] = "1e9"
     df = df.drop(index=df.index[-1])

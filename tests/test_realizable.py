@@ -147,3 +147,33 @@ def test_biped_draws_are_seeded_reproducible_and_within_their_ranges():
         assert np.all(
             (heights >= cfg.stance_height_range[0]) & (heights <= cfg.stance_height_range[1])
         )
+
+
+def test_every_success_of_a_compare_run_is_realizable_and_the_oracle_bounds_them(compare_run):
+    """On a real ``compare`` output (unilateral contact, the catalog's limits): every row
+    marked success meets every condition; a feedback backend succeeds on the monoped and on
+    the biped leap; the oracle's errors are at most every backend's on the same scenario."""
+    import pandas as pd
+
+    df = pd.read_csv(compare_run / "summary.csv")
+    ok = df[df["success"] == True]  # noqa: E712 (a pandas mask)
+    assert (ok["contact_model"] == "unilateral").all()
+    assert (ok["slip_events"] == 0).all() and (ok["saturated_steps"] == 0).all()
+    assert (ok["cone_violations"] == 0).all()
+    model_weights = {"monoped_leap": 3.0 * 9.81, "biped_leap": 6.0 * 9.81, "hopper_slip": 29.43}
+    for _, row in ok.iterrows():
+        assert row["min_normal_force"] >= -CONTACT_TOLERANCE * model_weights[row["scenario"]]
+        if pd.notna(row["liftoff_velocity_error"]):
+            assert row["liftoff_velocity_error"] <= TOL_V
+        assert row["pitch_error_at_liftoff"] <= TOL_PHI
+    feedback = ok[ok["backend"] != "oracle"]
+    assert {"monoped_leap", "biped_leap"} <= set(feedback["scenario"])
+    for scenario, g in df[df["status"] == "ok"].groupby("scenario"):
+        oracle = g[g["backend"] == "oracle"]
+        others = g[g["backend"] != "oracle"]
+        if oracle.empty or others.empty:
+            continue
+        for col in ("liftoff_velocity_error", "pitch_error_at_liftoff"):
+            best = others[col].dropna()
+            if len(best):
+                assert oracle[col].min() <= best.min() + 1e-9, (scenario, col)

@@ -370,6 +370,9 @@ class Scenario(ABC, Generic[C, V]):
     figures: ClassVar[tuple[str, ...]] = ()
     reference_name: ClassVar[str] = ""
     simulation_settings: ClassVar[Mapping[str, Any]] = MappingProxyType({})
+    #: Whether each variant starts from its own state (one oracle row per variant) or all
+    #: share one (one oracle row for the scenario).
+    oracle_per_variant: ClassVar[bool] = False
 
     def default_config(self) -> C:
         """The scenario's config at its defaults (every subclass field has one)."""

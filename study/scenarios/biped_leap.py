@@ -144,6 +144,7 @@ class BipedLeap(Scenario[BipedLeapConfig, BipedCase]):
     template_class = "FA"
     variants = VARIANTS
     figures = ("fig6",)
+    oracle_per_variant = True  # the two cases start from different states
 
     def robot(self, **params: Any) -> FloatingTorsoModel:
         """:func:`plants.sagittal_biped`."""
