@@ -79,6 +79,7 @@ from plants import FloatingTorsoModel, HybridState
 from study.config import StudyConfig, load_config
 from study.runner import Trial, backend_options, plan_trials, provenance, trial_name
 from study.scenarios import ScenarioRun, get_scenario
+from study.scenarios.base import ORACLE
 from study.timing import RepeatedDistribution, timer_info
 
 if TYPE_CHECKING:
@@ -764,7 +765,8 @@ def time_results_folder(
 ) -> TimingTable:
     """:func:`timing_pass` on a results folder of ``python -m study compare``: its
     ``config.toml`` and every trial of it with a ``trajectories/<trial>.csv`` (the
-    controller's model is the scenario's robot, as in the closed loop)."""
+    controller's model is the scenario's robot, as in the closed loop; the oracle's rows
+    replay a plan and are left out)."""
     import pandas as pd
 
     folder = Path(path)
@@ -772,7 +774,7 @@ def time_results_folder(
     recs = []
     for trial in plan_trials(config):
         csv = folder / "trajectories" / f"{trial_name(trial)}.csv"
-        if csv.is_file():
+        if csv.is_file() and trial.backend != ORACLE:  # an open-loop replay: nothing to time
             model = get_scenario(trial.scenario).robot()
             recs.append(Recording.from_table(trial, pd.read_csv(csv), model))
     return timing_pass(config, recs, repeats, warmup)

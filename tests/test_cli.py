@@ -42,7 +42,8 @@ def test_compare_quick_writes_the_schema(quick_run):
     df = pd.read_csv(quick_run / "summary.csv", keep_default_na=False)
     assert list(df.columns) == SUMMARY_COLUMNS
     assert set(df["scenario"]) == {"hopper_slip", "monoped_leap", "biped_leap"}
-    assert set(df["backend"]) == {"decoupled", "feedback_linearizing", "traction_qp", "mpc"}
+    feedback = {"decoupled", "feedback_linearizing", "traction_qp", "mpc"}
+    assert set(df["backend"]) == feedback | {"oracle"}  # the oracle's rows beside them
     ran = df[df["status"] == "ok"]
     assert len(ran) >= 10
     for _, row in ran.iterrows():
@@ -63,14 +64,14 @@ def test_compare_quick_writes_the_schema(quick_run):
             "rz",
             "rvx",
             "rvz",
-            "u_phi",
-            "u_c",
             "step_time_us",
             "f0_x",
             "f0_z",
             "tau_0",
         ):
             assert col in traj.columns, (name, col)
+        if row["backend"] != "oracle":  # an open-loop replay has no anchoring diagnostics
+            assert {"u_phi", "u_c"} <= set(traj.columns), name
     skipped = df[df["status"] == "skipped"]
     assert (skipped["failure_reason"] != "").all()  # every skip says why
     summary_json = json.loads((quick_run / "summary.json").read_text())
@@ -135,6 +136,8 @@ def test_set_override_reaches_the_scenario(tmp_path, capsys):
         # a target the catalog's actuator limits allow ((-1.5, 2.5) needs 146 N of 150 N
         # and 11.9 of 12 N m even for the oracle: beyond the leap's planning margin)
         "monoped_leap.target_velocity=-2.5,1.5",
+        "--set",
+        "study.oracle=false",
         "--no-pdf",
         "--jobs",
         "1",
@@ -253,7 +256,7 @@ def test_config_file_values_are_checked_against_the_field_types(tmp_path, capsys
 def test_config_file_sets_keys(tmp_path, capsys):
     cfg = tmp_path / "c.toml"
     cfg.write_text(
-        '[study]\nscenarios = ["hopper_slip"]\nbackends = ["decoupled"]\n'
+        '[study]\nscenarios = ["hopper_slip"]\nbackends = ["decoupled"]\noracle = false\n'
         "[hopper_slip]\nphi_target = -0.8\n"
     )
     code, _, err = run_main(

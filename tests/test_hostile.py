@@ -24,14 +24,16 @@ from study.cli import main
 from study.metrics import TIMING_COLUMNS
 from study.outputs import MANIFEST
 
-FAST = ["--no-pdf", "--jobs", "1"]
+#: No report PDF, one process, and no oracle rows (tests of the study's plumbing count their
+#: feedback trials; the oracle has its own tests).
+FAST = ["--no-pdf", "--jobs", "1", "--set", "study.oracle=false"]
 #: A study of five trials: the hopper (the trial that must stay intact) and the monoped's
 #: four variants with the decoupled backend (paper_tuned skipped).
 #: A small study: the hopper on the paper's pinned toe (under unilateral contact its pitch
 #: correction at a touchdown with no leg force slips at once), the monoped leap as it is.
 SMALL = [
     "--scenario", "hopper_slip", "--scenario", "monoped_leap", "--backend", "decoupled",
-    "--set", "hopper_slip.contact_model=pinned",
+    "--set", "hopper_slip.contact_model=pinned", "--set", "study.oracle=false",
 ]  # fmt: skip
 
 
@@ -525,7 +527,7 @@ def test_jobs_is_capped_by_the_work_and_said_on_one_line(tmp_path, capsys):
     assert worker_count(100000, 2) == min(2, cores()) and worker_count(3, 0) == 1
     code, _, err = run_main(
         capsys, "compare", "--scenario", "hopper_slip", "--backend", "decoupled", "--no-pdf",
-        "--jobs", "100000", "--out", str(tmp_path / "o"),
+        "--set", "study.oracle=false", "--jobs", "100000", "--out", str(tmp_path / "o"),
     )  # fmt: skip
     assert code == 0
     assert err.strip() == f"--jobs 100000: 1 worker process (1 trials, {cores()} cores)"
