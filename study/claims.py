@@ -15,7 +15,7 @@ contradicts the claim's direction), ``not testable here``.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
@@ -73,6 +73,9 @@ class Claim:
     verdict: str = ""
     rests_on: tuple[str, ...] = ()
     notes: str = ""
+    #: Its values are wall-clock measurements (they differ between identical runs;
+    #: ``study diff`` leaves them out like the summary's timing columns).
+    timing: bool = False
 
     def judged(self) -> Claim:
         """This claim with its verdict computed from its own values."""
@@ -230,7 +233,7 @@ def _where(**match: str) -> str:
     return "summary.csv: " + ", ".join(f"{k}={v}" for k, v in match.items())
 
 
-def _nnz_claims(rows: list[Mapping[str, Any]], extra: Mapping[str, Any]) -> list[Claim]:
+def _nnz_claims(rows: Sequence[Mapping[str, Any]], extra: Mapping[str, Any]) -> list[Claim]:
     qp = _rows(rows, scenario="biped_leap", backend="traction_qp")
     mpc = extra.get("mpc_paper_form") or {}
     return [
@@ -260,7 +263,7 @@ def _nnz_claims(rows: list[Mapping[str, Any]], extra: Mapping[str, Any]) -> list
     ]
 
 
-def _cost_claims(rows: list[Mapping[str, Any]], cpu: str) -> list[Claim]:
+def _cost_claims(rows: Sequence[Mapping[str, Any]], cpu: str) -> list[Claim]:
     qp = _rows(rows, scenario="monoped_leap", backend="traction_qp")
     mpc = _rows(rows, scenario="monoped_leap", backend="mpc")
     dec = _rows(rows, scenario="monoped_leap", backend="decoupled")
@@ -287,6 +290,7 @@ def _cost_claims(rows: list[Mapping[str, Any]], cpu: str) -> list[Claim]:
                 "CPU, so it reports its own numbers beside the paper's",
             ),
             rests_on=(_where(scenario="monoped_leap", backend="traction_qp"),),
+            timing=True,
         ),
         Claim(
             "mpc_cost",
@@ -304,6 +308,7 @@ def _cost_claims(rows: list[Mapping[str, Any]], cpu: str) -> list[Claim]:
                 "implementation; the ratio claim (hierarchical_cheaper) is the testable one",
             ),
             rests_on=(_where(scenario="monoped_leap", backend="mpc"),),
+            timing=True,
         ),
         Claim(
             "hierarchical_cheaper",
@@ -326,11 +331,12 @@ def _cost_claims(rows: list[Mapping[str, Any]], cpu: str) -> list[Claim]:
                 _where(scenario="monoped_leap", backend="mpc"),
                 _where(scenario="monoped_leap", backend="decoupled"),
             ),
+            timing=True,
         ),
     ]
 
 
-def _leap_claims(rows: list[Mapping[str, Any]], trajectories: Trajectories) -> list[Claim]:
+def _leap_claims(rows: Sequence[Mapping[str, Any]], trajectories: Trajectories) -> list[Claim]:
     dec = _rows(rows, scenario="monoped_leap", backend="decoupled")
     paper = [r for r in dec if str(r.get("variant", "")).startswith("paper")]
     claims = [
@@ -379,7 +385,7 @@ Trajectories = Callable[[str, str, str, str], Any]
 
 
 def _similar_claim(
-    rows: list[Mapping[str, Any]], trajectories: Trajectories, variant: str
+    rows: Sequence[Mapping[str, Any]], trajectories: Trajectories, variant: str
 ) -> Claim:
     """Fig. 4: the MPC and the decoupled anchoring with the same template ``variant``."""
     dec = _rows(rows, scenario="monoped_leap", backend="decoupled", variant=variant)
@@ -451,7 +457,7 @@ def _switch_gap(ta: Any, tb: Any) -> float | None:
     return None if a is None or b is None else abs(a - b)
 
 
-def _biped_claim(rows: list[Mapping[str, Any]]) -> Claim:
+def _biped_claim(rows: Sequence[Mapping[str, Any]]) -> Claim:
     dec = _rows(rows, scenario="biped_leap", backend="decoupled")
     return Claim(
         "fig6_biped",
@@ -514,7 +520,7 @@ def _not_yet(cid: str, section: str, statement: str, why: str) -> Claim:
 
 
 def build_claims(
-    rows: list[Mapping[str, Any]],
+    rows: Sequence[Mapping[str, Any]],
     extra: Mapping[str, Any],
     trajectories: Trajectories,
     fig3_values: dict[str, float | None] | None = None,

@@ -143,6 +143,12 @@ def _flat_claims(directory: Path) -> dict[str, Any]:
         else:
             out[prefix] = value
 
+    if isinstance(data, list):  # claims as data (study.claims): by id, timing claims aside
+        for claim in data:
+            if isinstance(claim, dict) and not claim.get("timing"):
+                cid = str(claim.get("id"))
+                walk(cid, {"verdict": claim.get("verdict"), "values": claim.get("values", {})})
+        return out
     walk("", data)
     return out
 

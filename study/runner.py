@@ -39,6 +39,7 @@ from common.errors import StudyError
 from common.suggest import unknown_choice
 from controllers import available_backends, make_backend
 from plants import FloatingTorsoModel, HybridState
+from study.claims import Claim, Comparison, build_claims, claims_json, fig3_values
 from study.config import StudyConfig, to_toml
 from study.metrics import (
     SUMMARY_COLUMNS,
@@ -376,5 +377,46 @@ def run_study(
                 progress(len(rows), len(trials))
     finally:
         generator.close()  # stops the workers if the loop above ended early
-    out.write("claims.json", json.dumps(claims(config), indent=1))
-    return [rows[i] for i in sorted(rows)]
+    ordered = [rows[i] for i in sorted(rows)]
+    out.write("claims.json", json.dumps(claims_json(paper_claims(config, ordered, out.path))))
+    return ordered
+
+
+def paper_claims(config: StudyConfig, rows: list[dict[str, Any]], directory: Path) -> list[Claim]:
+    """The paper's claims judged on this run (:mod:`study.claims`): the summary ``rows``, the
+    scenarios' own numbers (:func:`claims`), the stored trajectories and, when the hopper is
+    studied, the Fig. 3 grid; a scenario whose numbers could not be computed is a claim
+    "not testable here" that says why."""
+    import pandas as pd
+
+    extra = claims(config)
+
+    def trajectory(scenario: str, backend: str, solver: str, variant: str) -> Any:
+        path = (
+            directory
+            / "trajectories"
+            / f"{trial_name(Trial(scenario, backend, solver, variant))}.csv"
+        )
+        return pd.read_csv(path) if path.is_file() else None
+
+    fig3, grid = (None, "")
+    if "hopper_slip" in config.study.scenarios:
+        try:
+            fig3, grid = fig3_values(config)
+        except Exception as err:  # recorded with the other errors; the rest stays
+            extra.setdefault("errors", {})["hopper_slip (Fig. 3 grid)"] = _reason(err)
+    judged = build_claims(rows, extra, trajectory, fig3, grid, cpu=_cpu())
+    for where, reason in extra.get("errors", {}).items():
+        judged.append(
+            Claim(
+                f"not_computed_{where.split()[0]}",
+                where,
+                "the numbers of this scenario's claims",
+                "-",
+                "-",
+                {},
+                Comparison("not_testable", None, None, "their computation raised"),
+                notes=f"not computed: {reason}",
+            ).judged()
+        )
+    return judged

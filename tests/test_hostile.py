@@ -409,10 +409,12 @@ def test_an_exception_inside_a_trial_is_an_error_row(tmp_path, capsys, monkeypat
     out = tmp_path / "o"
     code, stdout, err = compare(capsys, out, *SMALL)
     assert code == 0, err
-    assert json.loads((out / "claims.json").read_text()) == {
-        "errors": {"monoped_leap": "KeyError: 'mpc_paper_form'"}
-    }
-    assert "KeyError" in (out / "report.html").read_text()
+    listed = {c["id"]: c for c in json.loads((out / "claims.json").read_text())}
+    failed = listed["not_computed_monoped_leap"]
+    assert failed["verdict"] == "not testable here"
+    assert failed["notes"] == "not computed: KeyError: 'mpc_paper_form'"
+    assert listed["mpc_nonzeros"]["verdict"] == "not testable here"  # its numbers are missing
+    assert "not computed: KeyError" in (out / "report.html").read_text()
     df = summary(out).set_index(["scenario", "variant"])
     bad = df.loc[("monoped_leap", "paper")]
     assert bad["status"] == "error"
