@@ -400,7 +400,7 @@ def paper_claims(config: StudyConfig, rows: list[dict[str, Any]], directory: Pat
         return pd.read_csv(path) if path.is_file() else None
 
     fig3, grid = (None, "")
-    if "hopper_slip" in config.study.scenarios:
+    if any("fig3" in get_scenario(n).figures for n in config.study.scenarios):
         try:
             fig3, grid = fig3_values(config)
         except Exception as err:  # recorded with the other errors; the rest stays

@@ -158,10 +158,23 @@ def test_the_headline_has_one_best_row_per_backend_and_the_oracle(rich_run):
     assert re.fullmatch(r"\d+\.\d", mpc)
 
 
-def test_old_dict_claims_render_as_a_key_value_table(compare_run):
-    html = (compare_run / "report.html").read_text()
-    body = cells(html, "claims")
+def test_old_dict_claims_render_as_a_key_value_table(compare_run, tmp_path):
+    """An output of an earlier version (dict-form claims.json) still renders."""
+    old = Path(shutil.copytree(compare_run, tmp_path / "old"))
+    (old / "claims.json").write_text(json.dumps({"mpc_paper_form": {"nnz_H": 70000}}))
+    render_report(old, pdf=False)
+    body = cells((old / "report.html").read_text(), "claims")
     assert ["mpc_paper_form.nnz_H", "70000"] in body
+
+
+def test_the_compare_claims_are_a_judged_list(compare_run):
+    """compare writes claims as data: every entry judged by its own rule."""
+    from study.claims import verdict_of
+
+    data = json.loads((compare_run / "claims.json").read_text())
+    assert isinstance(data, list) and data
+    for claim in data:
+        assert verdict_of(claim["comparison"], claim["values"]) == claim["verdict"]
 
 
 def test_every_numeric_header_has_a_unit_and_numbers_share_a_format(compare_run):
