@@ -537,6 +537,20 @@ class Scenario(ABC, Generic[C, V]):
         oracle): the same target, limits and release geometry any controller faces."""
         return None
 
+    def oracle_task_with(self, config: C, **limits: float) -> OracleTask:
+        """The oracle task of this scenario's target (:meth:`target_velocity`, ``phi_target``)
+        on the config's control grid, with the scenario's geometric ``limits``
+        (:class:`~controllers.oracle.OracleTask` fields)."""
+        from controllers.oracle import OracleTask
+
+        return OracleTask(
+            target_velocity=self.target_velocity(config),
+            phi_target=config.phi_target,
+            control_period=config.control_period,
+            substeps=config.substeps,
+            **limits,  # type: ignore[arg-type]
+        )
+
     def run_oracle(
         self,
         config: C | None = None,

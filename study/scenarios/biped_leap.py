@@ -201,15 +201,7 @@ class BipedLeap(Scenario[BipedLeapConfig, BipedCase]):
     ) -> OracleTask:
         """The takeoff target and level pitch, the legs at most ``max_leg_length`` long
         (the FA servo releases there)."""
-        from controllers.oracle import OracleTask
-
-        return OracleTask(
-            target_velocity=config.target_velocity,
-            phi_target=config.phi_target,
-            control_period=config.control_period,
-            substeps=config.substeps,
-            max_shank_length=config.max_leg_length,
-        )
+        return self.oracle_task_with(config, max_shank_length=config.max_leg_length)
 
     def target_velocity(self, config: BipedLeapConfig) -> tuple[float, float]:
         """``target_velocity`` [m/s]."""

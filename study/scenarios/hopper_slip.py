@@ -96,15 +96,7 @@ class HopperSlip(Scenario[HopperSlipConfig, Variant]):
     ) -> OracleTask:
         """The pitch target at liftoff, the passive leg released by the time it is back at
         its rest length (when the template releases it); no velocity target."""
-        from controllers.oracle import OracleTask
-
-        return OracleTask(
-            target_velocity=None,
-            phi_target=config.phi_target,
-            control_period=config.control_period,
-            substeps=config.substeps,
-            max_shank_length=model.legs[0].rest_length,
-        )
+        return self.oracle_task_with(config, max_shank_length=model.legs[0].rest_length)
 
     def template_reference(
         self,

@@ -257,15 +257,7 @@ class MonopedLeap(Scenario[MonopedLeapConfig, LeapVariant]):
     ) -> OracleTask:
         """The leap's target and pitch with the release geometry of the templates: the CoM
         may reach at most ``rho_liftoff`` from the toe (they release the leg there)."""
-        from controllers.oracle import OracleTask
-
-        return OracleTask(
-            target_velocity=config.target_velocity,
-            phi_target=config.phi_target,
-            control_period=config.control_period,
-            substeps=config.substeps,
-            max_reach=config.rho_liftoff,
-        )
+        return self.oracle_task_with(config, max_reach=config.rho_liftoff)
 
     def target_velocity(self, config: MonopedLeapConfig) -> tuple[float, float]:
         """``target_velocity`` [m/s]."""
