@@ -75,6 +75,8 @@ PACKAGES = (
     "cvxpy",
     "jinja2",
     "weasyprint",
+    "mujoco",
+    "numba",
 )
 
 
