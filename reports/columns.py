@@ -120,7 +120,30 @@ SUMMARY: dict[str, Column] = {
     "qp_constraints": Column("constraint rows", "-", "d"),
     "qp_nnz": Column("nonzeros (paper's counting)", "-", "d"),
     "replan_step_median_us": Column("re-plan step time, median", US, ".1f"),
+    "draw": Column("draw", "-", "d"),
+    "start": Column("starting condition", fmt=_TEXT),
+    # cases.json (study.cases): a case over its drawn starting conditions
+    "trials": Column("trials", "-", "d"),
+    "simulated": Column("simulated", "-", "d"),
+    "successes": Column("task met", "trials", "d"),
+    "success_fraction": Column("success fraction", "-", ".2f"),
+    "success_ci_low": Column("95 % interval, low", "-", ".2f"),
+    "success_ci_high": Column("95 % interval, high", "-", ".2f"),
+    "min_friction_margin_min": Column("min friction margin, over draws", "N", ".2f"),
+    "failure_reasons": Column("why not (trials)", fmt=_TEXT),
 }
+SUMMARY.update(
+    {
+        f"{m}_{q}": Column(f"{SUMMARY[m].label}, {q}", SUMMARY[m].unit, SUMMARY[m].fmt)
+        for m in (
+            "liftoff_velocity_error",
+            "pitch_error_at_liftoff",
+            "peak_shank_force",
+            "peak_hip_torque",
+        )
+        for q in ("median", "p90", "max")
+    }
+)
 
 #: Columns of timing rows (``bench.json`` results, ``timing.json``): :mod:`study.timing`.
 TIMING: dict[str, Column] = {

@@ -14,7 +14,7 @@ import numpy as np
 
 from reports.columns import axis_label
 from reports.plotting import Figure, figure_path, plain, plt, save_figure
-from reports.results import Results
+from reports.results import Results, row_draw
 from reports.style import mark_events, styles
 from reports.trials import ran, trials
 
@@ -31,7 +31,7 @@ def horizon_figures(results: Results, scenario: str, out: Path) -> list[Figure]:
     for trial in trials(results, ran(results, scenario)):
         row = trial.row
         plan = results.horizon(
-            scenario, trial.backend, row.get("solver", ""), row.get("variant", "")
+            scenario, trial.backend, row.get("solver", ""), row.get("variant", ""), row_draw(row)
         )
         if plan is None or not {"t_plan", "t"} <= set(plan.columns):
             continue

@@ -117,6 +117,7 @@ def _downloads(results: Results, csvs: dict[str, Path]) -> list[dict[str, str]]:
         ("provenance.json", "machine, packages, commit"),
         ("bench.json", "benchmarks"),
         ("timing.json", "the timing pass"),
+        ("cases.csv", "each case over its drawn starting conditions"),
     ):
         if (root / name).exists():
             out.append({"href": name, "what": what})

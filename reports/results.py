@@ -5,7 +5,8 @@ untrusted input (a damaged file is one :class:`ReportError` naming it):
 ``claims.json`` (a list of claim objects, :mod:`reports.claims`, or the older dict of
 numbers), ``scenarios.json`` (per scenario: summary, template, variants, figure names and,
 if the study records it, ``robot``: ``friction`` [-] and ``actuators``), ``config.toml``,
-``provenance.json``, ``bench.json`` (``python -m study bench``), ``timing.json`` (the
+``provenance.json``, ``cases.json`` (a list of case rows, :mod:`study.cases`: a case over
+its drawn starting conditions), ``bench.json`` (``python -m study bench``), ``timing.json`` (the
 controller timing pass: a list of rows ``scenario, backend, solver, variant, phase,
 median_us, p90_us, p99_us, max_us`` and optionally ``ci_low_us, ci_high_us, repeats,
 samples``), ``trajectories/<trial>.csv`` and ``horizons/<trial>.csv`` (an MPC's predicted
@@ -24,7 +25,14 @@ import pandas as pd
 from common.toml import read_toml
 from reports.errors import ReportError
 
-__all__ = ["REQUIRED_COLUMNS", "Results", "load_results", "read_json", "trial_name"]
+__all__ = [
+    "REQUIRED_COLUMNS",
+    "Results",
+    "load_results",
+    "read_json",
+    "row_draw",
+    "trial_name",
+]
 
 
 @dataclass
@@ -40,19 +48,31 @@ class Results:
     scenarios: dict[str, Any] = field(default_factory=dict)
     bench: dict[str, Any] = field(default_factory=dict)
     timing: list[dict[str, Any]] = field(default_factory=list)
+    cases: list[dict[str, Any]] = field(default_factory=list)
     trajectories: dict[str, pd.DataFrame | None] = field(default_factory=dict)
 
     def trajectory(
-        self, scenario: str, backend: str, solver: str = "", variant: str = ""
+        self,
+        scenario: str,
+        backend: str,
+        solver: str = "",
+        variant: str = "",
+        draw: int | None = None,
     ) -> pd.DataFrame | None:
-        """The trajectory table of one row, or None if it was not run."""
-        return self._table("trajectories", trial_name(scenario, backend, solver, variant))
+        """The trajectory table of one row (``draw``: its drawn starting condition, None
+        without one), or None if it was not run."""
+        return self._table("trajectories", trial_name(scenario, backend, solver, variant, draw))
 
     def horizon(
-        self, scenario: str, backend: str, solver: str = "", variant: str = ""
+        self,
+        scenario: str,
+        backend: str,
+        solver: str = "",
+        variant: str = "",
+        draw: int | None = None,
     ) -> pd.DataFrame | None:
         """The predicted horizons of one row (``horizons/<trial>.csv``), or None."""
-        return self._table("horizons", trial_name(scenario, backend, solver, variant))
+        return self._table("horizons", trial_name(scenario, backend, solver, variant, draw))
 
     def _table(self, folder: str, name: str) -> pd.DataFrame | None:
         key = f"{folder}/{name}"
@@ -73,9 +93,25 @@ class Results:
         return listed + [s for s in dict.fromkeys(self.summary["scenario"]) if s not in listed]
 
 
-def trial_name(scenario: str, backend: str, solver: str = "", variant: str = "") -> str:
-    """File stem of a trial: ``<scenario>__<backend>[__<solver>][__<variant>]``."""
-    return "__".join([scenario, backend] + [p for p in (solver, variant) if p])
+def trial_name(
+    scenario: str, backend: str, solver: str = "", variant: str = "", draw: int | None = None
+) -> str:
+    """File stem of a trial: ``<scenario>__<backend>[__<solver>][__<variant>][__d<draw>]``
+    (the draw two digits at least; None: a trial without a drawn starting condition)."""
+    parts = [scenario, backend] + [p for p in (solver, variant) if p]
+    return "__".join(parts + ([f"d{draw:02d}"] if draw is not None else []))
+
+
+def row_draw(row: Any) -> int | None:
+    """The drawn starting condition of a summary row (its ``draw`` when its ``start`` is
+    not empty), None for a trial run from the config's own values (or an older output)."""
+    start, draw = row.get("start"), row.get("draw")
+    if not isinstance(start, str) or not start.strip():
+        return None
+    try:
+        return int(draw)
+    except (TypeError, ValueError):
+        return None
 
 
 #: Columns every summary row carries (the keys of a row and whether it ran).
@@ -119,7 +155,7 @@ def _summary(path: Path) -> pd.DataFrame:
     if missing:
         raise ReportError(f"{path}: rows lack the column(s) {', '.join(missing)}")
     summary = pd.DataFrame(rows)
-    for col in ("solver", "variant", "failure_reason"):
+    for col in ("solver", "variant", "start", "failure_reason"):
         if col in summary:
             summary[col] = summary[col].fillna("")
     return summary
@@ -153,4 +189,5 @@ def load_results(directory: str | Path) -> Results:
         scenarios=_optional(d / "scenarios.json", dict, {}),
         bench=_optional(d / "bench.json", dict, {}),
         timing=_rows(d / "timing.json", list),
+        cases=_rows(d / "cases.json", list),
     )

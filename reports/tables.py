@@ -29,6 +29,7 @@ __all__ = [
     "Cell",
     "Table",
     "bench_table",
+    "cases_table",
     "claims_table",
     "headline",
     "paper_beside",
@@ -256,13 +257,57 @@ def _constant(rows: pd.DataFrame, columns: list[str]) -> tuple[list[str], str]:
     return keep, (f" Same in every row: {'; '.join(x.strip() for x in same)}." if same else "")
 
 
-def scenario_tables(results: Results, scenario: str) -> list[Table]:
-    """The summary tables of the simulated rows of ``scenario``, one per group (and "Other
-    columns" for summary columns no group names)."""
-    rows = ran(results, scenario)
+#: Columns of the starting-conditions table (``cases.json``), after the case keys.
+CASES = (
+    "trials",
+    "simulated",
+    "successes",
+    "success_fraction",
+    "success_ci_low",
+    "success_ci_high",
+    "liftoff_velocity_error_median",
+    "liftoff_velocity_error_p90",
+    "liftoff_velocity_error_max",
+    "pitch_error_at_liftoff_median",
+    "pitch_error_at_liftoff_p90",
+    "pitch_error_at_liftoff_max",
+    "peak_shank_force_max",
+    "peak_hip_torque_max",
+    "min_friction_margin_min",
+    "failure_reasons",
+)
+
+
+def cases_table(results: Results, scenario: str) -> Table | None:
+    """Each case of ``scenario`` over its drawn starting conditions (``cases.json``): the
+    success fraction with its Wilson interval and error quantiles; None without cases."""
+    rows = pd.DataFrame([c for c in results.cases if c.get("scenario") == scenario])
     if rows.empty:
-        return []
-    out = []
+        return None
+    for col in KEYS:
+        if col in rows:
+            rows[col] = rows[col].fillna("")
+    return _table(
+        f"{scenario}-cases",
+        "Over the starting conditions",
+        "Each case run from every drawn starting condition (the same draws for every "
+        "backend): trials that met the task, the fraction with its 95 % Wilson score interval, "
+        "and quantiles over the trials that simulated. The tables below show the first "
+        "draw's row of each case; every row is in the full table.",
+        rows,
+        _present(rows, CASES),
+    )
+
+
+def scenario_tables(results: Results, scenario: str) -> list[Table]:
+    """The summary tables of the simulated rows of ``scenario``: the cases over their
+    starting conditions when it has draws (:func:`cases_table`), then one per group (and
+    "Other columns" for summary columns no group names)."""
+    rows = ran(results, scenario)
+    cases = cases_table(results, scenario)
+    out = [cases] if cases is not None else []
+    if rows.empty:
+        return out
     named = {c for g in GROUPS.values() for c in g.columns}
     for name, group in GROUPS.items():
         cols = _present(rows, group.columns)
@@ -272,7 +317,9 @@ def scenario_tables(results: Results, scenario: str) -> list[Table]:
     other = [
         c
         for c in rows.columns
-        if c not in named and c not in (*KEYS, "scenario", "status") and not c.startswith("_")
+        if c not in named
+        and c not in (*KEYS, "scenario", "status", "draw")
+        and not c.startswith("_")
     ]
     other = _present(rows, other)
     if other:

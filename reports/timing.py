@@ -59,7 +59,11 @@ def timed_what(results: Results) -> str:
 def phases(traj: pd.DataFrame) -> pd.Series:
     """The phase of every sample: its template mode (``flight`` where none is logged and
     no toe touches), or :data:`REPLAN` where a horizon backend re-planned."""
-    mode = traj["mode"].fillna("").astype(str) if "mode" in traj else pd.Series("", traj.index)
+    mode = (
+        traj["mode"].astype(object).fillna("").astype(str)
+        if "mode" in traj
+        else pd.Series("", traj.index)
+    )
     mode = mode.where(mode != "", np.where(stance(traj), "stance", "flight"))
     if "replanned" in traj:
         mode = mode.where(traj["replanned"].fillna(0).to_numpy() != 1, REPLAN)

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from reports.columns import is_missing
-from reports.results import Results
+from reports.results import Results, row_draw
 
 __all__ = [
     "Actuator",
@@ -68,9 +68,15 @@ class Trial:
 
 def ran(results: Results, scenario: str) -> pd.DataFrame:
     """The summary rows of ``scenario`` that simulated (status ``ok``), grouped by template
-    variant (``scenarios.json`` order), backends in :data:`BACKEND_ORDER` within each."""
+    variant (``scenarios.json`` order), backends in :data:`BACKEND_ORDER` within each. Of a
+    case run from several drawn starting conditions only the first draw's row (every
+    backend's the same starting condition): the figures and per-row tables show it, the
+    cases table (``cases.json``) all of them."""
     df = results.summary
     rows = df[(df["scenario"] == scenario) & (df["status"] == "ok")]
+    if "draw" in rows:
+        draws = pd.to_numeric(rows["draw"], errors="coerce").fillna(0)
+        rows = rows[draws == draws.groupby(rows["variant"]).transform("min")]
     declared = results.scenarios.get(scenario, {})
     declared = declared.get("variants", []) if isinstance(declared, dict) else []
     variant = {v: i for i, v in enumerate(declared if isinstance(declared, list) else [])}
@@ -126,7 +132,11 @@ def trials(results: Results, rows: pd.DataFrame) -> list[Trial]:
     out = []
     for _, row in rows.iterrows():
         traj = results.trajectory(
-            row["scenario"], row["backend"], row.get("solver", ""), row.get("variant", "")
+            row["scenario"],
+            row["backend"],
+            row.get("solver", ""),
+            row.get("variant", ""),
+            row_draw(row),
         )
         if traj is not None and "t" in traj and len(traj):
             out.append(Trial(row, traj))
@@ -173,7 +183,7 @@ def events(trial: Trial) -> Events:
     fall = np.flatnonzero(~on[1:] & on[:-1]) + 1
     switch: list[float] = []
     if "mode" in traj:
-        mode = traj["mode"].fillna("").astype(str).to_numpy()
+        mode = traj["mode"].astype(object).fillna("").astype(str).to_numpy()
         change = np.flatnonzero(mode[1:] != mode[:-1]) + 1
         switch = [float(t[i]) for i in change if on[i] and on[i - 1]]
     liftoff = [float(t[i]) for i in fall]

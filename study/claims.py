@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from study.cases import CONFIDENCE, success_interval
+
 __all__ = [
     "RULES",
     "VERDICTS",
@@ -459,19 +461,32 @@ def _switch_gap(ta: Any, tb: Any) -> float | None:
 
 def _biped_claim(rows: Sequence[Mapping[str, Any]]) -> Claim:
     dec = _rows(rows, scenario="biped_leap", backend="decoupled")
+    k, n = sum(bool(r.get("success")) for r in dec), len(dec)
+    low, high = success_interval(k, n)
+    per_case = {
+        v: [bool(r.get("success")) for r in dec if r.get("variant") == v]
+        for v in dict.fromkeys(str(r.get("variant")) for r in dec)
+    }
     return Claim(
         "fig6_biped",
         "Sec. V-B, Fig. 6",
         "the pitch is corrected to level while the CoM velocities are servoed to pre-chosen "
         "targets",
         "successful biped leaps with decoupled anchoring (liftoff velocity and pitch within "
-        "the study's tolerances) over the starting conditions run",
+        "the study's tolerances, physically realizable) over the drawn starting conditions "
+        "(initial pitch or footing height, stance height, initial velocity) of both cases",
         "trials",
-        {"successes": float(sum(bool(r.get("success")) for r in dec)), "trials": float(len(dec))},
+        {
+            "successes": float(k),
+            "trials": float(n),
+            f"success_ci{CONFIDENCE * 100:g}_low": low,
+            f"success_ci{CONFIDENCE * 100:g}_high": high,
+        },
         Comparison(
             "fraction_at_least", None, 0.9, "the paper shows 20 of 20 trials; allow 1 in 10"
         ),
-        rests_on=(_where(scenario="biped_leap", backend="decoupled"),),
+        rests_on=(_where(scenario="biped_leap", backend="decoupled"), "cases.csv"),
+        notes="; ".join(f"{v}: {sum(s)} of {len(s)}" for v, s in per_case.items()),
     )
 
 

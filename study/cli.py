@@ -87,15 +87,23 @@ def _solvers() -> dict[str, tuple[str, ...]]:
 
 
 def _quick(config: StudyConfig) -> StudyConfig:
-    """Short defaults for smoke tests: the first solver of every backend and the first two
-    variants of every scenario."""
+    """Short defaults for smoke tests: the first solver of every backend, the first two
+    variants of every scenario and at most :data:`QUICK_DRAWS` drawn starting conditions of
+    a scenario that draws them."""
     from study.scenarios import SCENARIOS
 
     for name, section in config.sections.items():
         if section.select_key:
             keep = 2 if name in SCENARIOS else 1
             config = config.replace(name, **{section.select_key: section.selected[:keep]})
+        draws = getattr(section.params, "draws", None)
+        if isinstance(draws, int) and draws > QUICK_DRAWS:
+            config = config.replace(name, draws=QUICK_DRAWS)
     return config
+
+
+#: Drawn starting conditions per case with ``--quick``.
+QUICK_DRAWS = 2
 
 
 def _with_solvers(config: StudyConfig, requested: Iterable[str]) -> StudyConfig:

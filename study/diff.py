@@ -22,8 +22,9 @@ from study.metrics import TIMING_COLUMNS
 
 __all__ = ["Difference", "OutputDiff", "diff_outputs"]
 
-#: The columns that identify a summary row.
-ROW_KEY = ("scenario", "backend", "solver", "variant")
+#: The columns that identify a summary row (``draw`` only where a summary has it: older
+#: outputs do not).
+ROW_KEY = ("scenario", "backend", "solver", "variant", "draw")
 #: What stands for a key or row that one side does not have.
 ABSENT = "(absent)"
 
@@ -170,10 +171,11 @@ def _summary(directory: Path) -> _Summary:
             columns = list(reader.fieldnames or [])
     except OSError as err:
         raise UsageError(f"diff {path}: cannot read it ({err.strerror})") from None
-    missing = [c for c in ROW_KEY if c not in columns]
+    missing = [c for c in ROW_KEY[:-1] if c not in columns]
     if missing:
         raise UsageError(f"diff {path}: not a study summary (no column {missing[0]})")
-    return _Summary({tuple(r[c] for c in ROW_KEY): r for r in rows}, columns)
+    keyed = {(*(r[c] for c in ROW_KEY[:-1]), r.get("draw") or "0"): r for r in rows}
+    return _Summary(keyed, columns)
 
 
 def _compare(
@@ -209,7 +211,7 @@ def diff_outputs(
     ]
     summary: list[Difference] = []
     for row in sorted(set(rows_a) | set(rows_b)):
-        name = "/".join(row)
+        name = "/".join(row[:-1]) + (f" draw {row[-1]}" if row[-1] != "0" else "")
         if row not in rows_a or row not in rows_b:
             summary.append(
                 Difference(

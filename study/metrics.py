@@ -5,6 +5,9 @@ Columns of ``summary.csv`` (units; NaN where a column does not apply):
 =============================  ==========================================================
 scenario, backend, solver,     what ran (solver '' for backends without one)
 variant
+draw, start                    the starting condition: its index among the variant's
+                               draws and the drawn config values (``key=value``; '' and
+                               draw 0 for a scenario without draws)
 status                         ``ok`` (simulated: the controller ran), ``skipped``
                                (unsupported pairing), ``failed`` (the trial ended on an
                                error the project checks for: a refusal or bad input found
@@ -95,7 +98,8 @@ __all__ = [
 ]
 
 SUMMARY_COLUMNS = [
-    "scenario", "backend", "solver", "variant", "status", "success", "failure_reason",
+    "scenario", "backend", "solver", "variant", "draw", "start", "status", "success",
+    "failure_reason",
     "liftoff_time_s", "liftoff_vx", "liftoff_vz", "target_vx", "target_vz",
     "liftoff_velocity_error", "pitch_at_liftoff", "pitch_target", "pitch_error_at_liftoff",
     "pitch_rate_at_liftoff", "alpha_touchdown", "alpha_liftoff", "alpha_std",
@@ -240,7 +244,7 @@ def _percentiles(values: np.ndarray) -> tuple[float, float, float, float]:
 
 def _blank_row(scenario: str, backend: str, solver: str, variant: str) -> dict[str, Any]:
     row: dict[str, Any] = dict.fromkeys(SUMMARY_COLUMNS, NAN)
-    row.update(scenario=scenario, backend=backend, solver=solver, variant=variant)
+    row.update(scenario=scenario, backend=backend, solver=solver, variant=variant, draw=0, start="")
     return row
 
 

@@ -1,9 +1,13 @@
-"""The comparison study: scenarios x backends x solvers x variants, run and written to disk.
+"""The comparison study: scenarios x backends x solvers x variants x starting conditions, run
+and written to disk.
 
 Output directory layout (stable; tests and downstream users parse it):
 ``summary.csv``, ``summary.json`` (rows of :data:`study.metrics.SUMMARY_COLUMNS`),
-``trajectories/<scenario>__<backend>[__<solver>][__<variant>].csv``, ``claims.json`` (the
-numbers behind the paper-vs-study table), ``config.toml`` (resolved), ``provenance.json``,
+``trajectories/<scenario>__<backend>[__<solver>][__<variant>][__d<draw>].csv``,
+``cases.csv`` / ``cases.json`` (each case run from several drawn starting conditions: success
+fraction with its confidence interval and error quantiles, :mod:`study.cases`),
+``claims.json`` (the paper's claims judged on this run), ``config.toml`` (resolved),
+``provenance.json``,
 ``scenarios.json`` (what each scenario declares: template, variants, report figures), and
 what :mod:`reports` renders: ``figures/``, ``report.html``, ``report.pdf``; ``outputs.json``
 lists every file the run wrote (:mod:`study.outputs`).
@@ -14,7 +18,7 @@ and the study goes on. Every file is written atomically; ``config.toml``,
 ``provenance.json`` (with ``planned_trials``), ``scenarios.json`` and an empty summary
 first, then after each finished trial its trajectory and the whole ``summary.csv`` /
 ``summary.json`` so far (rows in plan order), so an interrupted run keeps every finished
-trial; ``claims.json`` last.
+trial; ``cases`` and ``claims.json`` last.
 """
 
 from __future__ import annotations
@@ -25,20 +29,23 @@ import os
 import platform
 import subprocess
 import sys
+import zlib
 from collections.abc import Callable, Generator
 from concurrent.futures import as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from common.errors import StudyError
 from common.suggest import unknown_choice
 from controllers import available_backends, make_backend
 from plants import FloatingTorsoModel, HybridState
+from study.cases import CASE_COLUMNS, case_rows
 from study.claims import Claim, Comparison, build_claims, claims_json, fig3_values
 from study.config import StudyConfig, to_toml
 from study.metrics import (
@@ -60,6 +67,7 @@ __all__ = [
     "plan_trials",
     "provenance",
     "run_study",
+    "starting_conditions",
     "trial_name",
 ]
 
@@ -82,37 +90,95 @@ PACKAGES = (
 
 @dataclass(frozen=True)
 class Trial:
-    """One (scenario, backend, solver, variant) cell of the study."""
+    """One (scenario, backend, solver, variant, starting condition) cell of the study.
+
+    Attributes
+    ----------
+    scenario, backend, solver, variant : str
+        The cell ('' for no solver / no variant).
+    draw : int
+        Index of the starting condition among the variant's draws
+        (:meth:`study.scenarios.base.Scenario.draws`), 0 without draws.
+    start : tuple of (str, value) pairs
+        The drawn starting condition as overrides of the scenario's config fields; empty:
+        the config's own values (a scenario without draws, the sweeps, :func:`study.run`).
+    """
 
     scenario: str
     backend: str
     solver: str
     variant: str
+    draw: int = 0
+    start: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def start_text(self) -> str:
+        """The drawn starting condition as ``key=value`` pairs ('' without one): the
+        ``start`` column of the summary."""
+        return " ".join(f"{k}={_shown(v)}" for k, v in self.start)
+
+
+def _shown(value: Any) -> str:
+    """A drawn value in ``start``: numbers to 6 significant digits, pairs as ``(a, b)``."""
+    if isinstance(value, tuple | list):
+        return "(" + ", ".join(_shown(v) for v in value) + ")"
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
 
 
 def trial_name(t: Trial) -> str:
-    """File stem of a trial's trajectory."""
+    """File stem of a trial's trajectory: ``<scenario>__<backend>[__<solver>][__<variant>]``
+    and ``__d<draw>`` (two digits at least) for a drawn starting condition."""
     parts = [t.scenario, t.backend] + [p for p in (t.solver, t.variant) if p]
+    if t.start:
+        parts.append(f"d{t.draw:02d}")
     return "__".join(parts)
+
+
+def _stream(*names: str) -> int:
+    """A stable 32-bit random-stream id of ``names`` (the same in every process and run)."""
+    return zlib.crc32("/".join(names).encode())
+
+
+def starting_conditions(
+    config: StudyConfig, scenario: str, variant: str
+) -> tuple[tuple[tuple[str, Any], ...], ...]:
+    """The starting conditions ``variant`` of ``scenario`` runs from
+    (:meth:`~study.scenarios.base.Scenario.draws`), drawn from the study's seed and a stream
+    of (scenario, variant) alone, so every backend and solver gets the same draws (a paired
+    comparison) and a run with more draws keeps the first ones."""
+    spec = get_scenario(scenario)
+    cfg = config.section(scenario)
+    rng = config.study.rng(_stream(scenario, variant))
+    return tuple(tuple(sorted(d.items())) for d in spec.draws(cfg, spec.variant(variant), rng))
 
 
 def plan_trials(config: StudyConfig) -> list[Trial]:
     """Every cell the config asks for, in a deterministic order: scenarios, backends,
     solvers (the backend's section), variants (the scenario's section)."""
     s = config.study
+    starts = {
+        (scenario, variant): starting_conditions(config, scenario, variant)
+        for scenario in s.scenarios
+        for variant in config.selected(scenario)
+    }
     trials = [
-        Trial(scenario, backend, solver, variant)
+        Trial(scenario, backend, solver, variant, i, start)
         for scenario in s.scenarios
         for backend in s.backends
         for solver in config.selected(backend)
         for variant in config.selected(scenario)
+        for i, start in enumerate(starts[scenario, variant])
     ]
     if s.oracle:
         for scenario in s.scenarios:
             variants = config.selected(scenario)
             if not get_scenario(scenario).oracle_per_variant:
                 variants = variants[:1]  # the variants share the initial state
-            trials += [Trial(scenario, ORACLE, "ipopt", v) for v in variants]
+            trials += [
+                Trial(scenario, ORACLE, "ipopt", v, i, start)
+                for v in variants
+                for i, start in enumerate(starts[scenario, v])
+            ]
     return trials
 
 
@@ -158,9 +224,10 @@ def run_trial(
     """Simulate one trial (:meth:`study.scenarios.base.Scenario.run`); sweeps pass a
     mismatched ``plant`` / ``controller_model`` and a measurement model ``observe``."""
     spec = get_scenario(trial.scenario)
+    cfg = replace(config.section(trial.scenario), **dict(trial.start))
     if trial.backend == ORACLE:  # not a feedback controller: its own run
         return spec.run_oracle(
-            config.section(trial.scenario),
+            cfg,
             variant=trial.variant,
             plant=plant,
             controller_model=controller_model,
@@ -168,7 +235,7 @@ def run_trial(
     opts = backend_options(config, trial)
     solver = opts.pop("solver", None)
     return spec.run(
-        config.section(trial.scenario),
+        cfg,
         trial.backend,
         solver,
         variant=trial.variant,
@@ -195,6 +262,12 @@ def _reason(err: BaseException) -> str:
 
 def execute(config: StudyConfig, trial: Trial) -> TrialOutcome:
     """Run a trial (or record why not); never raises an ``Exception`` (module docstring)."""
+    outcome = _execute(config, trial)
+    outcome.row.update(draw=trial.draw, start=trial.start_text)
+    return outcome
+
+
+def _execute(config: StudyConfig, trial: Trial) -> TrialOutcome:
     s = config.study
     identity = (trial.scenario, trial.backend, trial.solver, trial.variant)
     try:
@@ -271,8 +344,6 @@ def _json_safe(value):
 
 def summary_files(rows: list[dict[str, Any]]) -> tuple[str, str]:
     """The text of ``summary.csv`` and ``summary.json`` (NaN -> empty cell / null)."""
-    import pandas as pd
-
     csv = pd.DataFrame(rows, columns=SUMMARY_COLUMNS).to_csv(index=False)
     clean = [{k: _json_safe(r.get(k)) for k in SUMMARY_COLUMNS} for r in rows]
     return csv, json.dumps(clean, indent=1)
@@ -357,7 +428,7 @@ def run_study(
     trials = plan_trials(config)
     names = [f"trajectories/{trial_name(t)}.csv" for t in trials]
     out.claim("config.toml", "provenance.json", "scenarios.json", "summary.csv", "summary.json")
-    out.claim(*names, "claims.json")
+    out.claim(*names, "cases.csv", "cases.json", "claims.json")
     out.write("config.toml", to_toml(config))
     record = {**provenance(config, argv), "planned_trials": len(trials)}
     out.write("provenance.json", json.dumps(record, indent=1))
@@ -380,6 +451,9 @@ def run_study(
     finally:
         generator.close()  # stops the workers if the loop above ended early
     ordered = [rows[i] for i in sorted(rows)]
+    cases = case_rows(ordered)
+    out.write("cases.csv", pd.DataFrame(cases, columns=CASE_COLUMNS).to_csv(index=False))
+    out.write("cases.json", json.dumps([{k: _json_safe(v) for k, v in c.items()} for c in cases]))
     out.write("claims.json", json.dumps(claims_json(paper_claims(config, ordered, out.path))))
     return ordered
 

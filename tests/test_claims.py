@@ -4,6 +4,7 @@ numbers, so it can be recomputed from claims.json alone."""
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -126,7 +127,14 @@ def test_claims_json_alone_reproduces_every_verdict():
     by_id = {c["id"]: c for c in data}
     assert by_id["qp_nonzeros"]["verdict"] == "reproduced"
     assert by_id["mpc_nonzeros"]["verdict"] == "reproduced"
-    assert by_id["fig6_biped"]["values"] == {"successes": 1.0, "trials": 2.0}
+    fig6 = by_id["fig6_biped"]["values"]
+    assert (fig6["successes"], fig6["trials"]) == (1.0, 2.0)
+    # 1 of 2: Wilson's interval is centred on 0.5 with half-width
+    # z / (1 + z^2/n) * sqrt(p (1 - p) / n + z^2 / (4 n^2)), n = 2, p = 1/2 (closed form)
+    z = 1.959963984540054
+    half = z * math.sqrt(0.25 / 2 + z * z / 16) / (1 + z * z / 2)
+    assert fig6["success_ci95_low"] == pytest.approx(0.5 - half, rel=1e-9)
+    assert fig6["success_ci95_high"] == pytest.approx(0.5 + half, rel=1e-9)
     assert by_id["fig6_biped"]["verdict"] == "partly"
     assert by_id["fig4_paper_template_reaches_target"]["verdict"] == "not reproduced"
     assert by_id["hierarchical_cheaper"]["values"] == {"numerator": 4000.0, "denominator": 20.0}

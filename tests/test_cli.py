@@ -47,9 +47,10 @@ def test_compare_quick_writes_the_schema(quick_run):
     ran = df[df["status"] == "ok"]
     assert len(ran) >= 10
     for _, row in ran.iterrows():
+        draw = int(row["draw"]) if row["start"] else None  # a drawn starting condition
         name = "__".join(
             [row["scenario"], row["backend"]] + [p for p in (row["solver"], row["variant"]) if p]
-        )
+        ) + (f"__d{draw:02d}" if draw is not None else "")
         traj = pd.read_csv(quick_run / "trajectories" / f"{name}.csv")
         for col in (
             "t",
@@ -76,7 +77,7 @@ def test_compare_quick_writes_the_schema(quick_run):
     assert (skipped["failure_reason"] != "").all()  # every skip says why
     summary_json = json.loads((quick_run / "summary.json").read_text())
     assert len(summary_json) == len(df) and set(summary_json[0]) == set(SUMMARY_COLUMNS)
-    for name in ("config.toml", "provenance.json", "claims.json"):
+    for name in ("config.toml", "provenance.json", "claims.json", "cases.csv", "cases.json"):
         assert (quick_run / name).exists()
     prov = json.loads((quick_run / "provenance.json").read_text())
     assert {"packages", "git_commit", "cpu", "python", "date", "seed", "command"} <= set(prov)

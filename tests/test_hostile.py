@@ -370,7 +370,7 @@ def test_biped_release_and_slip_at_t0_are_failed_rows(tmp_path, capsys):
     """A release at its start (max_leg_length shorter than the legs) and a slip at its
     start (unilateral toes, feedback linearizing, pitched): failed rows; the rest intact."""
     out = tmp_path / "o"
-    biped = ["--scenario", "biped_leap", "--backend", "decoupled"]
+    biped = ["--scenario", "biped_leap", "--backend", "decoupled", "--set", "biped_leap.draws=0"]
     df = ran(
         capsys, out, *biped, "--backend", "feedback_linearizing",
         "--set", "biped_leap.phi_initial=0.3", "--set", "biped_leap.target_velocity=-0.75,1.65",

@@ -168,7 +168,9 @@ def test_every_success_of_a_compare_run_is_realizable_and_the_oracle_bounds_them
         assert row["pitch_error_at_liftoff"] <= TOL_PHI
     feedback = ok[ok["backend"] != "oracle"]
     assert {"monoped_leap", "biped_leap"} <= set(feedback["scenario"])
-    for scenario, g in df[df["status"] == "ok"].groupby("scenario"):
+    # the same starting condition: the scenario's own (start '') or one drawn one
+    ran_ = df[df["status"] == "ok"].fillna({"start": ""})
+    for (scenario, start), g in ran_.groupby(["scenario", "start"]):
         oracle = g[g["backend"] == "oracle"]
         others = g[g["backend"] != "oracle"]
         if oracle.empty or others.empty:
@@ -176,4 +178,4 @@ def test_every_success_of_a_compare_run_is_realizable_and_the_oracle_bounds_them
         for col in ("liftoff_velocity_error", "pitch_error_at_liftoff"):
             best = others[col].dropna()
             if len(best):
-                assert oracle[col].min() <= best.min() + 1e-9, (scenario, col)
+                assert oracle[col].min() <= best.min() + 1e-9, (scenario, start, col)

@@ -8,6 +8,7 @@ toe ``step_height`` above the back one. The trial starts at rest and ends at lif
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -53,16 +54,25 @@ class BipedLeapConfig(ScenarioConfig):
     stance_height : float
         Initial CoM height above the back toe [m], in [0.05, 0.3].
     target_velocity : (float, float)
-        Takeoff velocity [m/s] (Fig. 6: (-0.5, 1.75)).
+        Takeoff velocity [m/s] (Fig. 6: (-0.5, 1.75) uphill).
+    downhill_target_velocity : (float, float)
+        Takeoff velocity [m/s] of an ``uneven`` draw with the front toe below the back one
+        (Fig. 6: (-0.5, 1.25) downhill: the longer front leg reaches ``max_leg_length``
+        sooner, so the paper asks less of it).
     k_v : float
         FA velocity servo bandwidth [1/s], > 0.
     tolerance : float
         Release when the velocity error is below this [m/s], > 0.
     max_leg_length : float
         Release when a leg extends past this [m], > 0.
+    initial_velocity : (float, float)
+        Initial CoM velocity (x, z) [m/s], each within +-1 (Fig. 6: at rest).
     draws : int
-        Starting conditions each case runs from (Fig. 6 shows 10 per case), >= 1; drawn
-        from the ranges below with the study's seed (:meth:`BipedLeap.draws`).
+        Starting conditions each case runs from in ``compare`` (Fig. 6 shows 10 per case),
+        0 to 1000; drawn from the ranges below with the study's seed
+        (:meth:`BipedLeap.draws`), each overriding ``stance_height``, ``initial_velocity``
+        and ``phi_initial`` (``unlevel``) or ``step_height`` (``uneven``; downhill also
+        ``target_velocity``). 0: one trial from the config's own values.
     phi_initial_range : (float, float)
         ``unlevel``: |initial pitch| drawn uniformly in this range [rad], nose up or down
         with equal odds (Fig. 6: trials pitched uphill and downhill).
@@ -72,6 +82,9 @@ class BipedLeapConfig(ScenarioConfig):
     stance_height_range : (float, float)
         Initial CoM height above the back toe drawn in this range [m] (legs at different
         extensions).
+    initial_speed_range : (float, float)
+        Initial CoM speed drawn in this range [m/s], at most 1, in a direction drawn
+        uniformly (the body already moving when the servo starts).
     """
 
     PHI_LIMIT = 0.8
@@ -84,17 +97,21 @@ class BipedLeapConfig(ScenarioConfig):
     step_height: float = 0.05
     stance_height: float = 0.17
     target_velocity: tuple[float, float] = (-0.5, 1.75)
+    downhill_target_velocity: tuple[float, float] = (-0.5, 1.25)
     k_v: float = 25.0
     tolerance: float = 0.02
     max_leg_length: float = 0.34
+    initial_velocity: tuple[float, float] = (0.0, 0.0)
     draws: int = 10
     phi_initial_range: tuple[float, float] = (0.05, 0.25)
     step_height_range: tuple[float, float] = (0.02, 0.08)
     stance_height_range: tuple[float, float] = (0.15, 0.19)
+    initial_speed_range: tuple[float, float] = (0.0, 0.1)
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        object.__setattr__(self, "target_velocity", pair("target_velocity", self.target_velocity))
+        for name in ("target_velocity", "downhill_target_velocity"):
+            object.__setattr__(self, name, pair(name, getattr(self, name)))
         lim = self.PHI_LIMIT
         check_range("phi_initial", self.phi_initial, low=-lim, high=lim, unit="rad")
         check_range("step_height", self.step_height, low=-0.15, high=0.15, unit="m")
@@ -102,13 +119,18 @@ class BipedLeapConfig(ScenarioConfig):
         check_range("k_v", self.k_v, low=0.0, unit="1/s")
         check_range("tolerance", self.tolerance, low=0.0, unit="m/s")
         check_range("max_leg_length", self.max_leg_length, low=0.0, unit="m")
+        velocity = pair("initial_velocity", self.initial_velocity)
+        for axis, v in zip("xz", velocity):
+            check_range(f"initial_velocity[{axis}]", v, low=-1.0, high=1.0, unit="m/s")
+        object.__setattr__(self, "initial_velocity", velocity)
         if isinstance(self.draws, bool) or not isinstance(self.draws, int):
-            raise ParameterError(f"draws = {self.draws!r}; allowed: an integer from 1 to 1000")
-        check_range("draws", self.draws, low=1, high=1000, low_inclusive=True)
+            raise ParameterError(f"draws = {self.draws!r}; allowed: an integer from 0 to 1000")
+        check_range("draws", self.draws, low=0, high=1000, low_inclusive=True)
         for name, low, high, unit in (
             ("phi_initial_range", 0.0, self.PHI_LIMIT, "rad"),
             ("step_height_range", 0.0, 0.15, "m"),
             ("stance_height_range", 0.05, 0.3, "m"),
+            ("initial_speed_range", 0.0, 1.0, "m/s"),
         ):
             lo, hi = pair(name, getattr(self, name))
             check_range(f"{name}[0]", lo, low=low, high=high, low_inclusive=True, unit=unit)
@@ -175,22 +197,32 @@ class BipedLeap(Scenario[BipedLeapConfig, BipedCase]):
         x0 = np.array([0.0, config.stance_height, phi])
         hips = [x0[:2] + plants.rotation(phi) @ np.asarray(leg.hip_offset) for leg in plant.legs]
         toes = np.array([[hips[0][0], front_z], [hips[1][0], 0.0]])
-        return plants.initial_state(plant, x0, np.zeros(3), toes=toes)
+        xdot0 = np.array([*config.initial_velocity, 0.0])
+        return plants.initial_state(plant, x0, xdot0, toes=toes)
 
     def draws(
         self, config: BipedLeapConfig, variant: BipedCase, rng: np.random.Generator
     ) -> tuple[dict[str, Any], ...]:
-        """``config.draws`` starting conditions of the case: the stance height, and the
-        initial pitch (``unlevel``) or the front toe's height (``uneven``), each of random
-        sign, from the config's ranges."""
+        """``config.draws`` starting conditions of the case: the stance height, the initial
+        CoM velocity (speed from its range, direction uniform) and the initial pitch
+        (``unlevel``) or the front toe's height (``uneven``, downhill with its own target
+        velocity), each of random sign, from the config's ranges; ``draws = 0``: the
+        config's own values, one trial."""
+        if config.draws == 0:
+            return ({},)
         out = []
         for _ in range(config.draws):
             sign = 1.0 if rng.random() < 0.5 else -1.0
+            speed = float(rng.uniform(*config.initial_speed_range))
+            heading = float(rng.uniform(-math.pi, math.pi))
             draw: dict[str, Any] = {
-                "stance_height": float(rng.uniform(*config.stance_height_range))
+                "stance_height": float(rng.uniform(*config.stance_height_range)),
+                "initial_velocity": (speed * math.cos(heading), speed * math.sin(heading)),
             }
             if variant.uneven_footing:
                 draw["step_height"] = sign * float(rng.uniform(*config.step_height_range))
+                if sign < 0:
+                    draw["target_velocity"] = config.downhill_target_velocity
             else:
                 draw["phi_initial"] = sign * float(rng.uniform(*config.phi_initial_range))
             out.append(draw)
