@@ -22,6 +22,7 @@ from matplotlib.ticker import MaxNLocator
 
 from reports.columns import axis_label, is_missing
 from reports.contact import contact_figure, effort_figure
+from reports.distributions import error_distributions
 from reports.horizon import horizon_figures
 from reports.plotting import Figure, figure_path, legend_below, plain, plt, save_figure
 from reports.results import Results
@@ -267,7 +268,14 @@ def _scenario_figures(results: Results, scenario: str, out: Path) -> list[Figure
     for name in names:
         made += [replace(f, key=name) for f in PAPER_FIGURES[name](results, scenario, out)]
     generic: list[Drawer] = [] if any(n.endswith("snapshots") for n in names) else [snapshots]
-    generic += [animation, contact_figure, effort_figure, scenario_timing, horizon_figures]
+    generic += [
+        error_distributions,
+        animation,
+        contact_figure,
+        effort_figure,
+        scenario_timing,
+        horizon_figures,
+    ]
     for draw in generic:
         made += draw(results, scenario, out)
     return made

@@ -186,3 +186,4 @@ def test_compare_writes_the_cases_and_the_report_shows_them(compare_run):
         assert case["successes"] == int(rows["success"].astype(bool).sum())
         assert case["success_ci_low"] <= case["success_fraction"] <= case["success_ci_high"]
     assert "Over the starting conditions" in (compare_run / "report.html").read_text()
+    assert (compare_run / "figures" / "biped_leap__distributions.png").is_file()

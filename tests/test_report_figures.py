@@ -25,7 +25,12 @@ from reports.trials import Trial, events
 #: Generic figures every scenario gets (besides the paper analogs scenarios.json lists).
 GENERIC = ("animation", "animation_frames", "contact", "efforts", "timing")
 #: Axes whose ticks are categories (no unit applies).
-CATEGORICAL = {"benchmark", "trial (backend / solver / variant)", "backend / solver / scenario"}
+CATEGORICAL = {
+    "benchmark",
+    "trial (backend / solver / variant)",
+    "backend / solver / scenario",
+    "backend / solver",
+}
 
 
 def figure_ids(html: str) -> set[str]:
