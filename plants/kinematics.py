@@ -1,8 +1,10 @@
 """Leg kinematics g_j(theta_j): body-frame hip-to-toe vector of one massless leg (Sec. II).
 
 Conventions (stated in ``plants.model``): body frame (x forward, z up); a leg angle is measured from
-the body's -z axis, counter-clockwise positive, so the RP leg (20) is
-g(theta) = theta_1 (-sin theta_2, -cos theta_2).
+the body's -z axis, positive *clockwise* in the (x, z) plane as drawn with x right and z up
+(a positive hip angle swings the toe backward, to -x), the opposite sense of the pitch phi;
+so the RP leg (20) is g(theta) = theta_1 (-sin theta_2, -cos theta_2) (a right-handed rotation
+about +y of the downward unit vector). ``tests/test_model.py`` checks the sense.
 
 Only 2-DoF legs are admitted: with massless links a kinematically redundant leg has an
 inertia-free self-motion, so (5) does not determine its joint motion nor, for a generic

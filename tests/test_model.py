@@ -202,3 +202,18 @@ def test_bad_arrays(args, match):
 def test_leg_rejects_non_kinematics():
     with pytest.raises(ParameterError, match=r"not a plants\.LegKinematics"):
         plants.Leg(kinematics="rp")  # type: ignore[arg-type]
+
+
+def test_leg_angles_are_clockwise_and_pitch_counter_clockwise():
+    """The sign conventions of ``plants.kinematics`` and ``plants.model``: a positive leg
+    angle (RP hip angle; two-link hip) swings the toe back (to -x) from straight down, i.e.
+    clockwise in the (x, z) plane, while a positive pitch R(phi) turns the body's forward axis
+    up, counter-clockwise."""
+    from plants import RPLeg, TwoLinkLeg, rotation
+
+    gx, gz = RPLeg().forward_xy(0.3, 0.2)
+    assert gx < 0 and gz < 0 and math.isclose(math.atan2(-gx, -gz), 0.2)
+    gx, gz = TwoLinkLeg(0.15, 0.15).forward_xy(0.2, 0.0)  # straight leg at hip angle 0.2
+    assert gx < 0 and math.isclose(math.atan2(-gx, -gz), 0.2)
+    forward = rotation(0.2) @ np.array([1.0, 0.0])
+    assert forward[1] > 0 and math.isclose(math.atan2(forward[1], forward[0]), 0.2)
