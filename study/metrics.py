@@ -110,10 +110,16 @@ SUMMARY_COLUMNS = [
     "solves_error", "fallbacks",
 ]  # fmt: skip
 
-#: Columns that hold wall-clock measurements (they differ between identical runs).
+#: Columns that hold wall-clock measurements (they differ between identical runs), named
+#: one by one (a new column is a measurement only if it is listed here).
 TIMING_COLUMNS = [
-    c for c in SUMMARY_COLUMNS if "time" in c and c not in ("liftoff_time_s", "solves_time_limit")
-] + ["deadline_misses"]
+    "step_time_median_us",
+    "step_time_p90_us",
+    "step_time_p99_us",
+    "step_time_max_us",
+    "solve_time_median_us",
+    "deadline_misses",
+]
 
 NAN = math.nan
 _MODE_NAMES = {v: k for k, v in MODE_CODES.items()}
