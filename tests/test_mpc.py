@@ -146,7 +146,7 @@ def _rk4_flow(aug, dt, substeps):
     return phi
 
 
-@pytest.mark.parametrize("ups0", [np.zeros(2), UPS_NONZERO], ids=["nilpotent", "expm"])
+@pytest.mark.parametrize("ups0", [np.zeros(2), UPS_NONZERO], ids=["nilpotent", "series"])
 def test_zoh_matches_rk4_of_the_continuous_model_with_held_input(case, ups0):
     """[A_d B_d] equals the flow over dt of ydot = A_c y + B_c u with u held (the augmented
     generator [A_c B_c; 0 0]), integrated by RK4 in 20 substeps. With Upsilon0 = 0 A_c^2 = 0
@@ -407,9 +407,10 @@ class RecordingMPC(MPCBackend):
         self.log = []
         self.rows_log = []  # the effort rows of every replan (None without limits)
 
-    def _limit_rows(self, t, y0, toe):
-        self.last_rows = super()._limit_rows(t, y0, toe)
-        return self.last_rows
+    def _stage_data(self, t, y0, toes):
+        stages = super()._stage_data(t, y0, toes)
+        self.last_rows = stages.rows
+        return stages
 
     def replan(self, t, state, command):
         ups0 = (
@@ -1018,7 +1019,7 @@ def test_weight_sets_and_overrides():
     App. D's); an explicit ``q_push`` replaces the set's entry, an empty one keeps it."""
     from controllers.anchoring.mpc import LEAP_WEIGHTS, WEIGHT_SETS
 
-    assert WEIGHT_SETS["paper"] is PAPER_WEIGHTS
+    assert {m: WEIGHT_SETS["paper"][m] for m in PAPER_WEIGHTS} == PAPER_WEIGHTS
     assert LEAP_WEIGHTS["wait"] == PAPER_WEIGHTS["wait"]
     q_leap, q_paper = np.array(LEAP_WEIGHTS["push"][0]), np.array(PAPER_WEIGHTS["push"][0])
     assert np.flatnonzero(q_leap != q_paper).tolist() == [2] and q_leap[2] == 2000.0
@@ -1074,7 +1075,7 @@ def test_the_remap_projection_is_the_nearest_realizable_force(case):
     rng = np.random.default_rng(5)
     vertex = 0
     for lam in rng.uniform(-300.0, 300.0, (40, 2)):
-        got = b._project(lam, jac, -peaks, peaks)
+        got = b._project(0, lam, jac, (-peaks).tolist(), peaks.tolist())
         u = cp.Variable(2)
         cons = [jac.T @ u <= peaks, jac.T @ u >= -peaks, b.cone_rows @ u >= 0]
         cp.Problem(cp.Minimize(cp.sum_squares(u - lam)), cons).solve(solver=cp.CLARABEL)

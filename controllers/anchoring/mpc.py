@@ -1,19 +1,30 @@
 """``mpc``: the batch (condensed) MPC whole-body controller of App. D, (43)-(44).
 
-Every ``recompute_period`` (10 ms as in the paper) the backend relinearizes the single-toe
-model of :mod:`controllers.anchoring.mpc_model` at the measured state (Upsilon0 = 0 by default),
-discretizes it (ZOH, dt = 1 ms), condenses the horizon (N = 100) and solves the QP for the toe
-force plan; every control step it applies the planned toe force of the current step through
-the controller's own model (B tau = A_theta^T Upsilon, Sec. II), re-mapped onto what the
-actuators and the friction cone allow at that step (below).
+Every ``recompute_period`` (10 ms as in the paper) the backend relinearizes the model of
+:mod:`controllers.anchoring.mpc_model` (one toe force per stance toe: App. D's single toe, or
+the biped's two in double stance) at the measured state (Upsilon0 = 0 by default), in closed
+form, discretizes it (ZOH, dt = 1 ms), condenses the horizon (N = 100) and solves the QP for
+the toe force plan; every control step it applies the planned toe forces of the current step
+through the controller's own model (B tau = A_theta^T Upsilon, Sec. II), re-mapped onto what
+the actuators and the friction cone allow at that step (below).
+
+Passive legs (the hopper's radial spring (24), joint damping): the toe force of a leg is
+Upsilon = W^{-T} (tau - G_theta - C theta_dot) (top row of (5)), the passive part
+d = -W^{-T} (G_theta + C theta_dot) a known drift of the state. The decision is the
+actuated part v = Upsilon - d: the drift joins the dynamics (an affine input per stage,
+evaluated on the same predicted states as the effort rows below), the friction rows bound
+v + d, the effort rows bound W^T v, and an unactuated joint gets the effort row
+W_i^T v = 0 (its effort bounds are [0, 0]: only the spring or damper acts on it).
 
 Two QP forms with the same optimum:
-* ``form="paper"``: the 3N inputs u_k = (Upsilon_k, 1) with the equality A_g u_k = 1 and the
-  friction rows A_mu u_k <= 0 for *every* input k = 0..N-1 (App. D writes 1..N-1). Kept for
-  validation and the paper's problem size (nnz(H) = 70000 at N = 100, Upsilon0 = 0).
-* ``form="fast"``: u_3 = 1 substituted (2N inputs), and with ``cone=True`` cone coordinates
-  w_k = T Upsilon_k >= 0, T = [[-1, -mu_c], [1, -mu_c]] (w >= 0 is |f_x| <= -mu_c f_z with
-  the lambda convention of App. D's A_mu), so the friction rows are bounds.
+* ``form="paper"``: the (2k + 1) N inputs u_k = (Upsilon_k, 1) with the equality A_g u_k = 1
+  and the friction rows A_mu u_k <= 0 of every toe for *every* input k = 0..N-1 (App. D
+  writes 1..N-1). Kept for validation and the paper's problem size (one toe: nnz(H) = 70000
+  at N = 100, Upsilon0 = 0).
+* ``form="fast"``: the constant input substituted (2k N inputs), and with ``cone=True`` cone
+  coordinates w_k = T v_k >= -T d_k per toe, T = [[-1, -mu_c], [1, -mu_c]] (w >= 0 is
+  |f_x| <= -mu_c f_z with the lambda convention of App. D's A_mu), so the friction rows are
+  bounds.
 
 Friction and actuator limits (issue 10):
 * The friction rows use mu_c = (1 - ``friction_margin``) mu of the controller's model
@@ -51,12 +62,16 @@ Friction and actuator limits (issue 10):
 
 Mode weights Q = P and R for ``wait`` and ``push``: the named set ``weights`` (``"leap"``, this
 study's default, :data:`LEAP_WEIGHTS`; ``"paper"``, App. D's :data:`PAPER_WEIGHTS`), each
-entry replaceable by ``q_wait``, ``r_wait``, ``q_push``, ``r_push``. The target y* comes from
-the template controller's command: the template's own rollout over the horizon
+entry replaceable by ``q_wait``, ``r_wait``, ``q_push``, ``r_push``; the FA servo's mode
+``servo`` (:data:`SERVO_WEIGHTS`) and the UA template's ``passive`` (:data:`SLIP_WEIGHTS`)
+have one set each, in every named set (App. D has an MPC for the CFA leap only). R's
+(f_x, f_z) entries weigh every toe's force. The target y* comes from the template
+controller's command: the template's own rollout over the horizon
 (``reference="rollout"``, the default: a reference it can follow when the template plans
 within the limits) or a constant per-mode target (``"constant"``, App. D's reading). The
 input cost |u_k - u*_k|_R^2 is taken about the force the reference itself needs,
-u*_k = -m_b (a*_k + g e_z) from the reference's accelerations, with the rollout, and about
+u*_k = -m_b (a*_k + g e_z) from the reference's accelerations (split over two toes by the
+minimum-norm pitch-neutral split of Prop. 2, less the passive drift), with the rollout, and about
 App. D's u* = 0 with a constant target: about zero force, R pulls every plan below a
 reference that needs 60-140 N (R (m_b g)^2 alone is worth a 0.13 m/s velocity error per stage
 at App. D's R = 0.01), so the MPC lags a rollout it could follow (measured on the monoped
@@ -92,7 +107,6 @@ from controllers.anchoring.mpc_model import (
     discretize,
     linearize,
     predict,
-    prepare,
 )
 from controllers.anchoring.mpc_reference import CVXPY, solve_reference
 from controllers.errors import (
@@ -130,6 +144,8 @@ __all__ = [
     "LEAP_WEIGHTS",
     "MAX_HORIZON",
     "PAPER_WEIGHTS",
+    "SERVO_WEIGHTS",
+    "SLIP_WEIGHTS",
     "SOLVERS",
     "WEIGHT_SETS",
     "MPCBackend",
@@ -155,8 +171,32 @@ LEAP_WEIGHTS = {
     "push": ((0.0, 0.0, 2000.0, 500.0, 500.0, 10.0), (0.01, 0.01, 0.0)),
 }
 
-#: The named weight sets of the ``weights`` option.
-WEIGHT_SETS = {"leap": LEAP_WEIGHTS, "paper": PAPER_WEIGHTS}
+#: The FA template's velocity servo in double stance (mode ``servo``, the biped's takeoff
+#: push): the task is the takeoff velocity within 0.1 m/s and a level pitch within 0.05 rad,
+#: so the push set's velocity (500 s^2/m^2) and pitch (2000 1/rad^2) weights price the two
+#: tolerances alike (500 x 0.1^2 = 2000 x 0.05^2 = 5 per stage), with the wait set's pitch
+#: damping 2 s^2/rad^2. The reference is the servo's own rollout, so its positions are
+#: consistent with its velocities and a small weight (50 1/m^2: 0.3 m off costs what
+#: 0.1 m/s does) keeps the plan on the path the legs' stroke was sized for, without letting
+#: a position error compete with the takeoff velocity.
+SERVO_WEIGHTS = {"servo": ((50.0, 50.0, 2000.0, 500.0, 500.0, 2.0), (0.01, 0.01, 0.0))}
+
+#: The UA template (mode ``passive``): the hopper's only decision is the hip torque, which
+#: moves the pitch and, through the tangential toe force it implies, the CoM off the SLIP
+#: (26) the passive spring makes. Prop. 2.1's task is the pitch: 2000 1/rad^2 as in the
+#: leap (0.05 rad costs 5 per stage) and a pitch-rate weight 20 s^2/rad^2 (a 0.5 rad/s rate
+#: costs 5: the swing from -0.5 to -1 rad must arrive without overshoot). The SLIP rollout is
+#: what the CoM should follow; its weights 500 1/m^2 and 5 s^2/m^2 (0.1 m or 1 m/s off cost
+#: 5) let the hip correct the pitch at the price of the few cm and dm/s of CoM deviation the
+#: correction needs (the hip torque's tangential force), instead of trading the pitch away.
+SLIP_WEIGHTS = {"passive": ((500.0, 500.0, 2000.0, 5.0, 5.0, 20.0), (0.01, 0.01, 0.0))}
+
+#: The named weight sets of the ``weights`` option (the CFA leap's modes; the FA and UA
+#: templates' sets join each).
+WEIGHT_SETS = {
+    name: {**cfa, **SERVO_WEIGHTS, **SLIP_WEIGHTS}
+    for name, cfa in (("leap", LEAP_WEIGHTS), ("paper", PAPER_WEIGHTS))
+}
 
 #: Accepted values of the ``solver`` option: the QP solvers and the cvxpy reference.
 SOLVERS = ("daqp", "osqp", "clarabel", CVXPY.name)
@@ -273,8 +313,11 @@ class MPCOptions:
         check_option_int("max_iter", self.max_iter, 0, MAX_ITER_LIMIT)
 
     def mode_weights(self, mode: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """(diag Q, diag R) of ``mode`` ("wait" or "push"): the set's, or the override."""
+        """(diag Q, diag R) of ``mode`` (a key of the set): the set's, or the override
+        (``wait`` and ``push`` only)."""
         q, r = WEIGHT_SETS[self.weights][mode]
+        if mode not in ("wait", "push"):
+            return q, r
         return getattr(self, f"q_{mode}") or q, getattr(self, f"r_{mode}") or r
 
 
@@ -290,6 +333,16 @@ class _Plan(NamedTuple):
     size: ProblemSize
     path: str
     error: str = ""
+
+
+class _Stages(NamedTuple):
+    """Per-stage data of one re-plan besides the (constant) linear model: the effort rows
+    on v_k (None: none) and the passive legs' toe forces d_k (N, 2k) [N] (zero without
+    springs or damping). The dynamics of stage k are y_{k+1} = A y_k + B_U (v_k + d_k) + c,
+    the friction rows T_j (v_jk + d_jk) >= 0 per toe."""
+
+    rows: BlockRows | None
+    drift: np.ndarray
 
 
 class _QP(NamedTuple):
@@ -327,9 +380,8 @@ class MPCBackend(AnchoringBackend):
 
     name = "mpc"
     capabilities = Capabilities(
-        templates=frozenset({"CFA"}),
-        max_contacts=1,
-        needs_full_actuation=True,
+        templates=frozenset({"UA", "CFA", "FA"}),
+        max_contacts=2,
         horizon=True,
         template_coordinates="physical",
     )
@@ -349,18 +401,16 @@ class MPCBackend(AnchoringBackend):
         self.N, self.dt, self.period = opts.horizon, opts.dt, opts.recompute_period
         self.on_mode_change = opts.recompute_on_mode_change
         self.friction, self.form, self.cone = opts.friction, opts.form, opts.cone
-        self.weights = {}
-        for mode in ("wait", "push"):
-            q, r = opts.mode_weights(mode)
-            self.weights[mode] = (np.diag(q), np.diag(r))
+        self.mode_weights = {mode: opts.mode_weights(mode) for mode in WEIGHT_SETS[opts.weights]}
         self.model: FloatingTorsoModel | None = None
-        prepare()  # build the CasADi model once, outside the control loop
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, model: FloatingTorsoModel, task: AnchoringTask) -> None:
         legs = task.legs
-        if len(legs) != 1:
-            raise ControllerError(f"mpc is a single-toe MPC (App. D); stance legs: {list(legs)}")
+        if not 1 <= len(legs) <= self.capabilities.max_contacts:
+            raise ControllerError(
+                f"mpc plans one force per stance toe for 1 or 2 toes; stance legs: {list(legs)}"
+            )
         ratio = self.period / task.control_period
         if abs(ratio - round(ratio)) > PERIOD_MULTIPLE_RTOL * max(1.0, ratio) or round(ratio) < 1:
             raise ControllerError(
@@ -370,24 +420,38 @@ class MPCBackend(AnchoringBackend):
         self.task = task
         self.full_model = model
         self.model = model.restrict(legs)
-        self.legs = legs
+        self.legs = list(legs)
+        self.k = k = len(legs)
+        self.nf = 2 * k  # toe-force inputs per stage
         self.actuators = model.actuator_slice(legs)
+        self.actuated_joints = self.model.actuator_joints  # stance joint of each actuator
         self.mu = (1.0 - self.options.friction_margin) * self.model.friction  # mu_c
         if self.form == "fast" and self.cone and self.friction and self.mu <= 0:
             raise ControllerError("cone coordinates need mu > 0; use cone=False for mu = 0")
         self.params = (self.model.mass, self.model.inertia, self.model.gravity)
-        self.limits = StanceLimits.of(
-            self.model.effort_limits, self.model.no_load_speeds, self.options.actuator_limits
-        )
+        self.weights = {}
+        for mode, (q, r) in self.mode_weights.items():  # R's (f_x, f_z) for every toe
+            self.weights[mode] = (np.diag(q), np.diag(np.r_[np.tile(r[:2], k), r[2]]))
+        self.passive = self.model.has_passive_forces  # a drift d_k (module docstring)
+        self.zero_tau = np.zeros(self.model.m)
+        # per stance joint: the actuator's limits, or [0, 0] on an unactuated joint
+        peaks, no_load = np.zeros(self.nf), np.full(self.nf, np.inf)
+        if self.options.actuator_limits:
+            peaks[self.actuated_joints] = self.model.effort_limits
+        else:
+            peaks[self.actuated_joints] = np.inf
+        no_load[self.actuated_joints] = self.model.no_load_speeds
+        self.limits = StanceLimits.of(peaks, no_load, True)
         self.limited, self.speed_limited = self.limits.limited, self.limits.speed_limited
         self.peak_bounds = np.array(self.limits.bounds())
         self.peak_lists = self.peak_bounds.tolist()  # the per-step re-map's bounds, as floats
-        self.limited_list = self.limited.tolist()
         self.row_lower, self.row_upper = (np.tile(b, self.N) for b in self.peak_bounds)
         self.knots = np.unique(np.r_[np.arange(0, self.N, GEOMETRY_STRIDE), self.N - 1])
         self.interp = _interpolation(self.knots, self.N)
-        self.cone_rows = np.array([[-1.0, -self.mu], [1.0, -self.mu]])  # T: T Upsilon >= 0
-        self.plan: np.ndarray | None = None  # (N, 2) toe forces Upsilon
+        self.leg_rows = [self.limited[self.limited // 2 == j] for j in range(k)]
+        self.cone_rows = np.kron(np.eye(k), [[-1.0, -self.mu], [1.0, -self.mu]])  # T
+        self.plan: np.ndarray | None = None  # (N, 2k) toe forces v (less the drift)
+        self.drift = np.zeros((self.N, self.nf))  # the stored plan's d_k
         self.predicted: np.ndarray | None = None  # (N + 1, 6) states the plan predicts
         self.t_plan = -math.inf
         self.t_start: float | None = None  # the stance's first re-plan [s]
@@ -395,28 +459,37 @@ class MPCBackend(AnchoringBackend):
         self.mode: str | None = None
         self.solver: QPSolver | None = None
         self.box: DaqpBoxSolver | None = None
-        self.projector: DaqpSolver | None = None
+        self.projectors: dict[int, DaqpSolver] = {}  # per leg
         self.size: ProblemSize | None = None
         self.sizes: dict[str, ProblemSize] = {}
 
     # ------------------------------------------------------------------ geometry and limits
-    def _jacobian(self, x: np.ndarray, toe: np.ndarray) -> np.ndarray:
-        """World leg Jacobian W = R(phi) D g(theta) (the A_theta block of (3)) at body
-        configuration x = (p [m], phi [rad]) with the toe at ``toe`` [m]; columns per joint."""
+    def _jacobians(self, x: np.ndarray, toes: np.ndarray) -> np.ndarray:
+        """World leg Jacobians W_j = R(phi) D g(theta_j) (the A_theta blocks of (3)) at body
+        configuration x = (p [m], phi [rad]) with the toes at ``toes`` (k, 2) [m]; (k, 2, 2),
+        columns per joint."""
         assert self.model is not None
-        return self.model.leg_jacobians(x, toe[None, :])[0]
+        return self.model.leg_jacobians(x, toes)
 
-    def _bounds(self, y: np.ndarray, toe: np.ndarray, jac: np.ndarray) -> np.ndarray:
-        """(2, r) effort bounds (lower, upper) [N or N m] of the limited actuators at body
+    def _bounds(self, y: np.ndarray, toes: np.ndarray, jac: np.ndarray) -> np.ndarray:
+        """(2, r) effort bounds (lower, upper) [N or N m] of the limited joints at body
         state y = (p, phi, pdot, phidot) [m, rad, m/s, rad/s]: the peaks, or the torque-speed
-        line at the joint speeds of (2) with the toe fixed, W theta_dot = -(pdot + phidot
-        J (a - p))."""
+        line at the joint speeds of (2) with the toes fixed, W_j theta_dot_j =
+        -(pdot + phidot J (a_j - p))."""
         if not self.speed_limited:
             return self.peak_bounds
-        rx, rz = toe[0] - y[0], toe[1] - y[1]
-        toe_velocity = np.array([y[3] - y[5] * rz, y[4] + y[5] * rx])
-        speeds = -np.linalg.solve(jac, toe_velocity)
+        rel = toes - y[:2]
+        toe_velocity = y[3:5] + y[5] * np.column_stack((-rel[:, 1], rel[:, 0]))
+        speeds = -np.linalg.solve(jac, toe_velocity[:, :, None])[:, :, 0].ravel()
         return np.array(self.limits.bounds(speeds[self.limited]))
+
+    def _passive_forces(self, y: np.ndarray, toes: np.ndarray) -> np.ndarray:
+        """d = -W^{-T} (G_theta + C theta_dot) per toe (2k,) [N] at body state y: the toe
+        forces (robot on the ground) of the legs' springs and dampers alone (top row of
+        (5) with tau = 0)."""
+        assert self.model is not None
+        sol = self.model.solve_stance(y[:3], y[3:], toes, self.zero_tau)
+        return -sol.toe_forces.ravel()
 
     def _geometry_states(self, t: float, y0: np.ndarray, stages: np.ndarray) -> np.ndarray:
         """(len(stages), 6) states y [m, rad, m/s, rad/s] for the effort rows at ``stages``
@@ -435,22 +508,32 @@ class MPCBackend(AnchoringBackend):
         states += y0 - prev[min(shift, n)]
         return states
 
-    def _limit_rows(self, t: float, y0: np.ndarray, toe: np.ndarray) -> BlockRows | None:
-        """The effort rows tau_k = W_k^T Upsilon_k [N or N m] of the limited actuators over
-        the horizon, in Upsilon coordinates, with their bounds (None without limits): W
-        exactly at the knots, linear between (``interp``, module docstring)."""
-        if not self.limited.size:
-            return None
-        n, knots = self.N, self.knots
+    def _stage_data(self, t: float, y0: np.ndarray, toes: np.ndarray) -> _Stages:
+        """The effort rows tau_k = W_k^T v_k [N or N m] of the limited joints over the
+        horizon with their bounds (None without limits), W exactly at the knots and linear
+        between (``interp``, module docstring), and the passive drift d_k on the same states
+        (zero without springs or dampers)."""
+        n, knots, nf = self.N, self.knots, self.nf
+        drift = np.zeros((n, nf))
+        if not self.limited.size and not self.passive:
+            return _Stages(None, drift)
         states = self._geometry_states(t, y0, knots)
-        jac = np.array([self._jacobian(y[:3], toe) for y in states])  # (K, 2, 2)
-        w = (self.interp @ jac.reshape(len(knots), 4)).reshape(n, 2, 2)
-        blocks = np.ascontiguousarray(w.transpose(0, 2, 1)[:, self.limited, :])  # W^T rows
+        if self.passive:
+            d = np.array([self._passive_forces(y, toes) for y in states])  # (K, 2k)
+            drift = self.interp @ d
+        if not self.limited.size:
+            return _Stages(None, drift)
+        jac = np.array([self._jacobians(y[:3], toes) for y in states])  # (K, k, 2, 2)
+        w = (self.interp @ jac.reshape(len(knots), -1)).reshape(n, self.k, 2, 2)
+        wt = np.zeros((n, nf, nf))  # block-diagonal W^T per stage
+        for j in range(self.k):
+            wt[:, 2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = w[:, j].transpose(0, 2, 1)
+        blocks = np.ascontiguousarray(wt[:, self.limited, :])
         if not self.speed_limited:
-            return BlockRows(blocks, self.row_lower, self.row_upper)
-        bounds = np.array([self._bounds(y, toe, j) for y, j in zip(states, jac)])  # (K, 2, r)
+            return _Stages(BlockRows(blocks, self.row_lower, self.row_upper), drift)
+        bounds = np.array([self._bounds(y, toes, j) for y, j in zip(states, jac)])  # (K, 2, r)
         b = (self.interp @ bounds.reshape(len(knots), -1)).reshape(n, 2, -1)
-        return BlockRows(blocks, b[:, 0].ravel(), b[:, 1].ravel())
+        return _Stages(BlockRows(blocks, b[:, 0].ravel(), b[:, 1].ravel()), drift)
 
     # ------------------------------------------------------------------ QP assembly
     def _reference(self, command: TemplateCommand, y0: np.ndarray) -> np.ndarray:
@@ -462,48 +545,57 @@ class MPCBackend(AnchoringBackend):
         return np.tile(np.asarray(ref.target, float), (self.N + 1, 1))
 
     def _transform(self) -> np.ndarray:
-        """T^{-1} of the cone coordinates (Upsilon = T^{-1} w), T = [[-1, -mu], [1, -mu]]."""
+        """T^{-1} of the cone coordinates (v = T^{-1} w), block-diagonal over the toes,
+        T = [[-1, -mu], [1, -mu]] per toe."""
         mu = self.mu
-        return np.array([[-0.5, 0.5], [-0.5 / mu, -0.5 / mu]])
+        return np.kron(np.eye(self.k), [[-0.5, 0.5], [-0.5 / mu, -0.5 / mu]])
 
-    def _qp(self, cost: CondensedCost, rows: BlockRows | None) -> _QP:
-        """The QP in the decision variables of the form (:class:`_QP`); ``rows`` are the
-        effort rows in Upsilon coordinates."""
-        n = self.N
+    def _friction_rows(self) -> np.ndarray:
+        """Per stage, the friction rows n . Upsilon_j <= 0 of every toe, (r, 2k): App. D's
+        A_mu (|f_x| <= -mu f_z, f_z <= 0) in the paper form, its two slanted rows otherwise
+        (f_z <= 0 follows from them for mu > 0)."""
+        rows = [[-1.0, self.mu], [1.0, self.mu]]
+        if self.form == "paper" or self.mu == 0:
+            rows.append([0.0, 1.0])
+        return np.kron(np.eye(self.k), rows)
+
+    def _qp(self, cost: CondensedCost, stages: _Stages) -> _QP:
+        """The QP in the decision variables of the form (:class:`_QP`); the effort rows of
+        ``stages`` are in v coordinates, the friction rows and bounds shifted by the
+        drift."""
+        n, nf, rows = self.N, self.nf, stages.rows
         h, f = cost.H, cost.f
         if self.form == "paper":
-            dense: list[np.ndarray] = [np.zeros((n, 3 * n))]
+            nu = nf + 1
+            dense: list[np.ndarray] = [np.zeros((n, nu * n))]
             lower, upper = [np.ones(n)], [np.ones(n)]
-            dense[0][np.arange(n), 3 * np.arange(n) + 2] = 1.0  # A_g u_k = 1 for every k
+            dense[0][np.arange(n), nu * np.arange(n) + nf] = 1.0  # A_g u_k = 1 for every k
             if self.friction:
-                a_mu = np.array([[-1.0, self.mu, 0.0], [1.0, self.mu, 0.0], [0.0, 1.0, 0.0]])
-                dense.append(np.kron(np.eye(n), a_mu))
-                lower.append(np.full(3 * n, -np.inf))
-                upper.append(np.zeros(3 * n))
+                a_mu = self._friction_rows()
+                dense.append(np.kron(np.eye(n), np.column_stack((a_mu, np.zeros(len(a_mu))))))
+                lower.append(np.full(n * len(a_mu), -np.inf))
+                upper.append(-(stages.drift @ a_mu.T).ravel())
             a = np.vstack(dense)
             paper_rows = None
-            if rows is not None:  # (f_x, f_z, 1): the effort rows do not touch u_3
+            if rows is not None:  # (Upsilon, 1): the effort rows do not touch u_3
                 blocks = np.concatenate((rows.blocks, np.zeros((n, len(self.limited), 1))), 2)
                 paper_rows = BlockRows(blocks, rows.lower, rows.upper)
             return _QP(
                 h, f, None, a, np.concatenate(lower), np.concatenate(upper), a != 0, paper_rows
             )
+        empty = np.zeros((0, nf * n))
         if self.friction and self.cone:  # condensed directly in w (see replan)
             cone_rows = None
             if rows is not None:
                 cone_rows = BlockRows(rows.blocks @ self._transform(), rows.lower, rows.upper)
-            empty = np.zeros((0, 2 * n))
-            return _QP(
-                h, f, np.zeros(2 * n), empty, np.zeros(0), np.zeros(0), empty != 0, cone_rows
-            )
+            lower_x = -(stages.drift @ self.cone_rows.T).ravel()  # T (v + d) >= 0
+            return _QP(h, f, lower_x, empty, np.zeros(0), np.zeros(0), empty != 0, cone_rows)
         if not self.friction:
-            empty = np.zeros((0, 2 * n))
             return _QP(h, f, None, empty, np.zeros(0), np.zeros(0), empty != 0, rows)
-        per_step = np.array(
-            [[-1.0, self.mu], [1.0, self.mu]] + ([[0.0, 1.0]] if self.mu == 0 else [])
-        )
+        per_step = self._friction_rows()
         a = np.kron(np.eye(n), per_step)
-        return _QP(h, f, None, a, np.full(a.shape[0], -np.inf), np.zeros(a.shape[0]), a != 0, rows)
+        upper_a = -(stages.drift @ per_step.T).ravel()
+        return _QP(h, f, None, a, np.full(a.shape[0], -np.inf), upper_a, a != 0, rows)
 
     def _solve_dense(self, qp: _QP):
         """Solve the QP; returns (x, status, iterations, update time, solve time, path).
@@ -547,39 +639,59 @@ class MPCBackend(AnchoringBackend):
         sol = self.solver.solve()
         return sol.x, sol.status, sol.iterations, update, sol.solve_time_s, self.options.solver
 
-    def _reference_forces(self, ref: np.ndarray) -> np.ndarray | None:
-        """u*_k of the input cost: the toe force the reference itself needs,
-        Upsilon*_k = -m_b ((pdot*_{k+1} - pdot*_k) / dt + g e_z) (from M_x xddot + G =
-        -A_x^T Upsilon), for the rollout; None (App. D's u* = 0) for a constant target."""
+    def _reference_forces(self, ref: np.ndarray, toes: np.ndarray, drift: np.ndarray):
+        """u*_k of the input cost for the rollout (None, App. D's u* = 0, for a constant
+        target): the toe forces the reference itself needs, sum_j Upsilon*_jk =
+        -m_b ((pdot*_{k+1} - pdot*_k) / dt + g e_z) (from M_x xddot + G = -sum A_j^T
+        Upsilon_j), on two toes the minimum-norm split with no pitch moment about p*_k
+        (Prop. 2: sum_j Upsilon_j = F, sum_j c_j . Upsilon_j = 0, c_j = J (a_j - p*_k)),
+        less the passive drift d_k (the decision is the actuated part)."""
         if self.options.reference != "rollout":
             return None
         mass, _, gravity = self.params
         acc = np.diff(ref[:, 3:5], axis=0) / self.dt
-        return -mass * (acc + np.array([0.0, gravity]))
+        total = -mass * (acc + np.array([0.0, gravity]))  # (N, 2)
+        if self.k == 1:
+            return total - drift
+        rel = toes[None, :, :] - ref[:-1, None, :2]  # (N, k, 2): a_j - p*_k
+        rows = np.zeros((self.N, 3, self.nf))
+        rows[:, 0, 0::2] = rows[:, 1, 1::2] = 1.0
+        rows[:, 2, 0::2], rows[:, 2, 1::2] = -rel[:, :, 1], rel[:, :, 0]  # c_j
+        rhs = np.concatenate((total, np.zeros((self.N, 1))), axis=1)[:, :, None]
+        gram = rows @ rows.transpose(0, 2, 1)
+        split = rows.transpose(0, 2, 1) @ np.linalg.solve(gram, rhs)
+        return split[:, :, 0] - drift
 
-    def _condense(self, lin: LinearModel, y0, ref, q, r, u_ref: np.ndarray | None) -> CondensedCost:
-        """The condensed cost of the form: the paper's 3 inputs, or u_3 = 1 substituted (an
-        affine column), in cone coordinates w_k = T Upsilon_k condensed with B T^-1,
-        R' = T^-T R T^-1 and w*_k = T Upsilon*_k directly."""
+    def _condense(
+        self, lin: LinearModel, y0, ref, q, r, u_ref: np.ndarray | None, drift: np.ndarray
+    ) -> CondensedCost:
+        """The condensed cost of the form: the paper's 2k + 1 inputs, or the constant input
+        substituted (an affine column), in cone coordinates w_k = T v_k condensed with
+        B T^-1, R' = T^-T R T^-1 and w*_k = T v*_k directly; the drift joins the affine
+        input, B_U d_k per stage."""
+        nf = self.nf
+        b_u = lin.B[:, :nf]
+        affine = lin.B[:, nf] + drift @ b_u.T if self.passive else lin.B[:, nf]
         if self.form == "paper":
             u3 = None if u_ref is None else np.column_stack((u_ref, np.ones(self.N)))
-            return condensed_cost(lin, self.N, y0, ref, q, q, r, u_ref=u3)
-        b_u, r_u = lin.B[:, :2], r[:2, :2]
+            extra = drift @ b_u.T if self.passive else None
+            return condensed_cost(lin, self.N, y0, ref, q, q, r, u_ref=u3, affine=extra)
+        r_u = r[:nf, :nf]
         if self.friction and self.cone:
             tinv = self._transform()
             b_u, r_u = b_u @ tinv, tinv.T @ r_u @ tinv
             u_ref = None if u_ref is None else u_ref @ self.cone_rows.T
         return condensed_cost(
-            LinearModel(lin.A, b_u), self.N, y0, ref, q, q, r_u, u_ref=u_ref, affine=lin.B[:, 2]
+            LinearModel(lin.A, b_u), self.N, y0, ref, q, q, r_u, u_ref=u_ref, affine=affine
         )
 
     def _forces(self, x: np.ndarray) -> np.ndarray:
-        """The planned toe forces Upsilon (N, 2) [N] from the QP's decision vector."""
+        """The planned toe forces v (N, 2k) [N] from the QP's decision vector."""
         if self.form == "paper":
-            return x.reshape(self.N, 3)[:, :2]
+            return x.reshape(self.N, self.nf + 1)[:, : self.nf]
         if self.friction and self.cone:
-            return x.reshape(self.N, 2) @ self._transform().T  # Upsilon = T^-1 w
-        return x.reshape(self.N, 2)
+            return x.reshape(self.N, self.nf) @ self._transform().T  # v = T^-1 w
+        return x.reshape(self.N, self.nf)
 
     def _structural_size(self, mode: str, cost: CondensedCost, qp: _QP) -> ProblemSize:
         """Problem size, counted once per mode and stance (the pattern does not change)."""
@@ -599,32 +711,34 @@ class MPCBackend(AnchoringBackend):
         return size
 
     def _plan_condensed(
-        self, start: float, lin, y0, ref, q, r, u_ref, mode: str, rows: BlockRows | None
+        self, start: float, lin, y0, ref, q, r, u_ref, mode: str, stages: _Stages
     ) -> _Plan:
         """Condense, assemble and solve the QP of the form."""
-        cost = self._condense(lin, y0, ref, q, r, u_ref)
-        qp = self._qp(cost, rows)
+        cost = self._condense(lin, y0, ref, q, r, u_ref, stages.drift)
+        qp = self._qp(cost, stages)
         build = time.perf_counter() - start
         size = self._structural_size(mode, cost, qp)
         try:
             x, status, iters, update, solve_time, path = self._solve_dense(qp)
         except Exception as err:  # a solver or LAPACK failure: fall back (see _store)
             self.solver = self.box = None  # set up afresh at the next re-plan
-            nan = np.full((self.N, 2), np.nan)
+            nan = np.full((self.N, self.nf), np.nan)
             reason = " ".join(f"{type(err).__name__}: {err}".split())
             return _Plan(nan, Status.ERROR, 0, build, 0.0, size, self.options.solver, reason)
         return _Plan(self._forces(x), status, iters, build + update, solve_time, size, path)
 
-    def _plan_reference(
-        self, start: float, lin, y0, ref, q, r, u_ref, rows: BlockRows | None
-    ) -> _Plan:
+    def _plan_reference(self, start: float, lin, y0, ref, q, r, u_ref, stages: _Stages) -> _Plan:
         """The non-condensed cvxpy reference (:mod:`controllers.anchoring.mpc_reference`)."""
         build = time.perf_counter() - start
         mu = self.mu if self.friction else None
-        sol = solve_reference(lin, y0, ref, q, r, mu, self.options.max_iter, rows, u_ref)
-        n = self.N
+        rows, drift = stages
+        sol = solve_reference(
+            lin, y0, ref, q, r, mu, self.options.max_iter, rows, u_ref, drift=drift
+        )
+        n, nf = self.N, self.nf
         n_rows = 0 if rows is None else rows.lower.size
-        size = self._size(8 * n + 6, 9 * n + 6 + n_rows, 8 * n, 0, 0)
+        states = 6 * (n + 1)
+        size = self._size(states + nf * n, states + 3 * self.k * n + n_rows, (6 + nf) * n, 0, 0)
         return _Plan(
             sol.forces,
             sol.status,
@@ -636,30 +750,34 @@ class MPCBackend(AnchoringBackend):
             sol.error,
         )
 
-    def _store(self, t: float, plan: _Plan, lin: LinearModel, y0: np.ndarray) -> str:
+    def _store(
+        self, t: float, plan: _Plan, lin: LinearModel, y0: np.ndarray, drift: np.ndarray
+    ) -> str:
         """Keep a successful plan and its predicted states; otherwise keep the previous one
         (or zero force) and return the fallback taken."""
         ok = plan.status in (Status.OK, Status.INACCURATE) and np.all(np.isfinite(plan.forces))
         if ok:
-            self.plan = plan.forces
-            if self.limited.size:  # the next re-plan's effort-row geometry
-                self.predicted = predict(lin, y0, plan.forces)
+            self.plan, self.drift = plan.forces, drift
+            if self.limited.size or self.passive:  # the next re-plan's stage geometry
+                self.predicted = predict(lin, y0, plan.forces + drift)
             self.t_plan = t
             return ""
         fallback = "previous plan" if self.plan is not None else "zero toe force"
         if plan.error:
             fallback += f" ({plan.error})"
         if self.plan is None:
-            self.plan = np.zeros((self.N, 2))
+            self.plan = np.zeros((self.N, self.nf))
             self.t_plan = t
         return fallback
 
-    def _active_rows(self, forces: np.ndarray, rows: BlockRows | None) -> tuple[float, float]:
-        """(friction rows, effort rows) of a plan (forces (N, 2) [N]) within ACTIVE_ROW_ATOL
-        of a bound, over the horizon."""
+    def _active_rows(self, forces: np.ndarray, stages: _Stages) -> tuple[float, float]:
+        """(friction rows, effort rows) of a plan (forces v (N, 2k) [N]) within
+        ACTIVE_ROW_ATOL of a bound, over the horizon."""
         fric = 0.0
+        rows = stages.rows
         if self.friction:
-            fric = float(np.count_nonzero(forces @ self.cone_rows.T <= ACTIVE_ROW_ATOL))
+            slack = (forces + stages.drift) @ self.cone_rows.T
+            fric = float(np.count_nonzero(slack <= ACTIVE_ROW_ATOL))
         if rows is None:
             return fric, 0.0
         tau = rows.apply(forces.ravel())
@@ -670,25 +788,27 @@ class MPCBackend(AnchoringBackend):
         """Relinearize, condense, solve; store the plan. Returns the timing/status record."""
         start = time.perf_counter()
         y0 = np.concatenate((state.x, state.xdot))
-        toe = state.toes[self.legs[0]]
+        toes = state.toes[self.legs]
         previous = self.plan if self.options.relinearize_upsilon else None
-        ups0 = previous[0] if previous is not None else np.zeros(2)
-        lin = discretize(linearize(y0, ups0, toe, self.params), self.dt)
+        ups0 = previous[0] + self.drift[0] if previous is not None else np.zeros(self.nf)
+        lin = discretize(linearize(y0, ups0, toes, self.params), self.dt)
         mode = command.mode if command.mode in self.weights else "push"
         q, r = self.weights[mode]
         if self.t_start is None:
             self.t_start = t
         self._rotation = round((t - self.t_start) / self.dt) % self.N  # absolute stage order
         ref = self._reference(command, y0)
-        u_ref = self._reference_forces(ref)
-        rows = self._limit_rows(t, y0, toe)
+        stages = self._stage_data(t, y0, toes)
+        u_ref = self._reference_forces(ref, toes, stages.drift)
         if self.options.solver == CVXPY.name:
-            plan = self._plan_reference(start, lin, y0, ref, q, r, u_ref, rows)
+            plan = self._plan_reference(start, lin, y0, ref, q, r, u_ref, stages)
         else:
-            plan = self._plan_condensed(start, lin, y0, ref, q, r, u_ref, mode, rows)
-        fallback = self._store(t, plan, lin, y0)
+            plan = self._plan_condensed(start, lin, y0, ref, q, r, u_ref, mode, stages)
+        fallback = self._store(t, plan, lin, y0, stages.drift)
         self.size = plan.size
-        fric, lim = self._active_rows(plan.forces, rows) if not fallback else (math.nan, math.nan)
+        fric, lim = (math.nan, math.nan)
+        if not fallback:
+            fric, lim = self._active_rows(plan.forces, stages)
         return ControlResult(
             tau=np.zeros(0),
             status=plan.status,
@@ -717,43 +837,62 @@ class MPCBackend(AnchoringBackend):
 
     # ------------------------------------------------------------------ per step
     def _realizable(
-        self, lam: np.ndarray, state: HybridState, toe: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, float]:
-        """(Upsilon, efforts of the leg, |change| [N]) of the planned force ``lam`` at this
-        step: through the current geometry, replaced by the nearest force inside the mu_c
-        cone and the current effort bounds when it leaves them by more than REMAP_ATOL, the
-        efforts then clipped to the bounds exactly (module docstring). Scalar code: it runs
-        every control step."""
-        jac = self._jacobian(state.x, toe)
-        (a00, a01), (a10, a11) = jac.tolist()
-        fx, fz = lam.tolist()
-        tau = [a00 * fx + a10 * fz, a01 * fx + a11 * fz]  # W^T Upsilon
-        # cone rows T Upsilon = (-fx - mu fz, fx - mu fz) >= 0
-        excess = max(fx + self.mu * fz, self.mu * fz - fx) if self.friction else -math.inf
+        self, plan: np.ndarray, state: HybridState, toes: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """(v, d, efforts of the stance joints, |change| [N]) of the planned forces ``plan``
+        (2k,) at this step: through the current geometry, each toe's v_j replaced by the
+        nearest force with v_j + d_j inside the mu_c cone and W_j^T v_j inside the current
+        effort bounds (an unactuated joint: 0) when it leaves them by more than
+        REMAP_ATOL, the efforts then clipped to the bounds exactly (module docstring). The
+        legs are independent here (a toe's force loads its own leg only). Scalar code: it
+        runs every control step."""
+        y = np.concatenate((state.x, state.xdot))
+        jacs = self._jacobians(state.x, toes)
+        drift = self._passive_forces(y, toes) if self.passive else np.zeros(self.nf)
         if self.speed_limited:
-            lo, hi = self._bounds(np.concatenate((state.x, state.xdot)), toe, jac).tolist()
+            lo_all, hi_all = self._bounds(y, toes, jacs).tolist()
         else:
-            lo, hi = self.peak_lists
-        limited = self.limited_list
-        for i, low, high in zip(limited, lo, hi):
-            excess = max(excess, tau[i] - high, low - tau[i])
-        change = 0.0
-        if excess > REMAP_ATOL:
-            applied = self._project(lam, jac[:, self.limited], np.array(lo), np.array(hi))
-            change = float(np.linalg.norm(applied - lam))
-            lam = applied
-            fx, fz = lam.tolist()
-            tau = [a00 * fx + a10 * fz, a01 * fx + a11 * fz]
-        for i, low, high in zip(limited, lo, hi):
-            tau[i] = low if tau[i] < low else high if tau[i] > high else tau[i]
-        return lam, np.array(tau), change
+            lo_all, hi_all = self.peak_lists
+        forces, tau, change = plan.copy(), np.zeros(self.nf), 0.0
+        start = 0
+        for j, leg_rows in enumerate(self.leg_rows):
+            end = start + len(leg_rows)
+            rows = (leg_rows % 2).tolist()
+            lo, hi = lo_all[start:end], hi_all[start:end]
+            start = end
+            (a00, a01), (a10, a11) = jacs[j].tolist()
+            fx, fz = plan[2 * j : 2 * j + 2].tolist()
+            dx, dz = drift[2 * j : 2 * j + 2].tolist()
+            t_j = [a00 * fx + a10 * fz, a01 * fx + a11 * fz]  # W^T v
+            # cone rows T (v + d) = (-ux - mu uz, ux - mu uz) >= 0
+            ux, uz = fx + dx, fz + dz
+            excess = max(ux + self.mu * uz, self.mu * uz - ux) if self.friction else -math.inf
+            for i, low, high in zip(rows, lo, hi):
+                excess = max(excess, t_j[i] - high, low - t_j[i])
+            if excess > REMAP_ATOL:
+                lam = plan[2 * j : 2 * j + 2]
+                applied = self._project(j, lam, jacs[j][:, rows], lo, hi, (dx, dz))
+                change = max(change, float(np.linalg.norm(applied - lam)))
+                forces[2 * j : 2 * j + 2] = applied
+                fx, fz = applied.tolist()
+                t_j = [a00 * fx + a10 * fz, a01 * fx + a11 * fz]
+            for i, low, high in zip(rows, lo, hi):
+                t_j[i] = low if t_j[i] < low else high if t_j[i] > high else t_j[i]
+            tau[2 * j : 2 * j + 2] = t_j
+        return forces, drift, tau, change
 
     def _project(
-        self, lam: np.ndarray, columns: np.ndarray, lo: np.ndarray, hi: np.ndarray
+        self,
+        leg: int,
+        lam: np.ndarray,
+        columns: np.ndarray,
+        lo: list[float],
+        hi: list[float],
+        drift: tuple[float, float] = (0.0, 0.0),
     ) -> np.ndarray:
-        """The force nearest to ``lam`` with T Upsilon >= 0 (friction on) and
-        lo <= columns^T Upsilon <= hi (``columns``: the world Jacobian's columns of the
-        limited actuators): min |U - lam|^2 over a convex polygon {n_i . U <= b_i}.
+        """The force nearest to ``lam`` with T (U + drift) >= 0 (friction on) and
+        lo <= columns^T U <= hi (``columns``: the leg's world Jacobian columns of its
+        limited joints): min |U - lam|^2 over a convex polygon {n_i . U <= b_i}.
 
         If the projection of ``lam`` onto the boundary line of one violated half-plane lies
         in the polygon it is the answer (the polygon lies in that half-plane, so nothing in
@@ -761,10 +900,11 @@ class MPCBackend(AnchoringBackend):
         (a vertex is nearest) a two-variable QP (daqp); zero force, always realizable, if it
         fails."""
         rows = []  # (n_x, n_z, b) of n . U <= b
-        for (cx, cz), low, high in zip(columns.T.tolist(), lo.tolist(), hi.tolist()):
+        for (cx, cz), low, high in zip(columns.T.tolist(), lo, hi):
             rows += [(cx, cz, high), (-cx, -cz, -low)]
-        if self.friction:  # -T U <= 0
-            rows += [(1.0, self.mu, 0.0), (-1.0, self.mu, 0.0)]
+        if self.friction:  # -T (U + d) <= 0
+            dx, dz = drift
+            rows += [(1.0, self.mu, -dx - self.mu * dz), (-1.0, self.mu, dx - self.mu * dz)]
         fx, fz = lam.tolist()
         excess = [nx * fx + nz * fz - b for nx, nz, b in rows]
         for i in sorted(range(len(rows)), key=excess.__getitem__, reverse=True):
@@ -779,12 +919,13 @@ class MPCBackend(AnchoringBackend):
         offsets = np.array([r[2] for r in rows])
         f = -2.0 * lam
         no_lower = np.full(len(offsets), -np.inf)
-        if self.projector is None:
-            self.projector = DaqpSolver(**self._solver_settings)
-            self.projector.setup(2.0 * np.eye(2), f, normals, no_lower, offsets)
+        projector = self.projectors.get(leg)
+        if projector is None:
+            projector = self.projectors[leg] = DaqpSolver(**self._solver_settings)
+            projector.setup(2.0 * np.eye(2), f, normals, no_lower, offsets)
         else:
-            self.projector.update(f=f, A=normals, lower=no_lower, upper=offsets)
-        sol = self.projector.solve()
+            projector.update(f=f, A=normals, lower=no_lower, upper=offsets)
+        sol = projector.solve()
         if sol.status is not Status.OK:
             return np.zeros(2)
         return np.array(sol.x, dtype=float)
@@ -806,10 +947,10 @@ class MPCBackend(AnchoringBackend):
         plan = self.plan
         assert plan is not None  # replan() always leaves a plan (the fallback is zero force)
         k = min(round((t - self.t_plan) / self.dt), self.N - 1)
-        toe = state.toes[self.legs[0]]
-        lam, tau_leg, change = self._realizable(plan[k], state, toe)  # Upsilon on the ground
+        v, drift, tau_joints, change = self._realizable(plan[k], state, state.toes[self.legs])
+        lam = v + drift  # Upsilon on the ground, every toe
         tau = np.zeros(self.full_model.m)
-        tau[self.actuators] = tau_leg  # B tau = A_theta^T Upsilon (Sec. II)
+        tau[self.actuators] = tau_joints[self.actuated_joints]  # B tau = A_theta^T v (Sec. II)
         total = time.perf_counter() - start
         extras = {
             "replanned": float(record is not None),
@@ -823,11 +964,11 @@ class MPCBackend(AnchoringBackend):
             return ControlResult(
                 tau=tau,
                 total_time_s=total,
-                u_T=lam.copy(),
-                toe_forces=-lam[None, :],
+                u_T=lam,
+                toe_forces=-lam.reshape(self.k, 2),
                 problem=self.size,
                 extras=extras,
             )
         return record._replace(
-            tau=tau, total_time_s=total, u_T=lam.copy(), toe_forces=-lam[None, :], extras=extras
+            tau=tau, total_time_s=total, u_T=lam, toe_forces=-lam.reshape(self.k, 2), extras=extras
         )

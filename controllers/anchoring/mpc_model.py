@@ -1,17 +1,30 @@
-"""The batch MPC model of App. D: single-toe dynamics, linearization, ZOH, condensing.
+"""The batch MPC model of App. D: the stance dynamics with one force per toe, its closed-form
+linearization, ZOH, condensing.
 
-Model (App. D, (9) for one toe at a): with the toe force Upsilon = (f_x, f_z) *of the robot on
-the ground* (the lambda of (5), not the ground reaction Table 1 names),
+Model (App. D, (5) and (11) with the toes pinned and massless legs) for k stance toes at a_j:
+with the toe forces Upsilon_j = (f_x, f_z) *of the robot on the ground* (the lambda of (5),
+not the ground reaction Table 1 names),
 
-    M_x xddot + G(x) = -A_x^T Upsilon,   A_x^T = [I_2; (J (a - p))^T],
+    M_x xddot + G(x) = -sum_j A_j^T Upsilon_j,   A_j^T = [I_2; (J (a_j - p))^T],
 
 state y = (p_x, p_z, phi, pdot_x, pdot_z, phidot) (positions first) and input
-u = (Upsilon, 1), the constant third input carrying gravity. CasADi differentiates
-f(y, Upsilon) at an operating point (y0, Upsilon0): A_c = df/dy, B_c = [df/dUpsilon, c] with
+u = (Upsilon_1, ..., Upsilon_k, 1), the constant last input carrying gravity; k = 1 is App. D's
+single-toe form. Written out, with c_j = J (a_j - p) = (p_z - a_jz, a_jx - p_x):
+
+    pddot = -sum_j Upsilon_j / m_b - g e_z,   phiddot = -sum_j c_j . Upsilon_j / i_b,
+
+so at an operating point (y0, Upsilon0) (:func:`linearize`, closed form; CasADi's
+:func:`linearize_casadi` is the reference the tests hold it to):
+
+    A_c = [[0, I_3], [K, 0]],   K = row phi: (sum_j f_zj, -sum_j f_xj, 0) / i_b at Upsilon0,
+    B_c = [df/dUpsilon, c],     df/dUpsilon_j = [0_{3x2}; -I_2 / m_b; -c_j^T / i_b],
+
 c = f(y0, U0) - A_c y0 - (df/dU) U0 (App. D prints the last column as -M^{-1}(G + Gamma0 x0);
-the affine term has -Gamma0 x0, a sign slip of App. D). With Upsilon0 = 0 the model is three double
-integrators. ZOH discretization: [A_d B_d; 0 I] = expm([A_c B_c; 0 0] dt), in closed form
-(I + A_c dt, (dt I + A_c dt^2/2) B_c) when A_c^2 = 0.
+the affine term has -Gamma0 x0, a sign slip of App. D). With Upsilon0 = 0 the model is three
+double integrators. K has one nonzero row whose nonzero columns are p's, so K^2 = 0 and A_c is
+nilpotent, A_c^4 = 0 (A_c^2 = 0 when Upsilon0 = 0): the ZOH discretization
+[A_d B_d; 0 I] = expm([A_c B_c; 0 0] dt) is the finite series
+A_d = sum_{i<4} (A_c dt)^i / i!, B_d = sum_{i<4} A_c^i dt^{i+1} / (i+1)! B_c (:func:`discretize`).
 
 Batch form (43): Ybar = S_y y0 + S_u Ubar with S_y = [I_6; A; ...; A^N] (App. D prints I_3)
 and S_u block lower-triangular Toeplitz of A^i B. The cost
@@ -20,11 +33,13 @@ sum_{k<N} |y_k - y*_k|_Q^2 + |u_k - u*|_R^2 + |y_N - y*_N|_P^2 condenses to
 f = 2 (S_u^T Qbar (S_y y0 - Ybar*) - Rbar Ubar*) (App. D's f has a stray leading R^T).
 :func:`condensed_cost` builds H from the Toeplitz structure (block sums of A^l B products,
 O(N^2) small blocks) instead of forming S_u^T Qbar S_u, which :func:`batch_matrices` keeps
-for validation.
+for validation. A per-stage affine input (a known drift such as a passive leg spring's toe
+force, held along the horizon) joins the free response.
 """
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -37,64 +52,108 @@ __all__ = [
     "batch_matrices",
     "condensed_cost",
     "discretize",
+    "dynamics",
     "linearize",
+    "linearize_casadi",
     "predict",
     "prepare",
 ]
 
 
 class LinearModel(NamedTuple):
-    """Continuous (A_c, B_c) or discrete (A_d, B_d) affine model; B has 3 columns."""
+    """Continuous (A_c, B_c) or discrete (A_d, B_d) affine model; B has 2k + 1 columns (the
+    k toe forces, then the constant input)."""
 
     A: np.ndarray
     B: np.ndarray
 
 
-@lru_cache(maxsize=1)
-def _symbolic():
-    """CasADi functions (y, Upsilon, a, params) -> (f, df/dy, df/dUpsilon)."""
+def _toes(toes: np.ndarray) -> np.ndarray:
+    """The stance toes as a (k, 2) array [m] (one toe may be given as (2,))."""
+    return np.atleast_2d(np.asarray(toes, dtype=float))
+
+
+@lru_cache(maxsize=4)
+def _symbolic(k: int):
+    """CasADi functions (y, Upsilon (2k), toes (2k), params) -> (f, df/dy, df/dUpsilon)."""
     import casadi as ca
 
     y = ca.SX.sym("y", 6)
-    ups = ca.SX.sym("Upsilon", 2)
-    a = ca.SX.sym("a", 2)
+    ups = ca.SX.sym("Upsilon", 2 * k)
+    a = ca.SX.sym("a", 2 * k)
     par = ca.SX.sym("par", 3)  # m_b, i_b, g
     m, inertia, g = par[0], par[1], par[2]
     p = y[:2]
-    rel = a - p
-    j_rel = ca.vertcat(-rel[1], rel[0])  # J (a - p)
-    acc_p = -ups / m - ca.vertcat(0, g)
-    acc_phi = -ca.dot(j_rel, ups) / inertia
+    acc_p = -ca.vertcat(0, g)
+    acc_phi = ca.SX(0)
+    for j in range(k):
+        rel = a[2 * j : 2 * j + 2] - p
+        j_rel = ca.vertcat(-rel[1], rel[0])  # J (a_j - p)
+        acc_p = acc_p - ups[2 * j : 2 * j + 2] / m
+        acc_phi = acc_phi - ca.dot(j_rel, ups[2 * j : 2 * j + 2]) / inertia
     f = ca.vertcat(y[3:], acc_p, acc_phi)
     return ca.Function(
         "mpc_dynamics", [y, ups, a, par], [f, ca.jacobian(f, y), ca.jacobian(f, ups)]
     )
 
 
-def prepare() -> None:
-    """Build the CasADi functions now (once per process), outside any control loop."""
-    _symbolic()
+def prepare(k: int = 1) -> None:
+    """Build the CasADi reference functions for k toes now (once per process)."""
+    _symbolic(k)
 
 
 def dynamics(y: np.ndarray, upsilon: np.ndarray, toe: np.ndarray, params) -> np.ndarray:
-    """ydot = f(y, Upsilon) of App. D (nonlinear), params = (m_b, i_b, g)."""
-    return np.asarray(_symbolic()(y, upsilon, toe, params)[0]).ravel()
+    """ydot = f(y, Upsilon) of App. D (nonlinear, CasADi), params = (m_b, i_b, g);
+    ``toe`` (2,) or (k, 2) [m], ``upsilon`` (2k,) [N]."""
+    toes = _toes(toe)
+    return np.asarray(_symbolic(len(toes))(y, upsilon, toes.ravel(), params)[0]).ravel()
 
 
-def linearize(y0: np.ndarray, upsilon0: np.ndarray, toe: np.ndarray, params) -> LinearModel:
-    """(A_c, B_c) of App. D at (y0, Upsilon0), B_c = [df/dUpsilon, affine column]."""
-    f, a_c, b_u = (np.asarray(v) for v in _symbolic()(y0, upsilon0, toe, params))
-    f = f.ravel()
-    affine = f - a_c @ np.asarray(y0, float) - b_u @ np.asarray(upsilon0, float)
+def linearize_casadi(y0: np.ndarray, upsilon0: np.ndarray, toe: np.ndarray, params) -> LinearModel:
+    """(A_c, B_c) of App. D at (y0, Upsilon0) by CasADi's Jacobians: the model's reference
+    (the tests' oracle for :func:`linearize`)."""
+    toes = _toes(toe)
+    out = _symbolic(len(toes))(y0, upsilon0, toes.ravel(), params)
+    f, a_c, b_u = (np.asarray(v) for v in out)
+    affine = f.ravel() - a_c @ np.asarray(y0, float) - b_u @ np.asarray(upsilon0, float)
     return LinearModel(a_c, np.column_stack((b_u, affine)))
 
 
+def linearize(y0: np.ndarray, upsilon0: np.ndarray, toe: np.ndarray, params) -> LinearModel:
+    """(A_c, B_c) of App. D at (y0, Upsilon0) in closed form (module docstring), params =
+    (m_b [kg], i_b [kg m^2], g [m/s^2]), ``toe`` (2,) or (k, 2) [m], ``upsilon0`` (2k,) [N]:
+    B_c = [df/dUpsilon, affine column]."""
+    mass, inertia, g = (float(v) for v in params)
+    toes = _toes(toe)
+    k = len(toes)
+    y0 = np.asarray(y0, dtype=float)
+    ups = np.asarray(upsilon0, dtype=float).reshape(k, 2)
+    c = np.column_stack((y0[1] - toes[:, 1], toes[:, 0] - y0[0]))  # c_j = J (a_j - p)
+    total = ups.sum(axis=0)
+    a_c = np.zeros((6, 6))
+    a_c[:3, 3:] = np.eye(3)
+    a_c[5, 0], a_c[5, 1] = total[1] / inertia, -total[0] / inertia  # d phiddot / dp
+    b_c = np.zeros((6, 2 * k + 1))
+    b_c[3, 0 : 2 * k : 2] = b_c[4, 1 : 2 * k : 2] = -1.0 / mass
+    b_c[5, : 2 * k] = -c.ravel() / inertia
+    f = np.concatenate((y0[3:], -total / mass - (0.0, g), [-float(np.sum(c * ups)) / inertia]))
+    b_c[:, -1] = f - a_c @ y0 - b_c[:, :-1] @ ups.ravel()
+    return LinearModel(a_c, b_c)
+
+
 def discretize(model: LinearModel, dt: float) -> LinearModel:
-    """Exact ZOH discretization of the augmented system (closed form if A_c^2 = 0)."""
+    """Exact ZOH discretization of the augmented system: the finite series when A_c is
+    nilpotent (this model: A_c^4 = 0, module docstring), expm otherwise."""
     a_c, b_c = model
     n = a_c.shape[0]
-    if not np.any(a_c @ a_c):
-        return LinearModel(np.eye(n) + a_c * dt, (np.eye(n) * dt + a_c * (dt * dt / 2)) @ b_c)
+    a_d, s_d = np.eye(n), np.eye(n) * dt  # sum (A dt)^i / i!, sum A^i dt^(i+1) / (i+1)!
+    term = np.eye(n)
+    for i in range(1, n + 1):
+        term = term @ a_c
+        if not np.any(term):
+            return LinearModel(a_d, s_d @ b_c)
+        a_d = a_d + term * (dt**i / math.factorial(i))
+        s_d = s_d + term * (dt ** (i + 1) / math.factorial(i + 1))
     aug = np.zeros((n + b_c.shape[1], n + b_c.shape[1]))
     aug[:n, :n] = a_c
     aug[:n, n:] = b_c
@@ -102,16 +161,12 @@ def discretize(model: LinearModel, dt: float) -> LinearModel:
     return LinearModel(e[:n, :n], e[:n, n:])
 
 
-def predict(model: LinearModel, y0: np.ndarray, forces: np.ndarray) -> np.ndarray:
-    """Predicted states y_0..y_N of y_{k+1} = A y_k + B_U Upsilon_k + c (c the third,
-    constant input column of B) for the planned forces (N, 2) [N]; shape (N + 1, n).
+def _free_response(a: np.ndarray, y0: np.ndarray, inc: np.ndarray) -> np.ndarray:
+    """y_0..y_N of y_{k+1} = A y_k + inc_k (inc (N, n)); shape (N + 1, n).
 
     With A = I + E, E^2 = 0 (Upsilon0 = 0: A^m = I + m E) in closed form,
-    y_k = y0 + k E y0 + C1_k + E C2_k with C1_k = sum_{j<k} d_j, C2_k = sum_{m<k} C1_m and
-    d_j = B_U Upsilon_j + c (two cumulative sums); otherwise step by step.
-    """
-    a, b = model
-    inc = forces @ b[:, :2].T + b[:, 2]
+    y_k = y0 + k E y0 + C1_k + E C2_k with C1_k = sum_{j<k} inc_j, C2_k = sum_{m<k} C1_m
+    (two cumulative sums); otherwise step by step."""
     nh, n = inc.shape
     e1 = a - np.eye(n)
     out = np.empty((nh + 1, n))
@@ -127,6 +182,13 @@ def predict(model: LinearModel, y0: np.ndarray, forces: np.ndarray) -> np.ndarra
     for k in range(nh):
         out[k + 1] = a @ out[k] + inc[k]
     return out
+
+
+def predict(model: LinearModel, y0: np.ndarray, forces: np.ndarray) -> np.ndarray:
+    """Predicted states y_0..y_N of y_{k+1} = A y_k + B_U Upsilon_k + c (c the last,
+    constant input column of B) for the planned toe forces (N, 2k) [N]; shape (N + 1, n)."""
+    a, b = model
+    return _free_response(a, y0, forces @ b[:, :-1].T + b[:, -1])
 
 
 def batch_matrices(model: LinearModel, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -184,9 +246,9 @@ def condensed_cost(
         Input weight.
     u_ref : ndarray, shape (m,) or (N, m), optional
         u* (App. D: 0), constant or per stage.
-    affine : ndarray, shape (n,), optional
-        A constant input column added every step, y_{k+1} = A y_k + B u_k + affine (the
-        substituted third input u_3 = 1 of the fast form); it joins the free response.
+    affine : ndarray, shape (n,) or (N, n), optional
+        An input added every step, y_{k+1} = A y_k + B u_k + affine_k (the substituted
+        constant input u_3 = 1 of the fast form, plus a drift); it joins the free response.
     """
     a, b = model
     n, m = b.shape
@@ -194,14 +256,7 @@ def condensed_cost(
     e1 = a - np.eye(n)
     nilpotent = not np.any(e1 @ e1)
     c = np.zeros(n) if affine is None else np.asarray(affine, float)
-    if nilpotent:  # A^k = I + k E: free_k = y0 + k E y0 + k c + k (k - 1) / 2 E c
-        steps = np.arange(nh + 1)[:, None]
-        free = y0 + steps * (e1 @ y0) + steps * c + (steps * (steps - 1) / 2) * (e1 @ c)
-    else:
-        free = np.empty((nh + 1, n))
-        free[0] = y0
-        for k in range(nh):
-            free[k + 1] = a @ free[k] + c
+    free = _free_response(a, y0, np.broadcast_to(c, (nh, n)))
     err = free[1:] - reference[1:]  # k = 1..N
     werr = err @ Q  # Q symmetric: rows Q e_k
     werr[-1] = P @ err[-1]

@@ -1,10 +1,12 @@
 """The MPC's test reference: App. D's problem *not* condensed (states as variables), in cvxpy.
 
-Same cost and constraints as the condensed QP of :mod:`controllers.anchoring.mpc`: dynamics
-y_{k+1} = A y_k + B_U Upsilon_k + c (c the third, constant input column), friction rows
-|f_x| <= -mu f_z, f_z <= 0 in the lambda convention of App. D's A_mu, the effort rows
-lower <= W_k^T Upsilon_k <= upper and the input cost about u*_k (both given, as the backend
-builds them). Solved by Clarabel at strict tolerances
+Same cost and constraints as the condensed QP of :mod:`controllers.anchoring.mpc`, for k
+stance toes: decision v_k (N, 2k), the toe forces less a known drift d_k (the passive legs'
+share, zero without springs or damping), dynamics y_{k+1} = A y_k + B_U (v_k + d_k) + c (c
+the last, constant input column), friction rows |f_x| <= -mu f_z, f_z <= 0 on every toe's
+v_k + d_k in the lambda convention of App. D's A_mu, the effort rows
+lower <= W_k^T v_k <= upper and the input cost about u*_k (all given, as the backend builds
+them). Solved by Clarabel at strict tolerances
 (:data:`~controllers.tolerances.CVXPY_REFERENCE_TOL`, the KKT regularizations
 :data:`~controllers.tolerances.CVXPY_REFERENCE_STATIC_REGS` tried in order after a stall);
 20-50 ms per solve, so a reference for tests, not a solver for the loop.
@@ -31,7 +33,7 @@ CVXPY = Entry("cvxpy", "cvxpy:Problem", ("cvxpy",), "mpc", "non-condensed MPC re
 
 
 class ReferenceSolution(NamedTuple):
-    """Planned forces (N, 2) [N] (NaN on failure), status, iterations, solve time [s] and the
+    """Planned forces v (N, 2k) [N] (NaN on failure), status, iterations, solve time [s] and the
     error message of a solver breakdown ('' otherwise)."""
 
     forces: np.ndarray
@@ -51,31 +53,35 @@ def solve_reference(
     max_iter: int = 0,
     rows: BlockRows | None = None,
     u_ref: np.ndarray | None = None,
+    drift: np.ndarray | None = None,
 ) -> ReferenceSolution:
     """Solve App. D's problem over the horizon N = len(reference) - 1.
 
     Parameters
     ----------
     lin : LinearModel
-        Discrete (A, B) with B's third column the constant input.
+        Discrete (A, B) with B's last column the constant input (2k + 1 columns).
     y0 : ndarray, shape (6,)
         Initial state.
     reference : ndarray, shape (N + 1, 6)
         y*_k.
     Q, R : ndarray
-        State weight (also the terminal P = Q) and input weight (its f_x, f_z block is used).
+        State weight (also the terminal P = Q) and input weight (its toe-force block is
+        used).
     friction_mu : float or None
         Friction coefficient of the rows; None: no friction rows.
     max_iter : int
         Clarabel's iteration limit; 0 keeps its default.
     rows : BlockRows, optional
-        Effort rows on the forces, blocks (N, r, 2) [-], bounds [N or N m]; None: none.
-    u_ref : ndarray, shape (N, 2), optional
+        Effort rows on v, blocks (N, r, 2k) [-], bounds [N or N m]; None: none.
+    u_ref : ndarray, shape (N, 2k), optional
         Forces u*_k the input cost is taken about [N]; None: 0 (App. D).
+    drift : ndarray, shape (N, 2k), optional
+        Toe forces d_k added to v_k [N]; None: 0.
     """
     import cvxpy as cp
 
-    prob, forces = _problem(lin, y0, reference, Q, R, friction_mu, rows, u_ref)
+    prob, forces = _problem(lin, y0, reference, Q, R, friction_mu, rows, u_ref, drift)
     settings: dict[str, float | int] = {
         "tol_gap_abs": CVXPY_REFERENCE_TOL,
         "tol_gap_rel": CVXPY_REFERENCE_TOL,
@@ -109,29 +115,33 @@ def solve_reference(
     return ReferenceSolution(plan, status, int(prob.solver_stats.num_iters or 0), elapsed, "")
 
 
-def _problem(lin: LinearModel, y0, reference, Q, R, friction_mu, rows, u_ref):
-    """The cvxpy problem (states and forces as variables) and its force variable (N, 2)."""
+def _problem(lin: LinearModel, y0, reference, Q, R, friction_mu, rows, u_ref, drift):
+    """The cvxpy problem (states and forces as variables) and its force variable (N, 2k)."""
     import cvxpy as cp
 
     n = len(reference) - 1
     a, b = lin
+    nf = b.shape[1] - 1
+    d = np.zeros((n, nf)) if drift is None else np.asarray(drift, float)
     ny = cp.Variable((n + 1, 6))
-    nu = cp.Variable((n, 2))
+    nu = cp.Variable((n, nf))
     cons = [ny[0] == y0]
     for k in range(n):
-        cons.append(ny[k + 1] == a @ ny[k] + b[:, :2] @ nu[k] + b[:, 2])
+        cons.append(ny[k + 1] == a @ ny[k] + b[:, :-1] @ (nu[k] + d[k]) + b[:, -1])
     if friction_mu is not None:
-        cons += [
-            -nu[:, 0] + friction_mu * nu[:, 1] <= 0,
-            nu[:, 0] + friction_mu * nu[:, 1] <= 0,
-            nu[:, 1] <= 0,
-        ]
+        total = nu + d
+        for j in range(0, nf, 2):
+            cons += [
+                -total[:, j] + friction_mu * total[:, j + 1] <= 0,
+                total[:, j] + friction_mu * total[:, j + 1] <= 0,
+                total[:, j + 1] <= 0,
+            ]
     if rows is not None:
-        tau = rows.dense() @ cp.reshape(nu, (2 * n,), order="C")
+        tau = rows.dense() @ cp.reshape(nu, (nf * n,), order="C")
         finite_lo, finite_up = np.isfinite(rows.lower), np.isfinite(rows.upper)
         cons += [tau[finite_lo] >= rows.lower[finite_lo], tau[finite_up] <= rows.upper[finite_up]]
     err = ny - reference
     cost = sum(cp.quad_form(err[k], Q) for k in range(n)) + cp.quad_form(err[n], Q)
     du = nu if u_ref is None else nu - u_ref
-    cost += sum(cp.quad_form(du[k], R[:2, :2]) for k in range(n))
+    cost += sum(cp.quad_form(du[k], R[:nf, :nf]) for k in range(n))
     return cp.Problem(cp.Minimize(cost), cons), nu

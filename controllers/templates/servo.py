@@ -14,6 +14,7 @@ from controllers.interface import (
     TemplateReference,
     TemplateState,
 )
+from controllers.templates.rollouts import servo_rollout, slip_rollout
 from plants import FloatingTorsoModel, HybridState, effort_bounds, place_toe
 
 __all__ = ["FAServo", "PassiveTemplate", "check_margin", "feasible_interval", "hold_leg_pose"]
@@ -70,7 +71,20 @@ class PassiveTemplate(TemplateController):
         reference: bool = False,
     ) -> TemplateCommand:
         release = self.release_at is not None and ts.rho >= self.release_at and ts.rho_dot > 0
-        return TemplateCommand("passive", self.phi_target, "UA", release=release)
+        ref = self._reference(model, state) if reference else None
+        return TemplateCommand("passive", self.phi_target, "UA", reference=ref, release=release)
+
+    def _reference(self, model: FloatingTorsoModel, state: HybridState) -> TemplateReference:
+        """y* for horizon backends: the SLIP (26) rolled out from the body state
+        (:func:`~controllers.templates.rollouts.slip_rollout`) at phi*; the constant target
+        is the SLIP's rest posture over the toe at phi*."""
+        j = state.stance_legs[0]
+        toe, leg = state.toes[j], model.legs[j]
+        target = np.array([toe[0], toe[1] + leg.rest_length, self.phi_target, 0.0, 0.0, 0.0])
+        fn = slip_rollout(
+            toe, leg.stiffness, leg.rest_length, model.mass, model.gravity, self.phi_target
+        )
+        return TemplateReference(target, rollout_fn=fn)
 
 
 class FAServo(TemplateController):
@@ -217,8 +231,11 @@ class FAServo(TemplateController):
         release = bool(np.hypot(*err) < self.tolerance or lengths.max() >= self.max_length)
         ref = None
         if reference:
+            fn = servo_rollout(
+                self.target, self.k_v, self.phi_target, self.tolerance, model.gravity
+            )
             ref = TemplateReference(
-                np.array([0.0, 0.0, self.phi_target, self.target[0], self.target[1], 0.0])
+                np.array([0.0, 0.0, self.phi_target, self.target[0], self.target[1], 0.0]), fn
             )
         return TemplateCommand(
             "servo",
