@@ -184,12 +184,15 @@ SERVO_WEIGHTS = {"servo": ((50.0, 50.0, 2000.0, 500.0, 500.0, 2.0), (0.01, 0.01,
 #: The UA template (mode ``passive``): the hopper's only decision is the hip torque, which
 #: moves the pitch and, through the tangential toe force it implies, the CoM off the SLIP
 #: (26) the passive spring makes. Prop. 2.1's task is the pitch: 2000 1/rad^2 as in the
-#: leap (0.05 rad costs 5 per stage) and a pitch-rate weight 20 s^2/rad^2 (a 0.5 rad/s rate
-#: costs 5: the swing from -0.5 to -1 rad must arrive without overshoot). The SLIP rollout is
-#: what the CoM should follow; its weights 500 1/m^2 and 5 s^2/m^2 (0.1 m or 1 m/s off cost
-#: 5) let the hip correct the pitch at the price of the few cm and dm/s of CoM deviation the
-#: correction needs (the hip torque's tangential force), instead of trading the pitch away.
-SLIP_WEIGHTS = {"passive": ((500.0, 500.0, 2000.0, 5.0, 5.0, 20.0), (0.01, 0.01, 0.0))}
+#: leap (0.05 rad costs 5 per stage), with App. D's pitch-rate weight 2 s^2/rad^2: the
+#: ratio lets the pitch error close on a time scale sqrt(2 / 2000) s = 32 ms, a quarter of
+#: the ~0.13 s stance (20 s^2/rad^2, 0.1 s, left ~0.2 rad of the 0.5 rad landing error at
+#: liftoff on the hopper_slip scenario). The SLIP rollout is what the CoM should follow; its
+#: weights 500 1/m^2 and 5 s^2/m^2 (0.1 m or 1 m/s off cost 5) let the hip correct the pitch
+#: at the price of the few cm and dm/s of CoM deviation the correction needs, instead of
+#: trading the pitch away. The friction cone on a toe loaded only by the spring, and the
+#: hip's 12 N m, bound the correction more than these weights do.
+SLIP_WEIGHTS = {"passive": ((500.0, 500.0, 2000.0, 5.0, 5.0, 2.0), (0.01, 0.01, 0.0))}
 
 #: The named weight sets of the ``weights`` option (the CFA leap's modes; the FA and UA
 #: templates' sets join each).
@@ -486,10 +489,15 @@ class MPCBackend(AnchoringBackend):
     def _passive_forces(self, y: np.ndarray, toes: np.ndarray) -> np.ndarray:
         """d = -W^{-T} (G_theta + C theta_dot) per toe (2k,) [N] at body state y: the toe
         forces (robot on the ground) of the legs' springs and dampers alone (top row of
-        (5) with tau = 0)."""
+        (5) with tau = 0). A toe whose passive force would pull on the ground (f_z > 0, a
+        spring stretched past its rest length: the SLIP's liftoff, past which the predicted
+        states of a horizon run) gets none: a unilateral contact cannot hold it, and the
+        toe pinned with it would make every later stage's friction rows infeasible."""
         assert self.model is not None
         sol = self.model.solve_stance(y[:3], y[3:], toes, self.zero_tau)
-        return -sol.toe_forces.ravel()
+        forces = -sol.toe_forces
+        forces[forces[:, 1] > 0.0] = 0.0
+        return forces.ravel()
 
     def _geometry_states(self, t: float, y0: np.ndarray, stages: np.ndarray) -> np.ndarray:
         """(len(stages), 6) states y [m, rad, m/s, rad/s] for the effort rows at ``stages``
@@ -843,12 +851,19 @@ class MPCBackend(AnchoringBackend):
         (2k,) at this step: through the current geometry, each toe's v_j replaced by the
         nearest force with v_j + d_j inside the mu_c cone and W_j^T v_j inside the current
         effort bounds (an unactuated joint: 0) when it leaves them by more than
-        REMAP_ATOL, the efforts then clipped to the bounds exactly (module docstring). The
-        legs are independent here (a toe's force loads its own leg only). Scalar code: it
-        runs every control step."""
+        REMAP_ATOL, the efforts then clipped to the bounds exactly (module docstring). With
+        passive legs the cone holds for d_j now and for d_j at the end of the control period
+        h, at the configuration x + h xdot (the efforts are held while a spring unloads: near
+        the SLIP's liftoff its normal force falls by ~k |rhodot| h, 2 N per ms on the
+        hopper, faster than the cone's margin). The legs are independent here (a toe's force
+        loads its own leg only). Scalar code: it runs every control step."""
         y = np.concatenate((state.x, state.xdot))
         jacs = self._jacobians(state.x, toes)
-        drift = self._passive_forces(y, toes) if self.passive else np.zeros(self.nf)
+        drift = ahead = np.zeros(self.nf)
+        if self.passive:
+            drift = self._passive_forces(y, toes)
+            step = np.concatenate((state.xdot * self.task.control_period, np.zeros(3)))
+            ahead = self._passive_forces(y + step, toes) - drift
         if self.speed_limited:
             lo_all, hi_all = self._bounds(y, toes, jacs).tolist()
         else:
@@ -863,15 +878,19 @@ class MPCBackend(AnchoringBackend):
             (a00, a01), (a10, a11) = jacs[j].tolist()
             fx, fz = plan[2 * j : 2 * j + 2].tolist()
             dx, dz = drift[2 * j : 2 * j + 2].tolist()
+            ex, ez = ahead[2 * j : 2 * j + 2].tolist()
+            drifts = ((dx, dz), (dx + ex, dz + ez)) if self.passive else ((dx, dz),)
             t_j = [a00 * fx + a10 * fz, a01 * fx + a11 * fz]  # W^T v
-            # cone rows T (v + d) = (-ux - mu uz, ux - mu uz) >= 0
-            ux, uz = fx + dx, fz + dz
-            excess = max(ux + self.mu * uz, self.mu * uz - ux) if self.friction else -math.inf
+            excess = -math.inf
+            for gx, gz in drifts if self.friction else ():
+                # cone rows T (v + d) = (-ux - mu uz, ux - mu uz) >= 0
+                ux, uz = fx + gx, fz + gz
+                excess = max(excess, ux + self.mu * uz, self.mu * uz - ux)
             for i, low, high in zip(rows, lo, hi):
                 excess = max(excess, t_j[i] - high, low - t_j[i])
             if excess > REMAP_ATOL:
                 lam = plan[2 * j : 2 * j + 2]
-                applied = self._project(j, lam, jacs[j][:, rows], lo, hi, (dx, dz))
+                applied = self._project(j, lam, jacs[j][:, rows], lo, hi, drifts)
                 change = max(change, float(np.linalg.norm(applied - lam)))
                 forces[2 * j : 2 * j + 2] = applied
                 fx, fz = applied.tolist()
@@ -888,9 +907,10 @@ class MPCBackend(AnchoringBackend):
         columns: np.ndarray,
         lo: list[float],
         hi: list[float],
-        drift: tuple[float, float] = (0.0, 0.0),
+        drifts: tuple[tuple[float, float], ...] = ((0.0, 0.0),),
     ) -> np.ndarray:
-        """The force nearest to ``lam`` with T (U + drift) >= 0 (friction on) and
+        """The force nearest to ``lam`` with T (U + d) >= 0 for every d of ``drifts``
+        (friction on) and
         lo <= columns^T U <= hi (``columns``: the leg's world Jacobian columns of its
         limited joints): min |U - lam|^2 over a convex polygon {n_i . U <= b_i}.
 
@@ -902,8 +922,7 @@ class MPCBackend(AnchoringBackend):
         rows = []  # (n_x, n_z, b) of n . U <= b
         for (cx, cz), low, high in zip(columns.T.tolist(), lo, hi):
             rows += [(cx, cz, high), (-cx, -cz, -low)]
-        if self.friction:  # -T (U + d) <= 0
-            dx, dz = drift
+        for dx, dz in drifts if self.friction else ():  # -T (U + d) <= 0
             rows += [(1.0, self.mu, -dx - self.mu * dz), (-1.0, self.mu, dx - self.mu * dz)]
         fx, fz = lam.tolist()
         excess = [nx * fx + nz * fz - b for nx, nz, b in rows]
