@@ -405,8 +405,7 @@ def test_bad_pointwise_options_name_the_field(name, option, value, match):
         ("decoupled", (False, True), (0,), "UA", "Prop. 1 fails: leg 0 has actuated joints"),
         ("traction_qp", (False, True), (0,), "UA", "Prop. 1 fails: leg 0 has actuated joints"),
         ("feedback_linearizing", (False, False), (0,), "UA", "Prop. 3 fails: no stance leg"),
-        ("mpc", (False, True), (0,), "CFA", "mpc applies arbitrary toe forces: stance leg 0"),
-        ("mpc", (True, True), (0,), "FA", "mpc anchors CFA templates, not FA"),
+        ("mpc", (True, True), (0, 0, 0), "FA", "mpc handles 1..2 stance legs, not 3"),
         ("decoupled", (True, True), (0, 0, 0, 0, 0), "CFA", "handles 1..4 stance legs, not 5"),
     ],
 )

@@ -474,14 +474,13 @@ variants = {monoped_leap = ["improved"], biped_leap = ["unlevel"]}
 
 
 def test_several_scenarios_and_one_factor_at_a_time():
-    """Two scenarios in one sweep: the MPC's refusal of the biped's FA template is a skipped
-    cell with its reason; each factor is varied alone from the base point; a key of the
-    monoped's section does not multiply the biped's trials."""
+    """Two scenarios in one sweep: every backend runs on both (the MPC anchors the biped's
+    FA template in double stance, so no cell is skipped); each factor is varied alone from
+    the base point; a key of the monoped's section does not multiply the biped's trials."""
     spec = load_sweep(write(Path(__import__("tempfile").mkdtemp()), MULTI))
     assert spec.scenarios == ("monoped_leap", "biped_leap")
     assert ("biped_leap", "decoupled", "", "unlevel") in spec.cells
-    (skip,) = spec.skipped
-    assert skip[:2] == ("biped_leap", "mpc") and "FA" in skip[-1]
+    assert any(c[:2] == ("biped_leap", "mpc") for c in spec.cells) and not spec.skipped
     trials = plan_sweep(spec)
     by_scenario = {}
     for t in trials:
