@@ -451,7 +451,12 @@ class MPCBackend(AnchoringBackend):
         self.row_lower, self.row_upper = (np.tile(b, self.N) for b in self.peak_bounds)
         self.knots = np.unique(np.r_[np.arange(0, self.N, GEOMETRY_STRIDE), self.N - 1])
         self.interp = _interpolation(self.knots, self.N)
-        self.leg_rows = [self.limited[self.limited // 2 == j] for j in range(k)]
+        # per leg: its slice of the limited joints and their joint index in the leg (0, 1)
+        ends = np.cumsum([np.count_nonzero(self.limited // 2 == j) for j in range(k)]).tolist()
+        self.leg_rows = [
+            (lo, hi, (self.limited[lo:hi] % 2).tolist()) for lo, hi in zip([0, *ends], ends)
+        ]
+        self.no_drift = np.zeros(self.nf)
         self.cone_rows = np.kron(np.eye(k), [[-1.0, -self.mu], [1.0, -self.mu]])  # T
         self.plan: np.ndarray | None = None  # (N, 2k) toe forces v (less the drift)
         self.drift = np.zeros((self.N, self.nf))  # the stored plan's d_k
@@ -859,7 +864,7 @@ class MPCBackend(AnchoringBackend):
         loads its own leg only). Scalar code: it runs every control step."""
         y = np.concatenate((state.x, state.xdot))
         jacs = self._jacobians(state.x, toes)
-        drift = ahead = np.zeros(self.nf)
+        drift = ahead = self.no_drift
         if self.passive:
             drift = self._passive_forces(y, toes)
             step = np.concatenate((state.xdot * self.task.control_period, np.zeros(3)))
@@ -869,12 +874,8 @@ class MPCBackend(AnchoringBackend):
         else:
             lo_all, hi_all = self.peak_lists
         forces, tau, change = plan.copy(), np.zeros(self.nf), 0.0
-        start = 0
-        for j, leg_rows in enumerate(self.leg_rows):
-            end = start + len(leg_rows)
-            rows = (leg_rows % 2).tolist()
+        for j, (start, end, rows) in enumerate(self.leg_rows):
             lo, hi = lo_all[start:end], hi_all[start:end]
-            start = end
             (a00, a01), (a10, a11) = jacs[j].tolist()
             fx, fz = plan[2 * j : 2 * j + 2].tolist()
             dx, dz = drift[2 * j : 2 * j + 2].tolist()
