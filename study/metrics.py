@@ -42,6 +42,13 @@ contact and effort columns     ``contact_model``, ``min_normal_force``,
 step_time_*_us                 controller time per control step (template + anchoring):
                                median, p90, p99, max [us]
 deadline_misses                control steps longer than the deadline (1 ms)
+applied_delay_median_periods,  with a compute delay in the loop (``compute_delay`` of the
+applied_delay_max_periods      scenario, :mod:`controllers.latency`): median and largest age
+                               of the command the plant was given, over the steps it was
+                               given one [control periods] (NaN without a compute delay, or
+                               when no command arrived); steps that waited for a command
+                               of their contact set got zero effort. With ``measured``
+                               delays they depend on the machine and its load.
 solves                         QP solves (traction QP: per stance step; MPC: re-plans)
 solve_time_median_us           median solver time per solve [us]
 qp_variables, qp_constraints,  the backend's problem size; qp_nnz in the paper's counting
@@ -101,7 +108,8 @@ SUMMARY_COLUMNS = [
     "pitch_rate_at_liftoff", "alpha_touchdown", "alpha_liftoff", "alpha_std",
     "virtual_vs_template_rms_m", *REALIZABLE_COLUMNS,
     "step_time_median_us", "step_time_p90_us", "step_time_p99_us", "step_time_max_us",
-    "deadline_misses", "solves", "solve_time_median_us", "qp_variables", "qp_constraints",
+    "deadline_misses", "applied_delay_median_periods", "applied_delay_max_periods",
+    "solves", "solve_time_median_us", "qp_variables", "qp_constraints",
     "qp_nnz", "solves_ok", "solves_inaccurate", "solves_time_limit", "solves_infeasible",
     "solves_error", "fallbacks",
 ]  # fmt: skip
@@ -310,6 +318,19 @@ def _timing_metrics(run: ScenarioRun, deadline: float) -> dict[str, Any]:
     }
 
 
+def _latency_metrics(run: ScenarioRun) -> dict[str, Any]:
+    """Median and largest applied command age [control periods] ({} without a compute delay
+    or with no command applied)."""
+    age = run.trajectory.diagnostics.get("applied_delay_periods")
+    if age is None or not np.isfinite(age).any():
+        return {}
+    given = age[np.isfinite(age)]
+    return {
+        "applied_delay_median_periods": float(np.median(given)),
+        "applied_delay_max_periods": float(given.max()),
+    }
+
+
 def _solver_metrics(run: ScenarioRun) -> dict[str, Any]:
     """Solves (a horizon backend's re-plans, else the steps with a solver time), the median
     solver time and the problem size; ``solves = 0`` for a backend without a solver."""
@@ -417,6 +438,7 @@ def summary_row(
     row.update(_outcome(run, row, success_velocity_tol, success_pitch_tol))
     row.update(_stance_metrics(run, virtual))
     row.update(_timing_metrics(run, deadline))
+    row.update(_latency_metrics(run))
     row.update(_solver_metrics(run))
     row.update(_status_metrics(run))
     row.update(_degraded_outcome(row))

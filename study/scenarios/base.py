@@ -17,6 +17,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
+from functools import partial
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, ClassVar, Generic, TypeVar, cast
 
@@ -27,6 +28,7 @@ from common.errors import ParameterError, check_array, check_range
 from controllers import Capabilities, ControlStack, ProblemSize, TemplateController
 from controllers.errors import UnsupportedPairing
 from controllers.interface import problem_from_columns
+from controllers.latency import DELAY_MODES, ComputeDelay, DelayedStack
 from controllers.registry import make_backend
 from controllers.templates.models import Rollout
 from plants import FloatingTorsoModel, HybridState, Trajectory
@@ -66,6 +68,15 @@ def nonnegative(name: str, value: object, n: int) -> tuple[float, ...]:
 
 #: The simulated plants a scenario can run on (:attr:`ScenarioConfig.plant`).
 PLANTS = ("exact", "mujoco")
+#: The compute-delay modes of :attr:`ScenarioConfig.compute_delay`.
+COMPUTE_DELAYS = ("none", *DELAY_MODES)
+#: The times [s] of the compute-delay models (:attr:`ScenarioConfig.compute_delay_s`, ...).
+_DELAY_SECONDS = (
+    "compute_delay_s",
+    "compute_cost_step_s",
+    "compute_cost_solve_s",
+    "compute_cost_iteration_s",
+)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -105,6 +116,19 @@ class ScenarioConfig:
         default impedance, the stiffest that keeps a pivoting toe in contact).
     mujoco_timestep : float
         MuJoCo's integration step [s], a divisor of the control period.
+    compute_delay : {"none", "fixed", "measured", "cost"}
+        Compute latency in the loop (:mod:`controllers.latency`): ``none`` applies each
+        command at its own control instant (the simulator's ideal); otherwise the command
+        computed at step k is applied from step k + ceil(t_k / T), t_k ``compute_delay_s``
+        (``fixed``), the step's own measured compute time (``measured``: depends on the
+        machine and its load, so the trial does too) or the cost model below (``cost``). A
+        variant that names a mode (:attr:`Variant.compute_delay`) runs with its own.
+    compute_delay_s : float
+        ``fixed``: the compute time of every step [s], finite, >= 0 (default 0.12 s: the
+        paper's MATLAB MPC solve, Sec. IV-B; one longer than the trial applies no command).
+    compute_cost_step_s, compute_cost_solve_s, compute_cost_iteration_s : float
+        ``cost``: t_k = step + solve [the step solved] + iteration x (solver iterations) [s],
+        each finite and >= 0: the backend's own counters priced (machine independent).
     """
 
     #: Largest |phi_target| and |phi_initial| the scenario accepts [rad].
@@ -127,6 +151,11 @@ class ScenarioConfig:
     contact_time_constant: float = 0.002
     contact_damping_ratio: float = 1.0
     mujoco_timestep: float = 1e-4
+    compute_delay: str = "none"
+    compute_delay_s: float = 0.12
+    compute_cost_step_s: float = 0.0
+    compute_cost_solve_s: float = 0.0
+    compute_cost_iteration_s: float = 0.0
 
     def __post_init__(self) -> None:
         lim = self.PHI_LIMIT
@@ -163,6 +192,23 @@ class ScenarioConfig:
                     f"contact_model = {self.contact_model!r} with plant = 'mujoco'; allowed: "
                     "'unilateral' (MuJoCo's contact is physical)"
                 )
+        check_choice("compute_delay", self.compute_delay, COMPUTE_DELAYS)
+        for name in _DELAY_SECONDS:
+            check_range(name, getattr(self, name), low=0.0, low_inclusive=True, unit="s")
+
+    def compute_delay_model(self, mode: str = "") -> ComputeDelay | None:
+        """The compute delay of ``mode`` (''; the config's ``compute_delay``) with this
+        config's times, None for ``none``."""
+        chosen = mode or self.compute_delay
+        if chosen == "none":
+            return None
+        return ComputeDelay(
+            chosen,
+            delay_s=self.compute_delay_s,
+            step_s=self.compute_cost_step_s,
+            solve_s=self.compute_cost_solve_s,
+            iteration_s=self.compute_cost_iteration_s,
+        )
 
     def simulator(self) -> Callable[..., Trajectory]:
         """``plants.simulate`` for the exact plant, else the MuJoCo plant with this config's
@@ -259,6 +305,9 @@ class Variant:
         any other the trial is skipped with this reason.
     default : bool
         ``compare`` runs it by default (the scenario's ``variants`` key).
+    compute_delay : str
+        The compute-delay mode it runs with (:attr:`ScenarioConfig.compute_delay`; '': the
+        config's).
     """
 
     name: str
@@ -266,6 +315,11 @@ class Variant:
     backend_options: Mapping[str, Mapping[str, str]] = field(default_factory=dict)
     other_backends: str = ""
     default: bool = True
+    compute_delay: str = ""
+
+    def __post_init__(self) -> None:
+        if self.compute_delay:
+            check_choice("compute_delay", self.compute_delay, COMPUTE_DELAYS)
 
     def refusal(self, backend: str) -> str:
         """Why the variant does not run with ``backend`` ('' when it does)."""
@@ -456,8 +510,12 @@ class Scenario(ABC, Generic[C, V]):
         options: Mapping[str, Any],
     ) -> ControlStack:
         """The variant's template controller and ``backend`` (built with ``options``) on
-        the controller's ``model``, at the config's control period and pitch gains."""
-        return ControlStack(
+        the controller's ``model``, at the config's control period and pitch gains, with the
+        variant's or the config's compute delay (a :class:`DelayedStack`; none: a plain
+        :class:`ControlStack`)."""
+        delay = config.compute_delay_model(variant.compute_delay)
+        stack = ControlStack if delay is None else partial(DelayedStack, delay=delay)
+        return stack(
             model,
             self.template(config, variant, model),
             make_backend(backend, **options),
@@ -496,6 +554,13 @@ class Scenario(ABC, Generic[C, V]):
         observe : callable, optional
             Maps the true state to the measured one (noise, delay, estimate errors).
 
+        Notes
+        -----
+        With a ``measured`` compute delay the trial is simulated twice in this process and
+        the first run (without ``observe``) discarded: its computations pay the one-time
+        costs (imports, caches, solver set-up, compilation) that a controller running on a
+        robot has paid before it starts, so the measured delays are those of the warm path.
+
         Raises
         ------
         UnsupportedPairing
@@ -512,8 +577,12 @@ class Scenario(ABC, Generic[C, V]):
         if solver is not None:
             options["solver"] = solver
         state = self.initial_state(true, cfg, var)
-        stack = self.control_stack(cfg, var, own, backend, options)
         simulate = cfg.simulator()
+        delay = cfg.compute_delay_model(var.compute_delay)
+        if delay is not None and delay.mode == "measured":  # warm-up, discarded (Notes)
+            warm = self.control_stack(cfg, var, own, backend, options)
+            simulate(true, state, warm, self.simulation_options(cfg))
+        stack = self.control_stack(cfg, var, own, backend, options)
         traj = simulate(true, state, stack, self.simulation_options(cfg), observe=observe)
         return ScenarioRun(
             scenario=self.name,

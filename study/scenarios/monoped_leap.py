@@ -12,6 +12,18 @@ at liftoff. Variants (:data:`VARIANTS`):
   (with the MPC, the paper's guard on psi = angle(p - a));
 * ``paper_tuned``: ``paper`` with the MPC's push weights tuned (:attr:`MonopedLeapConfig.
   tuned_q_push`, ``tuned_r_push``); MPC only.
+
+Re-planning rate and compute latency (``improved`` otherwise; :mod:`controllers.latency`):
+
+* ``replan_every_period``: the MPC re-planning every control period (``recompute_period`` =
+  the control period, 1 ms) instead of App. D's every 10 ms; MPC only.
+* ``latency_paper``: every MPC command applied ``compute_delay_s`` late (default 0.12 s, the
+  paper's MATLAB solve time, Sec. IV-B: "about 120ms on a desktop processor"), i.e. what that
+  latency would have done to the leap; MPC only (the paper's pointwise controllers ran within
+  the 1 ms period on the robot).
+* ``latency_measured``: every backend's command applied after its own measured compute time
+  on this machine, rounded up to control periods (at least one period): what our path
+  allows. Machine dependent (``applied_delay_*`` columns of the summary say what it ran with).
 """
 
 from __future__ import annotations
@@ -185,6 +197,27 @@ VARIANTS = (
         backend_options={MPC: {"q_push": "tuned_q_push", "r_push": "tuned_r_push"}},
         other_backends="the tuned MPC push weights apply to mpc only (same as 'paper' here)",
         paper=True,
+    ),
+    LeapVariant(
+        "replan_every_period",
+        "improved, the MPC re-planning every control period (App. D: every 10 ms; MPC only)",
+        backend_options={MPC: {"recompute_period": "control_period"}},
+        other_backends="the re-planning period is an mpc option (same as 'improved' here)",
+    ),
+    LeapVariant(
+        "latency_paper",
+        "improved, MPC commands applied compute_delay_s (the paper's ~120 ms) late (MPC only)",
+        backend_options={MPC: {}},
+        other_backends=(
+            "the paper's ~120 ms is its MATLAB MPC's solve time; its pointwise controllers ran "
+            "within the 1 ms period (see latency_measured)"
+        ),
+        compute_delay="fixed",
+    ),
+    LeapVariant(
+        "latency_measured",
+        "improved, each command applied after its own measured compute time (this machine)",
+        compute_delay="measured",
     ),
 )
 
