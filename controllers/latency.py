@@ -38,10 +38,10 @@ What "applied from step k + d_k" means here:
   each command at its own step: exactly the undelayed loop.
 
 Diagnostics per step, on top of the stack's (which describe the computation of this step, so
-solve counts, statuses and timings stay those of the computations): ``compute_delay_periods``
-a_k - k, the delay of the command computed now (ordering included), and
-``applied_delay_periods``, how many periods ago the applied command was computed (NaN while
-zero effort waits for a command of the contact set) [control periods].
+solve counts, statuses and timings stay those of the computations): ``applied_delay_periods``
+a_k - k, the delay applied to the command computed now (ordering included), and
+``command_age_periods``, how many periods ago the command the plant holds was computed (NaN
+while zero effort waits for a command of the contact set) [control periods].
 """
 
 from __future__ import annotations
@@ -219,10 +219,10 @@ class DelayedStack(ControlStack):
         arrival = self.queue.push(k, state.stance_legs, computed, d)
         held = self.queue.applied(k)
         diag = dict(computed.diagnostics)
-        diag["compute_delay_periods"] = float(arrival - k)
+        diag["applied_delay_periods"] = float(arrival - k)
         if held is None:  # nothing of this contact set yet: zero effort, poses kept
-            diag["applied_delay_periods"] = math.nan
+            diag["command_age_periods"] = math.nan
             return Actuation(tau=self._zero_effort.copy(), diagnostics=diag)
-        diag["applied_delay_periods"] = float(k - held.computed)
+        diag["command_age_periods"] = float(k - held.computed)
         act = held.actuation
         return Actuation(act.tau.copy(), act.flight_joints, act.release, diag)

@@ -43,11 +43,10 @@ step_time_*_us                 controller time per control step (template + anch
                                median, p90, p99, max [us]
 deadline_misses                control steps longer than the deadline (1 ms)
 applied_delay_median_periods,  with a compute delay in the loop (``compute_delay`` of the
-applied_delay_max_periods      scenario, :mod:`controllers.latency`): median and largest age
-                               of the command the plant was given, over the steps it was
-                               given one [control periods] (NaN without a compute delay, or
-                               when no command arrived); steps that waited for a command
-                               of their contact set got zero effort. With ``measured``
+applied_delay_max_periods      scenario, :mod:`controllers.latency`): median and largest
+                               delay applied to the commands computed at the trial's steps
+                               (from the computation to the plant, in order) [control
+                               periods]; NaN without a compute delay. With ``measured``
                                delays they depend on the machine and its load.
 solves                         QP solves (traction QP: per stance step; MPC: re-plans)
 solve_time_median_us           median solver time per solve [us]
@@ -319,15 +318,14 @@ def _timing_metrics(run: ScenarioRun, deadline: float) -> dict[str, Any]:
 
 
 def _latency_metrics(run: ScenarioRun) -> dict[str, Any]:
-    """Median and largest applied command age [control periods] ({} without a compute delay
-    or with no command applied)."""
-    age = run.trajectory.diagnostics.get("applied_delay_periods")
-    if age is None or not np.isfinite(age).any():
+    """Median and largest delay applied to the computed commands [control periods] ({}
+    without a compute delay)."""
+    delay = run.trajectory.diagnostics.get("applied_delay_periods")
+    if delay is None:
         return {}
-    given = age[np.isfinite(age)]
     return {
-        "applied_delay_median_periods": float(np.median(given)),
-        "applied_delay_max_periods": float(given.max()),
+        "applied_delay_median_periods": float(np.median(delay)),
+        "applied_delay_max_periods": float(delay.max()),
     }
 
 

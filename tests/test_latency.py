@@ -90,12 +90,12 @@ def test_a_fixed_delay_shifts_the_applied_commands_by_exactly_d_periods(d):
                 assert act.flight_joints is None
             else:
                 np.testing.assert_array_equal(act.flight_joints, ref[j - d].flight_joints)
-            assert act.diagnostics["applied_delay_periods"] == d
+            assert act.diagnostics["command_age_periods"] == d
         else:
             np.testing.assert_array_equal(act.tau, np.zeros_like(act.tau))
             assert act.flight_joints is None and act.release is None
-            assert math.isnan(act.diagnostics["applied_delay_periods"])
-        assert act.diagnostics["compute_delay_periods"] == d
+            assert math.isnan(act.diagnostics["command_age_periods"])
+        assert act.diagnostics["applied_delay_periods"] == d
         # the diagnostics are those of this step's computation
         assert act.diagnostics["template_mode"] == ref[j].diagnostics["template_mode"]
     assert any(np.any(ref[j].tau != 0) for j in range(touchdown, touchdown + d))  # was zeroed
@@ -122,14 +122,14 @@ def test_measured_delays_round_each_steps_own_compute_time_up_and_keep_the_order
     plain = _stack()
     ref = [plain(s) for s in stance]
     got = [delayed(s) for s in stance]
-    assert [a.diagnostics["compute_delay_periods"] for a in got] == [1, 3, 2, 1, 1, 1]
+    assert [a.diagnostics["applied_delay_periods"] for a in got] == [1, 3, 2, 1, 1, 1]
     applied = [None, 0, 0, 0, 3, 4]  # the step whose command the plant holds
     for j, (act, k) in enumerate(zip(got, applied)):
         if k is None:
-            assert not act.tau.any() and math.isnan(act.diagnostics["applied_delay_periods"])
+            assert not act.tau.any() and math.isnan(act.diagnostics["command_age_periods"])
         else:
             np.testing.assert_array_equal(act.tau, ref[k].tau)
-            assert act.diagnostics["applied_delay_periods"] == j - k
+            assert act.diagnostics["command_age_periods"] == j - k
 
 
 def test_the_cost_model_prices_the_backends_own_counters():
@@ -152,7 +152,7 @@ def test_the_cost_model_in_the_loop_delays_the_solving_stance_steps():
     )
     tr = SPEC.run(cfg, BACKEND, variant=VARIANT).trajectory
     stance = tr.contact.any(axis=1)
-    delays = tr.diagnostics["compute_delay_periods"]
+    delays = tr.diagnostics["applied_delay_periods"]
     assert (delays[~stance] == 1).all() and (delays[stance] == 2).all()
 
 
@@ -210,7 +210,7 @@ def test_latency_variants_declare_their_mode_and_backends():
 def test_latency_measured_runs_with_the_cheapest_backend():
     cfg = dataclasses.replace(SPEC.default_config(), t_final=0.13)
     run = SPEC.run(cfg, "traction_qp", variant="latency_measured")
-    delays = run.trajectory.diagnostics["compute_delay_periods"]
+    delays = run.trajectory.diagnostics["applied_delay_periods"]
     assert (delays >= 1).all()  # a measured computation is never instantaneous
     row = summary_row(run, 0.1, 0.1, PERIOD)
     assert row["applied_delay_max_periods"] >= row["applied_delay_median_periods"] >= 1
@@ -222,7 +222,7 @@ def test_latency_paper_holds_the_mpc_commands_back_by_compute_delay_s():
     cfg = dataclasses.replace(SPEC.default_config(), t_final=0.12, compute_delay_s=3 * PERIOD)
     tr = SPEC.run(cfg, "mpc", variant="latency_paper").trajectory
     stance = np.flatnonzero(tr.contact.any(axis=1))
-    age = tr.diagnostics["applied_delay_periods"]
+    age = tr.diagnostics["command_age_periods"]
     assert np.isnan(age[stance[:3]]).all() and not tr.tau[stance[:3]].any()
     assert (age[stance[3:]] == 3).all() and tr.tau[stance[3:]].any()
 
@@ -239,3 +239,6 @@ def test_replan_every_period_replans_the_mpc_at_every_stance_step():
     assert (tr.diagnostics["replanned"][stance] == 1).all()
     every_10 = SPEC.run(cfg, "mpc", variant="improved").trajectory
     assert np.nansum(every_10.diagnostics["replanned"]) < stance.sum()
+    # the same from the command line, for every variant: --set mpc.recompute_period=0.001
+    config = apply_overrides(StudyConfig(), ["mpc.recompute_period=0.001"])
+    assert config.backend_options("mpc")["recompute_period"] == cfg.control_period
