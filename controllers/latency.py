@@ -12,7 +12,9 @@ the step's compute time in one of three models (:class:`ComputeDelay`):
   call, timed with ``clock``). Any computation takes time, so d_k >= 1: the command of
   instant k is applied from k + 1 at the earliest. This mode **depends on the machine and
   its load**: two runs differ, and the delays actually applied are logged per step (below)
-  so a reader sees what the trial ran with.
+  so a reader sees what the trial ran with. One-time costs (imports, caches, solver set-up)
+  are not latency: the study warms the controller up first
+  (:meth:`study.scenarios.base.Scenario.run`).
 * ``cost``: t_k = ``step_s`` + ``solve_s`` [step k solved] + ``iteration_s`` iterations_k,
   from the backend's own counters of the step (a solve as ``study.metrics`` counts them: a
   re-plan of a horizon backend, a solver call with a positive solve time of a pointwise one;
@@ -25,7 +27,10 @@ What "applied from step k + d_k" means here:
   the newest command that has arrived (zero-order hold, as an actuator holds its set point).
 * Commands arrive in the order they were computed: arrival a_k = max(k + d_k, a_{k-1}). A cheap
   step after a slow one cannot overtake it: the MPC's steps between re-plans read the plan the
-  slow re-plan made, so they cannot deliver it before the re-plan itself has arrived.
+  slow re-plan made, so they cannot deliver it before the re-plan itself has arrived. This
+  is close to one processor that skips the instants it is busy for: there the first command
+  after a slow one is computed from the state at the instant it is free, here from the state
+  one period earlier.
 * Hybrid modes: each command belongs to the contact set of its instant. On a change of contact
   set (touchdown, liftoff) the pending and the held commands are dropped: a flight command
   (leg placement, no effort) means nothing for a stance leg, a stance command's efforts

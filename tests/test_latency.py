@@ -17,6 +17,7 @@ from plants import HybridState
 from study.config import ConfigError, StudyConfig, apply_overrides
 from study.metrics import summary_row
 from study.scenarios import get_scenario
+from study.scenarios.base import Variant
 
 SPEC = get_scenario("monoped_leap")
 #: The cheapest closed loop here: the pointwise paper template with the traction QP (every
@@ -185,6 +186,8 @@ def test_compute_delay_keys_reach_the_stack():
         ComputeDelay("cots")
     with pytest.raises(ParameterError, match="delay_s = -1 s is out of range"):
         ComputeDelay("fixed", delay_s=-1.0)
+    with pytest.raises(ParameterError, match="compute_delay = 'mesured' is unknown; did you"):
+        Variant("v", "a variant", compute_delay="mesured")
 
 
 def test_the_summary_reports_the_applied_delays():
