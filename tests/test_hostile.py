@@ -23,6 +23,7 @@ from helpers import one_line_error, run_main, write_file
 from study.cli import main
 from study.metrics import TIMING_COLUMNS
 from study.outputs import MANIFEST
+from study.scenarios import get_scenario
 
 #: No report PDF, one process, and no oracle rows (tests of the study's plumbing count their
 #: feedback trials; the oracle has its own tests).
@@ -35,6 +36,12 @@ SMALL = [
     "--scenario", "hopper_slip", "--scenario", "monoped_leap", "--backend", "decoupled",
     "--set", "hopper_slip.contact_model=pinned", "--set", "study.oracle=false",
 ]  # fmt: skip
+#: SMALL's rows: the hopper's one run and the monoped's default variants.
+SMALL_ROWS = 1 + len(get_scenario("monoped_leap").default_variants)
+#: SMALL's monoped rows that run with decoupled (the others are skipped pairings).
+SMALL_RUN = sum(
+    1 for v in get_scenario("monoped_leap").variants if v.default and not v.refusal("decoupled")
+)
 
 
 def compare(capsys, out: Path, *args: str) -> tuple[int, str, str]:
@@ -176,7 +183,7 @@ def test_a_non_empty_out_is_refused_and_force_keeps_what_compare_did_not_write(t
     trials it no longer runs are gone), a user's file and a ``.write-test`` survive, and a
     link the first run's file was replaced by is removed, never its target."""
     out = tmp_path / "o"
-    assert len(ran(capsys, out, *SMALL)) == 5
+    assert len(ran(capsys, out, *SMALL)) == SMALL_ROWS
     (out / "notes.txt").write_text("mine")
     (out / ".write-test").write_text("mine too")
     outside = write(tmp_path, "outside.txt", "keep me")
@@ -186,7 +193,7 @@ def test_a_non_empty_out_is_refused_and_force_keeps_what_compare_did_not_write(t
     again = [*SMALL[:2], "--backend", "decoupled"]  # the hopper alone
     code, _, err = compare(capsys, out, *again)
     assert "not empty" in one_line_error(code, err) and "--force" in err
-    assert len(summary(out)) == 5  # untouched
+    assert len(summary(out)) == SMALL_ROWS  # untouched
     assert list(ran(capsys, out, *again, "--force")["scenario"]) == ["hopper_slip"]
     assert sorted(p.name for p in (out / "trajectories").iterdir()) == [
         "hopper_slip__decoupled.csv"
@@ -275,7 +282,9 @@ def test_a_write_failure_mid_run_is_one_line_and_keeps_what_was_written(
     assert (out / "trajectories" / "hopper_slip__decoupled.csv").is_file()
     code, _, err = run_main(capsys, "report", str(out), "--no-pdf")  # what was kept renders
     assert code == 0, err
-    assert "Partial results: 1 of\n5 planned trials" in (out / "report.html").read_text()
+    assert (
+        f"Partial results: 1 of\n{SMALL_ROWS} planned trials" in (out / "report.html").read_text()
+    )
 
 
 # ------------------------------------------------------------------- damaged result folders
@@ -361,7 +370,7 @@ def test_a_trial_that_ends_at_its_start_is_a_failed_row(args, status, reason, tm
     assert hop["status"] == "ok"  # intact
     mono = df.loc[["monoped_leap"]]
     tried = mono[mono["status"] != "skipped"]
-    assert len(tried) == 3 and (tried["status"] == status).all()
+    assert len(tried) == SMALL_RUN and (tried["status"] == status).all()
     assert tried["failure_reason"].str.contains(reason).all()
     assert (out / "report.html").exists()
 
