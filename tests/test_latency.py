@@ -27,7 +27,8 @@ CONFIG = dataclasses.replace(SPEC.default_config(), t_final=0.15)
 PERIOD = CONFIG.control_period
 
 
-def _states() -> list[HybridState]:
+@pytest.fixture(scope="module")
+def states() -> list[HybridState]:
     """The states the undelayed closed loop showed its controller (flight, touchdown,
     stance)."""
     seen: list[HybridState] = []
@@ -38,9 +39,6 @@ def _states() -> list[HybridState]:
 
     SPEC.run(CONFIG, BACKEND, variant=VARIANT, observe=observe)
     return seen
-
-
-STATES = _states()
 
 
 def _stack(delay: ComputeDelay | None = None, clock=None) -> ControlStack:
@@ -72,17 +70,17 @@ def test_periods_round_up_to_whole_control_periods():
 
 
 @pytest.mark.parametrize("d", [1, 3, 40])
-def test_a_fixed_delay_shifts_the_applied_commands_by_exactly_d_periods(d):
+def test_a_fixed_delay_shifts_the_applied_commands_by_exactly_d_periods(d, states):
     """On the same states, the delayed stack applies at step j what the undelayed one
     applied at j - d, within a contact set; before the first command of a contact set
     arrives (trial start, touchdown) zero effort with the legs' poses kept, never a command
     of the other mode."""
     plain, delayed = _stack(), _stack(ComputeDelay("fixed", delay_s=d * PERIOD))
-    ref = [plain(s) for s in STATES]
-    got = [delayed(s) for s in STATES]
-    start = _segment_start(STATES)
-    touchdown = next(j for j, s in enumerate(STATES) if s.stance_legs)
-    assert 0 < touchdown < len(STATES) - d  # flight, touchdown and delayed stance commands
+    ref = [plain(s) for s in states]
+    got = [delayed(s) for s in states]
+    start = _segment_start(states)
+    touchdown = next(j for j, s in enumerate(states) if s.stance_legs)
+    assert 0 < touchdown < len(states) - d  # flight, touchdown and delayed stance commands
     for j, act in enumerate(got):
         if j - d >= start[j]:
             np.testing.assert_array_equal(act.tau, ref[j - d].tau)
@@ -112,11 +110,11 @@ def test_zero_delay_reproduces_the_undelayed_trajectory_exactly():
     assert (delayed.diagnostics["applied_delay_periods"] == 0).all()
 
 
-def test_measured_delays_round_each_steps_own_compute_time_up_and_keep_the_order():
+def test_measured_delays_round_each_steps_own_compute_time_up_and_keep_the_order(states):
     """A stub clock makes the stack calls take 0.3, 2.5, 0.2, 0.2, 0.2, 0.7 periods: delays
     1, 3, 1, 1, 1, 1; the cheap steps after the slow one arrive with it (in order), so the
     plant holds command 0 until step 4, then the newest arrived, command 3."""
-    stance = [s for s in STATES if s.stance_legs][:6]
+    stance = [s for s in states if s.stance_legs][:6]
     elapsed = [0.3, 2.5, 0.2, 0.2, 0.2, 0.7]
     ticks = iter(np.cumsum([x for e in elapsed for x in (1.0, e)]) * PERIOD)
     delayed = _stack(ComputeDelay("measured"), clock=lambda: float(next(ticks)))
