@@ -120,6 +120,8 @@ SUMMARY: dict[str, Column] = {
     "qp_constraints": Column("constraint rows", "-", "d"),
     "qp_nnz": Column("nonzeros (paper's counting)", "-", "d"),
     "replan_step_median_us": Column("re-plan step time, median", US, ".1f"),
+    "applied_delay_median_periods": Column("compute delay applied, median", "periods", ".0f"),
+    "applied_delay_max_periods": Column("compute delay applied, max", "periods", ".0f"),
     "draw": Column("draw", "-", "d"),
     "start": Column("starting condition", fmt=_TEXT),
     # cases.json (study.cases): a case over its drawn starting conditions

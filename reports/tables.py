@@ -138,6 +138,12 @@ GROUPS: dict[str, Group] = {
         "Python wall clock of the controller call (template + anchoring) per control step "
         "inside the closed loop, and the solver's own time per solve.",
     ),
+    "latency": Group(
+        "Compute latency",
+        ("applied_delay_median_periods", "applied_delay_max_periods"),
+        "Control periods between computing a command and applying it (variants with a "
+        "compute delay: fixed, measured on this machine, or from a cost model).",
+    ),
     "solver": Group(
         "Solver status",
         (

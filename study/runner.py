@@ -375,6 +375,9 @@ def scenario_manifest(config: StudyConfig) -> dict[str, Any]:
             "summary": spec.summary,
             "template": spec.template_class,
             "variants": [v for v in config.selected(name) if v],
+            "axes": {
+                v: spec.variant(v).axis for v in config.selected(name) if spec.variant(v).axis
+            },
             "figures": list(spec.figures),
         }
     return out
@@ -458,6 +461,14 @@ def run_study(
     return ordered
 
 
+def _axis(row: dict[str, Any]) -> str:
+    """The study axis of a row's variant ('' for the paper's experiment)."""
+    try:
+        return get_scenario(row["scenario"]).variant(row["variant"] or None).axis
+    except StudyError:  # an unknown variant (a renamed one in an old output): not an axis
+        return ""
+
+
 def paper_claims(config: StudyConfig, rows: list[dict[str, Any]], directory: Path) -> list[Claim]:
     """The paper's claims judged on this run (:mod:`study.claims`): the summary ``rows``, the
     scenarios' own numbers (:func:`claims`), the stored trajectories and, when the hopper is
@@ -466,6 +477,9 @@ def paper_claims(config: StudyConfig, rows: list[dict[str, Any]], directory: Pat
     import pandas as pd
 
     extra = claims(config)
+    # the paper's experiment only: variants along another study axis (latency, re-plan
+    # rate) change what the claims are about
+    rows = [r for r in rows if not _axis(r)]
 
     def trajectory(scenario: str, backend: str, solver: str, variant: str) -> Any:
         path = (

@@ -243,3 +243,15 @@ def test_replan_every_period_replans_the_mpc_at_every_stance_step():
     # the same from the command line, for every variant: --set mpc.recompute_period=0.001
     config = apply_overrides(StudyConfig(), ["mpc.recompute_period=0.001"])
     assert config.backend_options("mpc")["recompute_period"] == cfg.control_period
+
+
+def test_study_axis_variants_are_left_out_of_the_papers_claims():
+    """Latency and re-plan-rate rows are along another study axis: the paper's claims are
+    judged without them (a slipping 120 ms row must not refute a template claim)."""
+    from study.runner import _axis
+
+    assert _axis({"scenario": "monoped_leap", "variant": "latency_paper"}) == "compute latency"
+    assert _axis({"scenario": "monoped_leap", "variant": "latency_measured"}) == "compute latency"
+    assert _axis({"scenario": "monoped_leap", "variant": "replan_every_period"}) == "re-plan rate"
+    assert _axis({"scenario": "monoped_leap", "variant": "improved"}) == ""
+    assert _axis({"scenario": "hopper_slip", "variant": ""}) == ""

@@ -308,6 +308,10 @@ class Variant:
     compute_delay : str
         The compute-delay mode it runs with (:attr:`ScenarioConfig.compute_delay`; '': the
         config's).
+    axis : str
+        The study axis it varies beyond the paper's setup (e.g. ``compute latency``,
+        ``re-plan rate``); '' for a variant of the paper's experiment (a template or its
+        tuning). The paper's claims are judged on the '' variants only.
     """
 
     name: str
@@ -316,6 +320,7 @@ class Variant:
     other_backends: str = ""
     default: bool = True
     compute_delay: str = ""
+    axis: str = ""
 
     def __post_init__(self) -> None:
         if self.compute_delay:

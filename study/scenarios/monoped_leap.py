@@ -203,6 +203,7 @@ VARIANTS = (
         "improved, the MPC re-planning every control period (App. D: every 10 ms; MPC only)",
         backend_options={MPC: {"recompute_period": "control_period"}},
         other_backends="the re-planning period is an mpc option (same as 'improved' here)",
+        axis="re-plan rate",
     ),
     LeapVariant(
         "latency_paper",
@@ -213,11 +214,13 @@ VARIANTS = (
             "within the 1 ms period (see latency_measured)"
         ),
         compute_delay="fixed",
+        axis="compute latency",
     ),
     LeapVariant(
         "latency_measured",
         "improved, each command applied after its own measured compute time (this machine)",
         compute_delay="measured",
+        axis="compute latency",
     ),
 )
 
