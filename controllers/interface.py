@@ -35,6 +35,7 @@ __all__ = [
     "AnchoringTask",
     "Capabilities",
     "ControlResult",
+    "PredictedHorizon",
     "ProblemSize",
     "Status",
     "Support",
@@ -341,6 +342,25 @@ def prop3_structural(model: FloatingTorsoModel, legs: tuple[int, ...]) -> Suppor
     return _SUPPORTED
 
 
+class PredictedHorizon(NamedTuple):
+    """What a horizon backend predicted at one re-plan (the report draws it against the
+    realized trajectory).
+
+    Attributes
+    ----------
+    t_plan : float
+        Time of the re-plan [s].
+    t : ndarray, shape (N + 1,)
+        Time of each predicted state [s].
+    states : ndarray, shape (N + 1, 6)
+        Predicted (p_x [m], p_z [m], phi [rad], pdot_x [m/s], pdot_z [m/s], phidot [rad/s]).
+    """
+
+    t_plan: float
+    t: np.ndarray
+    states: np.ndarray
+
+
 class AnchoringBackend(ABC):
     """Turns (state, template command) into efforts, from the controller's *own* model.
 
@@ -412,6 +432,11 @@ class AnchoringBackend(ABC):
     @abstractmethod
     def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         """Efforts for the whole model (entries of flight legs are zero) and diagnostics."""
+
+    def predicted_horizons(self) -> list[PredictedHorizon]:
+        """What the backend predicted at each re-plan since it was built, oldest first (a
+        horizon backend's; [] for a pointwise one)."""
+        return []
 
 
 class TemplateState(NamedTuple):

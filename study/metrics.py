@@ -97,6 +97,7 @@ __all__ = [
     "MAX_DEGRADED_FRACTION",
     "SUMMARY_COLUMNS",
     "TIMING_COLUMNS",
+    "horizon_table",
     "skipped_row",
     "summary_row",
     "trajectory_table",
@@ -165,6 +166,24 @@ def virtual_com_series(run: ScenarioRun) -> dict[str, np.ndarray]:
         out["rvx"][i], out["rvz"][i] = ts.rdot
         out["alpha"][i] = ts.alpha
     return out
+
+
+def horizon_table(run: ScenarioRun) -> pd.DataFrame | None:
+    """The horizons a horizon backend predicted (``horizons/<trial>.csv``; None without
+    any): one row per predicted state, columns ``t_plan`` (the re-plan) [s], ``t`` [s] and
+    ``px, pz`` [m], ``phi`` [rad], ``vx, vz`` [m/s], ``phidot`` [rad/s]."""
+    import pandas as pd
+
+    if not run.horizons:
+        return None
+    frames = [
+        pd.DataFrame(h.states, columns=["px", "pz", "phi", "vx", "vz", "phidot"]).assign(
+            t=h.t, t_plan=h.t_plan
+        )
+        for h in run.horizons
+    ]
+    columns = ["t_plan", "t", "px", "pz", "phi", "vx", "vz", "phidot"]
+    return pd.concat(frames, ignore_index=True)[columns]
 
 
 def trajectory_table(

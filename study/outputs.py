@@ -38,7 +38,7 @@ __all__ = [
 #: The list of the files a compare run wrote, relative to its folder.
 MANIFEST = "outputs.json"
 #: Subfolders compare writes into (they must be real folders, not links).
-SUBFOLDERS = ("trajectories", "figures")
+SUBFOLDERS = ("trajectories", "horizons", "figures")
 _KIND = "anchoring-study compare outputs"
 
 

@@ -4,6 +4,8 @@ and written to disk.
 Output directory layout (stable; tests and downstream users parse it):
 ``summary.csv``, ``summary.json`` (rows of :data:`study.metrics.SUMMARY_COLUMNS`),
 ``trajectories/<scenario>__<backend>[__<solver>][__<variant>][__d<draw>].csv``,
+``horizons/<same>.csv`` (a horizon backend's predictions at each re-plan,
+:func:`study.metrics.horizon_table`),
 ``cases.csv`` / ``cases.json`` (each case run from several drawn starting conditions: success
 fraction with its confidence interval and error quantiles, :mod:`study.cases`),
 ``claims.json`` (the paper's claims judged on this run), ``config.toml`` (resolved),
@@ -50,6 +52,7 @@ from study.claims import Claim, Comparison, build_claims, claims_json, fig3_valu
 from study.config import StudyConfig, to_toml
 from study.metrics import (
     SUMMARY_COLUMNS,
+    horizon_table,
     skipped_row,
     summary_row,
     trajectory_table,
@@ -253,6 +256,7 @@ class TrialOutcome:
 
     row: dict[str, Any]
     trajectory: str | None = None
+    horizons: str | None = None
 
 
 def _reason(err: BaseException) -> str:
@@ -283,9 +287,10 @@ def _execute(config: StudyConfig, trial: Trial) -> TrialOutcome:
         virtual = virtual_com_series(run)
         row = summary_row(run, s.success_velocity_tol, s.success_pitch_tol, s.deadline, virtual)
         table = trajectory_table(run, virtual).to_csv(index=False)
+        plans = horizon_table(run)
     except Exception as err:  # the metrics of this trial failed: so did the trial
         return TrialOutcome(skipped_row(*identity, _reason(err), status="error"))
-    return TrialOutcome(row, table)
+    return TrialOutcome(row, table, None if plans is None else plans.to_csv(index=False))
 
 
 def _git_commit() -> str:
@@ -430,6 +435,7 @@ def run_study(
     """
     trials = plan_trials(config)
     names = [f"trajectories/{trial_name(t)}.csv" for t in trials]
+    horizons = [f"horizons/{trial_name(t)}.csv" for t in trials]
     out.claim("config.toml", "provenance.json", "scenarios.json", "summary.csv", "summary.json")
     out.claim(*names, "cases.csv", "cases.json", "claims.json")
     out.write("config.toml", to_toml(config))
@@ -447,6 +453,8 @@ def run_study(
             with uninterrupted():  # a trial is recorded whole or not at all
                 if outcome.trajectory is not None:
                     out.write(names[index], outcome.trajectory)
+                if outcome.horizons is not None:
+                    out.write(horizons[index], outcome.horizons)
                 out.write("summary.csv", csv)
                 out.write("summary.json", data)
             if progress:

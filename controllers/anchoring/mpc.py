@@ -123,6 +123,7 @@ from controllers.interface import (
     AnchoringTask,
     Capabilities,
     ControlResult,
+    PredictedHorizon,
     ProblemSize,
     Status,
     TemplateCommand,
@@ -204,6 +205,9 @@ WEIGHT_SETS = {
 #: Accepted values of the ``solver`` option: the QP solvers and the cvxpy reference.
 SOLVERS = ("daqp", "osqp", "clarabel", CVXPY.name)
 
+#: Plans a trial keeps for :meth:`MPCBackend.predicted_horizons` (a 1 s stance re-planned
+#: every control period at 1 kHz; each plan holds its (N, 2k) forces).
+MAX_KEPT_PLANS = 1000
 #: Largest horizon N: the condensed H is (3N)^2 doubles in the paper form (72 MB at
 #: N = 1000), the double-integrator condensing keeps an (N^2, 8) coefficient table (64 MB)
 #: and a dense Cholesky of H costs (2N)^3 / 3 flops (~3 Gflop, seconds per re-plan): 10x the
@@ -406,6 +410,9 @@ class MPCBackend(AnchoringBackend):
         self.friction, self.form, self.cone = opts.friction, opts.form, opts.cone
         self.mode_weights = {mode: opts.mode_weights(mode) for mode in WEIGHT_SETS[opts.weights]}
         self.model: FloatingTorsoModel | None = None
+        # every stored plan of the trial: (t, model, y0, toe forces incl. drift), for
+        # predicted_horizons (predicted on request, outside the timed re-plan)
+        self._plans: list[tuple[float, LinearModel, np.ndarray, np.ndarray]] = []
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, model: FloatingTorsoModel, task: AnchoringTask) -> None:
@@ -771,6 +778,8 @@ class MPCBackend(AnchoringBackend):
         ok = plan.status in (Status.OK, Status.INACCURATE) and np.all(np.isfinite(plan.forces))
         if ok:
             self.plan, self.drift = plan.forces, drift
+            if len(self._plans) < MAX_KEPT_PLANS:
+                self._plans.append((t, lin, y0, plan.forces + drift))
             if self.limited.size or self.passive:  # the next re-plan's stage geometry
                 self.predicted = predict(lin, y0, plan.forces + drift)
             self.t_plan = t
@@ -782,6 +791,15 @@ class MPCBackend(AnchoringBackend):
             self.plan = np.zeros((self.N, self.nf))
             self.t_plan = t
         return fallback
+
+    def predicted_horizons(self) -> list[PredictedHorizon]:
+        """The states each stored plan predicted (:func:`mpc_model.predict`), at the MPC's
+        own step ``dt`` from the re-plan time; the first :data:`MAX_KEPT_PLANS` plans."""
+        steps = self.dt * np.arange(self.N + 1)
+        return [
+            PredictedHorizon(t, t + steps, predict(lin, y0, forces))
+            for t, lin, y0, forces in self._plans
+        ]
 
     def _active_rows(self, forces: np.ndarray, stages: _Stages) -> tuple[float, float]:
         """(friction rows, effort rows) of a plan (forces v (N, 2k) [N]) within

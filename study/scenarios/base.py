@@ -27,7 +27,7 @@ import plants
 from common.errors import ParameterError, check_array, check_range
 from controllers import Capabilities, ControlStack, ProblemSize, TemplateController
 from controllers.errors import UnsupportedPairing
-from controllers.interface import problem_from_columns
+from controllers.interface import PredictedHorizon, problem_from_columns
 from controllers.latency import DELAY_MODES, ComputeDelay, DelayedStack
 from controllers.registry import make_backend
 from controllers.templates.models import Rollout
@@ -363,6 +363,8 @@ class ScenarioRun:
     reference : Rollout or None
         The scenario's template model rolled out from the touchdown state and sampled at the
         trajectory's times, when it has one in closed form (``hopper_slip``: SLIP (26)).
+    horizons : tuple of PredictedHorizon
+        What a horizon backend predicted at each re-plan (empty for the others).
     """
 
     scenario: str
@@ -378,6 +380,7 @@ class ScenarioRun:
     capabilities: Capabilities
     contact_model: str = "unilateral"
     reference: Rollout | None = None
+    horizons: tuple[PredictedHorizon, ...] = ()
 
     @property
     def problem(self) -> ProblemSize | None:
@@ -603,6 +606,7 @@ class Scenario(ABC, Generic[C, V]):
             capabilities=stack.backend.capabilities,
             contact_model=cfg.contact_model,
             reference=self.template_reference(own, state, traj, cfg),
+            horizons=tuple(stack.backend.predicted_horizons()),
         )
 
     # ---------------------------------------------------------------- the oracle
