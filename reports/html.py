@@ -154,14 +154,13 @@ SWEEP = (
 {%- if n < planned %}: a partial sweep; run the same command again to finish it{% endif %}.</p>
 <p>All trials: {% for d in downloads %}<a href="{{ d.href }}">{{ d.href }}</a>
 {%- if not loop.last %}, {% endif %}{% endfor %} (units in the column names).</p>
-<h2 class="first">Success rate per cell</h2>
-{{ table(rates) }}
-<h2>Failure reasons</h2>
-<p class="caption">{{ reasons.caption }}</p>
-{{ table(reasons) }}
-<h2>Figures</h2>
-{% for f in figures %}{{ figure(f) }}
-{% endfor %}
+{% for s in sections %}<h{{ s.level }}{% if loop.first %} class="first"{% endif %}>
+{{- s.title }}</h{{ s.level }}>
+{% if s.caption %}<p class="caption">{{ s.caption }}</p>{% endif %}
+{% for t in s.tables %}{% if t.title != s.title %}<h4>{{ t.title }}</h4>
+<p class="caption">{{ t.caption }}</p>{% endif %}{{ table(t) }}
+{% endfor %}{% for f in s.figures %}{{ figure(f) }}
+{% endfor %}{% endfor %}
 <h2>Sweep definition</h2>
 <pre>{{ definition }}</pre>
 </body></html>

@@ -205,7 +205,7 @@ def render_sweep_report(directory: Path, pdf: bool = True) -> dict[str, Path]:
     ``sweep_results.csv`` (and ``.parquet`` when pyarrow is installed) beside it."""
     from jinja2 import Environment
 
-    from reports.sweep import export, failure_causes, load_sweep_results, rates, sweep_figures
+    from reports.sweep import export, load_sweep_results, sweep_sections
 
     df = load_sweep_results(directory)
     if df.empty:
@@ -213,8 +213,10 @@ def render_sweep_report(directory: Path, pdf: bool = True) -> dict[str, Path]:
     definition_path = directory / "sweep.json"
     definition = definition_path.read_text() if definition_path.exists() else ""
     spec = read_json(definition_path, dict) if definition else {}
+    claims_path = directory / "claims.json"
+    claims = read_json(claims_path, list) if claims_path.exists() else None
     try:
-        figures = sweep_figures(df, directory / "figures", spec)
+        sections = sweep_sections(df, directory / "figures", spec, claims)
         exported = export(df, directory, spec)
     except OSError as err:
         raise ReportError(
@@ -224,13 +226,11 @@ def render_sweep_report(directory: Path, pdf: bool = True) -> dict[str, Path]:
         Environment(autoescape=True)
         .from_string(SWEEP)
         .render(
-            scenario=str(df["scenario"].iloc[0]),
+            scenario=", ".join(sorted(df["scenario"].unique())),
             n=len(df),
             planned=int(spec.get("trials", len(df))),
             errors=int((df["status"] != "ok").sum()),
-            rates=rates(df),
-            reasons=failure_causes(df),
-            figures=[_figure(f) for f in figures],
+            sections=[{**vars(s), "figures": [_figure(f) for f in s.figures]} for s in sections],
             downloads=[{"href": p.name} for p in exported],
             definition=definition,
         )

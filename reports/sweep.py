@@ -20,6 +20,8 @@ import json
 import math
 import re
 import sqlite3
+from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -27,18 +29,33 @@ import numpy as np
 import pandas as pd
 
 from common.files import write_atomic, write_atomic_with
-from reports.columns import csv_header, header, trace
+from reports.claims import claim_list
+from reports.columns import csv_header, format_value, header, trace
 from reports.errors import ReportError
 from reports.plotting import Figure, figure_path, plain, plt, save_figure
-from reports.tables import Cell, Table
+from reports.results import Results
+from reports.sensitivity import METRICS as SENSITIVITY_METRICS
+from reports.sensitivity import (
+    factor_curves,
+    joint,
+    joint_table,
+    one_factor,
+    one_factor_table,
+    tornado_figure,
+)
+from reports.tables import Cell, Table, claims_table
 
 __all__ = [
+    "Section",
+    "distributions",
     "export",
+    "factor_label",
     "failure_causes",
     "load_sweep_results",
     "param_unit",
     "rates",
     "sweep_figures",
+    "sweep_sections",
     "wilson",
 ]
 
@@ -53,7 +70,15 @@ METRICS = (
     "step_time_max_us",
     "min_normal_force",
     "cone_violations",
+    "min_friction_margin",
+    "max_friction_ratio",
+    "peak_shank_force",
+    "peak_hip_torque",
 )
+
+#: Names of a vector key's components (every vector config key is a planar (x, z) pair;
+#: ``study.sweep.factors`` names them alike): ``key[x]``, ``key[z]``.
+COMPONENTS = ("x", "z")
 
 #: Columns of the store's ``trials`` table the report reads.
 _STORE_COLUMNS = (
@@ -102,7 +127,7 @@ def load_sweep_results(directory: Path) -> pd.DataFrame:
     """
     path = directory / "results.sqlite"
     raw = _stored(path)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for _, r in raw.iterrows():
         where = f"{path}: trial {r['key']}"
         params = _json(r["params"], f"{where} params")
@@ -123,17 +148,20 @@ def load_sweep_results(directory: Path) -> pd.DataFrame:
                 "seconds",
             )
         }
+        row["sample"] = params.get("_sample", math.nan)  # set: a draw of the random design
         for k, v in params.items():
-            if k != "_sample":
-                row[f"p:{k}"] = v if not isinstance(v, list) else float(np.linalg.norm(v))
-        metrics = json.loads(r["row"]) if r["row"] not in (None, "null") else None
+            if isinstance(v, list):
+                row.update({f"p:{k}[{c}]": float(x) for c, x in zip(COMPONENTS, v)})
+            elif k != "_sample":
+                row[f"p:{k}"] = v
         for k in METRICS:
             row[k] = metrics.get(k) if metrics else None
         if not metrics:
             row["success"] = False
             row["failure_reason"] = r["error"]
         rows.append(row)
-    return pd.DataFrame(rows)
+    df = pd.DataFrame(rows)
+    return df.assign(cell=_cell(df)) if len(df) else df
 
 
 def param_unit(key: str, spec: dict[str, Any] | None = None) -> str:
@@ -149,9 +177,37 @@ def param_unit(key: str, spec: dict[str, Any] | None = None) -> str:
     return {"delay.steps": "control periods", "env.friction": "-"}.get(key, "")
 
 
+#: Readable names of the special swept keys (``study.sweep.spec.SPECIAL``).
+_NAMES = {
+    "mismatch.mass": "true body mass error",
+    "mismatch.inertia": "true body inertia error",
+    "mismatch.rest_length": "true leg rest length error",
+    "mismatch.hip_offset_x": "true hip offset error, x",
+    "mismatch.hip_offset_z": "true hip offset error, z",
+    "mismatch.toe_x": "toe position estimate error, x",
+    "delay.steps": "measurement delay",
+    "env.friction": "ground friction coefficient μ",
+}
+
+
+def factor_label(key: str, spec: dict[str, Any] | None = None) -> str:
+    """``name [unit]`` of a swept factor: a readable name for a special key (``noise.phi``
+    -> ``φ noise std``), the field name of a config key without its section (the report
+    shows the scenario), a vector component as ``name, x``."""
+    unit = param_unit(key, spec)
+    group, _, name = key.partition(".")
+    if key in _NAMES:
+        text = _NAMES[key]
+    elif group == "noise":
+        text = f"{trace(name).label} noise std"
+    else:
+        field, _, component = name.partition("[")
+        text = field.replace("_", " ") + (f", {component.rstrip(']')}" if component else "")
+    return f"{text} [{unit}]" if unit else text
+
+
 def _param_label(p: str, spec: dict[str, Any]) -> str:
-    unit = param_unit(p[2:], spec)
-    return f"{p[2:]} [{unit}]" if unit else p[2:]
+    return factor_label(p[2:], spec)
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -166,7 +222,14 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def _cell(df: pd.DataFrame) -> pd.Series:
-    return df["backend"] + df["solver"].fillna("").map(lambda s: f"/{s}" if s else "")
+    """``scenario: backend[/solver]/variant``: one backend cell of the sweep (the parts a
+    frame has)."""
+
+    def part(name: str, before: str, after: str = "") -> pd.Series:
+        values = df[name].fillna("") if name in df else pd.Series("", index=df.index)
+        return values.map(lambda v: f"{before}{v}{after}" if v else "")
+
+    return part("scenario", "", ": ") + df["backend"] + part("solver", "/") + part("variant", "/")
 
 
 def _success(df: pd.DataFrame) -> pd.Series:
@@ -274,11 +337,18 @@ def _step_times(df: pd.DataFrame, out: Path) -> Figure | None:
 
 
 def sweep_figures(df: pd.DataFrame, out: Path, spec: dict[str, Any] | None = None) -> list[Figure]:
-    """Line plots with bands per parameter, heat maps for two parameters, step times."""
+    """Success rate and errors with bands per grid parameter (a sweep without a
+    ``[sweep.grid]`` in its ``sweep.json``: every parameter), heat maps for two, step
+    times."""
     out.mkdir(parents=True, exist_ok=True)
     spec = spec or {}
-    params = [c for c in df.columns if c.startswith("p:")]
-    df = df.assign(cell=_cell(df))
+    df = df if "cell" in df else df.assign(cell=_cell(df))
+    grid = (spec.get("sweep") or {}).get("grid")
+    params = [
+        c
+        for c in df.columns
+        if c.startswith("p:") and (not isinstance(grid, dict) or c[2:] in grid)
+    ]
     made = [_parameter_figure(df, p, out, spec) for p in params]
     if len(params) == 2:
         made.append(_heatmap(df, params, out, spec))
@@ -296,7 +366,7 @@ def rates(df: pd.DataFrame) -> Table:
         "",
         ["cell", "trials [-]", "successes [-]", "success rate [-]", "Wilson 95 % [-]"],
     )
-    for cell, g in df.assign(cell=_cell(df)).groupby("cell"):
+    for cell, g in df.groupby("cell"):
         k, n = int(_success(g).sum()), len(g)
         lo, hi = wilson(k, n)
         table.rows.append(
@@ -325,7 +395,7 @@ def cause(reason: str) -> str:
 def failure_causes(df: pd.DataFrame) -> Table:
     """Failed trials grouped by cause and cell (a trial missing two bounds counts under
     both), with one example reason each."""
-    failed = df[~_success(df)].assign(cell=_cell(df))
+    failed = df[~_success(df)]
     counts: dict[tuple[str, str], list[str]] = {}
     for _, r in failed.iterrows():
         text = str(r["failure_reason"] or r["error"] or "no reason recorded")
@@ -338,7 +408,7 @@ def failure_causes(df: pd.DataFrame) -> Table:
         "cell; a trial missing several bounds counts under each.",
         ["cause", "cell", "trials [-]", "share of the cell's trials [-]", "example"],
     )
-    sizes = df.assign(cell=_cell(df)).groupby("cell").size()
+    sizes = df.groupby("cell").size()
     for (why, cell), examples in sorted(counts.items(), key=lambda kv: (-len(kv[1]), kv[0])):
         table.rows.append(
             [
@@ -372,3 +442,141 @@ def export(df: pd.DataFrame, directory: Path, spec: dict[str, Any] | None = None
 
         paths.append(write_atomic_with(directory / "sweep_results.parquet", write))
     return paths
+
+
+def _quantiles(values: pd.Series, metric: str) -> str:
+    v = pd.to_numeric(values, errors="coerce").dropna()
+    if not len(v):
+        return ""
+    q = v.quantile([0.05, 0.5, 0.95]).to_numpy()
+    return (
+        f"{format_value(metric, q[1])} ({format_value(metric, q[0])} to "
+        f"{format_value(metric, q[2])})\nmax {format_value(metric, v.max())}"
+    )
+
+
+def distributions(df: pd.DataFrame, metrics: tuple[str, ...] = SENSITIVITY_METRICS) -> Table:
+    """Per cell and metric over all its stored trials (both designs): the median, the 5 %
+    to 95 % quantiles and the largest value."""
+    table = Table(
+        "distributions",
+        "Error distributions",
+        "Over every stored trial of a cell (one factor at a time and the random design): "
+        "median (5 % to 95 % quantiles) and the largest value.",
+        ["cell", "trials [-]", *(header(m) for m in metrics)],
+    )
+    for cell, g in df.groupby("cell"):
+        table.rows.append(
+            [
+                Cell(str(cell), "text"),
+                Cell(str(len(g))),
+                *(Cell(_quantiles(g[m], m), "num lines") for m in metrics),
+            ]
+        )
+    return table
+
+
+@dataclass
+class Section:
+    """One section of the sweep report: a heading (level 2 or 3), a caption, its tables
+    and figures."""
+
+    title: str
+    caption: str = ""
+    tables: list[Table] = field(default_factory=list)
+    figures: list[Figure] = field(default_factory=list)
+    level: int = 2
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", text).strip("_")
+
+
+def _sensitivity_sections(
+    df: pd.DataFrame, scenario: str, out: Path, spec: dict[str, Any]
+) -> list[Section]:
+    """Per cell of ``scenario``: its one-factor and joint tables and tornado chart; then
+    the error-vs-factor curves of every factor of the scenario."""
+    nominal = (spec.get("nominal") or {}).get(scenario, {})
+    label = partial(factor_label, spec=spec)
+    oat = [r for m in SENSITIVITY_METRICS for r in one_factor(df, m, nominal)]
+    fits = {m: joint(df, m) for m in SENSITIVITY_METRICS}
+    rnd = [r for rows, _ in fits.values() for r in rows]
+    unexplained = {m: rest for m, (_, rest) in fits.items()}
+    sections = [
+        Section(
+            f"Sensitivity: {scenario}",
+            "Every change is measured from the backend's own nominal trial (every factor at "
+            "its nominal value: no mismatch, no noise, no delay, the base leg mass, contact "
+            "and touchdown), so a backend that misses the target unperturbed is not scored "
+            "by that miss again.",
+        )
+    ]
+    for cell in sorted(df["cell"].unique()):
+        section = Section(str(cell), level=3)
+        if any(r.cell == cell for r in oat):
+            section.tables.append(one_factor_table(oat, cell, label))
+        if any(r.cell == cell for r in rnd):
+            section.tables.append(joint_table(rnd, unexplained, cell, label))
+        path = tornado_figure(oat, cell, figure_path(out, None, f"tornado_{_slug(cell)}"), label)
+        if path is not None:
+            section.figures.append(
+                Figure(
+                    "tornado",
+                    f"{cell}: change of each error from its own nominal trial at each "
+                    "factor's lowest and highest swept value (one factor at a time), the "
+                    "largest liftoff velocity swing on top.",
+                    path,
+                    scenario,
+                )
+            )
+        sections.append(section)
+    curves = Section(
+        f"Errors against each factor: {scenario}",
+        "Solid: one factor at a time (the others at nominal; band: 95 % interval over the "
+        "trials at a value). Dashed: the random design's mean per bin of equal counts with "
+        "its 95 % interval (every other random factor drawn too).",
+        level=3,
+    )
+    for factor in sorted(c for c in df.columns if c.startswith("p:") and df[c].notna().any()):
+        path = factor_curves(
+            df, factor, nominal, figure_path(out, scenario, f"curve_{_slug(factor)}"), label
+        )
+        if path is not None:
+            curves.figures.append(
+                Figure("curve", f"{scenario}: errors against {label(factor[2:])}.", path, scenario)
+            )
+    if curves.figures:
+        sections.append(curves)
+    return sections
+
+
+def sweep_sections(
+    df: pd.DataFrame, out: Path, spec: dict[str, Any] | None = None, claims: Any = None
+) -> list[Section]:
+    """The sweep report's sections: success rates, the verdict on the paper's claim (the
+    sweep's ``claims.json``, as the study judged it), the sensitivities per scenario and
+    cell, the error distributions, the failure reasons and the other figures."""
+    spec = spec or {}
+    out.mkdir(parents=True, exist_ok=True)
+    sections = [Section("Success rate per cell", tables=[rates(df)])]
+    if claim_list(claims):
+        sections.append(
+            Section(
+                "Verdict on the paper's claim",
+                "As the study judged it from the stored trials (claims.json beside this "
+                "report; the same form as compare's).",
+                [claims_table(Results(out, pd.DataFrame(), claims, {}, "", {}))],
+            )
+        )
+    for scenario in sorted(df["scenario"].unique()):
+        sections += _sensitivity_sections(df[df["scenario"] == scenario], scenario, out, spec)
+    reasons = failure_causes(df)
+    sections += [
+        Section("Error distributions", tables=[distributions(df)]),
+        Section("Failure reasons", reasons.caption, [reasons]),
+    ]
+    others = sweep_figures(df, out, spec)
+    if others:
+        sections.append(Section("Other figures", figures=others))
+    return sections

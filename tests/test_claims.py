@@ -172,7 +172,7 @@ def test_the_model_reliance_verdict_is_computed_from_a_sweep(tmp_path):
     data = claim.to_json()
     assert data["values"]["numerator"] is not None and data["values"]["denominator"] is not None
     assert verdict_of(data["comparison"], data["values"]) == data["verdict"] != ""
-    assert {k for k in data["values"] if ":" in k} == {
-        "monoped_leap:traction_qp/daqp",
-        "monoped_leap:mpc/daqp",
+    assert {k for k in data["values"] if k.startswith("total:")} == {
+        "total:monoped_leap: traction_qp/daqp/improved",
+        "total:monoped_leap: mpc/daqp/improved",
     }

@@ -190,8 +190,8 @@ def test_sweep_heatmap_and_lines_label_their_units(tmp_path, monkeypatch):
     made = sweep_figures(df, tmp_path)
     assert {f.key for f in made} == {"sweep", "sweep_heatmap", "sweep_step_times"}
     heat = next(d for d in drawn if any(a["title"] == "mpc" for a in d["axes"]))
-    assert heat["axes"][0]["xlabel"] == "mismatch.mass [-]"
-    assert heat["axes"][0]["ylabel"] == "noise.phi [rad]"
+    assert heat["axes"][0]["xlabel"] == "true body mass error [-]"
+    assert heat["axes"][0]["ylabel"] == "pitch φ noise std [rad]"
     for fig in drawn:
         for ax in fig["axes"]:
             assert re.search(r"\[[^\]]+\]", ax["xlabel"]) and re.search(r"\[[^\]]+\]", ax["ylabel"])

@@ -60,9 +60,9 @@ def test_joint_design_indices_split_the_variance_by_factor():
 
 def test_tornado_orders_by_swing(tmp_path):
     rows = one_factor(oat_frame({"small": 0.1, "large": 5.0}), "err")
-    path = tornado_figure(rows, "b", "m/s", tmp_path / "t.png")
+    path = tornado_figure(rows, "b", tmp_path / "t.png", metrics=("err",))
     assert path is not None and path.read_bytes()[:4] == b"\x89PNG"
-    assert tornado_figure(rows, "nobody", "m/s", tmp_path / "u.png") is None
+    assert tornado_figure(rows, "nobody", tmp_path / "u.png", metrics=("err",)) is None
 
 
 def test_cells_are_judged_apart():
@@ -72,3 +72,14 @@ def test_cells_are_judged_apart():
     got = {s.cell: s.slope for s in one_factor(df, "err")}
     assert got == pytest.approx({"x": 1.0, "y": -1.0})
     assert list(itertools.chain(one_factor(df.iloc[:0], "err"))) == []
+
+
+def test_a_metric_constant_to_round_off_gets_no_joint_index():
+    """An effort held at its limit varies only by the simulator's round-off (~1e-12 of it):
+    ranking factors by that variance would be noise, so the joint design reports none."""
+    rng = np.random.default_rng(2)
+    n = 50
+    a = rng.uniform(-1, 1, n)
+    df = pd.DataFrame({"cell": "m", "p:a": a, "err": 12.0 + 1e-12 * a, "sample": range(n)})
+    rows, unexplained = joint(df, "err")
+    assert rows == [] and unexplained == {}

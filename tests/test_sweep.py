@@ -540,3 +540,117 @@ def test_cli_dry_run_limit_and_retry_errors(tmp_path, capsys, monkeypatch):
     assert "1 already stored, 1 to run" in text
     code, text, _ = run_main(capsys, *args, "--retry-errors")
     assert "1 already stored, 1 computed" in text and "0 with status error" in text
+
+
+RELIANCE = """
+[sweep]
+scenario = "monoped_leap"
+backends = ["traction_qp:daqp", "mpc:daqp"]
+variants = ["improved"]
+samples = 5
+[sweep.oat]
+"mismatch.mass" = [-0.2, 0.2]
+"monoped_leap.touchdown_velocity" = [[-1.6, -0.5]]
+[sweep.random]
+"mismatch.mass" = [-0.2, 0.2]
+"mismatch.hip_offset_x" = [-0.01, 0.01]
+"""
+
+
+def _liftoff_errors(db: Path) -> dict[tuple[str, tuple], float]:
+    """(backend, sorted swept items) -> the stored liftoff velocity error [m/s]."""
+    out = {}
+    for key, r in rows(db).items():
+        params = tuple(sorted((k, str(v)) for k, v in r["params"].items()))
+        out[(key, params)] = r["row"]["liftoff_velocity_error"]
+    con = sqlite3.connect(db)
+    backend = dict(con.execute("SELECT key, backend FROM trials").fetchall())
+    con.close()
+    return {(backend[k], p): v for (k, p), v in out.items()}
+
+
+def test_the_model_reliance_report_shows_sensitivities_tornados_and_the_verdict(tmp_path):
+    """A tiny exact-plant sweep (one factor at a time and a 5-draw random design, traction QP
+    and MPC): claims.json holds the verdict the rule gives its own numbers, each swing is
+    the largest |change| of the stored liftoff error from the cell's own nominal trial, and
+    the report shows the per-cell tables, the tornado charts and the verdict."""
+    from reports import render_report
+    from study.claims import verdict_of
+
+    out = tmp_path / "o"
+    run_sweep(load_sweep(write(tmp_path, RELIANCE)), out)
+    (claim,) = json.loads((out / "claims.json").read_text())
+    assert claim["id"] == "less_reliant_on_model"
+    assert claim["verdict"] == verdict_of(claim["comparison"], claim["values"]) != ""
+    errors = _liftoff_errors(out / "results.sqlite")
+    swing = {}
+    for backend in ("traction_qp", "mpc"):
+        y0 = errors[(backend, ())]
+        swing[backend] = max(
+            abs(errors[(backend, (("mismatch.mass", str(v)),))] - y0) for v in (-0.2, 0.2)
+        )
+        cell = f"monoped_leap: {backend}/daqp/improved"
+        assert claim["values"][f"swing:{cell}:mismatch.mass"] == pytest.approx(swing[backend])
+    # the only model factor here is the mass: the totals are its swings
+    assert claim["values"]["numerator"] == pytest.approx(swing["mpc"])
+    assert claim["values"]["denominator"] == pytest.approx(swing["traction_qp"])
+    sweep = json.loads((out / "sweep.json").read_text())
+    assert (
+        sweep["nominal"]["monoped_leap"]["monoped_leap.touchdown_velocity[x]"]
+        == (StudyConfig().section("monoped_leap").touchdown_velocity[0])
+    )
+    render_report(out, pdf=False)
+    html = (out / "sweep_report.html").read_text()
+    for cell in ("traction_qp/daqp/improved", "mpc/daqp/improved"):
+        assert f"monoped_leap: {cell}: one factor at a time" in html
+        assert f"monoped_leap: {cell}: joint random design" in html
+    assert "Verdict on the paper&#39;s claim" in html and claim["verdict"] in html
+    assert "true body mass error [-]" in html and "touchdown velocity, x [m/s]" in html
+    assert "Error distributions" in html and "Failure reasons" in html
+    figures = {p.name for p in (out / "figures").iterdir()}
+    assert {f"tornado_monoped_leap_{b}_daqp_improved.png" for b in ("traction_qp", "mpc")} <= (
+        figures
+    )
+    assert "monoped_leap__curve_p_mismatch_mass.png" in figures
+
+
+def test_a_limit_subset_starts_with_every_cells_nominal_trial(tmp_path):
+    """--limit ranks every cell's nominal trial first, then alternates the random design
+    and the rest; a smaller limit is a prefix of a larger one's choice."""
+    from study.sweep.execution import select
+
+    spec = load_sweep(write(tmp_path, RELIANCE))
+    trials = plan_sweep(spec)
+    cells = len(spec.cells)
+    small = select(spec, trials, cells + 2)
+    assert sum(not t.params for t in small) == cells
+    extra = [dict(t.params) for t in small if t.params]
+    assert sum("_sample" in p for p in extra) == 1 and len(extra) == 2
+    assert {t.key for t in small} < {t.key for t in select(spec, trials, cells + 5)}
+    assert select(spec, trials, None) == trials
+
+
+def test_nominal_values_and_units_come_from_the_resolved_config():
+    """Each factor's nominal value: no perturbation for a special key, the robot's mu for
+    friction, the [base] value (leg mass) or the config default (touchdown velocity, per
+    component) for a config key; units from the scenario's Config docstring."""
+    from study.config import apply_overrides
+    from study.scenarios import get_scenario
+    from study.sweep.factors import factor_units, nominal_values
+
+    spec = load_sweep(ROOT / "sweeps" / "model_reliance.toml")
+    nominal, units = nominal_values(spec), factor_units(spec)
+    config = apply_overrides(StudyConfig(), list(spec.base))
+    for scenario in ("monoped_leap", "biped_leap"):
+        mine = nominal[scenario]
+        assert mine[f"{scenario}.leg_mass"] == config.section(scenario).leg_mass > 0
+        assert mine["env.friction"] == get_scenario(scenario).robot().friction
+        assert mine["mismatch.mass"] == mine["noise.phi"] == mine["delay.steps"] == 0.0
+        assert units[f"{scenario}.leg_mass"] == "kg"
+        assert units[f"{scenario}.contact_time_constant"] == "s"
+    assert "monoped_leap.leg_mass" not in nominal["biped_leap"]
+    vx, vz = config.section("monoped_leap").touchdown_velocity
+    assert nominal["monoped_leap"]["monoped_leap.touchdown_velocity[x]"] == vx
+    assert nominal["monoped_leap"]["monoped_leap.touchdown_velocity[z]"] == vz
+    assert units["monoped_leap.touchdown_velocity[z]"] == "m/s"
+    assert units["mismatch.hip_offset_x"] == "m" and units["noise.phidot"] == "rad/s"

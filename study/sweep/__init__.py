@@ -2,8 +2,10 @@
 
 The package is split by job: :mod:`~study.sweep.spec` (the sweep file, its trials and their
 keys), :mod:`~study.sweep.perturb` (the true plant and the measurement model a trial
-perturbs), :mod:`~study.sweep.store` (the SQLite results store) and
-:mod:`~study.sweep.execution` (running trials on an executor).
+perturbs), :mod:`~study.sweep.factors` (each factor's nominal value and unit),
+:mod:`~study.sweep.store` (the SQLite results store), :mod:`~study.sweep.execution`
+(running trials on an executor) and :mod:`~study.sweep.verdict` (the model-reliance claim
+judged from the stored trials, ``claims.json``).
 
 
 A sweep file (``sweeps/example.toml``) names the scenario, the (backend, solver, variant)

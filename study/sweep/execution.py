@@ -3,8 +3,12 @@
 A trial never raises: an exception becomes status ``error`` with its reason, and every
 finished trial is stored at once in its own transaction (:mod:`study.sweep.store`). An
 interruption stops a local pool's workers at once (:func:`study.workers.stop_pool`).
-``limit`` runs a seeded subset of the plan (the same trials every time, for smoke tests);
-:func:`estimate_sweep` says what a run would do and about how long it would take.
+``limit`` runs a seeded subset of the plan (the same trials every time, for smoke tests;
+every cell's nominal trial first, :func:`select`); :func:`estimate_sweep` says what a run
+would do and about how long it would take. A run writes ``sweep.json`` (the definition,
+the planned trials, each factor's nominal value and unit) before its trials and
+``claims.json`` (the model-reliance claim judged from every stored trial,
+:mod:`study.sweep.verdict`) after them.
 """
 
 from __future__ import annotations
@@ -20,13 +24,23 @@ from pathlib import Path
 from typing import Any
 
 from common.files import write_atomic
+from study.claims import claims_json
 from study.config import StudyConfig, apply_overrides
+from study.sweep.factors import factor_units, nominal_values
 from study.sweep.perturb import MeasurementModel, perturbed_models
 from study.sweep.spec import NOISE_CHANNELS, SPECIAL, SweepSpec, SweepTrial, definition, plan_sweep
 from study.sweep.store import SweepStore
+from study.sweep.verdict import model_reliance_claim
 from study.workers import stop_pool, uninterrupted
 
-__all__ = ["SweepEstimate", "SweepOutcome", "estimate_sweep", "execute_trial", "run_sweep"]
+__all__ = [
+    "SweepEstimate",
+    "SweepOutcome",
+    "estimate_sweep",
+    "execute_trial",
+    "run_sweep",
+    "write_claims",
+]
 
 #: The random stream (:meth:`study.config.StudySettings.rng`) that picks ``limit`` trials.
 SUBSET_STREAM = (2**31 - 1,)
@@ -89,14 +103,26 @@ class SweepOutcome:
 
 
 def select(spec: SweepSpec, trials: list[SweepTrial], limit: int | None) -> list[SweepTrial]:
-    """The first ``limit`` trials of a permutation of ``trials`` drawn with the sweep's seed
-    (:data:`SUBSET_STREAM`), in plan order: the same every time, and a smaller limit picks
-    a subset of a larger one's trials. All of them without a limit."""
+    """The first ``limit`` trials of a seeded ranking of ``trials`` (:data:`SUBSET_STREAM`),
+    in plan order: the same every time, and a smaller limit picks a subset of a larger
+    one's trials. All of them without a limit.
+
+    The ranking puts every cell's nominal trial first (no swept value: the point every
+    change is measured from), then alternates a trial of the random design with one of the
+    rest (one factor at a time, grid), each drawn from its own seeded permutation, so a
+    small subset still feeds both analyses of the report.
+    """
     if limit is None or limit >= len(trials):
         return trials
     rng = apply_overrides(StudyConfig(), list(spec.base)).study.rng(*SUBSET_STREAM)
-    chosen = sorted(rng.permutation(len(trials))[:limit].tolist())
-    return [trials[i] for i in chosen]
+    nominal = [i for i, t in enumerate(trials) if not t.params]
+    drawn = [i for i, t in enumerate(trials) if t.params and "_sample" in dict(t.params)]
+    rest = [i for i, t in enumerate(trials) if t.params and "_sample" not in dict(t.params)]
+    shuffled = [[group[j] for j in rng.permutation(len(group))] for group in (rest, drawn)]
+    ranked = nominal + [
+        i for pair in itertools.zip_longest(*shuffled) for i in pair if i is not None
+    ]
+    return [trials[i] for i in sorted(ranked[:limit])]
 
 
 def run_sweep(
@@ -142,10 +168,7 @@ def run_sweep(
             store.forget_errors()
         done = store.keys()
         todo = [t for t in chosen if t.key not in done]
-        write_atomic(
-            out / "sweep.json",
-            json.dumps({**definition(spec), "trials": len(trials)}, indent=1, default=list),
-        )
+        write_atomic(out / "sweep.json", json.dumps(_described(spec, len(trials)), indent=1))
         start = time.perf_counter()
         executor = executor_factory() if executor_factory is not None else None
         try:
@@ -163,6 +186,7 @@ def run_sweep(
         errors = store.count_errors()
     finally:
         store.close()
+    write_claims(out, spec, len(trials))
     return SweepOutcome(
         len(trials),
         len(chosen),
@@ -171,6 +195,29 @@ def run_sweep(
         errors,
         time.perf_counter() - start,
     )
+
+
+def _described(spec: SweepSpec, trials: int) -> dict[str, Any]:
+    """``sweep.json``: the definition, the planned trials, and each factor's nominal value
+    per scenario and unit (:mod:`study.sweep.factors`), which the report reads."""
+    return json.loads(
+        json.dumps(
+            {
+                **definition(spec),
+                "trials": trials,
+                "nominal": nominal_values(spec),
+                "units": factor_units(spec),
+            },
+            default=list,
+        )
+    )
+
+
+def write_claims(out: Path, spec: SweepSpec, trials: int) -> Path:
+    """``out/claims.json``: the model-reliance claim judged from the trials stored so far
+    (:func:`study.sweep.verdict.model_reliance_claim`), a list in compare's form."""
+    claim = model_reliance_claim(out, nominal_values(spec), trials)
+    return write_atomic(out / "claims.json", json.dumps(claims_json([claim]), indent=1))
 
 
 @dataclass(frozen=True)
