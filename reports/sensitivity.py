@@ -38,6 +38,7 @@ from reports.tables import Cell, Table
 __all__ = [
     "METRICS",
     "Sensitivity",
+    "at_nominal",
     "factor_curves",
     "joint",
     "joint_table",
@@ -158,6 +159,11 @@ def on_line(df: pd.DataFrame, factor: str, nominal: dict[str, float]) -> pd.Data
     return df[_nominal_mask(df, others, nominal)]
 
 
+def at_nominal(df: pd.DataFrame, nominal: dict[str, float]) -> pd.DataFrame:
+    """The trials of :func:`one_factor_trials` ``df`` with every factor at nominal."""
+    return df[_nominal_mask(df, _factors(df), nominal)]
+
+
 def one_factor(
     df: pd.DataFrame, metric: str, nominal: dict[str, float] | None = None
 ) -> list[Sensitivity]:
@@ -169,7 +175,7 @@ def one_factor(
     out = []
     for cell, g in df.groupby("cell"):
         g = g[pd.to_numeric(g[metric], errors="coerce").notna()]
-        base = g[_nominal_mask(g, factors, nominal)]
+        base = at_nominal(g, nominal)
         if base.empty:
             continue
         y0 = float(pd.to_numeric(base[metric]).mean())
@@ -420,8 +426,10 @@ def _curve(groups: Sequence[tuple[float, pd.DataFrame]], metric: str) -> np.ndar
     return np.array([(x, *_mean_band(g[metric])) for x, g in groups], dtype=float).reshape(-1, 3)
 
 
-#: Bins of a factor's random-design draws (equal counts) for its marginal curve.
+#: Bins of a factor's random-design draws (equal counts) for its marginal curve, and the
+#: fewest draws a bin takes (a bin of two has a t interval 12.7 standard errors wide).
 BINS = 6
+PER_BIN = 5
 
 
 def factor_curves(
@@ -435,8 +443,9 @@ def factor_curves(
     """Each metric against ``factor`` (``p:`` name), one panel per metric, one colour per
     cell: solid, one factor at a time (the others at nominal, the nominal trial included;
     band: 95 % interval over the trials at a value, e.g. noise seeds); dashed, the random
-    design's marginal curve (mean per bin of equal counts, all other factors drawn too;
-    band: 95 % interval of the bin's mean). Returns ``path`` or None (nothing to draw)."""
+    design's marginal curve (mean per bin of equal counts, at least :data:`PER_BIN` draws,
+    all other factors drawn too; band: 95 % interval of the bin's mean). Returns ``path``
+    or None (nothing to draw)."""
     from reports.plotting import legend_below, plain, plt, save_figure
 
     oat = one_factor_trials(df, nominal)
@@ -449,7 +458,9 @@ def factor_curves(
     marginal = {}
     if factor in rnd and rnd[factor].notna().any():
         for cell, g in rnd.groupby("cell"):
-            bins = pd.qcut(g[factor].astype(float), min(BINS, len(g)), duplicates="drop")
+            if len(g) < 2 * PER_BIN:
+                continue
+            bins = pd.qcut(g[factor].astype(float), min(BINS, len(g) // PER_BIN), duplicates="drop")
             groups = g.groupby(bins, observed=True)
             marginal[cell] = [(float(b[factor].mean()), b) for _, b in groups]
     if not lines and not marginal:

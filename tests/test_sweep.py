@@ -614,19 +614,22 @@ def test_the_model_reliance_report_shows_sensitivities_tornados_and_the_verdict(
     assert "monoped_leap__curve_p_mismatch_mass.png" in figures
 
 
-def test_a_limit_subset_starts_with_every_cells_nominal_trial(tmp_path):
-    """--limit ranks every cell's nominal trial first, then alternates the random design
-    and the rest; a smaller limit is a prefix of a larger one's choice."""
+def test_a_limit_subset_goes_by_whole_points_nominal_first(tmp_path):
+    """--limit ranks the nominal point first, then alternates a point of the one-factor
+    design and one of the random design, every cell's trial of a point together; a smaller
+    limit is a prefix of a larger one's choice."""
     from study.sweep.execution import select
 
     spec = load_sweep(write(tmp_path, RELIANCE))
     trials = plan_sweep(spec)
     cells = len(spec.cells)
-    small = select(spec, trials, cells + 2)
-    assert sum(not t.params for t in small) == cells
-    extra = [dict(t.params) for t in small if t.params]
-    assert sum("_sample" in p for p in extra) == 1 and len(extra) == 2
-    assert {t.key for t in small} < {t.key for t in select(spec, trials, cells + 5)}
+    small = select(spec, trials, 3 * cells)
+    points: dict[tuple, int] = {}
+    for t in small:
+        points[t.params] = points.get(t.params, 0) + 1
+    assert set(points.values()) == {cells} and () in points  # whole points, nominal among
+    assert sum("_sample" in dict(p) for p in points) == 1 and len(points) == 3
+    assert {t.key for t in small} < {t.key for t in select(spec, trials, 3 * cells + 1)}
     assert select(spec, trials, None) == trials
 
 

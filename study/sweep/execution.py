@@ -92,7 +92,7 @@ def _run(trial: SweepTrial) -> dict[str, Any]:
 class SweepOutcome:
     """What :func:`run_sweep` did: trials planned, selected (``limit``; else all), already
     stored among them, computed, stored with status ``error`` (all of the store) and the
-    wall time [s]."""
+    wall time of computing them [s] (executor start-up included, ``claims.json`` not)."""
 
     total: int
     selected: int
@@ -107,21 +107,23 @@ def select(spec: SweepSpec, trials: list[SweepTrial], limit: int | None) -> list
     in plan order: the same every time, and a smaller limit picks a subset of a larger
     one's trials. All of them without a limit.
 
-    The ranking puts every cell's nominal trial first (no swept value: the point every
-    change is measured from), then alternates a trial of the random design with one of the
-    rest (one factor at a time, grid), each drawn from its own seeded permutation, so a
-    small subset still feeds both analyses of the report.
+    The ranking goes by parameter point, every cell's trial of a point together (so that
+    cells are compared at the same points): the nominal point first (no swept value: what
+    every change is measured from), then alternately a point of the random design and one
+    of the rest (one factor at a time, grid), each drawn from its own seeded permutation,
+    so a small subset still feeds both analyses of the report.
     """
     if limit is None or limit >= len(trials):
         return trials
     rng = apply_overrides(StudyConfig(), list(spec.base)).study.rng(*SUBSET_STREAM)
-    nominal = [i for i, t in enumerate(trials) if not t.params]
-    drawn = [i for i, t in enumerate(trials) if t.params and "_sample" in dict(t.params)]
-    rest = [i for i, t in enumerate(trials) if t.params and "_sample" not in dict(t.params)]
+    points: dict[tuple, list[int]] = {}
+    for i, t in enumerate(trials):
+        points.setdefault(t.params, []).append(i)
+    drawn = [p for p in points if "_sample" in dict(p)]
+    rest = [p for p in points if p and "_sample" not in dict(p)]
     shuffled = [[group[j] for j in rng.permutation(len(group))] for group in (rest, drawn)]
-    ranked = nominal + [
-        i for pair in itertools.zip_longest(*shuffled) for i in pair if i is not None
-    ]
+    order = [(), *(p for pair in itertools.zip_longest(*shuffled) for p in pair if p)]
+    ranked = [i for p in order for i in points.get(p, [])]
     return [trials[i] for i in sorted(ranked[:limit])]
 
 
@@ -184,16 +186,12 @@ def run_sweep(
         if executor is not None:
             _shutdown(executor)
         errors = store.count_errors()
+        seconds = time.perf_counter() - start  # the trials' wall time, pool start-up included
     finally:
         store.close()
     write_claims(out, spec, len(trials))
     return SweepOutcome(
-        len(trials),
-        len(chosen),
-        len(chosen) - len(todo),
-        len(todo),
-        errors,
-        time.perf_counter() - start,
+        len(trials), len(chosen), len(chosen) - len(todo), len(todo), errors, seconds
     )
 
 

@@ -1,15 +1,15 @@
 """The verdict of a model-reliance sweep on the paper's claim (Sec. IV-B2.b) that the
 traction-aware hierarchical controller is "less reliant on an accurate model" than the MPC.
 
-Measured, per backend cell, from the one-factor-at-a-time part of the sweep and against the
-cell's *own* nominal trial (:func:`reports.sensitivity.one_factor`): for each model-error
-factor the swing, the largest |change| of the liftoff velocity error across its swept
-values [m/s]; their sum over the model factors is the cell's total sensitivity [m/s]. The
-traction QP and the MPC are compared on every scenario both ran, over the model factors
-both have a swing for (a ``--limit`` subset may miss some), and the verdict is that of the
-scenario with the smallest ratio MPC / traction QP: the claim is reproduced when it is at
-least :data:`CLEARLY_LESS` (on every scenario), ``partly`` above 1 and refuted at or below 1
-(:func:`study.claims.verdict_of`, rule ``ratio_at_least``).
+Measured from the one-factor-at-a-time part of the sweep, against each cell's *own*
+nominal trial: the change of the liftoff velocity error at every swept value of every
+model-error factor (:func:`changes`); a factor's swing is its largest |change| [m/s] and a
+cell's total sensitivity the sum of its swings [m/s]. Totals are taken over the (factor,
+value) points every cell of the scenario has, so that a ``--limit`` subset compares like
+with like. The traction QP and the MPC are compared on every scenario both ran, and the
+verdict is that of the scenario with the smallest ratio MPC / traction QP: reproduced when
+it is at least :data:`CLEARLY_LESS` (so on every scenario), ``partly`` above 1 and refuted
+at or below 1 (:func:`study.claims.verdict_of`, rule ``ratio_at_least``).
 """
 
 from __future__ import annotations
@@ -18,11 +18,12 @@ import math
 from collections.abc import Mapping
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from study.claims import Claim, Comparison
 
-__all__ = ["CLEARLY_LESS", "MODEL_FACTORS", "model_reliance_claim", "swings"]
+__all__ = ["CLEARLY_LESS", "MODEL_FACTORS", "changes", "model_reliance_claim", "swings"]
 
 #: Factors that are errors of the controller's model (not noise, delay, friction or the
 #: task): its body, its geometry (hip, toe estimate) and Assumption 1 (leg mass, contact).
@@ -44,38 +45,49 @@ METRIC = "liftoff_velocity_error"
 PROPOSED, ALTERNATIVE = "traction_qp", "mpc"
 
 
-def swings(df: pd.DataFrame, nominal: Mapping[str, Mapping[str, float]]) -> pd.DataFrame:
-    """One row per (scenario, cell, model factor): the swing of the liftoff velocity error
-    from the cell's nominal trial [m/s] (columns ``scenario``, ``cell``, ``backend``,
-    ``factor``, ``swing``)."""
-    from reports.sensitivity import one_factor
+def changes(df: pd.DataFrame, nominal: Mapping[str, Mapping[str, float]]) -> pd.DataFrame:
+    """One row per (scenario, cell, model factor, swept value) of the one-factor-at-a-time
+    trials: the change of the liftoff velocity error from the cell's own nominal trial [m/s]
+    (columns ``scenario``, ``cell``, ``backend``, ``factor``, ``value``, ``change``)."""
+    from reports.sensitivity import at_nominal, on_line, one_factor_trials
 
     rows = []
     for scenario, g in df.groupby("scenario"):
-        for r in one_factor(g, METRIC, dict(nominal.get(str(scenario), {}))):
-            if r.factor in MODEL_FACTORS and math.isfinite(r.change_low):
-                backend = str(g.loc[g["cell"] == r.cell, "backend"].iloc[0])
-                swing = max(abs(r.change_low), abs(r.change_high))
-                rows.append((str(scenario), r.cell, backend, r.factor, swing))
-    return pd.DataFrame(rows, columns=["scenario", "cell", "backend", "factor", "swing"])
+        mine = dict(nominal.get(str(scenario), {}))
+        trials = one_factor_trials(g, mine)
+        trials = trials[pd.to_numeric(trials[METRIC], errors="coerce").notna()]
+        factors = [f"p:{f}" for f in MODEL_FACTORS if f"p:{f}" in trials]
+        for cell, c in trials.groupby("cell"):
+            base = at_nominal(c, mine)
+            if base.empty:
+                continue
+            y0 = float(base[METRIC].astype(float).mean())
+            for f in factors:
+                line = on_line(c, f, mine)
+                for value, at in line.groupby(f):
+                    if not np.isclose(float(value), mine.get(f[2:], 0.0)):
+                        change = float(at[METRIC].astype(float).mean()) - y0
+                        backend = str(at["backend"].iloc[0])
+                        rows.append((str(scenario), str(cell), backend, f[2:], value, change))
+    return pd.DataFrame(rows, columns=["scenario", "cell", "backend", "factor", "value", "change"])
 
 
-def _compared(table: pd.DataFrame) -> list[tuple[str, str, str, float, float, int]]:
-    """(scenario, QP cell, MPC cell, QP total, MPC total, factors) for every scenario where
-    both ran, each total over the factors both have."""
-    out = []
-    for scenario, g in table.groupby("scenario"):
-        qp, mpc = g[g["backend"] == PROPOSED], g[g["backend"] == ALTERNATIVE]
-        for qp_cell, a in qp.groupby("cell"):
-            for mpc_cell, b in mpc.groupby("cell"):
-                common = set(a["factor"]) & set(b["factor"])
-                if common:
-                    total_a = float(a.loc[a["factor"].isin(common), "swing"].sum())
-                    total_b = float(b.loc[b["factor"].isin(common), "swing"].sum())
-                    out.append(
-                        (str(scenario), str(qp_cell), str(mpc_cell), total_a, total_b, len(common))
-                    )
-    return out
+def _common(table: pd.DataFrame) -> pd.DataFrame:
+    """The rows at the (factor, value) points every cell of their scenario has (a
+    ``--limit`` subset misses some): totals over them compare like with like."""
+    kept = []
+    for _, g in table.groupby("scenario"):
+        points = [set(zip(c["factor"], c["value"])) for _, c in g.groupby("cell")]
+        common = set.intersection(*points)
+        kept.append(g[[p in common for p in zip(g["factor"], g["value"])]])
+    return pd.concat(kept) if kept else table
+
+
+def swings(table: pd.DataFrame) -> pd.DataFrame:
+    """Per (scenario, cell, backend, factor) of :func:`changes` rows: the swing, the largest
+    |change| over the factor's values [m/s] (column ``swing``)."""
+    keys = ["scenario", "cell", "backend", "factor"]
+    return table.assign(swing=table["change"].abs()).groupby(keys, as_index=False)["swing"].max()
 
 
 def model_reliance_claim(
@@ -95,32 +107,43 @@ def model_reliance_claim(
     from reports.sweep import load_sweep_results
 
     df = load_sweep_results(directory)
-    table = swings(df, nominal)
-    values: dict[str, float | None] = {}
-    for cell, g in table.groupby("cell"):
-        values[f"total:{cell}"] = float(g["swing"].sum())
-    compared = _compared(table)
-    ratios = []
-    for _, qp_cell, mpc_cell, qp_total, mpc_total, n in compared:
-        ratio = mpc_total / qp_total if qp_total > 0 else math.inf
-        ratios.append(f"{mpc_cell} / {qp_cell} = {ratio:.3g} over {n} factors")
-        for cell in (qp_cell, mpc_cell):
-            mine = table[table["cell"] == cell]
-            values.update({f"swing:{cell}:{f}": float(v) for f, v in zip(mine.factor, mine.swing)})
-    worst = min(compared, key=lambda c: c[4] / c[3] if c[3] > 0 else math.inf, default=None)
-    values["numerator"] = worst[4] if worst else None
-    values["denominator"] = worst[3] if worst else None
+    common = _common(changes(df, nominal))
+    table = swings(common)
+    totals = table.groupby(["scenario", "cell", "backend"], as_index=False)["swing"].sum()
+    values: dict[str, float | None] = {
+        f"total:{cell}": float(v) for cell, v in zip(totals["cell"], totals["swing"])
+    }
+    compared = []  # (ratio, scenario, QP cell, MPC cell, QP total, MPC total)
+    for scenario, g in totals.groupby("scenario"):
+        for qp in g[g["backend"] == PROPOSED].itertuples():
+            for mpc in g[g["backend"] == ALTERNATIVE].itertuples():
+                ratio = mpc.swing / qp.swing if qp.swing > 0 else math.inf
+                compared.append((ratio, str(scenario), qp.cell, mpc.cell, qp.swing, mpc.swing))
+                for cell in (qp.cell, mpc.cell):
+                    mine = table[table["cell"] == cell]
+                    values.update(
+                        {f"swing:{cell}:{f}": float(v) for f, v in zip(mine.factor, mine.swing)}
+                    )
+    worst = min(compared, default=None)
+    values["numerator"] = worst[5] if worst else None
+    values["denominator"] = worst[4] if worst else None
     stored = len(df)
     subset = f" of {trials} planned" if trials and trials > stored else ""
+    points = ", ".join(
+        f"{s} {len(g)} (factor, value) points"
+        for s, g in common.drop_duplicates(["scenario", "factor", "value"]).groupby("scenario")
+    )
     if worst:
+        ratios = "; ".join(f"{c[3]} / {c[2]} = {c[0]:.3g}" for c in compared)
         notes = (
-            f"{stored} trials stored{subset}; ratios {'; '.join(ratios)}; numerator and "
-            f"denominator are those of {worst[0]}, the smallest ratio"
+            f"{stored} trials stored{subset}; totals over the model-factor values every cell "
+            f"of a scenario has ({points}); ratios {ratios}; numerator and denominator are "
+            f"those of {worst[1]}, the smallest ratio"
         )
     else:
         notes = (
-            f"{stored} trials stored{subset}: no scenario with a one-factor-at-a-time swing of "
-            f"both {PROPOSED} and {ALTERNATIVE} from their own nominal trial"
+            f"{stored} trials stored{subset}: no scenario with one-factor-at-a-time model "
+            f"errors of both {PROPOSED} and {ALTERNATIVE} and their nominal trials"
         )
     return Claim(
         "less_reliant_on_model",
