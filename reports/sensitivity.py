@@ -24,6 +24,7 @@ factor of another scenario is all missing).
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -362,6 +363,17 @@ def joint_table(
 
 
 # --------------------------------------------------------------------------- figures
+def _resolution(metric: str, nominal: Sequence[float]) -> float:
+    """The smallest change of ``metric`` worth a bar [stored unit]: one unit of the last
+    decimal its column shows (``.1f``: 0.1), else 0.1 % of the largest |nominal| (a
+    solver's tolerance on an effort held at its limit must not fill a panel)."""
+    c = column(metric)
+    decimals = re.fullmatch(r"\.(\d+)f", c.fmt)
+    if decimals:
+        return 10.0 ** -int(decimals.group(1)) / c.scale
+    return 1e-3 * max((abs(v) for v in nominal if math.isfinite(v)), default=1.0)
+
+
 def tornado_figure(
     rows: Sequence[Sensitivity],
     cell: str,
@@ -396,6 +408,9 @@ def tornado_figure(
         ax.barh(ys - 0.2, low, height=0.4, color="tab:blue", label="lowest swept value")
         ax.barh(ys + 0.2, high, height=0.4, color="tab:orange", label="highest swept value")
         ax.axvline(0, color="k", lw=0.8)
+        lo, hi = ax.get_xlim()
+        res = _resolution(m, [per[f][m].nominal for f in order if m in per[f]])
+        ax.set_xlim(min(lo, -res), max(hi, res))  # below the shown precision: no bar
         c = column(m)
         ax.set_xlabel(plain(f"Δ {c.label} [{c.unit}]"), fontsize=8)
         ax.tick_params(labelsize=7)

@@ -1,11 +1,17 @@
-"""Sweep report: success rate and liftoff errors vs each swept parameter, per backend.
+"""Sweep report: success rates, the verdict on the paper's claim, sensitivities per backend
+cell, error distributions, failure reasons and figures (:func:`sweep_sections`).
 
-Reads ``results.sqlite`` (written by ``study.sweep``); runs no simulation. Success rates get
-Wilson 95 % intervals; errors their mean with a 95 % normal interval of the mean; two swept
-parameters also get a success-rate heat map per backend. Failure reasons are grouped by
-cause (a reason with its numbers taken out, or the event name before ``:``). Every trial
-is exported to ``sweep_results.csv`` (and ``sweep_results.parquet`` when pyarrow is
-installed) with units in the column names.
+Reads ``results.sqlite``, ``sweep.json`` and ``claims.json`` (written by ``study.sweep``);
+runs no simulation and judges nothing (the verdict is shown as the study wrote it). A cell
+is ``scenario: backend[/solver]/variant``; a vector key's components are two factors,
+``key[x]`` and ``key[z]``; a trial of the random design has its draw number in ``sample``.
+Sensitivities (:mod:`reports.sensitivity`) are measured from each cell's own nominal trial,
+with each factor's nominal value from ``sweep.json`` (``nominal``: scenario -> factor ->
+value; 0 when absent). Success rates get Wilson 95 % intervals; a grid parameter gets its
+success rate and mean errors with 95 % intervals, two grid parameters a heat map. Failure
+reasons are grouped by cause (a reason with its numbers taken out, or the event name
+before ``:``). Every trial is exported to ``sweep_results.csv`` (and
+``sweep_results.parquet`` when pyarrow is installed) with units in the column names.
 
 Units of swept keys come from ``sweep.json`` (``units``: key -> unit) when the study writes
 them, else from the key: ``noise.<state>`` has the state's unit, ``mismatch.hip_offset_*``
@@ -535,7 +541,9 @@ def _sensitivity_sections(
         f"Errors against each factor: {scenario}",
         "Solid: one factor at a time (the others at nominal; band: 95 % interval over the "
         "trials at a value). Dashed: the random design's mean per bin of equal counts with "
-        "its 95 % interval (every other random factor drawn too).",
+        "its 95 % interval (every other random factor drawn too). Cells whose trials agree "
+        "draw on top of each other (the traction QP is the decoupled anchoring while no "
+        "friction bound is active).",
         level=3,
     )
     for factor in sorted(c for c in df.columns if c.startswith("p:") and df[c].notna().any()):
