@@ -581,6 +581,7 @@ def test_the_model_reliance_report_shows_sensitivities_tornados_and_the_verdict(
     run_sweep(load_sweep(write(tmp_path, RELIANCE)), out)
     (claim,) = json.loads((out / "claims.json").read_text())
     assert claim["id"] == "less_reliant_on_model"
+    assert "on the exact plant" in claim["quantity"]  # it keeps Assumption 1: say so
     assert claim["verdict"] == verdict_of(claim["comparison"], claim["values"]) != ""
     errors = _liftoff_errors(out / "results.sqlite")
     swing = {}

@@ -214,7 +214,9 @@ def _described(spec: SweepSpec, trials: int) -> dict[str, Any]:
 def write_claims(out: Path, spec: SweepSpec, trials: int) -> Path:
     """``out/claims.json``: the model-reliance claim judged from the trials stored so far
     (:func:`study.sweep.verdict.model_reliance_claim`), a list in compare's form."""
-    claim = model_reliance_claim(out, nominal_values(spec), trials)
+    config = apply_overrides(StudyConfig(), list(spec.base))
+    plants = {s: str(config.section(s).plant) for s in spec.scenarios}
+    claim = model_reliance_claim(out, nominal_values(spec), trials, plants)
     return write_atomic(out / "claims.json", json.dumps(claims_json([claim]), indent=1))
 
 

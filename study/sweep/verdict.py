@@ -90,8 +90,22 @@ def swings(table: pd.DataFrame) -> pd.DataFrame:
     return table.assign(swing=table["change"].abs()).groupby(keys, as_index=False)["swing"].max()
 
 
+def _on(plants: Mapping[str, str]) -> str:
+    """Which plant the trials ran on, and whether it breaks Assumption 1."""
+    if not plants:
+        return "on the sweep's plant"
+    names = sorted(set(plants.values()))
+    if names == ["mujoco"]:
+        return "on MuJoCo, a plant that breaks Assumption 1 (massive legs, soft contact)"
+    each = ", ".join(f"{s}: {p}" for s, p in sorted(plants.items()))
+    return f"on the {' and '.join(names)} plant ({each}; only MuJoCo breaks Assumption 1)"
+
+
 def model_reliance_claim(
-    directory: Path, nominal: Mapping[str, Mapping[str, float]], trials: int | None = None
+    directory: Path,
+    nominal: Mapping[str, Mapping[str, float]],
+    trials: int | None = None,
+    plants: Mapping[str, str] | None = None,
 ) -> Claim:
     """The judged claim from the sweep stored in ``directory``.
 
@@ -103,6 +117,9 @@ def model_reliance_claim(
         Scenario -> factor -> nominal value (:func:`study.sweep.factors.nominal_values`).
     trials : int, optional
         The trials the sweep plans (to say when the claim rests on a subset).
+    plants : mapping, optional
+        Scenario -> the plant its trials ran on (``exact`` or ``mujoco``), named in the
+        claim's quantity: only MuJoCo breaks Assumption 1.
     """
     from reports.sweep import load_sweep_results
 
@@ -152,7 +169,7 @@ def model_reliance_claim(
         "an accurate model",
         "total sensitivity of the liftoff velocity error to the model errors (sum over "
         "factors of the largest change from the backend's own nominal trial), MPC over "
-        "traction QP, on a plant that breaks Assumption 1 (MuJoCo)",
+        f"traction QP, {_on(plants or {})}",
         "m/s",
         values,
         Comparison(
