@@ -3,8 +3,12 @@
 A trial never raises: an exception becomes status ``error`` with its reason, and every
 finished trial is stored at once in its own transaction (:mod:`study.sweep.store`). An
 interruption stops a local pool's workers at once (:func:`study.workers.stop_pool`).
-``limit`` runs a seeded subset of the plan (the same trials every time, for smoke tests);
-:func:`estimate_sweep` says what a run would do and about how long it would take.
+``limit`` runs a seeded subset of the plan (the same trials every time, for smoke tests;
+every cell's nominal trial first, :func:`select`); :func:`estimate_sweep` says what a run
+would do and about how long it would take. A run writes ``sweep.json`` (the definition,
+the planned trials, each factor's nominal value and unit) before its trials and
+``claims.json`` (the model-reliance claim judged from every stored trial,
+:mod:`study.sweep.verdict`) after them.
 """
 
 from __future__ import annotations
@@ -20,13 +24,23 @@ from pathlib import Path
 from typing import Any
 
 from common.files import write_atomic
+from study.claims import claims_json
 from study.config import StudyConfig, apply_overrides
+from study.sweep.factors import factor_units, nominal_values
 from study.sweep.perturb import MeasurementModel, perturbed_models
 from study.sweep.spec import NOISE_CHANNELS, SPECIAL, SweepSpec, SweepTrial, definition, plan_sweep
 from study.sweep.store import SweepStore
+from study.sweep.verdict import model_reliance_claim
 from study.workers import stop_pool, uninterrupted
 
-__all__ = ["SweepEstimate", "SweepOutcome", "estimate_sweep", "execute_trial", "run_sweep"]
+__all__ = [
+    "SweepEstimate",
+    "SweepOutcome",
+    "estimate_sweep",
+    "execute_trial",
+    "run_sweep",
+    "write_claims",
+]
 
 #: The random stream (:meth:`study.config.StudySettings.rng`) that picks ``limit`` trials.
 SUBSET_STREAM = (2**31 - 1,)
@@ -78,7 +92,7 @@ def _run(trial: SweepTrial) -> dict[str, Any]:
 class SweepOutcome:
     """What :func:`run_sweep` did: trials planned, selected (``limit``; else all), already
     stored among them, computed, stored with status ``error`` (all of the store) and the
-    wall time [s]."""
+    wall time of computing them [s] (executor start-up included, ``claims.json`` not)."""
 
     total: int
     selected: int
@@ -89,14 +103,28 @@ class SweepOutcome:
 
 
 def select(spec: SweepSpec, trials: list[SweepTrial], limit: int | None) -> list[SweepTrial]:
-    """The first ``limit`` trials of a permutation of ``trials`` drawn with the sweep's seed
-    (:data:`SUBSET_STREAM`), in plan order: the same every time, and a smaller limit picks
-    a subset of a larger one's trials. All of them without a limit."""
+    """The first ``limit`` trials of a seeded ranking of ``trials`` (:data:`SUBSET_STREAM`),
+    in plan order: the same every time, and a smaller limit picks a subset of a larger
+    one's trials. All of them without a limit.
+
+    The ranking goes by parameter point, every cell's trial of a point together (so that
+    cells are compared at the same points): the nominal point first (no swept value: what
+    every change is measured from), then alternately a point of the random design and one
+    of the rest (one factor at a time, grid), each drawn from its own seeded permutation,
+    so a small subset still feeds both analyses of the report.
+    """
     if limit is None or limit >= len(trials):
         return trials
     rng = apply_overrides(StudyConfig(), list(spec.base)).study.rng(*SUBSET_STREAM)
-    chosen = sorted(rng.permutation(len(trials))[:limit].tolist())
-    return [trials[i] for i in chosen]
+    points: dict[tuple, list[int]] = {}
+    for i, t in enumerate(trials):
+        points.setdefault(t.params, []).append(i)
+    drawn = [p for p in points if "_sample" in dict(p)]
+    rest = [p for p in points if p and "_sample" not in dict(p)]
+    shuffled = [[group[j] for j in rng.permutation(len(group))] for group in (rest, drawn)]
+    order = [(), *(p for pair in itertools.zip_longest(*shuffled) for p in pair if p)]
+    ranked = [i for p in order for i in points.get(p, [])]
+    return [trials[i] for i in sorted(ranked[:limit])]
 
 
 def run_sweep(
@@ -142,10 +170,7 @@ def run_sweep(
             store.forget_errors()
         done = store.keys()
         todo = [t for t in chosen if t.key not in done]
-        write_atomic(
-            out / "sweep.json",
-            json.dumps({**definition(spec), "trials": len(trials)}, indent=1, default=list),
-        )
+        write_atomic(out / "sweep.json", json.dumps(_described(spec, len(trials)), indent=1))
         start = time.perf_counter()
         executor = executor_factory() if executor_factory is not None else None
         try:
@@ -161,16 +186,38 @@ def run_sweep(
         if executor is not None:
             _shutdown(executor)
         errors = store.count_errors()
+        seconds = time.perf_counter() - start  # the trials' wall time, pool start-up included
     finally:
         store.close()
+    write_claims(out, spec, len(trials))
     return SweepOutcome(
-        len(trials),
-        len(chosen),
-        len(chosen) - len(todo),
-        len(todo),
-        errors,
-        time.perf_counter() - start,
+        len(trials), len(chosen), len(chosen) - len(todo), len(todo), errors, seconds
     )
+
+
+def _described(spec: SweepSpec, trials: int) -> dict[str, Any]:
+    """``sweep.json``: the definition, the planned trials, and each factor's nominal value
+    per scenario and unit (:mod:`study.sweep.factors`), which the report reads."""
+    return json.loads(
+        json.dumps(
+            {
+                **definition(spec),
+                "trials": trials,
+                "nominal": nominal_values(spec),
+                "units": factor_units(spec),
+            },
+            default=list,
+        )
+    )
+
+
+def write_claims(out: Path, spec: SweepSpec, trials: int) -> Path:
+    """``out/claims.json``: the model-reliance claim judged from the trials stored so far
+    (:func:`study.sweep.verdict.model_reliance_claim`), a list in compare's form."""
+    config = apply_overrides(StudyConfig(), list(spec.base))
+    plants = {s: str(config.section(s).plant) for s in spec.scenarios}
+    claim = model_reliance_claim(out, nominal_values(spec), trials, plants)
+    return write_atomic(out / "claims.json", json.dumps(claims_json([claim]), indent=1))
 
 
 @dataclass(frozen=True)
