@@ -502,6 +502,7 @@ def test_mostly_inaccurate_solves_are_not_a_success(tmp_path, capsys):
     (row,) = ran(
         capsys, out, "--scenario", "biped_leap", "--backend", "traction_qp",
         "--solver", "clarabel", "--set", "biped_leap.variants=uneven",
+        "--set", "biped_leap.draws=0", "--set", "study.oracle=false",
     ).to_dict("records")  # fmt: skip
     assert float(row["solves_inaccurate"]) > 0.05 * float(row["solves"])
     assert row["success"] == "False" and "inaccurate" in row["failure_reason"]
