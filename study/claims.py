@@ -560,7 +560,9 @@ def build_claims(
             "Sec. IV-B2.b",
             "the traction-aware version of the proposed Sec. III controller is less reliant "
             "on an accurate model",
-            "needs the model-reliance sweep on a plant that breaks Assumption 1 (not run)",
+            "judged by the model-reliance sweep on a plant that breaks Assumption 1, not by "
+            "compare: `python -m study sweep --config sweeps/model_reliance.toml --out DIR` "
+            "writes this claim, judged, to DIR/claims.json and DIR/report.html",
         )
     )
     return [c.judged() for c in claims]
