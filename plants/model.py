@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from common.errors import ParameterError, check_array, check_range
+from plants import kernels
 from plants.errors import SingularConfiguration
 from plants.kinematics import LegKinematics
 
@@ -173,6 +174,8 @@ class FloatingTorsoModel:
     _actuator_of_joint: tuple[tuple[int, int], ...] = field(init=False, repr=False, compare=False)
     _effort_peaks: np.ndarray = field(init=False, repr=False, compare=False)
     _no_load_speeds: np.ndarray = field(init=False, repr=False, compare=False)
+    _kernel_legs: np.ndarray | None = field(init=False, repr=False, compare=False)
+    _body: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_range("mass", self.mass, low=0.0, unit="kg")
@@ -195,6 +198,8 @@ class FloatingTorsoModel:
         speeds = [legs[i // 2].no_load_speed[i % 2] for i in idx]
         object.__setattr__(self, "_effort_peaks", np.array(peaks, dtype=float))
         object.__setattr__(self, "_no_load_speeds", np.array(speeds, dtype=float))
+        object.__setattr__(self, "_kernel_legs", kernels.leg_table(legs, of_joint))
+        object.__setattr__(self, "_body", np.array([self.mass, self.inertia, self.gravity]))
 
     # ------------------------------------------------------------------ sizes and constants
     @property
@@ -231,6 +236,14 @@ class FloatingTorsoModel:
     def no_load_speeds(self) -> np.ndarray:
         """No-load speed of each actuator's torque-speed line [m/s or rad/s], shape (m,)."""
         return self._no_load_speeds.copy()
+
+    @property
+    def kernel_legs(self) -> np.ndarray | None:
+        """The legs as :func:`plants.kernels.leg_table` (None: a kinematics without a kernel).
+
+        Read-only; the compiled paths pass it to the kernels as is.
+        """
+        return self._kernel_legs
 
     @property
     def has_effort_limits(self) -> bool:
@@ -488,6 +501,33 @@ class FloatingTorsoModel:
         """
         if not checked:
             x, xdot, toes, tau = self._check_stance_inputs(x, xdot, toes, tau)
+        table = self._kernel_legs
+        if table is not None and kernels.compiled():
+            k = len(self.legs)
+            out = np.empty(3 + 10 * k)
+            y = np.concatenate((x, xdot))
+            if not kernels.stance_kernel(table, self._body, y, toes, tau, out):
+                return self._stance_solution(out, full)
+        return self.solve_stance_python(x, xdot, toes, tau, full)
+
+    def _stance_solution(self, out: np.ndarray, full: bool) -> StanceSolution:
+        """The :class:`StanceSolution` views of a :func:`plants.kernels.stance_kernel` output."""
+        if not full:
+            return out[:3]  # type: ignore[return-value]
+        n = 2 * len(self.legs)
+        return StanceSolution(
+            out[3 : 3 + n],
+            out[3 + n : 3 + 2 * n],
+            out[3 + 2 * n : 3 + 3 * n].reshape(-1, 2),
+            out[:3],
+            out[3 + 3 * n :].reshape(-1, 2, 2),
+        )
+
+    def solve_stance_python(
+        self, x: np.ndarray, xdot: np.ndarray, toes: np.ndarray, tau: np.ndarray, full: bool = True
+    ) -> StanceSolution:
+        """:meth:`solve_stance` in Python on validated inputs (the readable reference of
+        :func:`plants.kernels.stance_kernel`, and the path that raises its errors)."""
         px, pz, phi = x.tolist()
         vx, vz, w = xdot.tolist()
         tau_list = tau.tolist()

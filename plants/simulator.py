@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from common.errors import ParameterError, check_array, check_range
+from plants import kernels
 from plants.actuators import effort_bounds, saturate
 from plants.contact import ContactModel, Guard, contact_witnesses
 from plants.errors import PlantError, SingularConfiguration
@@ -135,6 +136,7 @@ class _ModeSpec:
     sub: FloatingTorsoModel | None
     actuators: np.ndarray | None
     guards: tuple[Guard, ...]
+    kernel: np.ndarray | None
 
     @classmethod
     def build(
@@ -151,13 +153,16 @@ class _ModeSpec:
             guards.append(Guard(slip, j, "falling", unilateral, "friction_margin", force_band))
         guards.append(Guard("fall", None, "falling", True, "height"))
         guards.append(Guard("fall", None, "rising", True, "pitch"))
+        sub = model.restrict(legs) if legs else None
+        kernel = sub.kernel_legs if sub is not None else np.zeros((0, len(kernels.LEG_FIELDS)))
         return cls(
             contact,
             legs,
             flight,
-            model.restrict(legs) if legs else None,
+            sub,
             model.actuator_slice(legs) if legs else None,
             tuple(guards),
+            kernel if kernels.compiled() else None,
         )
 
 
@@ -184,6 +189,10 @@ class _Mode:
         self.fall_height = options.fall_height
         self.fall_pitch = options.fall_pitch
         self.gravity = model.gravity
+        # the compiled path (plants.kernels): the stance legs' table (empty in flight)
+        self.kernel = spec.kernel
+        self.body = model._body
+        self.out_size = 3 + 10 * len(self.legs)
         # toe positions of flight legs in the body frame (hip offset + commanded pose)
         self.flight_body = {
             j: np.asarray(model.legs[j].hip_offset)
@@ -197,6 +206,31 @@ class _Mode:
             return None
         return self.sub.solve_stance(y[:3], y[3:], self.sub_toes, self.sub_tau, checked=True)
 
+    def step(self, y: np.ndarray, h: float) -> tuple[np.ndarray, StanceSolution | None]:
+        """:meth:`rk4` from ``y`` over ``h`` [s] and :meth:`solve` at its end, in one call of
+        :func:`plants.kernels.rk4_kernel` when the compiled path is on."""
+        if self.kernel is not None:
+            y1, out = np.empty(6), np.empty(self.out_size)
+            if not kernels.rk4_kernel(
+                self.kernel, self.body, y, self.sub_toes, self.sub_tau, h, y1, out
+            ):
+                sol = None if self.sub is None else self.sub._stance_solution(out, True)
+                return y1, sol
+        y1 = self.rk4_python(y, h)
+        if not all(map(math.isfinite, y1.tolist())):
+            return y1, None  # the caller ends the trial (no solution at a non-finite state)
+        return y1, self.solve(y1)
+
+    def rk4(self, y: np.ndarray, h: float) -> np.ndarray:
+        """One RK4 step of length ``h`` [s] from ``y`` (the compiled kernel when on)."""
+        if self.kernel is not None:
+            y1, out = np.empty(6), np.empty(self.out_size)
+            if not kernels.rk4_kernel(
+                self.kernel, self.body, y, self.sub_toes, self.sub_tau, h, y1, out
+            ):
+                return y1
+        return self.rk4_python(y, h)
+
     def rhs(self, y: np.ndarray) -> np.ndarray:
         out = np.empty(6)
         out[:3] = y[3:]
@@ -208,7 +242,8 @@ class _Mode:
             )
         return out
 
-    def rk4(self, y: np.ndarray, h: float) -> np.ndarray:
+    def rk4_python(self, y: np.ndarray, h: float) -> np.ndarray:
+        """Classical RK4 in Python (the reference of :func:`plants.kernels.rk4_kernel`)."""
         k1 = self.rhs(y)
         k2 = self.rhs(y + 0.5 * h * k1)
         k3 = self.rhs(y + 0.5 * h * k2)
@@ -387,6 +422,12 @@ class _Loop:
         self.last_w: dict[tuple[str, int | None], float] = {}
         self.disarmed: set[tuple[str, int | None]] = set()
         self.specs: dict[tuple[bool, ...], _ModeSpec] = {}
+        peaks, no_load = model.effort_limits, model.no_load_speeds
+        self.flat_limits = (
+            None
+            if np.any(np.isfinite(peaks) & np.isfinite(no_load))
+            else effort_bounds(peaks, no_load, np.zeros(model.m))
+        )
 
     def hybrid_state(self) -> HybridState:
         """A copy of the current hybrid state (what a controller is shown)."""
@@ -424,6 +465,9 @@ class _Loop:
         Joint speeds are those of this instant: stance joints from (2) with the toes fixed,
         flight joints 0 (their efforts move nothing: massless legs).
         """
+        model = self.model
+        if self.flat_limits is not None:  # no finite torque-speed line: speeds do not matter
+            return saturate(tau, self.flat_limits)
         speeds = np.zeros(self.model.m)
         spec = self.spec()
         if spec.sub is not None and spec.actuators is not None:
@@ -431,7 +475,6 @@ class _Loop:
             zero = np.zeros(spec.sub.m)
             sol = spec.sub.solve_stance(self.y[:3], self.y[3:], toes, zero, checked=True)
             speeds[spec.actuators] = sol.theta_dot[spec.sub.actuator_joints]
-        model = self.model
         return saturate(tau, effort_bounds(model.effort_limits, model.no_load_speeds, speeds))
 
     def stance_pose(self, leg: int) -> np.ndarray:
@@ -571,10 +614,9 @@ class _Loop:
         while t_end - self.t > 1e-12:
             mode = self.mode
             dt = min(h, t_end - self.t)
-            y1 = mode.rk4(self.y, dt)
+            y1, sol1 = mode.step(self.y, dt)
             if not all(map(math.isfinite, y1.tolist())):
                 self.event("invalid_input", None, "the state became non-finite", True)
-            sol1 = mode.solve(y1)
             mode.check_branch(sol, sol1)
             w1 = mode.witnesses(y1, sol1)
             crossed = [

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from controllers.anchoring.kernels import DECOUPLED
 from controllers.anchoring.pointwise import (
     PointwiseBackend,
     PointwiseOptions,
@@ -42,6 +43,7 @@ class DecoupledBackend(PointwiseBackend):
         template_coordinates="virtual",
     )
     Options = DecoupledOptions
+    kernel_law = DECOUPLED
 
     def _compute_general(
         self, start: float, command: TemplateCommand, geo: StanceGeometry, u_phi: float

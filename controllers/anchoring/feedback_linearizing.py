@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.anchoring.kernels import FEEDBACK_LINEARIZING
 from controllers.anchoring.pointwise import (
     PointwiseBackend,
     PointwiseOptions,
@@ -49,6 +50,7 @@ class FeedbackLinearizingBackend(PointwiseBackend):
         template_coordinates="physical",
     )
     Options = FeedbackLinearizingOptions
+    kernel_law = FEEDBACK_LINEARIZING
 
     def _compute_general(
         self, start: float, command: TemplateCommand, geo: StanceGeometry, u_phi: float

@@ -41,13 +41,14 @@ from __future__ import annotations
 import math
 import time
 from abc import abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from controllers.anchoring import kernels
 from controllers.errors import ControllerError, UnsupportedPairing, check_option_bool
 from controllers.interface import (
     AnchoringBackend,
@@ -58,6 +59,7 @@ from controllers.interface import (
 )
 from controllers.tolerances import BASIS_RANK_RTOL, PASSIVE_EFFORT_RTOL, SATURATION_BACKOFF
 from plants import FloatingTorsoModel, HybridState, SingularConfiguration, effort_bounds
+from plants.kernels import compiled
 from plants.model import C_PHI_MIN_SQ
 
 __all__ = [
@@ -213,12 +215,16 @@ class PointwiseBackend(AnchoringBackend):
     """
 
     options: PointwiseOptions
+    #: The law's code in :func:`controllers.anchoring.kernels.pointwise_kernel` (None: no
+    #: compiled path).
+    kernel_law: int | None = None
 
     def __init__(self, options: PointwiseOptions | None = None) -> None:
         super().__init__(options)
         self.legs: tuple[int, ...] = ()
         self.kp = self.kd = math.nan
         self._ready = False
+        self.compiled = False
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, model: FloatingTorsoModel, task: AnchoringTask) -> None:
@@ -247,6 +253,34 @@ class PointwiseBackend(AnchoringBackend):
         self.speed_limited = bool(np.any(np.isfinite(self._peaks) & np.isfinite(self._no_load)))
         scale = 1.0 - SATURATION_BACKOFF
         self._flat = ((-scale * self._peaks).tolist(), (scale * self._peaks).tolist())
+        self._setup_kernel()
+
+    def _setup_kernel(self) -> None:
+        """Arguments of the compiled step (:mod:`controllers.anchoring.kernels`) when the
+        switch (:func:`plants.kernels.compiled`), the law and the stance's structure allow."""
+        model, k = self.model, len(self.legs)
+        self.compiled = (
+            compiled()
+            and self.kernel_law is not None
+            and model.kernel_legs is not None
+            and kernels.kernel_structure(k, model.m)
+        )
+        if not self.compiled:
+            return
+        self._kernel_args: tuple[Any, ...] = (
+            self.kernel_law,
+            model.kernel_legs,
+            np.array([model.mass, model.inertia, model.gravity]),
+        )
+        self._kernel_tail = (
+            self.actuated.astype(np.int64),
+            self.passive.astype(np.int64),
+            self._peaks,
+            self._no_load,
+        )
+        self._toes_shape = (k, 2)
+        self._out_size = kernels.OUT_HEAD + model.m + 4 * k
+        self._cancel = float(self.options.compliance_cancellation)
 
     def single_leg(self, state: HybridState) -> SingleLeg:
         """Scalar geometry of the one stance leg (fast path; inputs validated here)."""
@@ -575,10 +609,64 @@ class PointwiseBackend(AnchoringBackend):
         one-leg path when :attr:`fast`, else the general path."""
         start = time.perf_counter()
         self._check_ready()
+        if self.compiled:
+            res = self._compute_compiled(start, state, command)
+            if res is not None:
+                return res
         if self.fast:
             return self._compute_single(start, state, command)
         geo = self.geometry(state)
         return self._compute_general(start, command, geo, self.pitch_input(state, command, geo))
+
+    def _compute_compiled(
+        self, start: float, state: HybridState, command: TemplateCommand
+    ) -> ControlResult | None:
+        """The step in one call of :func:`~controllers.anchoring.kernels.pointwise_kernel`;
+        None when the inputs or the state need the reference path (it validates, raises or
+        handles the case)."""
+        x, xdot, force = state.x, state.xdot, command.force
+        toes = state.toes[self._leg_slice]
+        if not (
+            type(force) is np.ndarray
+            and force.dtype == np.float64
+            and force.shape == (2,)
+            and x.shape == (3,)
+            and xdot.shape == (3,)
+            and toes.shape == self._toes_shape
+            and toes.dtype == np.float64
+        ):
+            return None
+        out = np.empty(self._out_size)
+        gains = np.array((self.kp, self.kd, command.phi_target, self._cancel))
+        kernel: Callable[..., None] = kernels.pointwise_kernel
+        kernel(
+            *self._kernel_args,
+            np.concatenate((x, xdot)),
+            toes,
+            force,
+            gains,
+            *self._kernel_tail,
+            out,
+        )
+        status, u_phi, s, r, exceeded = out[:5].tolist()
+        if status:
+            return None
+        m, head = self.model.m, kernels.OUT_HEAD
+        tau = out[head : head + m]
+        tau = tau if self._single_model else self.full_tau(tau)
+        u_t = out[head + m : head + m + 2 * len(self.legs)]
+        forces = out[head + m + 2 * len(self.legs) :].reshape(-1, 2)
+        if not exceeded:
+            return ControlResult(
+                tau, Status.OK, 0.0, 0.0, time.perf_counter() - start, u_phi, u_t, forces,
+                None, 0, "", UNSATURATED,
+            )  # fmt: skip
+        sat = Saturation(tau.tolist(), s, r, int(exceeded))
+        status_, fallback, extras = self.saturation_report(sat)
+        return ControlResult(
+            tau, status_, 0.0, 0.0, time.perf_counter() - start, u_phi, u_t, forces,
+            None, 0, fallback, extras,
+        )  # fmt: skip
 
     @abstractmethod
     def _compute_general(

@@ -1,0 +1,298 @@
+"""Compiled kernel of the pointwise laws ``decoupled`` (Prop. 1, (14)-(15)) and
+``feedback_linearizing`` (Prop. 3, (42)) for one or two stance legs.
+
+One call does what :meth:`PointwiseBackend.geometry`, :meth:`~PointwiseBackend.pitch_input`,
+:meth:`~PointwiseBackend.template_input`, the backend's ``_compute_general`` and
+:func:`~controllers.anchoring.pointwise.saturate` do in Python (the readable reference,
+``tests/test_compiled.py`` checks the two equal to 1e-12), on flat arrays: the stance legs'
+:func:`plants.kernels.leg_table`, y = (x, xdot), the toes, the template force. The switch
+is :func:`plants.kernels.compiled`.
+
+The template input v~ (least-squares F_T in F /\\ c_phi^perp, Prop. 2) in closed form for the
+structures the kernel takes (:func:`kernel_structure`):
+
+* fully actuated, one leg: v~ = -(F_T . e) e along e = (p - a)/|p - a| (22);
+* fully actuated, two legs: the minimum-norm v~ with I_bar v~ = -F_T and c_phi . v~ = 0,
+  v~ = A^T (A A^T)^{-1} b, A = [I_bar; c_phi^T] (3 x 4), b = (-F_T, 0) (by elimination);
+* one leg with one actuator (UA): F /\\ c_phi^perp is spanned by the unit vector b of
+  (I - c_hat c_hat^T) R Dg^{-T} e_i (i the actuated joint), v~ = -(b . F_T) b, or 0 when
+  that vector is below BASIS_RANK_RTOL.
+
+Anything else (a singular leg, |c_phi| ~ 0, a law that needs an unactuated joint, Prop. 3
+failing, non-finite inputs, a singular A A^T) returns a nonzero status: the backend then
+runs the reference path, which raises the exact error or handles the case.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from controllers.tolerances import (
+    BASIS_RANK_RTOL,
+    PASSIVE_EFFORT_RTOL,
+    PROP3_MIN_RTOL,
+    SATURATION_BACKOFF,
+)
+from plants.kernels import njit, stance_kernel
+from plants.model import C_PHI_MIN_SQ
+
+__all__ = ["DECOUPLED", "FEEDBACK_LINEARIZING", "OUT_HEAD", "kernel_structure", "pointwise_kernel"]
+
+#: ``law`` codes of :func:`pointwise_kernel`.
+DECOUPLED, FEEDBACK_LINEARIZING = 0, 1
+#: Leading entries of the output: status, applied u_phi, s, r, exceeded actuators,
+#: unsaturated u_phi (then tau (m), u_T (2k), toe forces (2k)).
+OUT_HEAD = 6
+
+
+def kernel_structure(k: int, n_actuated: int) -> bool:
+    """Whether :func:`pointwise_kernel` takes ``k`` stance legs with ``n_actuated`` actuators
+    (module docstring)."""
+    return (k in (1, 2) and n_actuated == 2 * k) or (k == 1 and n_actuated == 1)
+
+
+@njit
+def _largest_scale(base, part, lower, upper) -> float:
+    """:func:`controllers.anchoring.pointwise._largest_scale`."""
+    r = 1.0
+    for i in range(base.shape[0]):
+        b, p = base[i], part[i]
+        if p > 0.0 and b + p > upper[i]:
+            r = min(r, (upper[i] - b) / p)
+        elif p < 0.0 and b + p < lower[i]:
+            r = min(r, (lower[i] - b) / p)
+    return max(r, 0.0)
+
+
+@njit
+def _saturate(template, pitch, lower, upper, tau) -> tuple[float, float, int]:
+    """:func:`controllers.anchoring.pointwise.saturate` into ``tau``; returns (s, r, exceeded)."""
+    m = template.shape[0]
+    exceeded = 0
+    for i in range(m):
+        v = template[i] + pitch[i]
+        tau[i] = v
+        if not lower[i] <= v <= upper[i]:
+            exceeded += 1
+    if exceeded == 0:
+        return 1.0, 1.0, 0
+    inside = True
+    for i in range(m):
+        if not lower[i] <= template[i] <= upper[i]:
+            inside = False
+    if inside:
+        s, r = 1.0, _largest_scale(template, pitch, lower, upper)
+    else:
+        s, r = _largest_scale(np.zeros(m), template, lower, upper), 0.0
+    for i in range(m):
+        tau[i] = min(max(s * template[i] + r * pitch[i], lower[i]), upper[i])
+    return s, r, exceeded
+
+
+@njit
+def _available(peak: float, speed: float, no_load: float) -> tuple[float, float]:
+    """:func:`plants.actuators._available`."""
+    if math.isinf(no_load) or math.isinf(peak):
+        return -peak, peak
+    derated = peak * max(0.0, 1.0 - abs(speed) / no_load)
+    if speed > 0:
+        return -peak, derated
+    if speed < 0:
+        return -derated, peak
+    return -peak, peak
+
+
+@njit
+def _efforts(gen, actuated, passive, out) -> bool:
+    """Actuator efforts ``gen[actuated]`` into ``out``; False when an unactuated joint would
+    carry more than PASSIVE_EFFORT_RTOL (``PointwiseBackend.efforts``)."""
+    if passive.shape[0]:
+        big = bad = 0.0
+        for i in range(gen.shape[0]):
+            big = max(big, abs(gen[i]))
+        for i in passive:
+            bad = max(bad, abs(gen[i]))
+        if bad > PASSIVE_EFFORT_RTOL * (1.0 + big):
+            return False
+    for i in range(actuated.shape[0]):
+        out[i] = gen[actuated[i]]
+    return True
+
+
+@njit
+def _template_input(k, ua, fx, fz, c, c_sq, jac, actuated, v) -> bool:
+    """v~ of the module docstring into ``v`` (2k); False if A A^T is singular."""
+    if k == 1 and not ua:
+        ex, ez = -c[1], c[0]  # p - a = -(a - p), c = J (a - p)
+        norm = math.hypot(ex, ez)
+        ex, ez = ex / norm, ez / norm
+        fr = fx * ex + fz * ez
+        v[0], v[1] = -fr * ex, -fr * ez
+        return True
+    if k == 1:  # UA: column of R Dg^{-T} of the actuated joint, projected off c_hat
+        a00, a01, a10, a11 = jac[0], jac[1], jac[2], jac[3]
+        det = a00 * a11 - a01 * a10
+        q = actuated[0]  # (R Dg)^{-T} = [[a11, -a10], [-a01, a00]] / det
+        bx, bz = (a11 / det, -a01 / det) if q == 0 else (-a10 / det, a00 / det)
+        rc = math.sqrt(c_sq)
+        chx, chz = c[0] / rc, c[1] / rc
+        d = chx * bx + chz * bz
+        bx, bz = bx - chx * d, bz - chz * d
+        norm = math.hypot(bx, bz)
+        if not norm > BASIS_RANK_RTOL * max(1.0, norm):
+            v[0] = v[1] = 0.0
+            return True
+        bx, bz = bx / norm, bz / norm
+        z = -(bx * fx + bz * fz)
+        v[0], v[1] = bx * z, bz * z
+        return True
+    # two legs, fully actuated: v = A^T w with (A A^T) w = b, A = [I_bar; c^T]:
+    # [[2 I, s], [s^T, |c|^2]] w = (-F_T, 0), s = I_bar c; eliminating (w0, w1) leaves
+    # (2 |c|^2 - |s|^2) w2 = |c_1 - c_2|^2 w2 = s . F_T, zero only when the toes coincide
+    sx, sz = c[0] + c[2], c[1] + c[3]
+    den = 2.0 * c_sq - (sx * sx + sz * sz)
+    if not den > 1e-9 * c_sq:
+        return False
+    w2 = (sx * fx + sz * fz) / den
+    w0, w1 = (-fx - sx * w2) / 2.0, (-fz - sz * w2) / 2.0
+    for j in range(2):
+        v[2 * j] = w0 + c[2 * j] * w2
+        v[2 * j + 1] = w1 + c[2 * j + 1] * w2
+    return True
+
+
+@njit
+def pointwise_kernel(
+    law: int,
+    legs: np.ndarray,
+    body: np.ndarray,
+    y: np.ndarray,
+    toes: np.ndarray,
+    force: np.ndarray,
+    gains: np.ndarray,
+    actuated: np.ndarray,
+    passive: np.ndarray,
+    peaks: np.ndarray,
+    no_load: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """One control step of the pointwise law ``law`` (:data:`DECOUPLED` or
+    :data:`FEEDBACK_LINEARIZING`) into ``out``.
+
+    Parameters
+    ----------
+    legs : ndarray, shape (k, 12)
+        The stance legs (:func:`plants.kernels.leg_table` of the backend's stance model).
+    body : ndarray, shape (3,)
+        Mass [kg], inertia [kg m^2], gravity [m/s^2] of the own model.
+    y : ndarray, shape (6,)
+        Measured (x, xdot).
+    toes : ndarray, shape (k, 2)
+        Stance toes [m].
+    force : ndarray, shape (2,)
+        Template force F_T [N].
+    gains : ndarray, shape (4,)
+        (k_p, k_d, phi_target, compliance_cancellation 0/1) of (15).
+    actuated, passive : ndarray of int
+        Joint indices (into the stance legs' theta) with and without an actuator.
+    peaks, no_load : ndarray, shape (m,)
+        Actuator peak efforts and no-load speeds (:mod:`plants.actuators`).
+    out : ndarray, shape (OUT_HEAD + m + 4k,)
+        :data:`OUT_HEAD`, then tau [N or N m], u_T = s v~ [N] and the predicted toe forces of
+        the ground f = f_0 - lambda_cmd [N]. ``out[0]`` is the status: 0, or nonzero when the
+        reference path must run (module docstring).
+    """
+    k = legs.shape[0]
+    n, m = 2 * k, actuated.shape[0]
+    ok = math.isfinite(force[0] + force[1] + gains[2])
+    for i in range(6):
+        ok = ok and math.isfinite(y[i])
+    for j in range(k):
+        ok = ok and math.isfinite(toes[j, 0] + toes[j, 1])
+    if not ok:
+        out[0] = 1.0
+        return
+    geo = np.empty(3 + 10 * k)
+    if stance_kernel(legs, body, y, toes, np.zeros(m), geo):
+        out[0] = 2.0
+        return
+    theta_dot, passive_f, jac = geo[3 + n : 3 + 2 * n], geo[3 + 2 * n : 3 + 3 * n], geo[3 + 3 * n :]
+    spring = False
+    for j in range(k):
+        spring = spring or legs[j, 8] != 0.0 or legs[j, 10] != 0.0 or legs[j, 11] != 0.0
+    if not spring:
+        passive_f[:] = 0.0  # the reference's zero force without springs or dampers
+    c = np.empty(n)
+    for j in range(k):
+        c[2 * j], c[2 * j + 1] = -(toes[j, 1] - y[1]), toes[j, 0] - y[0]  # J (a_j - p)
+    c_sq = 0.0
+    for i in range(n):
+        c_sq += c[i] * c[i]
+    if c_sq < C_PHI_MIN_SQ:
+        out[0] = 3.0
+        return
+    # u_phi of (15) with grad zeta := e
+    u_phi = gains[0] * (y[2] - gains[2]) + gains[1] * y[5]
+    if gains[3] != 0.0:
+        for i in range(n):
+            u_phi += c[i] * passive_f[i]
+    lam_phi, gen = np.empty(n), np.empty(n)
+    tau_phi, tau_t = np.empty(m), np.empty(m)
+    if law == DECOUPLED:
+        for i in range(n):
+            lam_phi[i] = c[i] * (u_phi / c_sq)  # c_phi^dagger u_phi (14)
+        for j in range(k):  # B tau = A_theta^T lambda, leg by leg
+            a, lx, lz = jac[4 * j : 4 * j + 4], lam_phi[2 * j], lam_phi[2 * j + 1]
+            gen[2 * j], gen[2 * j + 1] = a[0] * lx + a[2] * lz, a[1] * lx + a[3] * lz
+        if not _efforts(gen, actuated, passive, tau_phi):
+            out[0] = 4.0
+            return
+    else:  # (42): tau_phi = B^T A^dagger c u / |B^T A^dagger c|^2
+        a_dag_c = np.empty(n)
+        for j in range(k):
+            a = jac[4 * j : 4 * j + 4]
+            det = a[0] * a[3] - a[1] * a[2]
+            cx, cz = c[2 * j], c[2 * j + 1]
+            a_dag_c[2 * j] = (a[3] * cx - a[1] * cz) / det
+            a_dag_c[2 * j + 1] = (a[0] * cz - a[2] * cx) / det
+        norm2 = 0.0
+        for i in actuated:
+            norm2 += a_dag_c[i] * a_dag_c[i]
+        if norm2 < PROP3_MIN_RTOL * max(1.0, c_sq):
+            out[0] = 5.0
+            return
+        gen[:] = 0.0
+        for q in range(m):
+            tau_phi[q] = a_dag_c[actuated[q]] * (u_phi / norm2)
+            gen[actuated[q]] = tau_phi[q]
+        for j in range(k):  # lambda_phi = A^{-T} B tau_phi, leg by leg
+            a = jac[4 * j : 4 * j + 4]
+            det = a[0] * a[3] - a[1] * a[2]
+            g0, g1 = gen[2 * j], gen[2 * j + 1]
+            lam_phi[2 * j] = (a[3] * g0 - a[2] * g1) / det
+            lam_phi[2 * j + 1] = (a[0] * g1 - a[1] * g0) / det
+    v = np.empty(n)
+    if not _template_input(k, m < n, force[0], force[1], c, c_sq, jac, actuated, v):
+        out[0] = 6.0
+        return
+    for j in range(k):
+        a, vx, vz = jac[4 * j : 4 * j + 4], v[2 * j], v[2 * j + 1]
+        gen[2 * j], gen[2 * j + 1] = a[0] * vx + a[2] * vz, a[1] * vx + a[3] * vz
+    if not _efforts(gen, actuated, passive, tau_t):
+        out[0] = 7.0
+        return
+    # the own model's available efforts at the joint speeds of (2), backed off
+    scale = 1.0 - SATURATION_BACKOFF
+    lower, upper = np.empty(m), np.empty(m)
+    for q in range(m):
+        lo, hi = _available(peaks[q], theta_dot[actuated[q]], no_load[q])
+        lower[q], upper[q] = scale * lo, scale * hi
+    tau = out[OUT_HEAD : OUT_HEAD + m]
+    s, r, exceeded = _saturate(tau_t, tau_phi, lower, upper, tau)
+    out[0], out[1], out[2], out[3], out[4], out[5] = 0.0, r * u_phi, s, r, exceeded, u_phi
+    o = OUT_HEAD + m
+    for i in range(n):
+        out[o + i] = s * v[i]
+        out[o + n + i] = passive_f[i] - (s * v[i] + r * lam_phi[i])

@@ -1,0 +1,223 @@
+"""The compiled paths (plants.kernels, controllers.anchoring.kernels) equal the Python ones.
+
+Both evaluate the same formulas in double precision in (nearly) the same order, so they
+differ by round-off: a few ulps of the largest intermediate, amplified by the conditioning of
+the 2 x 2 leg solves (|det D g| >= ~0.05 m here). STEP_RTOL = 1e-12 of the value's scale
+leaves three orders of magnitude above that. A whole trial integrates 10^3 steps of a stable
+closed loop in which the step-to-step differences of 1e-15 relative can at most grow with
+the loop's sensitivity over 0.5 s: TRIAL_ATOL = 1e-10 [m, rad and per s].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+import plants
+from controllers import AnchoringTask, TemplateCommand, make_backend
+from plants import kernels
+from study.scenarios import get_scenario
+
+pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason=kernels.NOTE)
+
+STEP_RTOL = 1e-12
+TRIAL_ATOL = 1e-10
+RNG_SEED = 1302
+SAMPLES = 200
+ROBOTS = ("offset_hip_monoped", "raibert_hopper", "sagittal_biped")
+#: Stance leg sets of each catalog robot: one leg and (the biped) two.
+STANCES = {
+    "offset_hip_monoped": ((0,),),
+    "raibert_hopper": ((0,),),
+    "sagittal_biped": ((0,), (1,), (0, 1)),
+}
+CASES = [(robot, legs) for robot in ROBOTS for legs in STANCES[robot]]
+
+
+@contextmanager
+def switch(flag: bool) -> Iterator[None]:
+    """The compiled switch set to ``flag`` inside the block."""
+    previous = kernels.use_compiled(flag)
+    try:
+        yield
+    finally:
+        kernels.use_compiled(previous)
+
+
+def close(got, want, what: str) -> None:
+    """Equal to STEP_RTOL of the larger of the value's scale and 1."""
+    want = np.asarray(want, dtype=float)
+    scale = max(1.0, float(np.max(np.abs(want)))) if want.size else 1.0
+    assert_allclose(got, want, rtol=STEP_RTOL, atol=STEP_RTOL * scale, err_msg=what)
+
+
+def robot(name: str, rng: np.random.Generator) -> plants.FloatingTorsoModel:
+    """The catalog robot with random springs and dampers (the compiled stance dynamics
+    must carry G_theta and C theta_dot too) and, half the time, a finite torque-speed line."""
+    no_load = (3.0, 20.0) if rng.random() < 0.5 else (math.inf, math.inf)
+    return getattr(plants, name)(
+        leg_stiffness=float(rng.choice([0.0, rng.uniform(500.0, 3000.0)])),
+        joint_damping=tuple(rng.uniform(0.0, 2.0, 2)) if rng.random() < 0.5 else (0.0, 0.0),
+        no_load_speed=no_load,
+    )
+
+
+def random_state(model, legs, rng) -> plants.HybridState:
+    """A non-singular stance of ``legs``, toes on the ground near the hips."""
+    while True:
+        x = np.array([rng.uniform(-0.1, 0.1), rng.uniform(0.15, 0.32), rng.uniform(-0.6, 0.6)])
+        toes = np.array(
+            [[x[0] + leg.hip_offset[0] + rng.uniform(-0.15, 0.15), 0.0] for leg in model.legs]
+        )
+        contact = tuple(j in legs for j in range(model.k))
+        try:
+            model.restrict(legs).joint_angles(x, toes[list(legs)])
+        except plants.SingularConfiguration:
+            continue
+        return plants.initial_state(model, x, rng.uniform(-2.0, 2.0, 3), toes=toes, contact=contact)
+
+
+@pytest.mark.parametrize(("name", "legs"), CASES)
+def test_stance_kernel_equals_python(name, legs):
+    rng = np.random.default_rng(RNG_SEED)
+    for _ in range(SAMPLES // 4):
+        model = robot(name, rng)
+        sub = model.restrict(legs)
+        state = random_state(model, legs, rng)
+        toes = state.toes[list(legs)]
+        tau = rng.uniform(-30.0, 30.0, sub.m)
+        want = sub.solve_stance_python(state.x, state.xdot, toes, tau)
+        with switch(True):
+            got = sub.solve_stance(state.x, state.xdot, toes, tau)
+        for field in want._fields:
+            close(getattr(got, field), getattr(want, field), field)
+
+
+@pytest.mark.parametrize(("name", "legs"), CASES)
+def test_rk4_kernel_equals_python(name, legs):
+    """One RK4 step (:class:`plants.simulator._Mode`) and the solution at its end."""
+    from plants.simulator import SimulationOptions, _Mode, _ModeSpec
+
+    rng = np.random.default_rng(RNG_SEED + 1)
+    for _ in range(SAMPLES // 4):
+        model = robot(name, rng)
+        state = random_state(model, legs, rng)
+        tau = rng.uniform(-30.0, 30.0, model.m)
+        modes = {}
+        for flag in (False, True):
+            with switch(flag):
+                spec = _ModeSpec.build(model, state.contact, unilateral=True)
+                modes[flag] = _Mode(
+                    spec, model, SimulationOptions(), state.toes, state.flight_joints, tau
+                )
+        assert modes[False].kernel is None and modes[True].kernel is not None
+        y = np.concatenate((state.x, state.xdot))
+        y_ref, sol_ref = modes[False].step(y, 1e-3)
+        y_got, sol_got = modes[True].step(y, 1e-3)
+        close(y_got, y_ref, "y")
+        close(modes[True].rk4(y, 1e-3), y_ref, "rk4")
+        for field in sol_ref._fields:
+            close(getattr(sol_got, field), getattr(sol_ref, field), field)
+
+
+def test_kernel_singular_leg_raises_like_python():
+    """A leg at its singularity: the kernel defers, the reference raises the same error."""
+    model = plants.offset_hip_monoped()
+    d = model.legs[0].hip_offset
+    x = np.array([0.0, 0.3, 0.0])
+    toes = np.array([[x[0] + d[0], x[1] + d[1]]])  # the toe at the hip
+    with switch(True), pytest.raises(plants.SingularConfiguration, match="shank length"):
+        model.solve_stance(x, np.zeros(3), toes, np.zeros(2))
+
+
+def command(rng, template: str) -> TemplateCommand:
+    force = rng.uniform([-80.0, 0.0], [80.0, 250.0])
+    return TemplateCommand("push", float(rng.uniform(-0.3, 0.3)), template, force=force)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("backend", ["decoupled", "feedback_linearizing"])
+@pytest.mark.parametrize(("name", "legs"), CASES)
+def test_pointwise_kernel_equals_python(backend, name, legs):
+    """Efforts, u_phi, u_T, toe forces, status and saturation report of one step, on random
+    robots (springs, dampers, torque-speed lines), states and template forces; large gains
+    saturate a share of the steps."""
+    rng = np.random.default_rng(RNG_SEED + 2)
+    compiled_steps = 0
+    for _ in range(SAMPLES // 4):
+        model = robot(name, rng)
+        state = random_state(model, legs, rng)
+        task = AnchoringTask(legs, 1e-3, tuple(rng.uniform([0.0, 0.0], [400.0, 20.0])))
+        template = "UA" if model.m < model.n else "CFA" if len(legs) == 1 else "FA"
+        cmd = command(rng, template)
+        results = {}
+        for flag in (False, True):
+            with switch(flag):
+                b = make_backend(backend)
+                b.reset(model, task)
+                assert b.compiled is flag
+                try:
+                    results[flag] = b.compute(state.t, state, cmd)
+                except Exception as err:  # the same error both ways
+                    results[flag] = type(err).__name__ + str(err)
+        want = results[False]
+        if isinstance(want, str):
+            assert results[True] == want
+            continue
+        got = b._compute_compiled(0.0, state, cmd)  # the kernel itself, no deferral
+        assert got is not None
+        compiled_steps += 1
+        assert (got.status, got.fallback) == (want.status, want.fallback)
+        assert got.extras.keys() == want.extras.keys()
+        close([got.extras[k] for k in want.extras], [want.extras[k] for k in want.extras], "ex")
+        close(got.tau, want.tau, "tau")
+        close(got.u_phi, want.u_phi, "u_phi")
+        close(got.u_T, want.u_T, "u_T")
+        close(got.toe_forces, want.toe_forces, "toe_forces")
+    assert compiled_steps >= SAMPLES // 8
+
+
+def test_pointwise_kernel_defers_on_bad_input():
+    """A non-finite target goes to the reference path, which names it."""
+    model = plants.offset_hip_monoped()
+    state = random_state(model, (0,), np.random.default_rng(RNG_SEED))
+    with switch(True):
+        b = make_backend("decoupled")
+        b.reset(model, AnchoringTask((0,), 1e-3, (100.0, 5.0)))
+        bad = TemplateCommand("push", math.nan, "CFA", force=np.array([0.0, 100.0]))
+        with pytest.raises(Exception, match="phi_target = nan"):
+            b.compute(0.0, state, bad)
+
+
+@pytest.mark.parametrize(
+    ("scenario", "backend"),
+    [
+        ("monoped_leap", "decoupled"),
+        ("monoped_leap", "feedback_linearizing"),
+        ("hopper_slip", "decoupled"),
+        ("biped_leap", "decoupled"),
+    ],
+)
+def test_whole_trial_compiled_equals_python(scenario, backend):
+    """The scenario's default trial; the hopper's on pinned toes (on unilateral ones its
+    default touchdown slips at once, the scenario's point, and there is no trial to compare)."""
+    spec = get_scenario(scenario)
+    config = spec.default_config()
+    if scenario == "hopper_slip":
+        config = replace(config, contact_model="pinned")
+    runs = {}
+    for flag in (False, True):
+        with switch(flag):
+            runs[flag] = spec.run(config, backend=backend).trajectory
+    want, got = runs[False], runs[True]
+    assert [e.name for e in got.events] == [e.name for e in want.events]
+    assert got.t.shape == want.t.shape and want.t.size > 100
+    assert_allclose(got.x, want.x, rtol=0, atol=TRIAL_ATOL)
+    assert_allclose(got.xdot, want.xdot, rtol=0, atol=TRIAL_ATOL)
+    force_scale = max(1.0, float(np.abs(want.toe_forces).max()))
+    assert_allclose(got.toe_forces, want.toe_forces, rtol=0, atol=TRIAL_ATOL * force_scale)
