@@ -11,7 +11,11 @@
   warm-started solve), over the stance; ``mpc.cold.*``: the first re-plan at touchdown, setup
   included; ``step.mpc.daqp``: the MPC's control steps between re-plans.
 
-Ratios are medians relative to ``step.decoupled``. Run with ``OPENBLAS_NUM_THREADS=1``
+With the compiled paths on (:mod:`plants.kernels`), the plant and step benchmarks run on both
+paths, the Python reference named ``<benchmark>.python`` with its ``python_over_compiled``
+ratio; ``compiled`` holds the JIT compile times (cold and warm cache,
+:mod:`study.bench_compiled`) and the operation counts per control step with a Cortex-M4
+estimate. Ratios are medians relative to ``step.decoupled``. Run with ``OPENBLAS_NUM_THREADS=1``
 (``python -m study`` pins it before numpy loads); ``timed_on`` says what the numbers were
 timed on (:func:`study.timing_pass.machine_info`: CPU, Python, BLAS and its threads, timer).
 """
@@ -20,6 +24,7 @@ from __future__ import annotations
 
 import platform
 import time
+from dataclasses import replace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -27,6 +32,7 @@ import numpy as np
 import plants
 from controllers import available_backends
 from controllers.registry import backend_class
+from plants import kernels
 from study.scenarios import get_scenario
 from study.timing import Distribution
 from study.timing_pass import machine_info
@@ -38,6 +44,8 @@ __all__ = ["HORIZON_CASES", "print_table", "run_benchmarks"]
 SCENARIO, STEP_VARIANT, HORIZON_VARIANT = "monoped_leap", "improved", "paper"
 #: The backend whose median control step the ratios are relative to.
 REFERENCE = "decoupled"
+#: Suffix of a benchmark's name on the Python reference path (the compiled path unsuffixed).
+PYTHON_SUFFIX = ".python"
 #: The horizon backend re-plans timed: (backend, options, solver); the options' values name
 #: the benchmark (``<backend>.recompute.<values>.<solver>``); the first also times the
 #: steps between re-plans.
@@ -82,6 +90,9 @@ def _pointwise_cells(model: plants.FloatingTorsoModel) -> list[tuple[str, str | 
 
 
 def _step_benchmarks(passes: int) -> list[Distribution]:
+    """Every cell's control step on the default path (compiled when
+    :func:`plants.kernels.compiled`) and, when that is compiled, on the Python reference
+    path too (``<label>.python``), all interleaved state by state."""
     spec = get_scenario(SCENARIO)
     cfg = spec.default_config()
     model, states = _stance_states()
@@ -89,22 +100,28 @@ def _step_benchmarks(passes: int) -> list[Distribution]:
     steps: dict[str, list[float]] = {}
     solves: dict[str, list[float]] = {}
     clock = time.perf_counter
+    paths = (True, False) if kernels.compiled() else (False,)
     for _ in range(passes):
         stacks = {}
         for backend, solver in cells:
             opts = {"solver": solver} if solver else {}
-            stack = spec.control_stack(cfg, spec.variant(STEP_VARIANT), model, backend, opts)
-            stack(states[0])  # touchdown: reset + plan (not a steady 1 kHz step)
-            stacks[(backend, solver)] = stack
+            for flag in paths:
+                previous = kernels.use_compiled(flag)  # read at reset and touchdown
+                stack = spec.control_stack(cfg, spec.variant(STEP_VARIANT), model, backend, opts)
+                stack(states[0])  # touchdown: reset + plan (not a steady 1 kHz step)
+                kernels.use_compiled(previous)
+                stacks[(backend, solver, flag)] = stack
         for state in states[1:]:
-            for key, stack in stacks.items():
+            for (backend, solver, flag), stack in stacks.items():
                 t0 = clock()
                 act = stack(state)
                 dt = clock() - t0
-                label = "step." + ".".join(k for k in key if k)
-                steps.setdefault(label, []).append(dt)
-                if key[1]:
-                    solves.setdefault(f"qp.{key[1]}", []).append(act.diagnostics["solve_time_s"])
+                label = "step." + ".".join(k for k in (backend, solver) if k)
+                python = PYTHON_SUFFIX if flag != paths[0] else ""
+                steps.setdefault(label + python, []).append(dt)
+                if solver:
+                    key = f"qp.{solver}{python}"
+                    solves.setdefault(key, []).append(act.diagnostics["solve_time_s"])
     out = [Distribution.of(k, np.array(v)) for k, v in steps.items()]
     out += [Distribution.of(k, np.array(v)) for k, v in solves.items()]
     return out
@@ -140,9 +157,19 @@ def _horizon_benchmarks(runs: int) -> list[Distribution]:
 
 
 def _plant_benchmarks(repeats: int, runs: int) -> list[Distribution]:
+    """The plant benchmarks on the default path and, when that is compiled, on the Python
+    reference path (``<label>.python``)."""
     from study.bench_plants import bench_plants
 
-    return bench_plants(repeats=repeats, stance_runs=runs)
+    out = bench_plants(repeats=repeats, stance_runs=runs)
+    if kernels.compiled():
+        kernels.use_compiled(False)
+        try:
+            python = bench_plants(repeats=repeats, stance_runs=runs)
+        finally:
+            kernels.use_compiled(True)
+        out += [replace(d, name=d.name + PYTHON_SUFFIX) for d in python]
+    return out
 
 
 def run_benchmarks(repeats: int = 2000, quick: bool = False) -> dict[str, Any]:
@@ -152,10 +179,13 @@ def run_benchmarks(repeats: int = 2000, quick: bool = False) -> dict[str, Any]:
     results += _step_benchmarks(passes)
     results += _horizon_benchmarks(runs)
     base = next(r for r in results if r.name == f"step.{REFERENCE}").median_us
+    medians = {r.name: r.median_us for r in results}
     rows = []
     for r in results:
         d: dict[str, Any] = r.as_dict()
         d["ratio_to_decoupled"] = r.median_us / base
+        if r.name.endswith(PYTHON_SUFFIX):  # the same benchmark on the compiled path
+            d["python_over_compiled"] = r.median_us / medians[r.name[: -len(PYTHON_SUFFIX)]]
         rows.append(d)
     return {
         "python": platform.python_version(),
@@ -163,6 +193,28 @@ def run_benchmarks(repeats: int = 2000, quick: bool = False) -> dict[str, Any]:
         "timed_on": machine_info(),
         "unit": "us",
         "results": rows,
+        "compiled": _compiled_section(),
+    }
+
+
+def _compiled_section() -> dict[str, Any]:
+    """The compiled paths: whether on (and why not), JIT compile times cold and warm, and
+    the operation counts per control step with the Cortex-M4 estimate."""
+    from controllers.templates.leap_kernel import plan_arrays
+    from study.bench_compiled import jit_compile_times, operation_counts
+
+    spec = get_scenario(SCENARIO)
+    model, states = _stance_states()
+    stack = spec.control_stack(
+        spec.default_config(), spec.variant(STEP_VARIANT), model, REFERENCE, {}
+    )
+    stack(states[0])  # touchdown: the plan whose polynomial length the counts use
+    width = plan_arrays(stack.template.plan)[0].shape[1]  # type: ignore[attr-defined]
+    return {
+        "on": kernels.compiled(),
+        "note": kernels.NOTE,
+        "jit": jit_compile_times(),
+        "operations": operation_counts(width),
     }
 
 
@@ -171,11 +223,27 @@ def print_table(payload: dict[str, Any]) -> None:
     width = max(len(r["name"]) for r in rows)
     print(
         f"{'benchmark':<{width}}  {'n':>6}  {'median':>9}  {'p90':>9}  {'p99':>9}  "
-        f"{'max':>9}  {'x decoupled':>11}   [us]"
+        f"{'max':>9}  {'x decoupled':>11}  {'py/compiled':>11}   [us]"
     )
     for r in rows:
+        ratio = r.get("python_over_compiled")
         print(
             f"{r['name']:<{width}}  {r['samples']:>6}  {r['median_us']:>9.1f}  "
             f"{r['p90_us']:>9.1f}  {r['p99_us']:>9.1f}  {r['max_us']:>9.1f}  "
-            f"{r['ratio_to_decoupled']:>11.2f}"
+            f"{r['ratio_to_decoupled']:>11.2f}  {'' if ratio is None else f'{ratio:.2f}':>11}"
+        )
+    comp = payload.get("compiled", {})
+    jit = comp.get("jit", {})
+    if "cold_total_s" in jit:
+        print(
+            f"JIT: first calls {jit['cold_total_s']:.2f} s with a cold numba cache, "
+            f"{jit['warm_total_s']:.3f} s warm"
+        )
+    elif comp.get("note"):
+        print(f"compiled paths off: {comp['note']}")
+    for name, step in comp.get("operations", {}).get("steps", {}).items():
+        print(
+            f"ops/step {name}: {step['flops']} ({step['operations']}); Cortex-M4 180 MHz est. "
+            f"{step['cortex_m4_single_us']:.1f} us single, "
+            f"{step['cortex_m4_double_software_us']:.0f} us double (software)"
         )

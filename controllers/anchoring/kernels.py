@@ -38,7 +38,14 @@ from controllers.tolerances import (
 from plants.kernels import njit, stance_kernel
 from plants.model import C_PHI_MIN_SQ
 
-__all__ = ["DECOUPLED", "FEEDBACK_LINEARIZING", "OUT_HEAD", "kernel_structure", "pointwise_kernel"]
+__all__ = [
+    "DECOUPLED",
+    "FEEDBACK_LINEARIZING",
+    "OUT_HEAD",
+    "kernel_parameters",
+    "kernel_structure",
+    "pointwise_kernel",
+]
 
 #: ``law`` codes of :func:`pointwise_kernel`.
 DECOUPLED, FEEDBACK_LINEARIZING = 0, 1
@@ -112,8 +119,8 @@ def _efforts(gen, actuated, passive, out) -> bool:
         big = bad = 0.0
         for i in range(gen.shape[0]):
             big = max(big, abs(gen[i]))
-        for i in passive:
-            bad = max(bad, abs(gen[i]))
+        for q in range(passive.shape[0]):
+            bad = max(bad, abs(gen[passive[q]]))
         if bad > PASSIVE_EFFORT_RTOL * (1.0 + big):
             return False
     for i in range(actuated.shape[0]):
@@ -163,50 +170,74 @@ def _template_input(k, ua, fx, fz, c, c_sq, jac, actuated, v) -> bool:
     return True
 
 
-@njit
-def pointwise_kernel(
+def kernel_parameters(
     law: int,
-    legs: np.ndarray,
-    body: np.ndarray,
-    y: np.ndarray,
-    toes: np.ndarray,
-    force: np.ndarray,
-    gains: np.ndarray,
+    body: tuple[float, float, float],
+    gains: tuple[float, float, bool],
     actuated: np.ndarray,
     passive: np.ndarray,
     peaks: np.ndarray,
     no_load: np.ndarray,
+) -> np.ndarray:
+    """The constant arguments of :func:`pointwise_kernel` for one stance, as one array:
+    law, (mass [kg], inertia [kg m^2], gravity [m/s^2]), (k_p [N m/rad], k_d [N m s/rad],
+    compliance cancellation) of (15), the actuated and the unactuated joints (indices into
+    the stance legs' theta), the actuators' peak efforts and no-load speeds
+    (:mod:`plants.actuators`)."""
+    head = [float(law), *body, gains[0], gains[1], float(gains[2])]
+    sizes = [float(actuated.size), float(passive.size)]
+    return np.array([*head, *sizes, *actuated, *passive, *peaks, *no_load], dtype=float)
+
+
+@njit
+def pointwise_kernel(
+    params: np.ndarray,
+    legs: np.ndarray,
+    x: np.ndarray,
+    xdot: np.ndarray,
+    toes: np.ndarray,
+    force: np.ndarray,
+    phi_target: float,
     out: np.ndarray,
 ) -> None:
-    """One control step of the pointwise law ``law`` (:data:`DECOUPLED` or
+    """One control step of a pointwise law (:data:`DECOUPLED` or
     :data:`FEEDBACK_LINEARIZING`) into ``out``.
 
     Parameters
     ----------
+    params : ndarray
+        :func:`kernel_parameters` of the stance.
     legs : ndarray, shape (k, 12)
         The stance legs (:func:`plants.kernels.leg_table` of the backend's stance model).
-    body : ndarray, shape (3,)
-        Mass [kg], inertia [kg m^2], gravity [m/s^2] of the own model.
-    y : ndarray, shape (6,)
-        Measured (x, xdot).
+    x, xdot : ndarray, shape (3,)
+        Measured body configuration and velocity.
     toes : ndarray, shape (k, 2)
         Stance toes [m].
     force : ndarray, shape (2,)
         Template force F_T [N].
-    gains : ndarray, shape (4,)
-        (k_p, k_d, phi_target, compliance_cancellation 0/1) of (15).
-    actuated, passive : ndarray of int
-        Joint indices (into the stance legs' theta) with and without an actuator.
-    peaks, no_load : ndarray, shape (m,)
-        Actuator peak efforts and no-load speeds (:mod:`plants.actuators`).
+    phi_target : float
+        Pitch target of (15) [rad].
     out : ndarray, shape (OUT_HEAD + m + 4k,)
         :data:`OUT_HEAD`, then tau [N or N m], u_T = s v~ [N] and the predicted toe forces of
         the ground f = f_0 - lambda_cmd [N]. ``out[0]`` is the status: 0, or nonzero when the
         reference path must run (module docstring).
     """
+    law, body, gains = int(params[0]), params[1:4], params[4:7]
+    m, n_passive = int(params[7]), int(params[8])
+    # explicit loops, no slice assignment or astype: those compile slowly in numba
+    actuated, passive = np.empty(m, np.int64), np.empty(n_passive, np.int64)
+    for i in range(m):
+        actuated[i] = int(params[9 + i])
+    for i in range(n_passive):
+        passive[i] = int(params[9 + m + i])
+    peaks = params[9 + m + n_passive : 9 + 2 * m + n_passive]
+    no_load = params[9 + 2 * m + n_passive : 9 + 3 * m + n_passive]
+    y = np.empty(6)
+    for i in range(3):
+        y[i], y[3 + i] = x[i], xdot[i]
     k = legs.shape[0]
-    n, m = 2 * k, actuated.shape[0]
-    ok = math.isfinite(force[0] + force[1] + gains[2])
+    n = 2 * k
+    ok = math.isfinite(force[0] + force[1] + phi_target)
     for i in range(6):
         ok = ok and math.isfinite(y[i])
     for j in range(k):
@@ -223,7 +254,8 @@ def pointwise_kernel(
     for j in range(k):
         spring = spring or legs[j, 8] != 0.0 or legs[j, 10] != 0.0 or legs[j, 11] != 0.0
     if not spring:
-        passive_f[:] = 0.0  # the reference's zero force without springs or dampers
+        for i in range(n):
+            passive_f[i] = 0.0  # the reference's zero force without springs or dampers
     c = np.empty(n)
     for j in range(k):
         c[2 * j], c[2 * j + 1] = -(toes[j, 1] - y[1]), toes[j, 0] - y[0]  # J (a_j - p)
@@ -234,8 +266,8 @@ def pointwise_kernel(
         out[0] = 3.0
         return
     # u_phi of (15) with grad zeta := e
-    u_phi = gains[0] * (y[2] - gains[2]) + gains[1] * y[5]
-    if gains[3] != 0.0:
+    u_phi = gains[0] * (y[2] - phi_target) + gains[1] * y[5]
+    if gains[2] != 0.0:
         for i in range(n):
             u_phi += c[i] * passive_f[i]
     lam_phi, gen = np.empty(n), np.empty(n)
@@ -258,12 +290,13 @@ def pointwise_kernel(
             a_dag_c[2 * j] = (a[3] * cx - a[1] * cz) / det
             a_dag_c[2 * j + 1] = (a[0] * cz - a[2] * cx) / det
         norm2 = 0.0
-        for i in actuated:
-            norm2 += a_dag_c[i] * a_dag_c[i]
+        for q in range(m):
+            norm2 += a_dag_c[actuated[q]] * a_dag_c[actuated[q]]
         if norm2 < PROP3_MIN_RTOL * max(1.0, c_sq):
             out[0] = 5.0
             return
-        gen[:] = 0.0
+        for i in range(n):
+            gen[i] = 0.0
         for q in range(m):
             tau_phi[q] = a_dag_c[actuated[q]] * (u_phi / norm2)
             gen[actuated[q]] = tau_phi[q]

@@ -44,7 +44,7 @@ from abc import abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -267,20 +267,17 @@ class PointwiseBackend(AnchoringBackend):
         )
         if not self.compiled:
             return
-        self._kernel_args: tuple[Any, ...] = (
-            self.kernel_law,
-            model.kernel_legs,
-            np.array([model.mass, model.inertia, model.gravity]),
-        )
-        self._kernel_tail = (
-            self.actuated.astype(np.int64),
-            self.passive.astype(np.int64),
+        self._kernel_params = kernels.kernel_parameters(
+            self.kernel_law,  # type: ignore[arg-type]
+            (model.mass, model.inertia, model.gravity),
+            (self.kp, self.kd, self.options.compliance_cancellation),
+            self.actuated,
+            self.passive,
             self._peaks,
             self._no_load,
         )
         self._toes_shape = (k, 2)
         self._out_size = kernels.OUT_HEAD + model.m + 4 * k
-        self._cancel = float(self.options.compliance_cancellation)
 
     def single_leg(self, state: HybridState) -> SingleLeg:
         """Scalar geometry of the one stance leg (fast path; inputs validated here)."""
@@ -637,15 +634,15 @@ class PointwiseBackend(AnchoringBackend):
         ):
             return None
         out = np.empty(self._out_size)
-        gains = np.array((self.kp, self.kd, command.phi_target, self._cancel))
         kernel: Callable[..., None] = kernels.pointwise_kernel
         kernel(
-            *self._kernel_args,
-            np.concatenate((x, xdot)),
+            self._kernel_params,
+            self.model.kernel_legs,
+            x,
+            xdot,
             toes,
             force,
-            gains,
-            *self._kernel_tail,
+            command.phi_target,
             out,
         )
         status, u_phi, s, r, exceeded = out[:5].tolist()

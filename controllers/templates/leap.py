@@ -47,6 +47,7 @@ from controllers.interface import (
     TemplateReference,
     TemplateState,
 )
+from controllers.templates.leap_kernel import LEAP_OUT, leap_stance_kernel, plan_arrays
 from controllers.templates.leap_planner import (
     PushPlan,
     PushTask,
@@ -56,6 +57,7 @@ from controllers.templates.leap_planner import (
 )
 from controllers.templates.servo import check_margin, hold_leg_pose
 from plants import FloatingTorsoModel, HybridState
+from plants.kernels import compiled
 
 __all__ = ["REPLAN_CLOCK_SLACK", "CFALeap", "ImprovedLeap", "LeapOptions", "PaperLeap"]
 
@@ -396,6 +398,7 @@ class ImprovedLeap(CFALeap):
         self.effort_margin = check_margin("effort_margin", effort_margin)
         self.friction_margin = check_margin("friction_margin", friction_margin)
         self.plan: PushPlan | None = None
+        self._compiled = False  # the compiled stance step (leap_kernel), set at touchdown
         # build the planner once, outside the control loop, for the catalog's layout (a flat
         # torque-speed line, mu > 0); another layout is built at its first touchdown
         _solvers(False, False)
@@ -418,6 +421,7 @@ class ImprovedLeap(CFALeap):
         )
         self.inertia, self.kappa = model.inertia, model.kappa
         self.pushing = self.final = False
+        self._compiled = compiled()
         self._plan(state, ts, None)
 
     def _plan(self, state: HybridState, ts: TemplateState, guess: np.ndarray | None) -> PushPlan:
@@ -427,6 +431,12 @@ class ImprovedLeap(CFALeap):
         s0 = np.array([ts.rho_phys, ts.rho_dot_phys, ts.psi_phys, ts.ell, e, float(state.xdot[2])])
         plan = plan_push(s0, self.task, guess)
         self.plan, self.t_plan = plan, state.t
+        if self._compiled:
+            self._plan_table, self._plan_speeds = plan_arrays(plan)
+            timing = (plan.duration, plan.switch_time, self.half_period)
+            body = (self._mass, self._gravity, self.inertia)
+            gains = (self.k_v, self.rho_lo, self.kd, self.kp, self.phi_target)
+            self._leap_params = np.array([*timing, *gains[:2], *body, *gains[2:]])
         self._plan_diagnostics = {
             "psi_p": plan.psi_switch,
             "rhodot_p": plan.liftoff_radial_speed,
@@ -473,6 +483,33 @@ class ImprovedLeap(CFALeap):
     ) -> TemplateCommand:
         plan = self._current_plan(state, ts)
         t = state.t - self.t_plan
+        psi = ts.psi_phys
+        if self._compiled:
+            out = np.empty(LEAP_OUT)
+            flags = (float(self.pushing), float(self.final), REPLAN_CLOCK_SLACK)
+            inputs = np.array((t, ts.rho_phys, ts.rho_dot_phys, psi, *flags))
+            leap_stance_kernel(self._plan_table, self._plan_speeds, self._leap_params, inputs, out)
+            u_c, u_plan, phi_ref, pushing, released, final = out.tolist()
+            self.pushing, self.final, release = pushing != 0.0, final != 0.0, released != 0.0
+        else:
+            u_c, u_plan, phi_ref, release = self._radial_law(plan, t, ts)
+        return self._command(
+            pushing=self.pushing,
+            release=release,
+            force=np.array([u_c * math.cos(psi), u_c * math.sin(psi)]),  # along p - a
+            u_c=u_c,
+            chi=1.0 if self.pushing else 0.0,
+            phi_ref=phi_ref,
+            rollout=self._rollout_function(plan, t) if reference else None,
+            diagnostics={**self._plan_diagnostics, "u_c_plan": u_plan, "phi_reference": phi_ref},
+        )
+
+    def _radial_law(
+        self, plan: PushPlan, t: float, ts: TemplateState
+    ) -> tuple[float, float, float, bool]:
+        """(u_c [N], u_plan [N], phi_ref [rad], release) at time ``t`` of the plan (class
+        docstring; the readable reference of
+        :func:`~controllers.templates.leap_kernel.leap_stance_kernel`)."""
         if not self.pushing and t >= plan.switch_time - REPLAN_CLOCK_SLACK:
             self.pushing = True
         rho, rhodot, psi = ts.rho_phys, ts.rho_dot_phys, ts.psi_phys
@@ -489,17 +526,7 @@ class ImprovedLeap(CFALeap):
                 psi
             )
             self.final = True
-        phi_ref = self._pitch_reference(plan, t)
-        return self._command(
-            pushing=self.pushing,
-            release=release,
-            force=np.array([u_c * math.cos(psi), u_c * math.sin(psi)]),  # along p - a
-            u_c=u_c,
-            chi=1.0 if self.pushing else 0.0,
-            phi_ref=phi_ref,
-            rollout=self._rollout_function(plan, t) if reference else None,
-            diagnostics={**self._plan_diagnostics, "u_c_plan": u_plan, "phi_reference": phi_ref},
-        )
+        return u_c, u_plan, self._pitch_reference(plan, t), release
 
     def _rollout_function(self, plan: PushPlan, t0: float) -> Rollout:
         """The template's own rollout from the body state: the planner's reduced dynamics

@@ -1,0 +1,166 @@
+"""What ``python -m study bench`` reports about the compiled paths besides their timings.
+
+* :func:`jit_compile_times`: the first call of every kernel (``plants.kernels``,
+  ``controllers.anchoring.kernels``, ``controllers.templates.leap_kernel``) in a fresh
+  process, with an empty numba cache (``cold``: JIT compilation) and again with the cache
+  that run left on disk (``warm``: loading the machine code), import time apart.
+* :func:`operation_counts`: floating-point operations of one control step, counted by hand
+  from the kernels' source (:data:`KERNEL_COUNTS`, line by line: every +, -, *, / on floats,
+  sqrt and hypot, the transcendental calls, comparisons; integer index arithmetic and sign
+  flips not counted), and from them an estimate for the paper's 180 MHz Cortex-M4 under the
+  stated :data:`CORTEX_M4` cycle costs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from typing import Any
+
+import numpy as np
+
+__all__ = ["CORTEX_M4", "KERNEL_COUNTS", "first_calls", "jit_compile_times", "operation_counts"]
+
+#: Operations of one kernel call, by hand from the source: add (+ and -), mul, div, sqrt
+#: (hypot counted as 2 mul, 1 add, 1 sqrt), trig (sin, cos, atan2), cmp (comparisons and
+#: finiteness tests). ``stance`` is :func:`plants.kernels.stance_kernel` for one RP leg
+#: (the per-leg part: all but one sin/cos pair and the 3 divisions and 1 add of xddot);
+#: the laws are :func:`controllers.anchoring.kernels.pointwise_kernel` without it (one
+#: ``stance`` call inside each) on the flat-limit, unsaturated path.
+KERNEL_COUNTS: dict[str, dict[str, int]] = {
+    "stance_leg": {"add": 28, "mul": 40, "div": 4, "sqrt": 1, "trig": 3, "cmp": 6},
+    "stance_body": {"add": 1, "mul": 0, "div": 3, "sqrt": 0, "trig": 2, "cmp": 0},
+    "decoupled_1leg": {"add": 22, "mul": 33, "div": 4, "sqrt": 1, "trig": 0, "cmp": 21},
+    "feedback_linearizing_1leg": {"add": 28, "mul": 44, "div": 8, "sqrt": 1, "trig": 0, "cmp": 23},
+    "decoupled_2leg": {"add": 50, "mul": 63, "div": 7, "sqrt": 0, "trig": 0, "cmp": 30},
+    # leap_stance_kernel without its Horner evaluations (4 of them, W mul + W add each)
+    "leap_step": {"add": 12, "mul": 9, "div": 6, "sqrt": 0, "trig": 0, "cmp": 16},
+}
+
+#: Cycle costs assumed for the 180 MHz Cortex-M4F of the paper: its FPv4-SP FPU does single
+#: precision only (add/mul 1 cycle, VDIV and VSQRT 14, a libm sinf/cosf/atan2f ~60,
+#: a compare-and-branch ~3); double precision runs in software (the run-time library's
+#: __aeabi_dadd/dmul ~60 cycles, ddiv ~250, sqrt ~500, sin/cos/atan2 ~2000). Loads, stores
+#: and calls are accounted for by ``overhead`` x the arithmetic (operands from on-chip SRAM,
+#: 0 wait states).
+CORTEX_M4: dict[str, Any] = {
+    "clock_hz": 180e6,
+    "single": {"add": 1, "mul": 1, "div": 14, "sqrt": 14, "trig": 60, "cmp": 3},
+    "double_software": {"add": 60, "mul": 60, "div": 250, "sqrt": 500, "trig": 2000, "cmp": 10},
+    "overhead": 2.0,
+}
+
+
+def _total(*parts: dict[str, int]) -> dict[str, int]:
+    keys = KERNEL_COUNTS["stance_leg"].keys()
+    return {k: sum(p[k] for p in parts) for k in keys}
+
+
+def operation_counts(horner_width: int) -> dict[str, Any]:
+    """Operations per control step (template + anchoring) of the pointwise laws and their
+    Cortex-M4 estimate; ``horner_width`` W is the leap plan's polynomial length."""
+    c = KERNEL_COUNTS
+    horner = {"add": 4 * horner_width, "mul": 4 * horner_width}
+    leap = _total(c["leap_step"], {**dict.fromkeys(c["leap_step"], 0), **horner})
+    one = _total(c["stance_leg"], c["stance_body"])
+    two = _total(c["stance_leg"], c["stance_leg"], c["stance_body"])
+    laws = {
+        "decoupled (1 leg) + improved leap": _total(one, c["decoupled_1leg"], leap),
+        "feedback_linearizing (1 leg) + improved leap": _total(
+            one, c["feedback_linearizing_1leg"], leap
+        ),
+        "decoupled (2 legs, anchoring only)": _total(two, c["decoupled_2leg"]),
+    }
+    m4 = CORTEX_M4
+    out: dict[str, Any] = {
+        "method": "counted by hand from the kernels' source (study.bench_compiled)",
+        "assumptions": {k: v for k, v in m4.items()},
+        "steps": {},
+    }
+    for name, ops in laws.items():
+        row: dict[str, Any] = {"operations": ops, "flops": sum(ops.values())}
+        for precision in ("single", "double_software"):
+            cycles = m4["overhead"] * sum(ops[k] * m4[precision][k] for k in ops)
+            row[f"cortex_m4_{precision}_us"] = cycles / m4["clock_hz"] * 1e6
+        out["steps"][name] = row
+    return out
+
+
+def first_calls() -> dict[str, float]:
+    """Wall time [s] of the first call of each kernel in this process, on the argument types
+    of the 1 kHz loop (prints nothing; :func:`jit_compile_times` runs it in a subprocess)."""
+    import time
+
+    from controllers.anchoring import kernels as anchoring
+    from controllers.templates.leap_kernel import LEAP_OUT, leap_stance_kernel
+    from plants import kernels
+
+    legs = np.array([[0.0, 0, 0, 0, 0.0, -0.05, 0, 1, 0, 0.3, 0, 0]])
+    body = np.array([3.0, 0.03, 9.81])
+    x, xdot, toes = np.array([0.0, 0.3, 0.0]), np.zeros(3), np.array([[0.05, 0.0]])
+    y, tau = np.concatenate((x, xdot)), np.zeros(2)
+    params = anchoring.kernel_parameters(
+        anchoring.DECOUPLED,
+        (3.0, 0.03, 9.81),
+        (50.0, 2.0, True),
+        np.array([0, 1]),
+        np.array([], dtype=int),
+        np.array([150.0, 12.0]),
+        np.array([np.inf, np.inf]),
+    )
+    calls = {
+        "plants.stance_kernel": lambda: kernels.stance_kernel(
+            legs, body, y, toes, tau, np.empty(13)
+        ),
+        "plants.rk4_kernel": lambda: kernels.rk4_kernel(
+            legs, body, y, toes, tau, 1e-3, np.empty(6), np.empty(13)
+        ),
+        "anchoring.pointwise_kernel": lambda: anchoring.pointwise_kernel(
+            params, legs, x, xdot, toes, np.array([0.0, 30.0]), 0.0, np.empty(12)
+        ),
+        "templates.leap_stance_kernel": lambda: leap_stance_kernel(
+            np.zeros((4, 8)), np.zeros(21), np.ones(11), np.zeros(7), np.empty(LEAP_OUT)
+        ),
+    }
+    out = {}
+    for name, call in calls.items():
+        t0 = time.perf_counter()
+        call()
+        out[name] = time.perf_counter() - t0
+    return out
+
+
+def _first_calls_in_subprocess(cache_dir: str) -> dict[str, float]:
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir, "ANCHORING_COMPILED": "1"}
+    code = (
+        "import json; from study.bench_compiled import first_calls; "
+        "print(json.dumps(first_calls()))"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
+def jit_compile_times() -> dict[str, Any]:
+    """First calls of every kernel in a fresh process, cold (empty numba cache) and warm (the
+    cache the cold run wrote) [s], per kernel and in total."""
+    from plants.kernels import HAVE_NUMBA, NOTE
+
+    if not HAVE_NUMBA:
+        return {"note": NOTE}
+    with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
+        cold = _first_calls_in_subprocess(cache)
+        warm = _first_calls_in_subprocess(cache)
+    return {
+        "cold_s": cold,
+        "warm_s": warm,
+        "cold_total_s": sum(cold.values()),
+        "warm_total_s": sum(warm.values()),
+        "note": "first call of each kernel in a fresh process; cold: empty NUMBA_CACHE_DIR "
+        "(JIT compilation), warm: the cache the cold run wrote (numba's default cache lives "
+        "in __pycache__ next to the modules)",
+    }
