@@ -11,6 +11,9 @@ the loop's sensitivity over 0.5 s: TRIAL_ATOL = 1e-10 [m, rad and per s].
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import replace
@@ -182,6 +185,32 @@ def test_pointwise_kernel_equals_python(backend, name, legs):
     assert compiled_steps >= SAMPLES // 8
 
 
+@pytest.mark.parametrize("name", ["offset_hip_monoped", "sagittal_biped"])
+def test_traction_qp_build_kernel_equals_python(name):
+    """The one-leg traction QP's problem data (f, A) and its step, compiled vs Python."""
+    pytest.importorskip("daqp")
+    rng = np.random.default_rng(RNG_SEED + 3)
+    for _ in range(SAMPLES // 4):
+        model = getattr(plants, name)(no_load_speed=(3.0, 20.0))
+        state = random_state(model, (0,), rng)
+        task = AnchoringTask((0,), 1e-3, tuple(rng.uniform([0.0, 0.0], [400.0, 20.0])))
+        cmd = command(rng, "CFA")
+        backends = {}
+        for flag in (False, True):
+            with switch(flag):
+                b = make_backend("traction_qp", solver="daqp")
+                b.reset(model, task)
+                assert b.compiled_build is flag
+                backends[flag] = (b, b.compute(state.t, state, cmd))
+        (ref, want), (fast, got) = backends[False], backends[True]
+        close(fast.f, ref.f, "f")
+        close(fast.A, ref.A, "A")
+        assert fast._build_compiled(state, cmd) is not None  # the kernel, no deferral
+        assert (got.status, got.fallback) == (want.status, want.fallback)
+        close(got.tau, want.tau, "tau")
+        close(got.toe_forces, want.toe_forces, "toe_forces")
+
+
 def test_pointwise_kernel_defers_on_bad_input():
     """A non-finite target goes to the reference path, which names it."""
     model = plants.offset_hip_monoped()
@@ -221,3 +250,20 @@ def test_whole_trial_compiled_equals_python(scenario, backend):
     assert_allclose(got.xdot, want.xdot, rtol=0, atol=TRIAL_ATOL)
     force_scale = max(1.0, float(np.abs(want.toe_forces).max()))
     assert_allclose(got.toe_forces, want.toe_forces, rtol=0, atol=TRIAL_ATOL * force_scale)
+
+
+def test_switch_off_by_environment():
+    """ANCHORING_COMPILED=0 selects the Python paths and says so in the note."""
+    code = "from plants import kernels; print(kernels.compiled(), kernels.NOTE)"
+    env = {**os.environ, "ANCHORING_COMPILED": "0"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    ).stdout
+    assert out.startswith("False") and "ANCHORING_COMPILED=0" in out
+
+
+def test_use_compiled_returns_previous_setting():
+    with switch(False):
+        assert not kernels.compiled()
+        assert kernels.use_compiled(True) is False
+        assert kernels.compiled()

@@ -35,7 +35,7 @@ from controllers.tolerances import (
     PROP3_MIN_RTOL,
     SATURATION_BACKOFF,
 )
-from plants.kernels import njit, stance_kernel
+from plants.kernels import REGULAR_TOL, leg_jacobian, leg_joints, njit, stance_kernel
 from plants.model import C_PHI_MIN_SQ
 
 __all__ = [
@@ -45,6 +45,7 @@ __all__ = [
     "kernel_parameters",
     "kernel_structure",
     "pointwise_kernel",
+    "traction_build_kernel",
 ]
 
 #: ``law`` codes of :func:`pointwise_kernel`.
@@ -329,3 +330,68 @@ def pointwise_kernel(
     for i in range(n):
         out[o + i] = s * v[i]
         out[o + n + i] = passive_f[i] - (s * v[i] + r * lam_phi[i])
+
+
+@njit
+def traction_build_kernel(
+    legs: np.ndarray,
+    x: np.ndarray,
+    xdot: np.ndarray,
+    toes: np.ndarray,
+    force: np.ndarray,
+    phi_target: float,
+    params: np.ndarray,
+    limit_joints: np.ndarray,
+    f: np.ndarray,
+    a: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """The one-leg traction QP's per-step problem data (``TractionQPBackend._compute_single``,
+    the reference): the leg's geometry (``PointwiseBackend.single_leg``), u_phi^des of (15)
+    and the entries of f and A that move, written in place.
+
+    ``params`` = (k_p, k_d, 2 Q_phi, 2 Q_v, friction rows 0/1, mu_c, first friction row,
+    first effort row); ``limit_joints`` the joints (0 or 1) of the limited
+    actuators. ``out`` receives (status, rx, rz, |c_phi|^2, a00, a01, a10, a11, u_phi^des):
+    status 0, or nonzero when the reference path must run (non-finite input, a singular
+    leg, |c_phi| ~ 0).
+    """
+    p = legs[0]
+    px, pz, phi, w = x[0], x[1], x[2], xdot[2]
+    ax, az = toes[0, 0], toes[0, 1]
+    fx, fz, phi_t = force[0], force[1], phi_target
+    if not math.isfinite(px + pz + phi + xdot[0] + xdot[1] + w + ax + az + fx + fz + phi_t):
+        out[0] = 1.0
+        return
+    rx, rz = ax - px, az - pz  # a - p
+    c, s = math.cos(phi), math.sin(phi)
+    t0, t1, margin = leg_joints(p, c * rx + s * rz - p[4], -s * rx + c * rz - p[5])
+    c_sq = rx * rx + rz * rz
+    if not margin > REGULAR_TOL or c_sq < C_PHI_MIN_SQ:
+        out[0] = 2.0
+        return
+    d00, d01, d10, d11 = leg_jacobian(p, t0, t1)
+    a00, a01 = c * d00 - s * d10, c * d01 - s * d11
+    a10, a11 = s * d00 + c * d10, s * d01 + c * d11
+    u_des = params[0] * (phi - phi_t) + params[1] * w
+    f[0] = -params[2] * u_des
+    f[1] = params[3] * fx
+    f[2] = params[3] * fz
+    cx, cz = -rz, rx  # c = J (a - p)
+    a[0, 1] = cx
+    a[0, 2] = cz
+    ux, uz = cx / c_sq, cz / c_sq
+    if params[4] != 0.0:
+        mu, r = params[5], int(params[6])
+        a[r, 0] = mu * uz - ux
+        a[r + 1, 0] = ux + mu * uz
+        if mu == 0:
+            a[r + 2, 0] = uz
+    row = int(params[7])
+    for i in range(limit_joints.shape[0]):
+        col0, col1 = (a00, a10) if limit_joints[i] == 0 else (a01, a11)  # world Jacobian columns
+        a[row + i, 0] = col0 * ux + col1 * uz
+        a[row + i, 1] = col0
+        a[row + i, 2] = col1
+    out[0], out[1], out[2], out[3] = 0.0, rx, rz, c_sq
+    out[4], out[5], out[6], out[7], out[8] = a00, a01, a10, a11, u_des

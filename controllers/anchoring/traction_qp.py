@@ -43,12 +43,19 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.anchoring import kernels
 from controllers.anchoring.limits import StanceLimits, check_friction_margin
-from controllers.anchoring.pointwise import PointwiseBackend, PointwiseOptions, StanceGeometry
+from controllers.anchoring.pointwise import (
+    PointwiseBackend,
+    PointwiseOptions,
+    SingleLeg,
+    StanceGeometry,
+)
 from controllers.errors import (
     ControllerError,
     UnknownSolver,
@@ -69,6 +76,7 @@ from controllers.interface import (
 from controllers.solvers import QPSolution, QPSolver, make_solver, solver_class
 from controllers.tolerances import ACTIVE_ROW_ATOL, FRICTION_MARGIN
 from plants import FloatingTorsoModel, HybridState
+from plants.kernels import compiled
 
 __all__ = ["SOLVERS", "TractionQPBackend", "TractionQPOptions"]
 
@@ -174,6 +182,12 @@ class TractionQPBackend(PointwiseBackend):
         self._constant_rows(k)
         self.f = np.zeros(self.nv)
         self.solver: QPSolver | None = None  # set up on the first compute (needs real data)
+        # the one-leg problem data in one kernel call (controllers.anchoring.kernels)
+        self.compiled_build = self.fast and compiled() and self.model.kernel_legs is not None
+        weights = (2 * self.q_phi, 2 * self.q_v)
+        rows = (float(self.use_friction), self.mu, float(self.fric_row), float(self.tau_row))
+        self._build_params = np.array((self.kp, self.kd, *weights, *rows))
+        self._limit_joints = self.limit_joints.astype(np.int64)
         nnz_h = int(np.count_nonzero(np.triu(self.H)))
         self.size = ProblemSize(
             variables=self.nv,
@@ -400,11 +414,12 @@ class TractionQPBackend(PointwiseBackend):
         build = time.perf_counter() - start
         return build, solver.solve()
 
-    def _compute_single(
-        self, start: float, state: HybridState, command: TemplateCommand
-    ) -> ControlResult:
-        """One fully actuated leg without springs: only f and the c_phi / friction / effort
-        rows of A change, written in place as scalars (same problem as :meth:`_assemble`)."""
+    def _build_single(
+        self, state: HybridState, command: TemplateCommand
+    ) -> tuple[SingleLeg, float]:
+        """The one-leg geometry and u_phi^des, with f and the c_phi / friction / effort rows
+        of A written in place as scalars (same problem as :meth:`_assemble`; the reference of
+        :func:`~controllers.anchoring.kernels.traction_build_kernel`)."""
         leg = self.single_leg(state)
         u_des = self.single_pitch_input(command, leg)
         fx, fz = self.template_force(command).tolist()
@@ -431,6 +446,41 @@ class TractionQPBackend(PointwiseBackend):
             a[row, 0] = a0 * ux + a1 * uz
             a[row, 1] = a0
             a[row, 2] = a1
+        return leg, u_des
+
+    def _build_compiled(
+        self, state: HybridState, command: TemplateCommand
+    ) -> tuple[SingleLeg, float] | None:
+        """:meth:`_build_single` in one kernel call; None when the reference must run."""
+        force, toes = command.force, state.toes[self._leg_slice]
+        if not (
+            type(force) is np.ndarray
+            and force.dtype == np.float64
+            and force.shape == (2,)
+            and state.x.shape == (3,)
+            and state.xdot.shape == (3,)
+            and toes.shape == (1, 2)
+        ):
+            return None
+        out = np.empty(9)
+        kernel: Callable[..., None] = kernels.traction_build_kernel
+        kernel(
+            self.model.kernel_legs, state.x, state.xdot, toes, force, command.phi_target,
+            self._build_params, self._limit_joints, self.f, self.A, out,
+        )  # fmt: skip
+        status, rx, rz, c_sq, a00, a01, a10, a11, u_des = out.tolist()
+        if status:
+            return None
+        phi, phidot = float(state.x[2]), float(state.xdot[2])
+        return SingleLeg(rx, rz, c_sq, a00, a01, a10, a11, phi, phidot), u_des
+
+    def _compute_single(
+        self, start: float, state: HybridState, command: TemplateCommand
+    ) -> ControlResult:
+        """One fully actuated leg without springs: only f and the c_phi / friction / effort
+        rows of A change, written in place as scalars (same problem as :meth:`_assemble`)."""
+        built = self._build_compiled(state, command) if self.compiled_build else None
+        leg, u_des = built if built is not None else self._build_single(state, command)
         build, sol = self._solve(start, bounds=False)
         fallback = "inaccurate solution used" if sol.status is Status.INACCURATE else ""
         fric = math.nan
@@ -440,7 +490,7 @@ class TractionQPBackend(PointwiseBackend):
             u_phi = vx = vz = 0.0
             fallback = "zero toe force"
         k = u_phi / leg.c_sq
-        lx, lz = cx * k + vx, cz * k + vz
+        lx, lz = -leg.rz * k + vx, leg.rx * k + vz  # c = J (a - p)
         if self.use_friction and fallback != "zero toe force":  # rows F(mu) f <= 0, f = -lambda
             mu, tol = self.mu, -ACTIVE_ROW_ATOL
             fric = float(mu * lz - lx >= tol) + float(lx + mu * lz >= tol)
