@@ -334,27 +334,18 @@ def pointwise_kernel(
 
 @njit
 def traction_build_kernel(
-    legs: np.ndarray,
-    x: np.ndarray,
-    xdot: np.ndarray,
-    toes: np.ndarray,
-    force: np.ndarray,
-    phi_target: float,
-    params: np.ndarray,
-    limit_joints: np.ndarray,
-    f: np.ndarray,
-    a: np.ndarray,
-    out: np.ndarray,
+    legs, x, xdot, toes, force, phi_target: float, params, limit_joints, f, a, out
 ) -> None:
     """The one-leg traction QP's per-step problem data (``TractionQPBackend._compute_single``,
     the reference): the leg's geometry (``PointwiseBackend.single_leg``), u_phi^des of (15)
     and the entries of f and A that move, written in place.
 
-    ``params`` = (k_p, k_d, 2 Q_phi, 2 Q_v, friction rows 0/1, mu_c, first friction row,
-    first effort row); ``limit_joints`` the joints (0 or 1) of the limited
-    actuators. ``out`` receives (status, rx, rz, |c_phi|^2, a00, a01, a10, a11, u_phi^des):
-    status 0, or nonzero when the reference path must run (non-finite input, a singular
-    leg, |c_phi| ~ 0).
+    The inputs are those of :func:`pointwise_kernel` (one leg); ``params`` = (k_p, k_d,
+    2 Q_phi, 2 Q_v, friction rows 0/1, mu_c, first friction row, first effort row);
+    ``f`` and ``a`` the QP's linear term and constraint matrix; ``limit_joints`` the joints
+    (0 or 1) of the limited actuators. ``out`` receives (status, rx, rz, |c_phi|^2, a00,
+    a01, a10, a11, u_phi^des): status 0, or nonzero when the reference path must run
+    (non-finite input, a singular leg, |c_phi| ~ 0).
     """
     p = legs[0]
     px, pz, phi, w = x[0], x[1], x[2], xdot[2]
