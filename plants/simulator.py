@@ -137,6 +137,9 @@ class _ModeSpec:
     actuators: np.ndarray | None
     guards: tuple[Guard, ...]
     kernel: np.ndarray | None
+    #: per guard: its key (witness, leg), and (witness code, leg or index in ``legs``)
+    keys: tuple[tuple[str, int | None], ...] = ()
+    witness_codes: tuple[tuple[int, int], ...] = ()
 
     @classmethod
     def build(
@@ -155,6 +158,10 @@ class _ModeSpec:
         guards.append(Guard("fall", None, "rising", True, "pitch"))
         sub = model.restrict(legs) if legs else None
         kernel = sub.kernel_legs if sub is not None else np.zeros((0, len(kernels.LEG_FIELDS)))
+        codes = tuple(
+            (_WITNESS_CODES[g.witness], legs.index(g.leg) if g.leg in legs else (g.leg or 0))
+            for g in guards
+        )
         return cls(
             contact,
             legs,
@@ -163,7 +170,13 @@ class _ModeSpec:
             model.actuator_slice(legs) if legs else None,
             tuple(guards),
             kernel if kernels.compiled() else None,
+            tuple((g.witness, g.leg) for g in guards),
+            codes,
         )
+
+
+#: Codes of the guard witnesses in :meth:`_Mode.witnesses`.
+_WITNESS_CODES = {"toe_height": 0, "normal_force": 1, "friction_margin": 2, "height": 3, "pitch": 4}
 
 
 class _Mode:
@@ -282,15 +295,14 @@ class _Mode:
             assert stance is not None  # there are stance legs
             forces = stance.toe_forces.tolist()
         out = []
-        for g in self.guards:
-            leg = -1 if g.leg is None else g.leg
-            if g.witness == "toe_height":
-                out.append(float(self.flight_toe(y, leg)[1]) - self.ground)
-            elif g.witness in ("normal_force", "friction_margin"):
-                fx, fz = forces[self.legs.index(leg)]
+        for code, i in self.spec.witness_codes:  # (code, flight leg or index in self.legs)
+            if code == 0:
+                out.append(float(self.flight_toe(y, i)[1]) - self.ground)
+            elif code <= 2:
+                fx, fz = forces[i]
                 lift, slip = contact_witnesses(fx, fz, self.mu, self.weight)
-                out.append(lift if g.witness == "normal_force" else slip)
-            elif g.witness == "height":
+                out.append(lift if code == 1 else slip)
+            elif code == 3:
                 out.append(float(y[1]) - self.fall_height)
             else:
                 out.append(abs(float(y[2])) - self.fall_pitch)
@@ -543,14 +555,15 @@ class _Loop:
         if sol is not None:
             for (fx, fz), j in zip(sol.toe_forces.tolist(), self.mode.legs):
                 self.record.contact_sample(j, fx, fz)
-        for g, wi in zip(self.mode.guards, w):
-            key = (g.witness, g.leg)
+        keys = self.mode.spec.keys
+        for g, key, wi in zip(self.mode.guards, keys, w):
             self.last_w[key] = wi
             if key in self.disarmed and g.clear_of_band(wi):
                 self.disarmed.discard(key)
-        live = {(g.witness, g.leg) for g in self.mode.guards}
-        self.last_w = {k: v for k, v in self.last_w.items() if k in live}
-        self.disarmed &= live
+        if len(self.last_w) != len(keys):  # the mode changed: forget guards no longer live
+            self.last_w = {k: v for k, v in self.last_w.items() if k in keys}
+        if self.disarmed:
+            self.disarmed &= set(keys)
 
     # -------------------------------------------------------------- one control period
     def log(
