@@ -233,8 +233,8 @@ def rk4_kernel(legs, body, y, toes, tau, h: float, y1: np.ndarray, out: np.ndarr
     """One classical RK4 step of length h [s] from y under the held ``tau`` into ``y1``
     (as ``_Mode.rk4``; no legs: flight), then :func:`stance_kernel` at ``y1`` into ``out``.
     Returns the status (module docstring)."""
-    k1, k2, k3, k4 = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
-    z = np.empty(6)
+    work = np.empty(30)  # one allocation (numba allocations cost ~0.1 us each)
+    k1, k2, k3, k4, z = work[:6], work[6:12], work[12:18], work[18:24], work[24:]
     status = _rhs(legs, body, y, toes, tau, k1, out)
     for i in range(6):
         z[i] = y[i] + 0.5 * h * k1[i]

@@ -225,19 +225,35 @@ def pointwise_kernel(
     """
     law, body, gains = int(params[0]), params[1:4], params[4:7]
     m, n_passive = int(params[7]), int(params[8])
-    # explicit loops, no slice assignment or astype: those compile slowly in numba
-    actuated, passive = np.empty(m, np.int64), np.empty(n_passive, np.int64)
+    k = legs.shape[0]
+    n = 2 * k
+    # one allocation for the indices and one for the float scratch (numba allocations cost
+    # ~0.1 us each, views nothing); explicit loops, no slice assignment or astype (those
+    # compile slowly in numba)
+    idx = np.empty(m + n_passive, np.int64)
+    actuated, passive = idx[:m], idx[m:]
+    work = np.empty(6 + 3 + 10 * k + m + 6 * n + 4 * m)
+    y, geo = work[:6], work[6 : 9 + 10 * k]
+    o = 9 + 10 * k
+    zero_tau, o = work[o : o + m], o + m
+    c, lam_phi, gen, a_dag_c, v, o = (
+        work[o : o + n],
+        work[o + n : o + 2 * n],
+        work[o + 2 * n : o + 3 * n],
+        work[o + 3 * n : o + 4 * n],
+        work[o + 4 * n : o + 5 * n],
+        o + 5 * n,
+    )
+    tau_phi, tau_t = work[o : o + m], work[o + m : o + 2 * m]
+    lower, upper = work[o + 2 * m : o + 3 * m], work[o + 3 * m : o + 4 * m]
     for i in range(m):
         actuated[i] = int(params[9 + i])
     for i in range(n_passive):
         passive[i] = int(params[9 + m + i])
     peaks = params[9 + m + n_passive : 9 + 2 * m + n_passive]
     no_load = params[9 + 2 * m + n_passive : 9 + 3 * m + n_passive]
-    y = np.empty(6)
     for i in range(3):
         y[i], y[3 + i] = x[i], xdot[i]
-    k = legs.shape[0]
-    n = 2 * k
     ok = math.isfinite(force[0] + force[1] + phi_target)
     for i in range(6):
         ok = ok and math.isfinite(y[i])
@@ -246,8 +262,9 @@ def pointwise_kernel(
     if not ok:
         out[0] = 1.0
         return
-    geo = np.empty(3 + 10 * k)
-    if stance_kernel(legs, body, y, toes, np.zeros(m), geo):
+    for q in range(m):
+        zero_tau[q] = 0.0
+    if stance_kernel(legs, body, y, toes, zero_tau, geo):
         out[0] = 2.0
         return
     theta_dot, passive_f, jac = geo[3 + n : 3 + 2 * n], geo[3 + 2 * n : 3 + 3 * n], geo[3 + 3 * n :]
@@ -257,7 +274,6 @@ def pointwise_kernel(
     if not spring:
         for i in range(n):
             passive_f[i] = 0.0  # the reference's zero force without springs or dampers
-    c = np.empty(n)
     for j in range(k):
         c[2 * j], c[2 * j + 1] = -(toes[j, 1] - y[1]), toes[j, 0] - y[0]  # J (a_j - p)
     c_sq = 0.0
@@ -271,8 +287,6 @@ def pointwise_kernel(
     if gains[2] != 0.0:
         for i in range(n):
             u_phi += c[i] * passive_f[i]
-    lam_phi, gen = np.empty(n), np.empty(n)
-    tau_phi, tau_t = np.empty(m), np.empty(m)
     if law == DECOUPLED:
         for i in range(n):
             lam_phi[i] = c[i] * (u_phi / c_sq)  # c_phi^dagger u_phi (14)
@@ -283,7 +297,6 @@ def pointwise_kernel(
             out[0] = 4.0
             return
     else:  # (42): tau_phi = B^T A^dagger c u / |B^T A^dagger c|^2
-        a_dag_c = np.empty(n)
         for j in range(k):
             a = jac[4 * j : 4 * j + 4]
             det = a[0] * a[3] - a[1] * a[2]
@@ -307,7 +320,6 @@ def pointwise_kernel(
             g0, g1 = gen[2 * j], gen[2 * j + 1]
             lam_phi[2 * j] = (a[3] * g0 - a[2] * g1) / det
             lam_phi[2 * j + 1] = (a[0] * g1 - a[1] * g0) / det
-    v = np.empty(n)
     if not _template_input(k, m < n, force[0], force[1], c, c_sq, jac, actuated, v):
         out[0] = 6.0
         return
@@ -319,7 +331,6 @@ def pointwise_kernel(
         return
     # the own model's available efforts at the joint speeds of (2), backed off
     scale = 1.0 - SATURATION_BACKOFF
-    lower, upper = np.empty(m), np.empty(m)
     for q in range(m):
         lo, hi = _available(peaks[q], theta_dot[actuated[q]], no_load[q])
         lower[q], upper[q] = scale * lo, scale * hi
