@@ -6,6 +6,9 @@
   registered backend without a horizon that anchors CFA, with each of its study solvers;
   backends are interleaved state by state so they see the same machine load.
   ``qp.<solver>``: the solver time inside those steps.
+* ``loop.<backend>[.<solver>]``: the same steps inside whole closed-loop trials (one
+  controller between simulator steps, as in a real loop; the interleaved replay keeps ten
+  controllers' code and data competing for the caches).
 * ``mpc.recompute.<form>.<solver>`` (:data:`HORIZON_CASES`): one MPC re-plan at N = 100 in
   the closed loop of ``monoped_leap`` (relinearize at the measured state, condense, update,
   warm-started solve), over the stance; ``mpc.cold.*``: the first re-plan at touchdown, setup
@@ -127,6 +130,32 @@ def _step_benchmarks(passes: int) -> list[Distribution]:
     return out
 
 
+def _loop_benchmarks(runs: int) -> list[Distribution]:
+    """``loop.<backend>[.<solver>]``: the control steps of whole closed-loop trials
+    (``controller_time_s`` of the stance steps after touchdown), one controller between
+    simulator steps as in a real loop, on the default and (``.python``) the reference path."""
+    spec = get_scenario(SCENARIO)
+    model = _stance_states().model
+    cells = [c for c in _pointwise_cells(model) if c[1] in (None, "daqp")]
+    paths = (True, False) if kernels.compiled() else (False,)
+    steps: dict[str, list[float]] = {}
+    for _ in range(runs):
+        for backend, solver in cells:
+            for flag in paths:
+                previous = kernels.use_compiled(flag)
+                try:
+                    tr = spec.run(backend=backend, solver=solver, variant=STEP_VARIANT).trajectory
+                finally:
+                    kernels.use_compiled(previous)
+                stance = np.flatnonzero(tr.contact.any(axis=1))[1:]  # touchdown: reset + plan
+                label = "loop." + ".".join(k for k in (backend, solver) if k)
+                label += PYTHON_SUFFIX if flag != paths[0] else ""
+                steps.setdefault(label, []).extend(
+                    tr.diagnostics["controller_time_s"][stance].tolist()
+                )
+    return [Distribution.of(k, np.array(v)) for k, v in steps.items()]
+
+
 def _horizon_benchmarks(runs: int) -> list[Distribution]:
     spec = get_scenario(SCENARIO)
     recompute: dict[str, list[float]] = {}
@@ -177,6 +206,7 @@ def run_benchmarks(repeats: int = 2000, quick: bool = False) -> dict[str, Any]:
     passes, runs, stance = (1, 1, 3) if quick else (6, 5, 20)
     results = _plant_benchmarks(repeats if not quick else 200, stance)
     results += _step_benchmarks(passes)
+    results += _loop_benchmarks(runs)
     results += _horizon_benchmarks(runs)
     base = next(r for r in results if r.name == f"step.{REFERENCE}").median_us
     medians = {r.name: r.median_us for r in results}
