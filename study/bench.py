@@ -273,7 +273,7 @@ def print_table(payload: dict[str, Any]) -> None:
         print(f"compiled paths off: {comp['note']}")
     for name, step in comp.get("operations", {}).get("steps", {}).items():
         print(
-            f"ops/step {name}: {step['flops']} ({step['operations']}); Cortex-M4 180 MHz est. "
+            f"ops/step {name}: {step['flops']} flops ({step['operations']}); Cortex-M4 est. "
             f"{step['cortex_m4_single_us']:.1f} us single, "
             f"{step['cortex_m4_double_software_us']:.0f} us double (software)"
         )

@@ -4,7 +4,8 @@
   ``controllers.anchoring.kernels``, ``controllers.templates.leap_kernel``) in a fresh
   process, with an empty numba cache (``cold``: JIT compilation) and again with the cache
   that run left on disk (``warm``: loading the machine code), import time apart.
-* :func:`operation_counts`: floating-point operations of one control step, counted by hand
+* :func:`operation_counts`: floating-point operations of one control step (``flops``: add,
+  mul, div, sqrt; the transcendental calls and comparisons apart), counted by hand
   from the kernels' source (:data:`KERNEL_COUNTS`, line by line: every +, -, *, / on floats,
   sqrt and hypot, the transcendental calls, comparisons; integer index arithmetic and sign
   flips not counted), and from them an estimate for the paper's 180 MHz Cortex-M4 under the
@@ -37,7 +38,10 @@ KERNEL_COUNTS: dict[str, dict[str, int]] = {
     "feedback_linearizing_1leg": {"add": 28, "mul": 44, "div": 8, "sqrt": 1, "trig": 0, "cmp": 23},
     "decoupled_2leg": {"add": 50, "mul": 63, "div": 7, "sqrt": 0, "trig": 0, "cmp": 30},
     # leap_stance_kernel without its Horner evaluations (4 of them, W mul + W add each)
-    "leap_step": {"add": 12, "mul": 9, "div": 6, "sqrt": 0, "trig": 0, "cmp": 16},
+    "leap_step": {"add": 13, "mul": 8, "div": 5, "sqrt": 0, "trig": 0, "cmp": 20},
+    # template_state (physical coordinates) and F_T = u_c (cos psi, sin psi) of the leap:
+    # scalar Python, not compiled, counted the same way
+    "template_state": {"add": 10, "mul": 17, "div": 3, "sqrt": 2, "trig": 4, "cmp": 0},
 }
 
 #: Cycle costs assumed for the 180 MHz Cortex-M4F of the paper: its FPv4-SP FPU does single
@@ -64,12 +68,14 @@ def operation_counts(horner_width: int) -> dict[str, Any]:
     Cortex-M4 estimate; ``horner_width`` W is the leap plan's polynomial length."""
     c = KERNEL_COUNTS
     horner = {"add": 4 * horner_width, "mul": 4 * horner_width}
-    leap = _total(c["leap_step"], {**dict.fromkeys(c["leap_step"], 0), **horner})
+    leap = _total(
+        c["leap_step"], c["template_state"], {**dict.fromkeys(c["leap_step"], 0), **horner}
+    )
     one = _total(c["stance_leg"], c["stance_body"])
     two = _total(c["stance_leg"], c["stance_leg"], c["stance_body"])
     laws = {
-        "decoupled (1 leg) + improved leap": _total(one, c["decoupled_1leg"], leap),
-        "feedback_linearizing (1 leg) + improved leap": _total(
+        "decoupled (1 leg) + improved leap template": _total(one, c["decoupled_1leg"], leap),
+        "feedback_linearizing (1 leg) + improved leap template": _total(
             one, c["feedback_linearizing_1leg"], leap
         ),
         "decoupled (2 legs, anchoring only)": _total(two, c["decoupled_2leg"]),
@@ -81,7 +87,8 @@ def operation_counts(horner_width: int) -> dict[str, Any]:
         "steps": {},
     }
     for name, ops in laws.items():
-        row: dict[str, Any] = {"operations": ops, "flops": sum(ops.values())}
+        flops = ops["add"] + ops["mul"] + ops["div"] + ops["sqrt"]
+        row: dict[str, Any] = {"operations": ops, "flops": flops}
         for precision in ("single", "double_software"):
             cycles = m4["overhead"] * sum(ops[k] * m4[precision][k] for k in ops)
             row[f"cortex_m4_{precision}_us"] = cycles / m4["clock_hz"] * 1e6
