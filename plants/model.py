@@ -486,6 +486,10 @@ class FloatingTorsoModel:
     ) -> StanceSolution:
         """Joint state, toe forces and body acceleration of (5)/(11) in one pass.
 
+        With the compiled paths on (:func:`plants.kernels.compiled`) this is one call of
+        :func:`plants.kernels.stance_kernel` (its arrays views of one buffer);
+        :meth:`solve_stance_python` is the reference and raises the errors.
+
         Parameters
         ----------
         x, xdot : ndarray, shape (3,)

@@ -8,7 +8,9 @@ recomputed from inverse kinematics, there is no constraint drift to stabilize. B
 instants the actuation is held (ZOH), so the vector field is smooth on each control period and
 classical fourth-order Runge-Kutta with h = control_period / substeps has global error O(h^4)
 (``tests/test_simulator.py`` measures the order). Flight is ballistic, a quadratic in t that
-RK4 integrates exactly.
+RK4 integrates exactly. With the compiled paths on (:func:`plants.kernels.compiled`) one RK4
+step and (11) at its end are one call of :func:`plants.kernels.rk4_kernel`; the Python
+``_Mode.rk4_python`` is the reference (``tests/test_compiled.py``).
 
 Events
 ------

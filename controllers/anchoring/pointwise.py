@@ -649,8 +649,8 @@ class PointwiseBackend(AnchoringBackend):
         if status:
             return None
         m, head = self.model.m, kernels.OUT_HEAD
-        tau = out[head : head + m]
-        tau = tau if self._single_model else self.full_tau(tau)
+        stance_tau = out[head : head + m]
+        tau = stance_tau if self._single_model else self.full_tau(stance_tau)
         u_t = out[head + m : head + m + 2 * len(self.legs)]
         forces = out[head + m + 2 * len(self.legs) :].reshape(-1, 2)
         if not exceeded:
@@ -658,7 +658,7 @@ class PointwiseBackend(AnchoringBackend):
                 tau, Status.OK, 0.0, 0.0, time.perf_counter() - start, u_phi, u_t, forces,
                 None, 0, "", UNSATURATED,
             )  # fmt: skip
-        sat = Saturation(tau.tolist(), s, r, int(exceeded))
+        sat = Saturation(stance_tau.tolist(), s, r, int(exceeded))
         status_, fallback, extras = self.saturation_report(sat)
         return ControlResult(
             tau, status_, 0.0, 0.0, time.perf_counter() - start, u_phi, u_t, forces,
