@@ -267,3 +267,23 @@ def test_use_compiled_returns_previous_setting():
         assert not kernels.compiled()
         assert kernels.use_compiled(True) is False
         assert kernels.compiled()
+
+
+def test_fa_servo_scale_kernel_equals_python():
+    """The FA servo's per-step scale, compiled vs Python, on random biped double stances
+    with torque-speed lines and random template forces (both branches of the rows)."""
+    from controllers.templates.servo import FAServo
+
+    rng = np.random.default_rng(RNG_SEED + 4)
+    for _ in range(SAMPLES):
+        model = plants.sagittal_biped(no_load_speed=(3.0, 20.0))
+        state = random_state(model, (0, 1), rng)
+        servo = FAServo(target_velocity=(-0.5, 1.75), pitch_gains=(300.0, 10.0))
+        with switch(True):
+            servo.touchdown(model, state, None)  # type: ignore[arg-type]
+        assert servo._compiled
+        support = np.array([0.0, model.mass * model.gravity])
+        push = rng.uniform(-400.0, 400.0, 2)
+        got = servo.servo_scale(state, support, push)
+        want = servo.servo_scale_python(state, support, push)
+        assert abs(got - want) <= STEP_RTOL

@@ -42,6 +42,7 @@ __all__ = [
     "DECOUPLED",
     "FEEDBACK_LINEARIZING",
     "OUT_HEAD",
+    "available",
     "kernel_parameters",
     "kernel_structure",
     "pointwise_kernel",
@@ -100,7 +101,7 @@ def _saturate(template, pitch, lower, upper, tau) -> tuple[float, float, int]:
 
 
 @njit
-def _available(peak: float, speed: float, no_load: float) -> tuple[float, float]:
+def available(peak: float, speed: float, no_load: float) -> tuple[float, float]:
     """:func:`plants.actuators._available`."""
     if math.isinf(no_load) or math.isinf(peak):
         return -peak, peak
@@ -332,7 +333,7 @@ def pointwise_kernel(
     # the own model's available efforts at the joint speeds of (2), backed off
     scale = 1.0 - SATURATION_BACKOFF
     for q in range(m):
-        lo, hi = _available(peaks[q], theta_dot[actuated[q]], no_load[q])
+        lo, hi = available(peaks[q], theta_dot[actuated[q]], no_load[q])
         lower[q], upper[q] = scale * lo, scale * hi
     tau = out[OUT_HEAD : OUT_HEAD + m]
     s, r, exceeded = _saturate(tau_t, tau_phi, lower, upper, tau)

@@ -14,7 +14,9 @@ from controllers.interface import (
     TemplateReference,
     TemplateState,
 )
+from controllers.templates.servo_kernel import servo_scale_kernel
 from plants import FloatingTorsoModel, HybridState, effort_bounds, place_toe
+from plants.kernels import compiled
 
 __all__ = ["FAServo", "PassiveTemplate", "check_margin", "feasible_interval", "hold_leg_pose"]
 
@@ -145,6 +147,7 @@ class FAServo(TemplateController):
         self.effort_margin = check_margin("effort_margin", effort_margin)
         self.friction_margin = check_margin("friction_margin", friction_margin)
         self._legs: list[int] = []
+        self._compiled = False  # the compiled servo scale, set at touchdown
 
     def flight(self, model: FloatingTorsoModel, state: HybridState) -> TemplateCommand:
         joints = np.array([[self.flight_length, 0.0]] * model.k)
@@ -167,10 +170,31 @@ class FAServo(TemplateController):
         self._zero = np.zeros(sub.m)
         self._balance = np.vstack((np.tile(np.eye(2), k), np.zeros(2 * k)))
         self._select = np.eye(3)[:, :2]
+        # the compiled servo scale (servo_kernel): fully actuated stance legs with a kernel
+        self._compiled = compiled() and sub.kernel_legs is not None and sub.m == sub.n
+        limits = np.column_stack((sub.effort_limits, sub.no_load_speeds)).ravel()
+        gains = (self.kp, self.kd, self.phi_target, 1.0 - self.effort_margin, mu)
+        self._kernel_params = np.array([*gains, *limits])
 
     def servo_scale(self, state: HybridState, support: np.ndarray, servo: np.ndarray) -> float:
         """The largest feasible sigma in [0, 1] for F_T = support + sigma servo [N] (class
-        docstring), from the stance legs' model kept at :meth:`touchdown`."""
+        docstring), from the stance legs' model kept at :meth:`touchdown`; one call of
+        :func:`~controllers.templates.servo_kernel.servo_scale_kernel` when compiled."""
+        if self._compiled:
+            sub, out = self._sub, np.empty(2)
+            toes = state.toes[self._legs]
+            servo_scale_kernel(
+                sub.kernel_legs, sub._body, state.x, state.xdot, toes, support, servo,
+                self._kernel_params, out,
+            )  # fmt: skip
+            if not out[0]:
+                return float(out[1])
+        return self.servo_scale_python(state, support, servo)
+
+    def servo_scale_python(
+        self, state: HybridState, support: np.ndarray, servo: np.ndarray
+    ) -> float:
+        """:meth:`servo_scale` in Python (the readable reference of the kernel)."""
         sub, toes = self._sub, state.toes[self._legs]
         sol = sub.solve_stance(state.x, state.xdot, toes, self._zero)
         rel = toes - state.x[:2]
