@@ -1,7 +1,8 @@
 """What ``python -m study bench`` reports about the compiled paths besides their timings.
 
 * :func:`jit_compile_times`: the first call of every kernel (``plants.kernels``,
-  ``controllers.anchoring.kernels``, ``controllers.templates.leap_kernel``) in a fresh
+  ``controllers.anchoring.kernels``, ``controllers.templates.leap_kernel`` and
+  ``servo_kernel``) in a fresh
   process, with an empty numba cache (``cold``: JIT compilation) and again with the cache
   that run left on disk (``warm``: loading the machine code), import time apart.
 * :func:`operation_counts`: floating-point operations of one control step (``flops``: add,
@@ -103,6 +104,7 @@ def first_calls() -> dict[str, float]:
 
     from controllers.anchoring import kernels as anchoring
     from controllers.templates.leap_kernel import LEAP_OUT, leap_stance_kernel
+    from controllers.templates.servo_kernel import servo_scale_kernel
     from plants import kernels
 
     legs = np.array([[0.0, 0, 0, 0, 0.0, -0.05, 0, 1, 0, 0.3, 0, 0]])
@@ -130,6 +132,30 @@ def first_calls() -> dict[str, float]:
         ),
         "templates.leap_stance_kernel": lambda: leap_stance_kernel(
             np.zeros((4, 8)), np.zeros(21), np.ones(11), np.zeros(7), np.empty(LEAP_OUT)
+        ),
+        "templates.servo_scale_kernel": lambda: servo_scale_kernel(
+            np.vstack((legs, legs)),
+            body,
+            x,
+            xdot,
+            np.array([[0.05, 0.0], [-0.05, 0.0]]),
+            np.array([0.0, 30.0]),
+            np.array([1.0, 1.0]),
+            np.ones(9),
+            np.empty(2),
+        ),
+        "anchoring.traction_build_kernel": lambda: anchoring.traction_build_kernel(
+            legs,
+            x,
+            xdot,
+            toes,
+            np.array([0.0, 30.0]),
+            0.0,
+            np.ones(8),
+            np.array([0, 1]),
+            np.zeros(3),
+            np.zeros((5, 3)),
+            np.empty(9),
         ),
     }
     out = {}
