@@ -8,7 +8,9 @@ recomputed from inverse kinematics, there is no constraint drift to stabilize. B
 instants the actuation is held (ZOH), so the vector field is smooth on each control period and
 classical fourth-order Runge-Kutta with h = control_period / substeps has global error O(h^4)
 (``tests/test_simulator.py`` measures the order). Flight is ballistic, a quadratic in t that
-RK4 integrates exactly.
+RK4 integrates exactly. With the compiled paths on (:func:`plants.kernels.compiled`) one RK4
+step and (11) at its end are one call of :func:`plants.kernels.rk4_kernel`; the Python
+``_Mode.rk4_python`` is the reference (``tests/test_compiled.py``).
 
 Events
 ------
@@ -35,6 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from common.errors import ParameterError, check_array, check_range
+from plants import kernels
 from plants.actuators import effort_bounds, saturate
 from plants.contact import ContactModel, Guard, contact_witnesses
 from plants.errors import PlantError, SingularConfiguration
@@ -135,6 +138,10 @@ class _ModeSpec:
     sub: FloatingTorsoModel | None
     actuators: np.ndarray | None
     guards: tuple[Guard, ...]
+    kernel: np.ndarray | None
+    #: per guard: its key (witness, leg), and (witness code, leg or index in ``legs``)
+    keys: tuple[tuple[str, int | None], ...] = ()
+    witness_codes: tuple[tuple[int, int], ...] = ()
 
     @classmethod
     def build(
@@ -151,14 +158,27 @@ class _ModeSpec:
             guards.append(Guard(slip, j, "falling", unilateral, "friction_margin", force_band))
         guards.append(Guard("fall", None, "falling", True, "height"))
         guards.append(Guard("fall", None, "rising", True, "pitch"))
+        sub = model.restrict(legs) if legs else None
+        kernel = sub.kernel_legs if sub is not None else np.zeros((0, len(kernels.LEG_FIELDS)))
+        codes = tuple(
+            (_WITNESS_CODES[g.witness], legs.index(g.leg) if g.leg in legs else (g.leg or 0))
+            for g in guards
+        )
         return cls(
             contact,
             legs,
             flight,
-            model.restrict(legs) if legs else None,
+            sub,
             model.actuator_slice(legs) if legs else None,
             tuple(guards),
+            kernel if kernels.compiled() else None,
+            tuple((g.witness, g.leg) for g in guards),
+            codes,
         )
+
+
+#: Codes of the guard witnesses in :meth:`_Mode.witnesses`.
+_WITNESS_CODES = {"toe_height": 0, "normal_force": 1, "friction_margin": 2, "height": 3, "pitch": 4}
 
 
 class _Mode:
@@ -184,6 +204,10 @@ class _Mode:
         self.fall_height = options.fall_height
         self.fall_pitch = options.fall_pitch
         self.gravity = model.gravity
+        # the compiled path (plants.kernels): the stance legs' table (empty in flight)
+        self.kernel = spec.kernel
+        self.body = model._body
+        self.out_size = 3 + 10 * len(self.legs)
         # toe positions of flight legs in the body frame (hip offset + commanded pose)
         self.flight_body = {
             j: np.asarray(model.legs[j].hip_offset)
@@ -197,6 +221,31 @@ class _Mode:
             return None
         return self.sub.solve_stance(y[:3], y[3:], self.sub_toes, self.sub_tau, checked=True)
 
+    def step(self, y: np.ndarray, h: float) -> tuple[np.ndarray, StanceSolution | None]:
+        """:meth:`rk4` from ``y`` over ``h`` [s] and :meth:`solve` at its end, in one call of
+        :func:`plants.kernels.rk4_kernel` when the compiled path is on."""
+        if self.kernel is not None:
+            y1, out = np.empty(6), np.empty(self.out_size)
+            if not kernels.rk4_kernel(
+                self.kernel, self.body, y, self.sub_toes, self.sub_tau, h, y1, out
+            ):
+                sol = None if self.sub is None else self.sub._stance_solution(out, True)
+                return y1, sol
+        y1 = self.rk4_python(y, h)
+        if not all(map(math.isfinite, y1.tolist())):
+            return y1, None  # the caller ends the trial (no solution at a non-finite state)
+        return y1, self.solve(y1)
+
+    def rk4(self, y: np.ndarray, h: float) -> np.ndarray:
+        """One RK4 step of length ``h`` [s] from ``y`` (the compiled kernel when on)."""
+        if self.kernel is not None:
+            y1, out = np.empty(6), np.empty(self.out_size)
+            if not kernels.rk4_kernel(
+                self.kernel, self.body, y, self.sub_toes, self.sub_tau, h, y1, out
+            ):
+                return y1
+        return self.rk4_python(y, h)
+
     def rhs(self, y: np.ndarray) -> np.ndarray:
         out = np.empty(6)
         out[:3] = y[3:]
@@ -208,7 +257,8 @@ class _Mode:
             )
         return out
 
-    def rk4(self, y: np.ndarray, h: float) -> np.ndarray:
+    def rk4_python(self, y: np.ndarray, h: float) -> np.ndarray:
+        """Classical RK4 in Python (the reference of :func:`plants.kernels.rk4_kernel`)."""
         k1 = self.rhs(y)
         k2 = self.rhs(y + 0.5 * h * k1)
         k3 = self.rhs(y + 0.5 * h * k2)
@@ -247,15 +297,14 @@ class _Mode:
             assert stance is not None  # there are stance legs
             forces = stance.toe_forces.tolist()
         out = []
-        for g in self.guards:
-            leg = -1 if g.leg is None else g.leg
-            if g.witness == "toe_height":
-                out.append(float(self.flight_toe(y, leg)[1]) - self.ground)
-            elif g.witness in ("normal_force", "friction_margin"):
-                fx, fz = forces[self.legs.index(leg)]
+        for code, i in self.spec.witness_codes:  # (code, flight leg or index in self.legs)
+            if code == 0:
+                out.append(float(self.flight_toe(y, i)[1]) - self.ground)
+            elif code <= 2:
+                fx, fz = forces[i]
                 lift, slip = contact_witnesses(fx, fz, self.mu, self.weight)
-                out.append(lift if g.witness == "normal_force" else slip)
-            elif g.witness == "height":
+                out.append(lift if code == 1 else slip)
+            elif code == 3:
                 out.append(float(y[1]) - self.fall_height)
             else:
                 out.append(abs(float(y[2])) - self.fall_pitch)
@@ -387,6 +436,12 @@ class _Loop:
         self.last_w: dict[tuple[str, int | None], float] = {}
         self.disarmed: set[tuple[str, int | None]] = set()
         self.specs: dict[tuple[bool, ...], _ModeSpec] = {}
+        peaks, no_load = model.effort_limits, model.no_load_speeds
+        self.flat_limits = (
+            None
+            if np.any(np.isfinite(peaks) & np.isfinite(no_load))
+            else effort_bounds(peaks, no_load, np.zeros(model.m))
+        )
 
     def hybrid_state(self) -> HybridState:
         """A copy of the current hybrid state (what a controller is shown)."""
@@ -424,6 +479,9 @@ class _Loop:
         Joint speeds are those of this instant: stance joints from (2) with the toes fixed,
         flight joints 0 (their efforts move nothing: massless legs).
         """
+        model = self.model
+        if self.flat_limits is not None:  # no finite torque-speed line: speeds do not matter
+            return saturate(tau, self.flat_limits)
         speeds = np.zeros(self.model.m)
         spec = self.spec()
         if spec.sub is not None and spec.actuators is not None:
@@ -431,7 +489,6 @@ class _Loop:
             zero = np.zeros(spec.sub.m)
             sol = spec.sub.solve_stance(self.y[:3], self.y[3:], toes, zero, checked=True)
             speeds[spec.actuators] = sol.theta_dot[spec.sub.actuator_joints]
-        model = self.model
         return saturate(tau, effort_bounds(model.effort_limits, model.no_load_speeds, speeds))
 
     def stance_pose(self, leg: int) -> np.ndarray:
@@ -500,14 +557,15 @@ class _Loop:
         if sol is not None:
             for (fx, fz), j in zip(sol.toe_forces.tolist(), self.mode.legs):
                 self.record.contact_sample(j, fx, fz)
-        for g, wi in zip(self.mode.guards, w):
-            key = (g.witness, g.leg)
+        keys = self.mode.spec.keys
+        for g, key, wi in zip(self.mode.guards, keys, w):
             self.last_w[key] = wi
             if key in self.disarmed and g.clear_of_band(wi):
                 self.disarmed.discard(key)
-        live = {(g.witness, g.leg) for g in self.mode.guards}
-        self.last_w = {k: v for k, v in self.last_w.items() if k in live}
-        self.disarmed &= live
+        if len(self.last_w) != len(keys):  # the mode changed: forget guards no longer live
+            self.last_w = {k: v for k, v in self.last_w.items() if k in keys}
+        if self.disarmed:
+            self.disarmed &= set(keys)
 
     # -------------------------------------------------------------- one control period
     def log(
@@ -571,10 +629,9 @@ class _Loop:
         while t_end - self.t > 1e-12:
             mode = self.mode
             dt = min(h, t_end - self.t)
-            y1 = mode.rk4(self.y, dt)
+            y1, sol1 = mode.step(self.y, dt)
             if not all(map(math.isfinite, y1.tolist())):
                 self.event("invalid_input", None, "the state became non-finite", True)
-            sol1 = mode.solve(y1)
             mode.check_branch(sol, sol1)
             w1 = mode.witnesses(y1, sol1)
             crossed = [
