@@ -132,8 +132,9 @@ def test_bounds_are_drawn_where_recorded_and_said_absent_otherwise(rich_run, com
 def test_optional_inputs_get_their_figures_and_tables(rich_run, compare_run):
     rich = (rich_run / "report.html").read_text()
     plain = (compare_run / "report.html").read_text()
+    # compare writes horizons/<trial>.csv of its MPC rows itself
+    assert 'id="fig-monoped_leap-horizon-improved"' in plain
     for present in (
-        'id="fig-monoped_leap-horizon-improved"',  # horizons/<trial>.csv
         'id="fig-monoped_leap-timing_pass"',  # timing.json
         '<table id="monoped_leap-timing-pass">',
         'id="fig-bench"',  # bench.json

@@ -209,8 +209,12 @@ def test_tables_are_grouped_per_scenario_with_a_toc_and_csv_links(compare_run):
         assert set(df.iloc[:, 0]) == {scenario}
         assert "liftoff_velocity_error [m/s]" in df.columns
         assert "virtual_vs_template_rms_m [m]" in df.columns  # stored unit, not the shown mm
-    for title in (g.title for g in GROUPS.values() if g.title != "Efforts"):
+    # --quick runs no variant with a compute delay: its table is left out like any empty one
+    for title in (
+        g.title for g in GROUPS.values() if g.title not in ("Efforts", "Compute latency")
+    ):
         assert f">{title}</h4>" in html
+    assert ">Compute latency</h4>" not in html
 
 
 def test_text_is_never_smaller_than_10_px():
