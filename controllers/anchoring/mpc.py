@@ -95,6 +95,7 @@ from controllers.anchoring.mpc_model import (
     prepare,
 )
 from controllers.anchoring.mpc_reference import CVXPY, solve_reference
+from controllers.anchoring.mpc_riccati import RICCATI, RiccatiPlanner, stage_problem
 from controllers.errors import (
     ControllerError,
     UnknownSolver,
@@ -158,8 +159,10 @@ LEAP_WEIGHTS = {
 #: The named weight sets of the ``weights`` option.
 WEIGHT_SETS = {"leap": LEAP_WEIGHTS, "paper": PAPER_WEIGHTS}
 
-#: Accepted values of the ``solver`` option: the QP solvers and the cvxpy reference.
-SOLVERS = ("daqp", "osqp", "clarabel", CVXPY.name)
+#: Accepted values of the ``solver`` option: the QP solvers of the condensed QP, the
+#: stage-structured fast path (:mod:`controllers.anchoring.mpc_riccati`) and the cvxpy
+#: reference.
+SOLVERS = ("daqp", "osqp", "clarabel", RICCATI.name, CVXPY.name)
 
 #: Largest horizon N: the condensed H is (3N)^2 doubles in the paper form (72 MB at
 #: N = 1000), the double-integrator condensing keeps an (N^2, 8) coefficient table (64 MB)
@@ -183,6 +186,7 @@ _QP_PATHS = {
     "osqp": 4.0,
     "clarabel": 5.0,
     "cvxpy": 6.0,
+    "riccati": 7.0,
 }
 
 
@@ -209,9 +213,11 @@ class MPCOptions:
     cone : bool
         Fast form in cone coordinates (bound-constrained up to the effort rows); needs
         mu_c > 0.
-    solver : {"daqp", "osqp", "clarabel", "cvxpy"}
-        QP solver; ``cvxpy`` solves the non-condensed problem (states as variables) - slow,
-        the reference in tests (:mod:`controllers.anchoring.mpc_reference`).
+    solver : {"daqp", "osqp", "clarabel", "riccati", "cvxpy"}
+        QP solver; ``riccati`` solves the fast form on its stage structure (a compiled
+        Riccati recursion and active set, :mod:`controllers.anchoring.mpc_riccati`; needs
+        numba, the ``fast`` extra); ``cvxpy`` solves the non-condensed problem (states as
+        variables) - slow, the reference in tests (:mod:`controllers.anchoring.mpc_reference`).
     reference : {"rollout", "constant"}
         Reading of y* (module docstring).
     weights : {"leap", "paper"}
@@ -264,6 +270,11 @@ class MPCOptions:
         check_friction_margin(self.friction_margin)
         check_option_choice("form", self.form, ("fast", "paper"))
         check_option_choice("solver", self.solver, SOLVERS, UnknownSolver)
+        if self.solver == RICCATI.name and self.form != "fast":
+            raise ControllerError(
+                f"solver = 'riccati' with form = {self.form!r}; allowed: form = 'fast' (the "
+                "fast path keeps the stage structure; u_3 = 1 is its drift)"
+            )
         check_option_choice("reference", self.reference, ("rollout", "constant"))
         check_option_choice("weights", self.weights, tuple(WEIGHT_SETS))
         for name, size in (("q_wait", 6), ("r_wait", 3), ("q_push", 6), ("r_push", 3)):
@@ -343,6 +354,8 @@ class MPCBackend(AnchoringBackend):
         opts = self.options
         if opts.solver == CVXPY.name:
             CVXPY.load("solver")  # availability now, not mid-trial
+        elif opts.solver == RICCATI.name:
+            RICCATI.load("solver").prepare()  # and the compiled kernels
         else:
             solver_class(opts.solver)
         self._solver_settings = {"max_iter": opts.max_iter} if opts.max_iter else {}
@@ -396,6 +409,7 @@ class MPCBackend(AnchoringBackend):
         self.solver: QPSolver | None = None
         self.box: DaqpBoxSolver | None = None
         self.projector: DaqpSolver | None = None
+        self.riccati: RiccatiPlanner | None = None  # the fast path's warm start
         self.size: ProblemSize | None = None
         self.sizes: dict[str, ProblemSize] = {}
 
@@ -636,6 +650,27 @@ class MPCBackend(AnchoringBackend):
             sol.error,
         )
 
+    def _plan_riccati(
+        self, start: float, t: float, lin, y0, ref, q, r, u_ref, rows: BlockRows | None
+    ) -> _Plan:
+        """The stage-structured fast path (:mod:`controllers.anchoring.mpc_riccati`)."""
+        if self.riccati is None:
+            self.riccati = RiccatiPlanner(self.options.max_iter)
+        qp = stage_problem(lin, y0, ref, q, r, self.mu if self.friction else None, rows, u_ref)
+        res = self.riccati.plan(t, self.dt, qp)
+        sol = res.solution
+        build = time.perf_counter() - start - res.solve_time_s
+        return _Plan(
+            sol.u,
+            sol.status,
+            sol.iterations,
+            build,
+            res.solve_time_s,
+            res.size,
+            "riccati",
+            sol.error,
+        )
+
     def _store(self, t: float, plan: _Plan, lin: LinearModel, y0: np.ndarray) -> str:
         """Keep a successful plan and its predicted states; otherwise keep the previous one
         (or zero force) and return the fallback taken."""
@@ -684,6 +719,8 @@ class MPCBackend(AnchoringBackend):
         rows = self._limit_rows(t, y0, toe)
         if self.options.solver == CVXPY.name:
             plan = self._plan_reference(start, lin, y0, ref, q, r, u_ref, rows)
+        elif self.options.solver == RICCATI.name:
+            plan = self._plan_riccati(start, t, lin, y0, ref, q, r, u_ref, rows)
         else:
             plan = self._plan_condensed(start, lin, y0, ref, q, r, u_ref, mode, rows)
         fallback = self._store(t, plan, lin, y0)

@@ -1,0 +1,381 @@
+"""Primal active-set method over the stage input rows, on top of the Riccati recursion.
+
+Solves the :class:`~controllers.solvers.riccati.StageQP` exactly: every iterate solves the
+equality-constrained problem (EQP) of a working set W of rows by one O(N) Riccati pass
+(:func:`~controllers.solvers.riccati.eqp_kernel`, the working rows as stage equalities);
+the method is the primal active-set method of Nocedal and Wright (Numerical Optimization,
+2nd ed., Alg. 16.3), all in one compiled call:
+
+1. **Check** (the common case): the EQP of the warm working set (the previous solve's final
+   set, shifted with the horizon; empty on a first solve, so the unconstrained Riccati
+   solution). If it meets every row (to :data:`PRIMAL_TOL`) and the multipliers of W are
+   >= 0 (to :data:`DUAL_RTOL`), it is the QP's optimum (KKT) and one pass was all.
+2. **Feasible start**: otherwise, stage by stage (the rows of different stages are
+   independent, so feasibility is stage-wise): a stage whose EQP input meets its rows keeps
+   it and its working rows; any other stage starts on the segment from a known feasible
+   input of that stage (the previous solution's, shifted, if it meets the new rows, else the
+   caller's ``anchor``) toward the EQP input, as far as its rows allow, with the rows active
+   there (an independent subset) as its working rows.
+3. **Iterate**: solve the EQP of W; step from the iterate toward its solution as far as the
+   rows outside W allow (ratio test); a blocking row joins W. After a full step the iterate
+   is the EQP optimum: if every multiplier of W is >= 0 it is the QP's optimum, else the
+   row with the most negative multiplier leaves W.
+
+Termination: each step lowers the cost or (a zero step) changes W, and a working set does
+not repeat while the cost decreases; the QP is strictly convex, so the method ends at its
+unique optimum in finitely many iterations (cycling on degenerate zero steps is possible in
+theory, hence the limit). The iteration limit counts working-set changes (one per EQP
+solve after the first); reaching it returns :data:`AS_ITERATION_LIMIT`
+(``Status.TIME_LIMIT``), and a singular reduced Hessian, dependent working rows or an
+infeasible anchor return failures (``Status.ERROR``): the MPC backend then falls back to
+its previous plan.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from controllers.interface import Status
+from controllers.solvers.riccati import (
+    EQP_DEPENDENT_ROWS,
+    EQP_OK,
+    EQP_SINGULAR,
+    FASTMATH,
+    StageQP,
+    Workspace,
+    eqp_kernel,
+    householder_qr,
+    stage_flops,
+)
+from controllers.tolerances import DAQP_PRIMAL_TOL
+
+__all__ = [
+    "AS_ANCHOR_INFEASIBLE",
+    "AS_ITERATION_LIMIT",
+    "DUAL_RTOL",
+    "PRIMAL_TOL",
+    "RiccatiActiveSet",
+    "StageQPSolution",
+    "default_iteration_limit",
+    "prepare_kernels",
+]
+
+#: A row counts as met within this of its bound [row units: N or N m]: daqp's primal
+#: tolerance, so the fast path and the dense QP judge feasibility alike.
+PRIMAL_TOL = DAQP_PRIMAL_TOL
+#: A working row's multiplier counts as >= 0 above -DUAL_RTOL (1 + max |nu|) [-]: the EQP's
+#: multipliers carry the round-off of the recursion (~1e-13 relative); 1e-9 keeps a
+#: multiplier that is zero in exact arithmetic from being taken as negative.
+DUAL_RTOL = 1e-9
+#: The ratio test ignores rows whose change along the step is below this times
+#: |row| |step| [-]: a row dependent on the working rows of its stage changes by round-off
+#: only, and must not block (it would make W dependent).
+PIVOT_RTOL = 1e-10
+#: Codes of the active-set kernel beyond the EQP's (0 = optimal).
+AS_ITERATION_LIMIT, AS_ANCHOR_INFEASIBLE = 3, 4
+#: Kernel code -> status.
+STATUS = {
+    EQP_OK: Status.OK,
+    EQP_SINGULAR: Status.ERROR,
+    EQP_DEPENDENT_ROWS: Status.ERROR,
+    AS_ITERATION_LIMIT: Status.TIME_LIMIT,
+    AS_ANCHOR_INFEASIBLE: Status.ERROR,
+}
+#: Why a failed solve failed (the backend's fallback message).
+REASONS = {
+    EQP_SINGULAR: "riccati: a reduced Hessian is not positive definite",
+    EQP_DEPENDENT_ROWS: "riccati: dependent working rows",
+    AS_ITERATION_LIMIT: "riccati: active-set iteration limit",
+    AS_ANCHOR_INFEASIBLE: "riccati: the anchor input violates its stage's rows",
+}
+
+
+def default_iteration_limit(stages: int, inputs: int) -> int:
+    """Default iteration limit: 3 N m working-set changes. A vertex of the stage rows has at
+    most N m independent active rows; the limit allows each to be added, dropped and added
+    again, far above the few changes of a warm-started re-plan."""
+    return 3 * stages * inputs
+
+
+def prepare_kernels() -> float:
+    """Run the kernels once on a two-stage problem with a binding row, so that numba
+    compiles them (first run on a machine) or loads them from its disk cache (``cache=True``)
+    before any timed solve; returns the wall time [s]. The problem has the dtypes and
+    layouts every :class:`StageQP` has (float64, C order), so no later call recompiles."""
+    begin = time.perf_counter()
+    eye = np.eye(2)
+    qp = StageQP(
+        eye,
+        eye,
+        np.zeros(2),
+        eye,
+        eye,
+        eye,
+        np.ones((3, 2)),
+        np.zeros((2, 2)),
+        np.zeros(2),
+        np.ones((2, 1, 2)),
+        np.full((2, 1), -1.0),
+    )
+    RiccatiActiveSet().solve(qp, np.full((2, 2), -1.0), -1)
+    return time.perf_counter() - begin
+
+
+class StageQPSolution(NamedTuple):
+    """Outcome of :meth:`RiccatiActiveSet.solve`.
+
+    Attributes
+    ----------
+    u : ndarray, shape (N, m)
+        Inputs (NaN on failure).
+    y : ndarray, shape (N + 1, n)
+        Their states.
+    status : Status
+        OK, TIME_LIMIT (iteration limit) or ERROR.
+    iterations : int
+        Working-set changes (0: the check of step 1 was the optimum).
+    eqp_solves : int
+        Riccati passes.
+    active_rows : int
+        Rows in the final working set.
+    flops : int
+        Floating-point operations of the solve (:func:`stage_flops` per stage and pass,
+        plus 4 m per row and pass for the ratio test and the feasibility checks).
+    solve_time_s : float
+        Wall time of the solve [s].
+    error : str
+        Why it failed ('' if it did not).
+    """
+
+    u: np.ndarray
+    y: np.ndarray
+    status: Status
+    iterations: int
+    eqp_solves: int
+    active_rows: int
+    flops: int
+    solve_time_s: float
+    error: str
+
+
+class RiccatiActiveSet:
+    """The warm-started primal active-set solver of the module docstring, for problems of one
+    size (the workspace is kept; a new size starts cold).
+
+    Parameters
+    ----------
+    max_iter : int
+        Iteration limit (working-set changes); 0: :func:`default_iteration_limit`.
+    """
+
+    def __init__(self, max_iter: int = 0) -> None:
+        self.max_iter = max_iter
+        self.shape: tuple[int, ...] = ()
+        self.active = np.zeros((0, 0), dtype=np.bool_)
+        self.previous = np.zeros((0, 0))
+
+    def _prepare(self, qp: StageQP, shift: int) -> np.ndarray:
+        """The warm working set and the previous solution shifted by ``shift`` stages (the
+        tail repeats the last stage's input with no working rows); the anchor-free start
+        (NaN: none) when the size changed or nothing overlaps."""
+        nh, nc, m = qp.G.shape
+        shape = (nh, nc, m, qp.A.shape[0])
+        start = np.full((nh, m), np.nan)
+        if shape != self.shape:
+            self.shape, self.work = shape, Workspace.of(qp).arrays
+            self.active = np.zeros((nh, nc), dtype=np.bool_)
+            self.previous = start.copy()
+            return start
+        keep = max(0, nh - shift)
+        active = np.zeros((nh, nc), dtype=np.bool_)
+        if 0 <= shift < nh:
+            active[:keep] = self.active[shift:]
+            start[:keep] = self.previous[shift:]
+            start[keep:] = self.previous[-1]
+        self.active = active
+        return start
+
+    def solve(self, qp: StageQP, anchor: np.ndarray, shift: int) -> StageQPSolution:
+        """Solve ``qp``, warm-started from the previous solve ``shift`` stages earlier.
+
+        Parameters
+        ----------
+        qp : StageQP
+            The problem.
+        anchor : ndarray, shape (N, m)
+            An input per stage known to meet its rows (the feasible start of step 2).
+        shift : int
+            Stages between the previous solve's first stage and this one's (>= N or < 0:
+            no warm start).
+        """
+        begin = time.perf_counter()
+        start = self._prepare(qp, shift)
+        nh, nc, m = qp.G.shape
+        limit = self.max_iter or default_iteration_limit(nh, m)
+        u = np.empty((nh, m))
+        y = np.empty((nh + 1, len(qp.y0)))
+        nu = np.zeros((nh, nc))
+        stats = np.zeros(2 + m + 1, dtype=np.int64)
+        code = active_set_kernel(*qp, self.active, start, anchor, limit, self.work, u, y, nu, stats)
+        status = STATUS[code]
+        if status is Status.OK:
+            self.previous = u.copy()
+        else:
+            self.shape = ()  # start cold next time
+            u[:] = np.nan
+        n = len(qp.y0)
+        flops = sum(int(c) * stage_flops(n, m, free) for free, c in enumerate(stats[2:]))
+        flops += 4 * m * nh * nc * int(stats[1])
+        return StageQPSolution(
+            u,
+            y,
+            status,
+            int(stats[0]),
+            int(stats[1]),
+            int(self.active.sum()),
+            flops,
+            time.perf_counter() - begin,
+            REASONS.get(code, ""),
+        )
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _stage_feasible(g, h, k, x, tol):
+    """Whether input x (m) meets every row of stage k to ``tol``."""
+    nc, m = g.shape[1], g.shape[2]
+    for i in range(nc):
+        t = 0.0
+        for j in range(m):
+            t += g[k, i, j] * x[j]
+        if t > h[k, i] + tol:
+            return False
+    return True
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _start_stage(g, h, k, target, base, active, work, tol):
+    """Step 2 for stage k: the point of the segment base -> target furthest along that
+    meets the rows (base meets them); returns it, with the active rows there (an
+    independent subset, by the QR check) as the stage's working rows."""
+    nc, m = g.shape[1], g.shape[2]
+    qfac, rfac = work[0], work[1]
+    theta = 1.0
+    for i in range(nc):
+        gb, gd = 0.0, 0.0
+        for j in range(m):
+            gb += g[k, i, j] * base[j]
+            gd += g[k, i, j] * (target[j] - base[j])
+        if gd > 0.0 and gb + gd > h[k, i]:
+            theta = min(theta, max(0.0, (h[k, i] - gb) / gd))
+    x = np.empty(m)
+    for j in range(m):
+        x[j] = base[j] + theta * (target[j] - base[j])
+    mat = np.empty((m, m))
+    scratch = np.empty((m, m))
+    v = np.empty(m)
+    cnt = 0
+    for i in range(nc):
+        active[k, i] = False
+        t = 0.0
+        for j in range(m):
+            t += g[k, i, j] * x[j]
+        if cnt < m and abs(t - h[k, i]) <= tol:
+            for j in range(m):
+                mat[j, cnt] = g[k, i, j]
+            if householder_qr(mat, cnt + 1, qfac[k], rfac[k], scratch, v):
+                active[k, i] = True
+                cnt += 1
+    return x
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _count(counts, stats, top):
+    """Tally one EQP pass over stages top..0: passes and the recomputed stages by free
+    inputs (for the flop count)."""
+    stats[1] += 1
+    m = stats.shape[0] - 3
+    for k in range(top + 1):
+        stats[2 + m - counts[k]] += 1
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def active_set_kernel(
+    a, b, c, qs, qt, rw, q, r, y0, g, h, active, start, anchor, limit, work, u, y, nu, stats
+):
+    """The method of the module docstring; writes the solution into u, y (and the final
+    multipliers into nu), the working set into ``active``, and [iterations, EQP passes,
+    stages by free inputs 0..m] into ``stats``; returns a code (0: optimal)."""
+    nh, nc, m = g.shape
+    counts = work[7]
+    code = eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, nh - 1)
+    if code != EQP_OK:
+        return code
+    _count(counts, stats, nh - 1)
+    x = u.copy()
+    top = -1  # highest stage whose working rows changed since the last pass
+    for k in range(nh):
+        if not _stage_feasible(g, h, k, u[k], PRIMAL_TOL):
+            top = k
+            if np.isfinite(start[k, 0]) and _stage_feasible(g, h, k, start[k], PRIMAL_TOL):
+                base = start[k]
+            elif _stage_feasible(g, h, k, anchor[k], PRIMAL_TOL):
+                base = anchor[k]
+            else:
+                return AS_ANCHOR_INFEASIBLE
+            x[k, :] = _start_stage(g, h, k, u[k], base, active, work, PRIMAL_TOL)
+    while True:
+        if top >= 0:  # u: the EQP solution of the working set
+            code = eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
+            if code != EQP_OK:
+                return code
+            _count(counts, stats, top)
+            top = -1
+        alpha, bk, bi = 1.0, -1, -1
+        for k in range(nh):  # ratio test over the rows outside W
+            pn = 0.0
+            for j in range(m):
+                pn = max(pn, abs(u[k, j] - x[k, j]))
+            if pn == 0.0:
+                continue
+            for i in range(nc):
+                if active[k, i]:
+                    continue
+                gp, gx, gn = 0.0, 0.0, 0.0
+                for j in range(m):
+                    gp += g[k, i, j] * (u[k, j] - x[k, j])
+                    gx += g[k, i, j] * x[k, j]
+                    gn += abs(g[k, i, j])
+                if gp > PIVOT_RTOL * gn * pn:
+                    step = max(0.0, h[k, i] - gx) / gp
+                    if step < alpha:
+                        alpha, bk, bi = step, k, i
+        if bk >= 0:
+            for k in range(nh):
+                for j in range(m):
+                    x[k, j] += alpha * (u[k, j] - x[k, j])
+        else:
+            for k in range(nh):
+                for j in range(m):
+                    x[k, j] = u[k, j]
+            worst, wk, wi, big = 0.0, -1, -1, 0.0
+            for k in range(nh):
+                for i in range(nc):
+                    if active[k, i]:
+                        big = max(big, abs(nu[k, i]))
+                        if nu[k, i] < worst:
+                            worst, wk, wi = nu[k, i], k, i
+            if wk < 0 or worst >= -DUAL_RTOL * (1.0 + big):
+                return EQP_OK
+        if stats[0] >= limit:
+            return AS_ITERATION_LIMIT
+        stats[0] += 1
+        if bk >= 0:
+            active[bk, bi] = True
+            top = bk
+        else:
+            active[wk, wi] = False
+            top = wk

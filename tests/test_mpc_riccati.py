@@ -1,0 +1,292 @@
+"""The MPC fast path (``solver="riccati"``): ``controllers.solvers.riccati``,
+``controllers.solvers.riccati_active_set``, ``controllers.anchoring.mpc_riccati``.
+
+References, built independently of the code under test: the dense condensed QP solved by
+daqp (the backend's own dense path, recorded in the closed loop), scipy's
+``solve_discrete_are`` for the infinite-horizon limit, and the readable numpy recursion.
+
+Tolerances (none copied from a run)
+-----------------------------------
+* Fast path vs dense daqp plan: daqp's ``plan_rtol`` (1e-8, ``tests/solver_tolerances.py``):
+  both are exact KKT solves of the same QP (the fast path's final working set, daqp's), so
+  they differ by round-off and daqp's primal tolerance only.
+* Compiled vs reference recursion: ``RTOL_ROUNDOFF = 1e-12``, the same recursion in two
+  operation orders (Householder vs SVD null-space bases; explicit loops vs BLAS): N = 100
+  stages of O(1)-conditioned 6 x 6 products accumulate ~N eps ~ 2e-14 relative.
+* DARE: the recursion started at the DARE solution stays there (a fixed point), so the
+  plan is the LQR feedback law to round-off, RTOL_ROUNDOFF.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+from solver_tolerances import TOLERANCES
+
+pytest.importorskip("numba")
+pytest.importorskip("daqp")
+
+from controllers import ControllerError, Status, make_backend
+from controllers.anchoring.mpc import MPCBackend
+from controllers.anchoring.mpc_riccati import RiccatiPlanner, stage_problem
+from controllers.conformance import standard_case, standard_task
+from controllers.errors import UnknownSolver
+from controllers.solvers.riccati import (
+    EQP_OK,
+    StageQP,
+    eqp_compiled,
+    eqp_reference,
+)
+from controllers.solvers.riccati_active_set import (
+    PRIMAL_TOL,
+    RiccatiActiveSet,
+)
+from study.scenarios import get_scenario
+
+RTOL_ROUNDOFF = 1e-12
+PLAN_RTOL = TOLERANCES["daqp"].plan_rtol
+
+
+def rel_err(x, ref) -> float:
+    return float(np.abs(np.asarray(x) - ref).max() / np.abs(ref).max())
+
+
+# ------------------------------------------------------------------ recorded problems
+def _record(monkeypatch, variant, **options):
+    """Run the leap with the dense MPC, keeping every re-plan as (t, StageQP, daqp plan,
+    status): the dense path is wrapped, its plan and inputs kept."""
+    problems = []
+    replan, condensed = MPCBackend.replan, MPCBackend._plan_condensed
+
+    def recording_replan(self, t, state, command):
+        self.t_now = t
+        return replan(self, t, state, command)
+
+    def recording_condensed(self, start, lin, y0, ref, q, r, u_ref, mode, rows):
+        plan = condensed(self, start, lin, y0, ref, q, r, u_ref, mode, rows)
+        qp = stage_problem(lin, y0, ref, q, r, self.mu if self.friction else None, rows, u_ref)
+        problems.append((self.t_now, qp, plan.forces.copy(), plan.status))
+        return plan
+
+    monkeypatch.setattr(MPCBackend, "replan", recording_replan)
+    monkeypatch.setattr(MPCBackend, "_plan_condensed", recording_condensed)
+    get_scenario("monoped_leap").run(backend="mpc", variant=variant, backend_options=options)
+    monkeypatch.undo()
+    return problems
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    """Re-plan problems of the closed-loop monoped leap with the dense daqp MPC, as
+    (name, t, StageQP, daqp plan): the ``improved`` template (most wait re-plans meet no
+    row) and the ``paper`` template (friction and effort rows bind in every re-plan), both
+    under the actuator limits (the default), and ``paper`` without them (App. D's problem:
+    friction rows only)."""
+    runs = (
+        ("improved", "improved", {}),
+        ("limits", "paper", {}),
+        ("no-limits", "paper", {"actuator_limits": False}),
+    )
+    with pytest.MonkeyPatch.context() as mp:
+        out = []
+        for name, variant, opts in runs:
+            problems = _record(mp, variant, **opts)
+            out += [(name, t, qp, plan) for t, qp, plan, ok in problems if ok is Status.OK]
+    return out
+
+
+def _violation(qp: StageQP, u: np.ndarray) -> np.ndarray:
+    """Row values minus bounds, (N, nc) (<= 0: met)."""
+    return np.einsum("kij,kj->ki", qp.G, u) - qp.h
+
+
+def test_fast_path_plans_equal_the_dense_qp_on_recorded_problems(recorded, record_property):
+    """Every recorded closed-loop re-plan, solved by the fast path warm-started along the
+    run as in the loop, equals the dense daqp plan to daqp's plan tolerance; the records
+    hold both unconstrained re-plans (the bound check is the optimum) and ones with binding
+    friction / effort rows (asserted, so neither case is vacuous)."""
+    planners = {}
+    unconstrained = constrained = 0
+    worst = 0.0
+    for name, t, qp, dense in recorded:
+        planner = planners.setdefault(name, RiccatiPlanner())
+        res = planner.plan(t, 1e-3, qp).solution
+        assert res.status is Status.OK, (name, t, res.error)
+        err = rel_err(res.u, dense)
+        worst = max(worst, err)
+        assert err <= PLAN_RTOL, (name, t, err)
+        assert _violation(qp, res.u).max() <= PRIMAL_TOL
+        binding = np.count_nonzero(_violation(qp, dense) >= -1e-6 * np.abs(dense).max())
+        if binding:
+            constrained += 1
+        else:
+            unconstrained += 1
+            assert res.active_rows == 0
+    record_property("max_rel_error", worst)
+    record_property("replans", {"unconstrained": unconstrained, "constrained": constrained})
+    assert unconstrained > 0 and constrained > 0
+
+
+def test_compiled_and_reference_recursions_agree(recorded):
+    """The compiled EQP kernel and the readable numpy recursion give the same inputs,
+    states and multipliers for the working sets the active set ends with (and the empty
+    one) on recorded problems with binding rows; the working rows hold with equality."""
+    cases = [(qp, plan) for name, _, qp, plan in recorded if name == "limits"][:4]
+    for qp, plan in cases:
+        final = np.abs(_violation(qp, plan)) <= 1e-7 * np.abs(plan).max()
+        final &= np.cumsum(final, axis=1) <= qp.G.shape[2]  # at most m rows per stage
+        for active in (np.zeros_like(final), final):
+            ref = eqp_reference(qp, active)
+            got = eqp_compiled(qp, active)
+            assert ref.code == got.code == EQP_OK
+            for a, b in zip(got[1:], ref[1:]):  # nu of an empty working set: exact zeros
+                assert np.abs(a - b).max() <= RTOL_ROUNDOFF * np.abs(b).max()
+            rows = _violation(qp, got.u)[active]
+            assert np.abs(rows).max(initial=0.0) <= RTOL_ROUNDOFF * np.abs(qp.h).max()
+
+
+# ------------------------------------------------------------------ hand-checkable LQ
+def _double_integrator(n_stages: int, terminal: np.ndarray, rows: int = 0) -> StageQP:
+    """x_{k+1} = [[1, dt], [0, 1]] x + [dt^2 / 2, dt] u, Q = I, R = 1, no drift."""
+    dt = 0.1
+    a = np.array([[1.0, dt], [0.0, 1.0]])
+    b = np.array([[dt * dt / 2], [dt]])
+    return StageQP(
+        a,
+        b,
+        np.zeros(2),
+        np.eye(2),
+        terminal,
+        np.eye(1),
+        np.zeros((n_stages + 1, 2)),
+        np.zeros((n_stages, 1)),
+        np.array([1.0, -0.5]),
+        np.ones((n_stages, rows, 1)),
+        np.full((n_stages, rows), np.inf),
+    )
+
+
+@pytest.mark.parametrize("solve", [eqp_reference, eqp_compiled], ids=["reference", "compiled"])
+def test_dare_terminal_weight_gives_the_lqr_law(solve):
+    """With the terminal weight P = the DARE solution of (A, B, Q, R), the recursion is at
+    its fixed point at every stage, so the plan is the infinite-horizon LQR law
+    u_k = K y_k, K = -(R + B^T P B)^{-1} B^T P A, along y_{k+1} = (A + B K) y_k."""
+    base = _double_integrator(50, np.eye(2))
+    p = scipy.linalg.solve_discrete_are(base.A, base.B, base.Q, base.R)
+    qp = base._replace(P=p)
+    gain = -np.linalg.solve(base.R + base.B.T @ p @ base.B, base.B.T @ p @ base.A)
+    sol = solve(qp, np.zeros((50, 0), dtype=bool))
+    y = qp.y0
+    for k in range(50):
+        assert_close = np.abs(sol.u[k] - gain @ y).max() <= RTOL_ROUNDOFF * np.abs(sol.u).max()
+        assert assert_close, k
+        y = (base.A + base.B @ gain) @ y
+
+
+def test_one_stage_bound_is_the_clipped_scalar_optimum():
+    """One stage, x_1 = x_0 + u, cost 1/2 x_1^2 + 1/2 u^2: the unconstrained optimum is
+    u = -x_0 / 2; with u <= h below it the optimum is u = h (a 1-D convex problem), with the
+    multiplier -(dJ/du) = -(u + x_0 + u) > 0."""
+    qp = StageQP(
+        np.eye(1),
+        np.eye(1),
+        np.zeros(1),
+        np.zeros((1, 1)),
+        np.eye(1),
+        np.eye(1),
+        np.zeros((2, 1)),
+        np.zeros((1, 1)),
+        np.array([-4.0]),
+        np.ones((1, 1, 1)),
+        np.array([[1.0]]),
+    )
+    free = RiccatiActiveSet().solve(qp._replace(h=np.array([[3.0]])), np.zeros((1, 1)), -1)
+    assert free.status is Status.OK and free.iterations == 0
+    assert abs(free.u[0, 0] - 2.0) <= RTOL_ROUNDOFF * 2.0
+    clipped = RiccatiActiveSet().solve(qp, np.zeros((1, 1)), -1)
+    assert clipped.status is Status.OK and clipped.active_rows == 1
+    assert abs(clipped.u[0, 0] - 1.0) <= RTOL_ROUNDOFF
+    nu = eqp_reference(qp, np.ones((1, 1), dtype=bool)).nu[0, 0]
+    assert abs(nu - 2.0) <= RTOL_ROUNDOFF * 2.0  # -(2 u + x_0) = 2
+
+
+# ------------------------------------------------------------------ solver behaviour
+def test_warm_start_on_the_same_problem_needs_one_pass(recorded):
+    """Solved again at the same time (shift 0), a problem with binding rows starts from its
+    own optimal working set: the check of step 1 is the optimum (0 iterations, 1 pass)."""
+    qp = next(qp for name, _, qp, plan in recorded if name == "limits")
+    solver = RiccatiActiveSet()
+    first = solver.solve(qp, np.zeros(qp.r.shape), -1)
+    assert first.status is Status.OK and first.active_rows > 0
+    again = solver.solve(qp, np.zeros(qp.r.shape), 0)
+    assert again.status is Status.OK and (again.iterations, again.eqp_solves) == (0, 1)
+    assert rel_err(again.u, first.u) <= RTOL_ROUNDOFF
+
+
+def test_iteration_limit_is_a_time_limit_status(recorded):
+    """A binding problem with a one-change iteration limit ends with TIME_LIMIT, NaN
+    inputs and the reason; the next solve starts cold."""
+    qp = next(qp for name, _, qp, plan in recorded if name == "limits")
+    res = RiccatiActiveSet(max_iter=1).solve(qp, np.zeros(qp.r.shape), -1)
+    assert res.status is Status.TIME_LIMIT and np.isnan(res.u).all()
+    assert "iteration limit" in res.error
+
+
+def test_infeasible_anchor_is_an_error():
+    """An anchor outside its stage's rows (u <= -1 with anchor 0) cannot start the active
+    set: status ERROR with the reason, not a wrong plan."""
+    qp = _double_integrator(3, np.eye(2), rows=1)._replace(h=np.full((3, 1), -1.0))
+    qp = qp._replace(y0=np.array([-1.0, 0.0]))  # the unconstrained plan pushes u > 0
+    res = RiccatiActiveSet().solve(qp, np.zeros((3, 1)), -1)
+    assert res.status is Status.ERROR and "anchor" in res.error
+
+
+# ------------------------------------------------------------------ the backend option
+def test_backend_replan_with_riccati_equals_daqp():
+    """``make_backend("mpc", solver="riccati")`` plans the standard case like the dense
+    daqp path, reports the riccati path code and the un-condensed problem size."""
+    model, state, command = standard_case("CFA")
+    plans = {}
+    for solver in ("daqp", "riccati"):
+        b = make_backend("mpc", solver=solver)
+        b.reset(model, standard_task(state.stance_legs))
+        res = b.replan(0.0, state, command)
+        assert res.status is Status.OK and res.fallback == ""
+        plans[solver] = b.plan.copy()
+    assert rel_err(plans["riccati"], plans["daqp"]) <= PLAN_RTOL
+    assert res.extras["qp_path"] == 7.0
+    n = b.N
+    assert res.problem.variables == 2 * n + 6 * (n + 1)
+
+
+def test_backend_iteration_limit_falls_back():
+    """With an iteration limit the fast path cannot meet on a binding problem, the re-plan
+    reports TIME_LIMIT and the backend's fallback (zero force: no previous plan)."""
+    model, state, _ = standard_case("CFA")
+    from controllers import TemplateCommand, TemplateReference
+
+    command = TemplateCommand(
+        "push",
+        -0.6,
+        "CFA",
+        reference=TemplateReference(np.array([0.0, 0.0, -0.6, -4.0, -0.3, 0.0])),
+    )
+    b = make_backend("mpc", solver="riccati", max_iter=1, reference="constant")
+    b.reset(model, standard_task(state.stance_legs))
+    res = b.replan(0.0, state, command)
+    assert res.status is Status.TIME_LIMIT
+    assert res.fallback.startswith("zero toe force")
+
+
+@pytest.mark.parametrize(
+    ("options", "error", "match"),
+    [
+        ({"solver": "riccati", "form": "paper"}, ControllerError, "form = 'paper'"),
+        ({"solver": "ricatti"}, UnknownSolver, "riccati"),
+        ({"solver": "riccati", "max_iter": -1}, ControllerError, "max_iter = -1"),
+    ],
+)
+def test_bad_fast_path_options_raise(options, error, match):
+    with pytest.raises(error, match=match):
+        make_backend("mpc", **options)
