@@ -233,13 +233,29 @@ def test_iteration_limit_is_a_time_limit_status(recorded):
     assert "iteration limit" in res.error
 
 
-def test_infeasible_anchor_is_an_error():
-    """An anchor outside its stage's rows (u <= -1 with anchor 0) cannot start the active
-    set: status ERROR with the reason, not a wrong plan."""
-    qp = _double_integrator(3, np.eye(2), rows=1)._replace(h=np.full((3, 1), -1.0))
-    qp = qp._replace(y0=np.array([-1.0, 0.0]))  # the unconstrained plan pushes u > 0
+def test_infeasible_rows_end_with_an_error_not_a_plan():
+    """Rows no input meets (u <= -1 and u >= -0.5 at every stage): the guesses get stuck (the
+    stage is full, a row still violated), the feasible start finds the anchor outside the
+    rows: status ERROR with the reason and NaN inputs, not a wrong plan."""
+    qp = _double_integrator(3, np.eye(2), rows=2)
+    qp = qp._replace(
+        G=np.tile([[1.0], [-1.0]], (3, 1, 1)),
+        h=np.tile([-1.0, 0.5], (3, 1)),
+        y0=np.array([-1.0, 0.0]),  # the unconstrained plan pushes u > 0
+    )
     res = RiccatiActiveSet().solve(qp, np.zeros((3, 1)), -1)
     assert res.status is Status.ERROR and "anchor" in res.error
+    assert np.isnan(res.u).all()
+
+
+def test_mismatched_shapes_are_refused():
+    """A StageQP whose arrays disagree on N, n, m or nc is refused before the compiled
+    kernel (which does not check indices) sees it, naming the field and both shapes."""
+    qp = _double_integrator(3, np.eye(2), rows=1)
+    with pytest.raises(ControllerError, match=r"G has shape \(4, 1, 1\); allowed: \(3, 1, 1\)"):
+        RiccatiActiveSet().solve(qp._replace(G=np.ones((4, 1, 1))), np.zeros((3, 1)), -1)
+    with pytest.raises(ControllerError, match=r"anchor has shape \(3, 2\); allowed: \(3, 1\)"):
+        RiccatiActiveSet().solve(qp, np.zeros((3, 2)), -1)
 
 
 # ------------------------------------------------------------------ the backend option

@@ -43,6 +43,8 @@ import numpy as np
 import scipy.linalg
 from numba import njit
 
+from controllers.errors import ControllerError
+
 __all__ = [
     "EQP_DEPENDENT_ROWS",
     "EQP_OK",
@@ -50,6 +52,7 @@ __all__ = [
     "EQPSolution",
     "StageQP",
     "Workspace",
+    "check_shapes",
     "eqp_compiled",
     "eqp_kernel",
     "eqp_reference",
@@ -61,8 +64,10 @@ __all__ = [
 EQP_OK, EQP_SINGULAR, EQP_DEPENDENT_ROWS = 0, 1, 2
 
 #: numba fast-math flags of the kernels: reassociation and fused multiply-add only (sums
-#: vectorize instead of waiting on one add at a time; round-off stays ~eps per operation),
-#: not the NaN/inf assumptions (the Cholesky's positivity test must see a NaN).
+#: may vectorize; round-off stays ~eps per operation), not the NaN/inf assumptions (the
+#: Cholesky's positivity test must see a NaN). The kernels also use numpy's error model
+#: (a division by zero gives inf/NaN, caught by the tests on the result, instead of a
+#: per-division check that raises).
 FASTMATH = {"reassoc", "contract"}
 
 #: Working rows of a stage count as dependent when a diagonal entry of the R factor of
@@ -119,6 +124,27 @@ class EQPSolution(NamedTuple):
     u: np.ndarray
     y: np.ndarray
     nu: np.ndarray
+
+
+def check_shapes(qp: StageQP, **extra: np.ndarray) -> None:
+    """Raise :class:`~controllers.errors.ControllerError` naming the first array of ``qp``
+    (or of ``extra``, arrays of shape (N, m)) whose shape disagrees with N = len(qp.r),
+    n = len(qp.y0), m = qp.B.shape[1], nc = qp.G.shape[1] (the kernels do not check
+    indices), or that is not float64."""
+    nh, m, n = qp.r.shape[0], qp.B.shape[1], len(qp.y0)
+    nc = qp.G.shape[1] if qp.G.ndim == 3 else 0
+    allowed = {
+        "A": (n, n), "B": (n, m), "c": (n,), "Q": (n, n), "P": (n, n), "R": (m, m),
+        "q": (nh + 1, n), "r": (nh, m), "y0": (n,), "G": (nh, nc, m), "h": (nh, nc),
+    }  # fmt: skip
+    arrays = {**qp._asdict(), **extra}
+    allowed.update((name, (nh, m)) for name in extra)
+    for name, shape in allowed.items():
+        value = arrays[name]
+        if value.shape != shape:
+            raise ControllerError(f"{name} has shape {value.shape}; allowed: {shape}")
+        if value.dtype != np.float64:
+            raise ControllerError(f"{name} has dtype {value.dtype}; allowed: float64")
 
 
 def stage_flops(n: int, m: int, free: int) -> int:
@@ -198,6 +224,7 @@ def _failed(code: int, qp: StageQP) -> EQPSolution:
 # --------------------------------------------------------------------------- compiled
 def eqp_compiled(qp: StageQP, active: np.ndarray) -> EQPSolution:
     """:func:`eqp_reference` by the compiled kernel (numba, cached on disk)."""
+    check_shapes(qp)
     nh, nc, m = qp.G.shape
     u = np.empty((nh, m))
     y = np.empty((nh + 1, len(qp.y0)))
@@ -233,7 +260,7 @@ class Workspace(NamedTuple):
         )
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def householder_qr(mat, count, qfull, rfac, work, v):
     """QR of the m x count matrix ``mat`` (D_k^T) by Householder reflections: ``qfull``
     (m x m, orthogonal: first ``count`` columns span the rows of D_k, the rest its null
@@ -281,7 +308,7 @@ def householder_qr(mat, count, qfull, rfac, work, v):
     return True
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _cholesky_solve(hmat, size, rhs, ncols):
     """In place: factor the leading size x size block of ``hmat`` (lower Cholesky, in its
     lower triangle) and overwrite the first ``ncols`` columns of ``rhs`` (size x ncols) with
@@ -313,7 +340,7 @@ def _cholesky_solve(hmat, size, rhs, ncols):
     return True
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _nonzeros(a):
     """(rows, columns, values, count) of the nonzeros of ``a``: the products with A run
     over them (App. D's A = I + E has 9 of 36 at Upsilon0 = 0)."""
@@ -330,7 +357,7 @@ def _nonzeros(a):
     return rows, cols, vals, nnz
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top):
     """Compiled EQP (module docstring): fills u, y and nu; returns the code.
 
@@ -368,7 +395,11 @@ def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
                     dt_mat[j, cnt] = g[k, i, j]
                 cnt += 1
         counts[k] = cnt
-        if not householder_qr(dt_mat, cnt, qfac[k], rfac[k], hh_work, hh_v):
+        if cnt == 0:  # Z = I (no view: a view costs reference counting per stage)
+            for i in range(m):
+                for j in range(m):
+                    qfac[k, i, j] = 1.0 if i == j else 0.0
+        elif not householder_qr(dt_mat, cnt, qfac[k], rfac[k], hh_work, hh_v):
             return EQP_DEPENDENT_ROWS
         for i in range(cnt):  # s = R1^{-T} d (forward substitution), ubar = Y s
             t = h[k, rows[k, i]]
@@ -381,7 +412,6 @@ def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
                 t += qfac[k, j, i] * s[i]
             ubar[k, j] = t
         free = m - cnt
-        p1 = pm[k + 1]
         for i in range(n):  # bz = B Z, cb = c + B ubar
             t = c[i]
             for j in range(m):
@@ -398,16 +428,16 @@ def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
         for e in range(nnz):
             ll, j, val = a_row[e], a_col[e], a_val[e]
             for i in range(n):
-                pa[i, j] += p1[i, ll] * val
+                pa[i, j] += pm[k + 1, i, ll] * val
         for i in range(n):
             for col in range(free):
                 t = 0.0
                 for ll in range(n):
-                    t += p1[i, ll] * bz[ll, col]
+                    t += pm[k + 1, i, ll] * bz[ll, col]
                 pbz[i, col] = t
             t = pv[k + 1, i]
             for ll in range(n):
-                t += p1[i, ll] * cb[ll]
+                t += pm[k + 1, i, ll] * cb[ll]
             w[i] = t
         for i in range(free):  # Hvv, Hvy (rhs[:, :n]) and gv (rhs[:, n])
             zi = cnt + i
@@ -439,23 +469,22 @@ def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
             feed[k, i] = rhs[i, n]
         if not _cholesky_solve(hvv, free, rhs, n + 1):
             return EQP_SINGULAR
-        pk = pm[k]
         for i in range(n):  # P_k = Q + A^T P A + Hvy^T K, with K = -rhs[:, :n]
             pv[k, i] = q[k, i]
             for j in range(n):
-                pk[i, j] = qs[i, j]
+                pm[k, i, j] = qs[i, j]
         for e in range(nnz):
             ll, i, val = a_row[e], a_col[e], a_val[e]
             for j in range(n):
-                pk[i, j] += val * pa[ll, j]
+                pm[k, i, j] += val * pa[ll, j]
             pv[k, i] += val * w[ll]
         for i in range(n):
             for j in range(i, n):
-                t = 0.5 * (pk[i, j] + pk[j, i])
+                t = 0.5 * (pm[k, i, j] + pm[k, j, i])
                 for ll in range(free):
                     t -= gain[k, ll, i] * rhs[ll, j]
-                pk[i, j] = t
-                pk[j, i] = t
+                pm[k, i, j] = t
+                pm[k, j, i] = t
             t = 0.0
             for ll in range(free):
                 t -= gain[k, ll, i] * rhs[ll, n]

@@ -10,13 +10,17 @@ the method is the primal active-set method of Nocedal and Wright (Numerical Opti
    set, shifted with the horizon; empty on a first solve, so the unconstrained Riccati
    solution). If it meets every row (to :data:`PRIMAL_TOL`) and the multipliers of W are
    >= 0 (to :data:`DUAL_RTOL`), it is the QP's optimum (KKT) and one pass was all.
-2. **Feasible start**: otherwise, stage by stage (the rows of different stages are
+2. **Guesses**: otherwise up to :data:`GUESS_SWEEPS` primal-dual updates of W (drop the
+   rows with negative multipliers, add each stage's most violated row; an EQP pass each),
+   each checked like step 1: many stages' rows change between re-plans, which the primal
+   method below would find one row per pass.
+3. **Feasible start**: if no guess was optimal, stage by stage (the rows of different stages are
    independent, so feasibility is stage-wise): a stage whose EQP input meets its rows keeps
    it and its working rows; any other stage starts on the segment from a known feasible
    input of that stage (the previous solution's, shifted, if it meets the new rows, else the
    caller's ``anchor``) toward the EQP input, as far as its rows allow, with the rows active
    there (an independent subset) as its working rows.
-3. **Iterate**: solve the EQP of W; step from the iterate toward its solution as far as the
+4. **Iterate**: solve the EQP of W; step from the iterate toward its solution as far as the
    rows outside W allow (ratio test); a blocking row joins W. After a full step the iterate
    is the EQP optimum: if every multiplier of W is >= 0 it is the QP's optimum, else the
    row with the most negative multiplier leaves W.
@@ -24,8 +28,9 @@ the method is the primal active-set method of Nocedal and Wright (Numerical Opti
 Termination: each step lowers the cost or (a zero step) changes W, and a working set does
 not repeat while the cost decreases; the QP is strictly convex, so the method ends at its
 unique optimum in finitely many iterations (cycling on degenerate zero steps is possible in
-theory, hence the limit). The iteration limit counts working-set changes (one per EQP
-solve after the first); reaching it returns :data:`AS_ITERATION_LIMIT`
+theory, hence the limit; the guesses of step 2 are bounded in number and only choose the
+start). The iteration limit counts working-set changes (one per EQP solve after the
+first); reaching it returns :data:`AS_ITERATION_LIMIT`
 (``Status.TIME_LIMIT``), and a singular reduced Hessian, dependent working rows or an
 infeasible anchor return failures (``Status.ERROR``): the MPC backend then falls back to
 its previous plan.
@@ -47,6 +52,7 @@ from controllers.solvers.riccati import (
     FASTMATH,
     StageQP,
     Workspace,
+    check_shapes,
     eqp_kernel,
     householder_qr,
     stage_flops,
@@ -75,6 +81,13 @@ DUAL_RTOL = 1e-9
 #: |row| |step| [-]: a row dependent on the working rows of its stage changes by round-off
 #: only, and must not block (it would make W dependent).
 PIVOT_RTOL = 1e-10
+#: Primal-dual working-set guesses (step 2a) before the primal method: each drops the
+#: working rows with negative multipliers and adds each stage's most violated row, then
+#: solves the EQP; a guess that meets the KKT conditions is the optimum. The receding
+#: horizon changes many stages' rows at once (a new tail, a turned leg), which the primal
+#: method would take one row per pass; the guesses usually find the set in a few passes,
+#: and the primal method, started from the last guess, guarantees the end.
+GUESS_SWEEPS = 10
 #: Codes of the active-set kernel beyond the EQP's (0 = optimal).
 AS_ITERATION_LIMIT, AS_ANCHOR_INFEASIBLE = 3, 4
 #: Kernel code -> status.
@@ -180,8 +193,8 @@ class RiccatiActiveSet:
 
     def _prepare(self, qp: StageQP, shift: int) -> np.ndarray:
         """The warm working set and the previous solution shifted by ``shift`` stages (the
-        tail repeats the last stage's input with no working rows); the anchor-free start
-        (NaN: none) when the size changed or nothing overlaps."""
+        new tail stages repeat the last stage's rows and input); an empty set and no start
+        (NaN) when the size changed or nothing overlaps."""
         nh, nc, m = qp.G.shape
         shape = (nh, nc, m, qp.A.shape[0])
         start = np.full((nh, m), np.nan)
@@ -192,8 +205,9 @@ class RiccatiActiveSet:
             return start
         keep = max(0, nh - shift)
         active = np.zeros((nh, nc), dtype=np.bool_)
-        if 0 <= shift < nh:
+        if 0 <= shift < nh:  # the new tail repeats the last stage (a push stays on its rows)
             active[:keep] = self.active[shift:]
+            active[keep:] = self.active[-1]
             start[:keep] = self.previous[shift:]
             start[keep:] = self.previous[-1]
         self.active = active
@@ -213,6 +227,7 @@ class RiccatiActiveSet:
             no warm start).
         """
         begin = time.perf_counter()
+        check_shapes(qp, anchor=anchor)
         start = self._prepare(qp, shift)
         nh, nc, m = qp.G.shape
         limit = self.max_iter or default_iteration_limit(nh, m)
@@ -243,7 +258,7 @@ class RiccatiActiveSet:
         )
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _stage_feasible(g, h, k, x, tol):
     """Whether input x (m) meets every row of stage k to ``tol``."""
     nc, m = g.shape[1], g.shape[2]
@@ -256,13 +271,34 @@ def _stage_feasible(g, h, k, x, tol):
     return True
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _try_add(g, k, i, active, work):
+    """Add row i of stage k to the working set if the stage has room (fewer than m rows)
+    and the row is independent of the stage's working rows (their QR); returns whether."""
+    nc, m = g.shape[1], g.shape[2]
+    mat = np.empty((m, m))
+    cnt = 0
+    for o in range(nc):
+        if active[k, o]:
+            if cnt == m - 1:
+                return False
+            for j in range(m):
+                mat[j, cnt] = g[k, o, j]
+            cnt += 1
+    for j in range(m):
+        mat[j, cnt] = g[k, i, j]
+    if householder_qr(mat, cnt + 1, work[0][k], work[1][k], np.empty((m, m)), np.empty(m)):
+        active[k, i] = True
+        return True
+    return False
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _start_stage(g, h, k, target, base, active, work, tol):
     """Step 2 for stage k: the point of the segment base -> target furthest along that
     meets the rows (base meets them); returns it, with the active rows there (an
     independent subset, by the QR check) as the stage's working rows."""
     nc, m = g.shape[1], g.shape[2]
-    qfac, rfac = work[0], work[1]
     theta = 1.0
     for i in range(nc):
         gb, gd = 0.0, 0.0
@@ -274,25 +310,53 @@ def _start_stage(g, h, k, target, base, active, work, tol):
     x = np.empty(m)
     for j in range(m):
         x[j] = base[j] + theta * (target[j] - base[j])
-    mat = np.empty((m, m))
-    scratch = np.empty((m, m))
-    v = np.empty(m)
-    cnt = 0
     for i in range(nc):
         active[k, i] = False
+    for i in range(nc):
         t = 0.0
         for j in range(m):
             t += g[k, i, j] * x[j]
-        if cnt < m and abs(t - h[k, i]) <= tol:
-            for j in range(m):
-                mat[j, cnt] = g[k, i, j]
-            if householder_qr(mat, cnt + 1, qfac[k], rfac[k], scratch, v):
-                active[k, i] = True
-                cnt += 1
+        if abs(t - h[k, i]) <= tol:
+            _try_add(g, k, i, active, work)
     return x
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _guess(g, h, active, work, u, nu):
+    """One primal-dual guess (step 2a) at the EQP solution u with multipliers nu: drop every
+    working row with a negative multiplier, add each stage's most violated row (if it fits,
+    :func:`_try_add`). Returns the highest changed stage; if none, -1 when u meets the KKT
+    conditions (no row violated, no multiplier negative: the optimum), else -2 (a violated
+    row that does not fit: the guesses are stuck)."""
+    nh, nc, m = g.shape
+    big = 0.0
+    for k in range(nh):
+        for i in range(nc):
+            if active[k, i]:
+                big = max(big, abs(nu[k, i]))
+    top, stuck = -1, False
+    for k in range(nh):
+        worst, wi = PRIMAL_TOL, -1
+        for i in range(nc):
+            if active[k, i]:
+                if nu[k, i] < -DUAL_RTOL * (1.0 + big):
+                    active[k, i] = False
+                    top = k
+                continue
+            t = -h[k, i]
+            for j in range(m):
+                t += g[k, i, j] * u[k, j]
+            if t > worst:
+                worst, wi = t, i
+        if wi >= 0:
+            if _try_add(g, k, wi, active, work):
+                top = k
+            else:
+                stuck = True
+    return -2 if top < 0 and stuck else top
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _count(counts, stats, top):
     """Tally one EQP pass over stages top..0: passes and the recomputed stages by free
     inputs (for the flop count)."""
@@ -302,7 +366,7 @@ def _count(counts, stats, top):
         stats[2 + m - counts[k]] += 1
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def active_set_kernel(
     a, b, c, qs, qt, rw, q, r, y0, g, h, active, start, anchor, limit, work, u, y, nu, stats
 ):
@@ -315,6 +379,19 @@ def active_set_kernel(
     if code != EQP_OK:
         return code
     _count(counts, stats, nh - 1)
+    for _ in range(GUESS_SWEEPS):  # step 2a: primal-dual working-set guesses
+        top = _guess(g, h, active, work, u, nu)
+        if top == -1:
+            return EQP_OK
+        if top == -2:
+            break
+        if stats[0] >= limit:
+            return AS_ITERATION_LIMIT
+        stats[0] += 1
+        code = eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
+        if code != EQP_OK:
+            return code
+        _count(counts, stats, top)
     x = u.copy()
     top = -1  # highest stage whose working rows changed since the last pass
     for k in range(nh):
