@@ -7,9 +7,13 @@
   backends are interleaved state by state so they see the same machine load.
   ``qp.<solver>``: the solver time inside those steps.
 * ``mpc.recompute.<form>.<solver>`` (:data:`HORIZON_CASES`): one MPC re-plan at N = 100 in
-  the closed loop of ``monoped_leap`` (relinearize at the measured state, condense, update,
-  warm-started solve), over the stance; ``mpc.cold.*``: the first re-plan at touchdown, setup
-  included; ``step.mpc.daqp``: the MPC's control steps between re-plans.
+  the closed loop of ``monoped_leap`` (relinearize at the measured state, condense or build
+  the stage data, update, warm-started solve, read out the plan), over the stance;
+  ``mpc.solve.*``: the solve alone in those re-plans; ``mpc.cold.*``: the first re-plan at
+  touchdown, setup included; ``step.mpc.daqp``: the MPC's control steps between re-plans.
+  ``solver="riccati"`` is the stage-structured fast path; ``mpc_fast_path`` in the payload
+  sets it beside the dense daqp path of the same runs (ratios, the targets, the kernels'
+  compile and cache-load times, flops per re-plan: :mod:`study.bench_mpc`).
 
 Ratios are medians relative to ``step.decoupled``. Run with ``OPENBLAS_NUM_THREADS=1``
 (``python -m study`` pins it before numpy loads); ``timed_on`` says what the numbers were
@@ -26,7 +30,9 @@ import numpy as np
 
 import plants
 from controllers import available_backends
+from controllers.anchoring.mpc_riccati import RICCATI
 from controllers.registry import backend_class
+from study.bench_mpc import fast_path_summary, jit_times
 from study.scenarios import get_scenario
 from study.timing import Distribution
 from study.timing_pass import machine_info
@@ -43,6 +49,7 @@ REFERENCE = "decoupled"
 #: steps between re-plans.
 HORIZON_CASES: tuple[tuple[str, dict[str, Any], str], ...] = (
     ("mpc", {"form": "fast"}, "daqp"),
+    ("mpc", {"form": "fast"}, "riccati"),
     ("mpc", {"form": "paper"}, "osqp"),
     ("mpc", {"form": "paper"}, "clarabel"),
 )
@@ -110,12 +117,17 @@ def _step_benchmarks(passes: int) -> list[Distribution]:
     return out
 
 
-def _horizon_benchmarks(runs: int) -> list[Distribution]:
+def _horizon_benchmarks(runs: int, operations: dict[str, list[float]]) -> list[Distribution]:
+    """The horizon cases' re-plans (module docstring); fills ``operations`` with the fast
+    path's per-re-plan diagnostics (``riccati_flops``, ``riccati_passes``)."""
     spec = get_scenario(SCENARIO)
     recompute: dict[str, list[float]] = {}
+    solve: dict[str, list[float]] = {}
     cold: dict[str, list[float]] = {}
     steps: list[float] = []
     cases = [c for c in HORIZON_CASES if available_backends()[c[0]].available]
+    if not RICCATI.available:  # the fast path needs numba (the 'fast' extra)
+        cases = [c for c in cases if c[2] != RICCATI.name]
     for _ in range(runs):
         for i, (backend, options, solver) in enumerate(cases):  # interleaved run by run
             run = spec.run(
@@ -127,10 +139,16 @@ def _horizon_benchmarks(runs: int) -> list[Distribution]:
             key = ".".join([*map(str, options.values()), solver])
             cold.setdefault(f"{backend}.cold.{key}", []).append(float(total[0]))
             recompute.setdefault(f"{backend}.recompute.{key}", []).extend(total[1:].tolist())
+            solves = d["solve_time_s"][sel[1:]].tolist()
+            solve.setdefault(f"{backend}.solve.{key}", []).extend(solves)
+            for name in ("riccati_flops", "riccati_passes"):
+                if name in d:
+                    operations.setdefault(name, []).extend(d[name][sel].tolist())
             if i == 0:
                 other = np.isfinite(d["replanned"]) & (d["replanned"] == 0)
                 steps.extend(d["controller_time_s"][other].tolist())
     out = [Distribution.of(k, np.array(v)) for k, v in recompute.items()]
+    out += [Distribution.of(k, np.array(v)) for k, v in solve.items()]
     out += [Distribution.of(k, np.array(v)) for k, v in cold.items()]
     if cases:
         backend, _, solver = cases[0]
@@ -150,20 +168,26 @@ def run_benchmarks(repeats: int = 2000, quick: bool = False) -> dict[str, Any]:
     passes, runs, stance = (1, 1, 3) if quick else (6, 5, 20)
     results = _plant_benchmarks(repeats if not quick else 200, stance)
     results += _step_benchmarks(passes)
-    results += _horizon_benchmarks(runs)
+    operations: dict[str, list[float]] = {}
+    horizon = _horizon_benchmarks(runs, operations)
+    results += horizon
     base = next(r for r in results if r.name == f"step.{REFERENCE}").median_us
     rows = []
     for r in results:
         d: dict[str, Any] = r.as_dict()
         d["ratio_to_decoupled"] = r.median_us / base
         rows.append(d)
-    return {
+    payload = {
         "python": platform.python_version(),
         "machine": platform.machine(),
         "timed_on": machine_info(),
         "unit": "us",
         "results": rows,
     }
+    if operations:  # the fast path ran
+        jit = jit_times(compile_too=not quick)
+        payload["mpc_fast_path"] = fast_path_summary(horizon, operations, jit)
+    return payload
 
 
 def print_table(payload: dict[str, Any]) -> None:
@@ -178,4 +202,16 @@ def print_table(payload: dict[str, Any]) -> None:
             f"{r['name']:<{width}}  {r['samples']:>6}  {r['median_us']:>9.1f}  "
             f"{r['p90_us']:>9.1f}  {r['p99_us']:>9.1f}  {r['max_us']:>9.1f}  "
             f"{r['ratio_to_decoupled']:>11.2f}"
+        )
+    fast = payload.get("mpc_fast_path")
+    if fast:
+        ratios = ", ".join(
+            f"{kind} x{r['median']:.1f} (p90 x{r['p90']:.1f})"
+            for kind, r in fast["ratio_dense_over_fast"].items()
+        )
+        jit = {k: "n/a" if v is None else f"{v:.3f} s" for k, v in fast["jit"].items()}
+        print(f"MPC fast path vs dense daqp (median): {ratios}")
+        print(
+            f"  kernels: compile {jit['compile_s']}, cache load {jit['cache_load_s']};"
+            f" targets met: {fast.get('met', {})}"
         )

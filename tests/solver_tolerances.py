@@ -19,7 +19,8 @@ copied), never from a run:
     instance), which the relative error is taken against (its worst case,
     sqrt(2 tol (1 + |J*|) / lambda_min(H)) with |J*| <= ~3e5 and lambda_min(H) >= 2 R = 0.01
     in cone coordinates, is 0.08 N, looser still); the cvxpy reference
-    sqrt(CVXPY_REFERENCE_TOL) = 1e-6.
+    sqrt(CVXPY_REFERENCE_TOL) = 1e-6; riccati (the MPC fast path) 1e-8 like daqp: the
+    KKT solve of its final working set, at daqp's primal tolerance.
 ``primal_atol``, ``primal_rtol`` (MPC friction rows, in force units [N])
     daqp: primal_tol; osqp: eps_abs + eps_rel |A x| with |A x| <= (1 + mu) |U| <= 2 |U|
     (mu <= 1 here), so primal_rtol = 2 eps_rel. None where no test needs it.
@@ -66,10 +67,18 @@ TOLERANCES: dict[str, SolverTolerance] = {
         {Status.OK: CLARABEL_TOL, Status.INACCURATE: CLARABEL_REDUCED_TOL}, 1e-4
     ),
     "cvxpy": SolverTolerance({}, math.sqrt(CVXPY_REFERENCE_TOL)),
+    # the MPC fast path: an exact active-set KKT solve like daqp's, at daqp's primal tolerance
+    "riccati": SolverTolerance({Status.OK: DAQP_PRIMAL_TOL}, 1e-8, DAQP_PRIMAL_TOL, 0.0),
 }
 
 #: The module each solver needs (the cvxpy reference needs cvxpy).
-_MODULES = {"daqp": "daqp", "osqp": "osqp", "clarabel": "clarabel", "cvxpy": "cvxpy"}
+_MODULES = {
+    "daqp": "daqp",
+    "osqp": "osqp",
+    "clarabel": "clarabel",
+    "cvxpy": "cvxpy",
+    "riccati": "numba",
+}
 
 
 def solver_params(names, ids=None):

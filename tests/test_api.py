@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 import study
+from controllers.anchoring.mpc import MPCBackend
 from study.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,7 +29,8 @@ def test_run_returns_the_summary_row_and_the_trajectory():
 
 def test_overrides_reach_the_backend_and_bad_names_are_one_line_errors():
     result = study.run("monoped_leap", "mpc", horizon=40)
-    assert result.config.section("mpc").horizon == 40 and result.run.solver == "daqp"
+    assert result.config.section("mpc").horizon == 40
+    assert result.run.solver == MPCBackend.study_solvers[0]
     with pytest.raises(ConfigError, match="did you mean 'phi_target'"):
         study.run("monoped_leap", "decoupled", phi_targt=1.0)
     with pytest.raises(ConfigError, match="horizon"):

@@ -225,12 +225,11 @@ def test_warm_start_on_the_same_problem_needs_one_pass(recorded):
 
 
 def test_iteration_limit_is_a_time_limit_status(recorded):
-    """A binding problem with a one-change iteration limit ends with TIME_LIMIT, NaN
-    inputs and the reason; the next solve starts cold."""
+    """A binding problem with a one-change iteration limit ends with TIME_LIMIT and NaN
+    inputs."""
     qp = next(qp for name, _, qp, plan in recorded if name == "limits")
     res = RiccatiActiveSet(max_iter=1).solve(qp, np.zeros(qp.r.shape), -1)
     assert res.status is Status.TIME_LIMIT and np.isnan(res.u).all()
-    assert "iteration limit" in res.error
 
 
 def test_infeasible_rows_end_with_an_error_not_a_plan():
@@ -306,3 +305,33 @@ def test_backend_iteration_limit_falls_back():
 def test_bad_fast_path_options_raise(options, error, match):
     with pytest.raises(error, match=match):
         make_backend("mpc", **options)
+
+
+# ------------------------------------------------------------------ the benchmark summary
+def test_bench_summary_sets_the_fast_path_beside_the_dense_path():
+    """``mpc_fast_path`` of bench.json: ratios dense / fast per quantity, the targets and
+    whether each is met, the cold re-plan plus the kernels' cache load, and the operation
+    counts per re-plan (synthetic distributions: the arithmetic, not a timing)."""
+    from study.bench_mpc import TARGETS_US, fast_path_summary
+    from study.timing import Distribution
+
+    def dist(name, median):
+        return Distribution(name, 10, median, 2 * median, 3 * median, 4 * median)
+
+    results = [
+        dist("mpc.recompute.fast.riccati", 80.0),
+        dist("mpc.recompute.fast.daqp", 800.0),
+        dist("mpc.solve.fast.riccati", 20.0),
+        dist("mpc.solve.fast.daqp", 600.0),
+        dist("mpc.cold.fast.riccati", 900.0),
+        dist("mpc.cold.fast.daqp", 9000.0),
+    ]
+    ops = {"riccati_flops": [1e5, 2e5, 3e5], "riccati_passes": [1.0, 2.0, 3.0]}
+    out = fast_path_summary(results, ops, {"compile_s": None, "cache_load_s": 0.2})
+    assert out["ratio_dense_over_fast"]["recompute"] == {"median": 10.0, "p90": 10.0}
+    assert out["ratio_dense_over_fast"]["solve"]["median"] == 30.0
+    assert out["targets_us"] == TARGETS_US
+    assert out["met"] == {"recompute_median": True, "recompute_p90": True, "cold": True}
+    assert out["cold_with_jit_cache_load_us"] == 900.0 + 0.2e6
+    assert out["operations_per_replan"]["riccati_flops"]["median"] == 2e5
+    assert out["operations_per_replan"]["riccati_passes"]["max"] == 3.0

@@ -92,7 +92,11 @@ def test_every_backend_declares_options_and_solvers(name):
     cls = backend_class(name)
     check_declarations(cls)
     assert cls.name == name
-    expected = {"traction_qp": ("daqp", "osqp", "clarabel"), "mpc": ("daqp",)}
+    fast = importlib.util.find_spec("numba") is not None  # the MPC's fast path
+    expected = {
+        "traction_qp": ("daqp", "osqp", "clarabel"),
+        "mpc": ("riccati",) if fast else ("daqp",),
+    }
     assert cls.study_solvers == expected.get(name, ())
 
 

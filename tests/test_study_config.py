@@ -8,6 +8,7 @@ import tomllib
 import pytest
 
 from controllers import available_backends
+from controllers.anchoring.mpc import MPCBackend
 from study.config import ConfigError, StudyConfig, apply_overrides, known_key, load_config, to_toml
 from study.scenarios import SCENARIOS
 
@@ -20,7 +21,7 @@ def test_one_section_per_scenario_and_backend_with_the_owners_defaults():
         assert config.section(name) == spec.default_config()
         assert config.selected(name) == (spec.default_variants if spec.has_variants else ("",))
     assert config.selected("traction_qp") == ("daqp", "osqp", "clarabel")
-    assert config.selected("mpc") == ("daqp",)
+    assert config.selected("mpc") == MPCBackend.study_solvers  # riccati with numba, else daqp
     assert config.selected("decoupled") == ("",)  # no solver
     assert "solver" not in config.sections["mpc"].keys()  # set per trial from `solvers`
 

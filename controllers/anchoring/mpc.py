@@ -71,7 +71,9 @@ weights steer the pitch).
 
 Extras per call: ``replanned``, ``plan_index``, ``remap_clipped``, ``remap_correction``; on a
 re-plan also ``qp_path`` and the plan's ``active_friction_rows`` and ``active_limit_rows``
-(rows within :data:`~controllers.tolerances.ACTIVE_ROW_ATOL` of a bound, over the horizon).
+(rows within :data:`~controllers.tolerances.ACTIVE_ROW_ATOL` of a bound, over the horizon),
+and with ``solver="riccati"`` its Riccati passes ``riccati_passes`` and floating-point
+operations ``riccati_flops`` (:mod:`controllers.anchoring.mpc_riccati`).
 """
 
 from __future__ import annotations
@@ -291,7 +293,8 @@ class MPCOptions:
 
 class _Plan(NamedTuple):
     """One re-plan's outcome: forces (N, 2) [N], status, iterations, build and solve times
-    [s], problem size, the QP path taken and a solver error message ('' if none)."""
+    [s], problem size, the QP path taken, a solver error message ('' if none) and the
+    path's own diagnostics (the fast path's operation counts)."""
 
     forces: np.ndarray
     status: Status
@@ -301,6 +304,7 @@ class _Plan(NamedTuple):
     size: ProblemSize
     path: str
     error: str = ""
+    extras: dict[str, float] | None = None
 
 
 class _QP(NamedTuple):
@@ -346,7 +350,10 @@ class MPCBackend(AnchoringBackend):
     )
     Options = MPCOptions
     solvers = SOLVERS
-    study_solvers = ("daqp",)
+    #: The study's MPC solver: the fast path where numba is installed (its plans equal the
+    #: dense daqp plans to 1e-8, tests/test_mpc_riccati.py, at a fraction of the time,
+    #: ``python -m study bench``), else the dense daqp path.
+    study_solvers = (RICCATI.name,) if RICCATI.available else ("daqp",)
     options: MPCOptions
 
     def __init__(self, options: MPCOptions | None = None) -> None:
@@ -660,16 +667,11 @@ class MPCBackend(AnchoringBackend):
         res = self.riccati.plan(t, self.dt, qp)
         sol = res.solution
         build = time.perf_counter() - start - res.solve_time_s
+        extras = {"riccati_passes": float(sol.eqp_solves), "riccati_flops": float(sol.flops)}
         return _Plan(
-            sol.u,
-            sol.status,
-            sol.iterations,
-            build,
-            res.solve_time_s,
-            res.size,
-            "riccati",
-            sol.error,
-        )
+            sol.u, sol.status, sol.iterations, build, res.solve_time_s, res.size, "riccati",
+            sol.error, extras,
+        )  # fmt: skip
 
     def _store(self, t: float, plan: _Plan, lin: LinearModel, y0: np.ndarray) -> str:
         """Keep a successful plan and its predicted states; otherwise keep the previous one
@@ -738,6 +740,7 @@ class MPCBackend(AnchoringBackend):
                 "qp_path": _QP_PATHS.get(plan.path, -1.0),
                 "active_friction_rows": fric,
                 "active_limit_rows": lim,
+                **(plan.extras or {}),
             },
         )
 

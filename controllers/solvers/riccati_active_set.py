@@ -98,11 +98,11 @@ STATUS = {
     AS_ITERATION_LIMIT: Status.TIME_LIMIT,
     AS_ANCHOR_INFEASIBLE: Status.ERROR,
 }
-#: Why a failed solve failed (the backend's fallback message).
+#: Why an ERROR failed (the backend's fallback message; TIME_LIMIT says it all, as the QP
+#: solvers' iteration limits do).
 REASONS = {
     EQP_SINGULAR: "riccati: a reduced Hessian is not positive definite",
     EQP_DEPENDENT_ROWS: "riccati: dependent working rows",
-    AS_ITERATION_LIMIT: "riccati: active-set iteration limit",
     AS_ANCHOR_INFEASIBLE: "riccati: the anchor input violates its stage's rows",
 }
 
@@ -161,7 +161,7 @@ class StageQPSolution(NamedTuple):
     solve_time_s : float
         Wall time of the solve [s].
     error : str
-        Why it failed ('' if it did not).
+        Why it failed with ERROR ('' otherwise).
     """
 
     u: np.ndarray
