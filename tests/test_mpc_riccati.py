@@ -184,6 +184,20 @@ def test_dare_terminal_weight_gives_the_lqr_law(solve):
         y = (base.A + base.B @ gain) @ y
 
 
+def test_an_unconstrained_solve_is_one_full_pass_and_its_flop_count():
+    """No rows: the check of step 1 is the optimum, one Riccati pass over all N stages,
+    with N stage_flops(n, m, m, nnz(A)) operations (the double integrator's A has 3
+    nonzeros), and the plan is the reference recursion's."""
+    from controllers.solvers.riccati import stage_flops
+
+    qp = _double_integrator(40, np.eye(2))
+    res = RiccatiActiveSet().solve(qp, np.zeros((40, 1)), -1)
+    assert res.status is Status.OK and (res.iterations, res.eqp_solves) == (0, 1)
+    assert res.flops == 40 * stage_flops(2, 1, 1, 3)
+    ref = eqp_reference(qp, np.zeros((40, 0), dtype=bool))
+    assert rel_err(res.u, ref.u) <= RTOL_ROUNDOFF
+
+
 def test_one_stage_bound_is_the_clipped_scalar_optimum():
     """One stage, x_1 = x_0 + u, cost 1/2 x_1^2 + 1/2 u^2: the unconstrained optimum is
     u = -x_0 / 2; with u <= h below it the optimum is u = h (a 1-D convex problem), with the

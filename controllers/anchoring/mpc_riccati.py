@@ -127,6 +127,7 @@ class RiccatiPlanner:
 
         self.solver = RiccatiActiveSet(max_iter)
         self.t_last = -math.inf
+        self.sizes: dict[tuple[int, ...], ProblemSize] = {}  # by the problem's shape
 
     @staticmethod
     def prepare() -> float:
@@ -145,4 +146,8 @@ class RiccatiPlanner:
         elapsed = time.perf_counter() - start
         if sol.status is Status.OK:
             self.t_last = t
-        return RiccatiPlan(sol, elapsed, _size(qp))
+        key = (*qp.G.shape, len(qp.y0))
+        size = self.sizes.get(key)
+        if size is None:  # counted once per shape (the pattern does not change)
+            size = self.sizes[key] = _size(qp)
+        return RiccatiPlan(sol, elapsed, size)

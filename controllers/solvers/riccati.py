@@ -25,7 +25,7 @@ then the forward pass from y_0. The multipliers of the working rows follow from 
 of the Lagrangian J + sum nu_k^T (G_k u_k - h_k): with the costate
 lambda_{k+1} = P_{k+1} y_{k+1} + p_{k+1} (the gradient of the cost-to-go), the input
 gradient g_k = R u_k + r_k + B^T lambda_{k+1} lies in the row space of D_k at the EQP's
-optimum and D_k^T nu_k = -g_k. One EQP costs O(N (n^3 + n^2 m)) flops
+optimum and D_k^T nu_k = -g_k. One EQP costs O(N (nnz(A) n + n^2 m)) flops
 (:func:`stage_flops`), against O((N m)^3) for the dense factorization of the condensed QP.
 
 The reduced Hessians Hvv must be positive definite (the QP strictly convex on the working
@@ -147,21 +147,34 @@ def check_shapes(qp: StageQP, **extra: np.ndarray) -> None:
             raise ControllerError(f"{name} has dtype {value.dtype}; allowed: float64")
 
 
-def stage_flops(n: int, m: int, free: int) -> int:
-    """Floating-point operations of one stage of one EQP solve (backward recursion, forward
-    pass, costate and multipliers) with ``free`` = m - (working rows) reduced inputs,
-    counting a multiply-add as 2: the products P A and A^T (P A) (2 n^3 each), B Z, P B Z,
-    Hvy, Hvy^T K (2 n^2 free or 2 n m free each), the small Cholesky (free^3 / 3), the
-    vectors (~10 n^2) and the QR of the working rows (~4 m^3)."""
-    return (
-        4 * n**3
-        + 2 * n * m * free
-        + 6 * n * n * free
-        + 2 * free * free * n
+def stage_flops(n: int, m: int, free: int, nnz_a: int) -> int:
+    """Floating-point operations the compiled kernel spends on one stage of one EQP pass,
+    counted from its loops (a multiply-add is 2), with ``free`` = m - (working rows) reduced
+    inputs and ``nnz_a`` nonzeros of A (the products with A run over them): backward,
+    P A and A^T (P A) (2 nnz n each), Hvy = (P B Z)^T A (2 nnz free), A^T w (2 nnz), B Z and
+    c + B ubar (2 n m (free + 1)), P B Z and w (2 n^2 (free + 1)), Hvv (2 free^2 (n + m) +
+    2 m^2 free), gv (2 free (n + m)), the Cholesky and its solves (free^3 / 3 +
+    2 free^2 (n + 1)), Hvy^T K and p_k (n (n + 1) free + 2 n free); forward, the input
+    (2 free (n + m)) and the state (2 n m + 2 nnz); the multipliers of a stage with working
+    rows (2 n^2 + 2 m (n + m) + m^2, with the QR of its rows, ~4 m^3)."""
+    rows = m - free
+    backward = (
+        4 * nnz_a * n
+        + 2 * nnz_a * free
+        + 2 * nnz_a
+        + 2 * n * m * (free + 1)
+        + 2 * n * n * (free + 1)
+        + 2 * free * free * (n + m)
+        + 2 * m * m * free
+        + 2 * free * (n + m)
         + free**3 // 3
-        + 10 * n * n
-        + 4 * m**3
+        + 2 * free * free * (n + 1)
+        + n * (n + 1) * free
+        + 2 * n * free
     )
+    forward = 2 * free * (n + m) + 2 * n * m + 2 * nnz_a
+    multipliers = (2 * n * n + 2 * m * (n + m) + m * m + 4 * m**3) if rows else 0
+    return backward + forward + multipliers
 
 
 # --------------------------------------------------------------------------- reference
@@ -384,7 +397,12 @@ def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
     hvv = np.empty((m, m))
     rhs = np.empty((m, n + 1))
     s = np.empty(m)
+    rz = np.empty((m, m))
+    pn = np.empty((n, n))  # P_{k+1}, copied: a 2-d local indexes faster than pm[k + 1]
     for k in range(top, -1, -1):
+        for i in range(n):
+            for j in range(n):
+                pn[i, j] = pm[k + 1, i, j]
         cnt = 0
         for i in range(nc):
             if active[k, i]:
@@ -428,25 +446,29 @@ def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
         for e in range(nnz):
             ll, j, val = a_row[e], a_col[e], a_val[e]
             for i in range(n):
-                pa[i, j] += pm[k + 1, i, ll] * val
+                pa[i, j] += pn[i, ll] * val
         for i in range(n):
             for col in range(free):
                 t = 0.0
                 for ll in range(n):
-                    t += pm[k + 1, i, ll] * bz[ll, col]
+                    t += pn[i, ll] * bz[ll, col]
                 pbz[i, col] = t
             t = pv[k + 1, i]
             for ll in range(n):
-                t += pm[k + 1, i, ll] * cb[ll]
+                t += pn[i, ll] * cb[ll]
             w[i] = t
+        for ll in range(m):  # rz = R Z
+            for j in range(free):
+                t = 0.0
+                for o in range(m):
+                    t += rw[ll, o] * qfac[k, o, cnt + j]
+                rz[ll, j] = t
         for i in range(free):  # Hvv, Hvy (rhs[:, :n]) and gv (rhs[:, n])
             zi = cnt + i
             for j in range(free):
-                zj = cnt + j
                 t = 0.0
                 for ll in range(m):
-                    for o in range(m):
-                        t += qfac[k, ll, zi] * rw[ll, o] * qfac[k, o, zj]
+                    t += qfac[k, ll, zi] * rz[ll, j]
                 for ll in range(n):
                     t += bz[ll, i] * pbz[ll, j]
                 hvv[i, j] = t

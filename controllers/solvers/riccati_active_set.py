@@ -243,7 +243,8 @@ class RiccatiActiveSet:
             self.shape = ()  # start cold next time
             u[:] = np.nan
         n = len(qp.y0)
-        flops = sum(int(c) * stage_flops(n, m, free) for free, c in enumerate(stats[2:]))
+        nnz_a = int(np.count_nonzero(qp.A))
+        flops = sum(c * stage_flops(n, m, free, nnz_a) for free, c in enumerate(stats[2:].tolist()))
         flops += 4 * m * nh * nc * int(stats[1])
         return StageQPSolution(
             u,
