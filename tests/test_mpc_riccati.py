@@ -349,3 +349,22 @@ def test_bench_summary_sets_the_fast_path_beside_the_dense_path():
     assert out["cold_with_jit_cache_load_us"] == 900.0 + 0.2e6
     assert out["operations_per_replan"]["riccati_flops"]["median"] == 2e5
     assert out["operations_per_replan"]["riccati_passes"]["max"] == 3.0
+
+
+def test_the_closed_loop_leap_is_the_dense_paths():
+    """The whole monoped leap with ``solver="riccati"`` repeats the dense daqp leap: same
+    steps and events, and states within the effect of plan errors at daqp's plan
+    tolerance. Bound: a force error of PLAN_RTOL |F|max held over the whole run T changes
+    the velocities by <= PLAN_RTOL |F|max T / m_b and the positions by <= that times T; x10
+    for the loop's feedback (the MPC re-plans from the measured state, which damps rather
+    than grows a perturbation over ten re-plans)."""
+    spec = get_scenario("monoped_leap")
+    runs = {s: spec.run(backend="mpc", solver=s, variant="paper") for s in ("daqp", "riccati")}
+    dense, fast = runs["daqp"].trajectory, runs["riccati"].trajectory
+    assert len(dense.t) == len(fast.t)
+    assert [e.name for e in dense.events] == [e.name for e in fast.events]
+    duration = float(dense.t[-1] - dense.t[0])
+    force = float(np.abs(dense.toe_forces).max())
+    dv = 10 * PLAN_RTOL * force * duration / runs["daqp"].controller_model.mass
+    assert np.abs(fast.xdot - dense.xdot).max() <= dv
+    assert np.abs(fast.x - dense.x).max() <= dv * duration
