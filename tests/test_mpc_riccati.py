@@ -27,7 +27,13 @@ from solver_tolerances import TOLERANCES
 pytest.importorskip("numba")
 pytest.importorskip("daqp")
 
-from controllers import ControllerError, Status, make_backend
+from controllers import (
+    ControllerError,
+    Status,
+    TemplateCommand,
+    TemplateReference,
+    make_backend,
+)
 from controllers.anchoring.mpc import MPCBackend
 from controllers.anchoring.mpc_riccati import RiccatiPlanner, stage_problem
 from controllers.conformance import standard_case, standard_task
@@ -289,17 +295,50 @@ def test_backend_replan_with_riccati_equals_daqp():
     assert res.problem.variables == 2 * n + 6 * (n + 1)
 
 
+HARD_PUSH = (0.0, 0.0, -0.6, -4.0, -0.3, 0.0)  # -4 m/s in x within the horizon: rows bind
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {},
+        {"relinearize_upsilon": True},
+        {"actuator_limits": False},
+        {"friction": False, "actuator_limits": False},
+    ],
+    ids=["default", "Upsilon0!=0", "friction-only", "no-rows"],
+)
+@pytest.mark.parametrize("target", ["easy", "hard"])
+def test_backend_plans_equal_daqp_across_options(options, target):
+    """The fast path plans like the dense daqp path with the generic (non-nilpotent) A of a
+    linearization about a nonzero force, with friction rows only, and with no rows at all,
+    on the conformance case (``easy``) and a push far from the current velocity (``hard``,
+    rows bind unless there are none)."""
+    model, state, command = standard_case("CFA")
+    if target == "hard":
+        reference = TemplateReference(np.array(HARD_PUSH))
+        command = TemplateCommand("push", -0.6, "CFA", reference=reference)
+    plans = {}
+    for solver in ("daqp", "riccati"):
+        b = make_backend("mpc", solver=solver, **options)
+        b.reset(model, standard_task(state.stance_legs))
+        if options.get("relinearize_upsilon"):
+            b.plan = np.tile([12.0, -35.0], (b.N, 1))  # linearize about this force [N]
+        res = b.replan(0.0, state, command)
+        assert res.status is Status.OK and res.fallback == ""
+        plans[solver] = b.plan.copy()
+    assert rel_err(plans["riccati"], plans["daqp"]) <= PLAN_RTOL
+
+
 def test_backend_iteration_limit_falls_back():
     """With an iteration limit the fast path cannot meet on a binding problem, the re-plan
     reports TIME_LIMIT and the backend's fallback (zero force: no previous plan)."""
     model, state, _ = standard_case("CFA")
-    from controllers import TemplateCommand, TemplateReference
-
     command = TemplateCommand(
         "push",
         -0.6,
         "CFA",
-        reference=TemplateReference(np.array([0.0, 0.0, -0.6, -4.0, -0.3, 0.0])),
+        reference=TemplateReference(np.array(HARD_PUSH)),
     )
     b = make_backend("mpc", solver="riccati", max_iter=1, reference="constant")
     b.reset(model, standard_task(state.stance_legs))
