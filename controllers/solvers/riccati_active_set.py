@@ -1,10 +1,10 @@
-"""Primal active-set method over the stage input rows, on top of the Riccati recursion.
+"""Active-set method over the stage input rows, on top of the Riccati recursion.
 
 Solves the :class:`~controllers.solvers.riccati.StageQP` exactly: every iterate solves the
 equality-constrained problem (EQP) of a working set W of rows by one O(N) Riccati pass
-(:func:`~controllers.solvers.riccati.eqp_kernel`, the working rows as stage equalities);
-the method is the primal active-set method of Nocedal and Wright (Numerical Optimization,
-2nd ed., Alg. 16.3), all in one compiled call:
+(:func:`~controllers.solvers.riccati.eqp_kernel`, the working rows as stage equalities).
+A few primal-dual guesses of W, then the primal active-set method of Nocedal and Wright
+(Numerical Optimization, 2nd ed., Alg. 16.3), all in one compiled call:
 
 1. **Check** (the common case): the EQP of the warm working set (the previous solve's final
    set, shifted with the horizon; empty on a first solve, so the unconstrained Riccati
@@ -81,7 +81,7 @@ DUAL_RTOL = 1e-9
 #: |row| |step| [-]: a row dependent on the working rows of its stage changes by round-off
 #: only, and must not block (it would make W dependent).
 PIVOT_RTOL = 1e-10
-#: Primal-dual working-set guesses (step 2a) before the primal method: each drops the
+#: Primal-dual working-set guesses (step 2) before the primal method: each drops the
 #: working rows with negative multipliers and adds each stage's most violated row, then
 #: solves the EQP; a guess that meets the KKT conditions is the optimum. The receding
 #: horizon changes many stages' rows at once (a new tail, a turned leg), which the primal
@@ -221,7 +221,7 @@ class RiccatiActiveSet:
         qp : StageQP
             The problem.
         anchor : ndarray, shape (N, m)
-            An input per stage known to meet its rows (the feasible start of step 2).
+            An input per stage known to meet its rows (the feasible start of step 3).
         shift : int
             Stages between the previous solve's first stage and this one's (>= N or < 0:
             no warm start).
@@ -296,7 +296,7 @@ def _try_add(g, k, i, active, work):
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _start_stage(g, h, k, target, base, active, work, tol):
-    """Step 2 for stage k: the point of the segment base -> target furthest along that
+    """Step 3 for stage k: the point of the segment base -> target furthest along that
     meets the rows (base meets them); returns it, with the active rows there (an
     independent subset, by the QR check) as the stage's working rows."""
     nc, m = g.shape[1], g.shape[2]
@@ -324,7 +324,7 @@ def _start_stage(g, h, k, target, base, active, work, tol):
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _guess(g, h, active, work, u, nu):
-    """One primal-dual guess (step 2a) at the EQP solution u with multipliers nu: drop every
+    """One primal-dual guess (step 2) at the EQP solution u with multipliers nu: drop every
     working row with a negative multiplier, add each stage's most violated row (if it fits,
     :func:`_try_add`). Returns the highest changed stage; if none, -1 when u meets the KKT
     conditions (no row violated, no multiplier negative: the optimum), else -2 (a violated
@@ -380,7 +380,7 @@ def active_set_kernel(
     if code != EQP_OK:
         return code
     _count(counts, stats, nh - 1)
-    for _ in range(GUESS_SWEEPS):  # step 2a: primal-dual working-set guesses
+    for _ in range(GUESS_SWEEPS):  # step 2: primal-dual working-set guesses
         top = _guess(g, h, active, work, u, nu)
         if top == -1:
             return EQP_OK
