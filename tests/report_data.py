@@ -10,6 +10,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from controllers.anchoring.mpc import MPCBackend
+
+#: The solver the study runs the MPC with (the fast path where numba is installed).
+MPC_SOLVER = MPCBackend.study_solvers[0]
+
 #: Verdicts of the claims contract, and one the report has never heard of (it must show
 #: whatever the study writes).
 VERDICTS = ("reproduced", "partly", "not reproduced", "refuted", "not testable here")
@@ -88,11 +93,12 @@ def enrich(d: Path) -> None:
         {"scenario": "monoped_leap", "backend": b, "solver": s, "variant": "improved",
          "phase": phase, "median_us": m, "p90_us": m * 1.2, "p99_us": m * 1.5,
          "max_us": m * 3, "ci_low_us": m * 0.95, "ci_high_us": m * 1.05, "repeats": 5}
-        for b, s, m0 in (("decoupled", "", 11.0), ("mpc", "daqp", 23.0))
+        for b, s, m0 in (("decoupled", "", 11.0), ("mpc", MPC_SOLVER, 23.0))
         for phase, m in (("anchoring", m0), ("template", m0 / 2))
     ]  # fmt: skip
     (d / "timing.json").write_text(json.dumps(timing))
-    mpc = pd.read_csv(d / "trajectories" / "monoped_leap__mpc__daqp__improved.csv")
+    stem = f"monoped_leap__mpc__{MPC_SOLVER}__improved.csv"  # the study's MPC solver
+    mpc = pd.read_csv(d / "trajectories" / stem)
     plans = []
     for i in np.flatnonzero(mpc["replanned"].fillna(0).to_numpy() == 1)[:5]:
         ahead = mpc.iloc[i : i + 40]
@@ -101,7 +107,7 @@ def enrich(d: Path) -> None:
         plan.insert(0, "t_plan", mpc["t"].iloc[i])
         plans.append(plan)
     (d / "horizons").mkdir()
-    pd.concat(plans).to_csv(d / "horizons" / "monoped_leap__mpc__daqp__improved.csv", index=False)
+    pd.concat(plans).to_csv(d / "horizons" / stem, index=False)
 
 
 def describe(fig) -> dict:

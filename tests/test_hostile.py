@@ -515,7 +515,7 @@ def test_an_mpc_solver_that_raises_falls_back(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(DaqpBoxSolver, "solve", solve)
     out = tmp_path / "o"
     (row,) = ran(
-        capsys, out, "--scenario", "monoped_leap", "--backend", "mpc",
+        capsys, out, "--scenario", "monoped_leap", "--backend", "mpc", "--solver", "daqp",
         "--set", "monoped_leap.variants=improved",
     ).to_dict("records")  # fmt: skip
     assert row["status"] == "ok" and float(row["solves_error"]) == float(row["fallbacks"]) > 0
