@@ -407,3 +407,29 @@ def test_the_closed_loop_leap_is_the_dense_paths():
     dv = 10 * PLAN_RTOL * force * duration / runs["daqp"].controller_model.mass
     assert np.abs(fast.xdot - dense.xdot).max() <= dv
     assert np.abs(fast.x - dense.x).max() <= dv * duration
+
+
+def test_an_exception_in_the_fast_path_falls_back(monkeypatch):
+    """An exception from the fast path (here in every second re-plan of the leap) is status
+    ERROR with the backend's fallback, as for the dense solvers: the closed-loop leap runs to
+    its end, the re-plan after a failure succeeds with a fresh planner."""
+    from controllers.solvers.riccati_active_set import RiccatiActiveSet as Solver
+
+    real = Solver.solve
+    calls = {"n": 0}
+
+    def solve(self, qp, anchor, shift):
+        if qp.G.shape[0] > 2:  # not the kernels' warm-up problem
+            calls["n"] += 1
+            if calls["n"] % 2 == 0:
+                raise MemoryError("no room for the workspace")
+        return real(self, qp, anchor, shift)
+
+    monkeypatch.setattr(Solver, "solve", solve)
+    run = get_scenario("monoped_leap").run(backend="mpc", solver="riccati", variant="paper")
+    d = run.trajectory.diagnostics
+    status = d["status"][d["replanned"] == 1]
+    codes = list(Status)
+    expected = [codes.index(Status.OK), codes.index(Status.ERROR)] * len(status)
+    assert calls["n"] == len(status) >= 4
+    assert status.tolist() == expected[: len(status)]

@@ -97,7 +97,12 @@ from controllers.anchoring.mpc_model import (
     prepare,
 )
 from controllers.anchoring.mpc_reference import CVXPY, solve_reference
-from controllers.anchoring.mpc_riccati import RICCATI, RiccatiPlanner, stage_problem
+from controllers.anchoring.mpc_riccati import (
+    RICCATI,
+    RiccatiPlanner,
+    problem_size,
+    stage_problem,
+)
 from controllers.errors import (
     ControllerError,
     UnknownSolver,
@@ -664,7 +669,14 @@ class MPCBackend(AnchoringBackend):
         if self.riccati is None:
             self.riccati = RiccatiPlanner(self.options.max_iter)
         qp = stage_problem(lin, y0, ref, q, r, self.mu if self.friction else None, rows, u_ref)
-        res = self.riccati.plan(t, self.dt, qp)
+        try:
+            res = self.riccati.plan(t, self.dt, qp)
+        except Exception as err:  # as _plan_condensed: fall back, start cold next time
+            self.riccati = None
+            reason = " ".join(f"{type(err).__name__}: {err}".split())
+            nan = np.full((self.N, 2), np.nan)
+            build = time.perf_counter() - start
+            return _Plan(nan, Status.ERROR, 0, build, 0.0, problem_size(qp), "riccati", reason)
         sol = res.solution
         build = time.perf_counter() - start - res.solve_time_s
         extras = {"riccati_passes": float(sol.eqp_solves), "riccati_flops": float(sol.flops)}

@@ -38,7 +38,7 @@ if TYPE_CHECKING:
     from controllers.solvers.riccati import StageQP
     from controllers.solvers.riccati_active_set import StageQPSolution
 
-__all__ = ["RICCATI", "RiccatiPlan", "RiccatiPlanner", "stage_problem"]
+__all__ = ["RICCATI", "RiccatiPlan", "RiccatiPlanner", "problem_size", "stage_problem"]
 
 #: The optional dependency of ``solver="riccati"``.
 RICCATI = Entry(
@@ -95,7 +95,7 @@ def stage_problem(
     return StageQP(*(np.ascontiguousarray(x, dtype=float) for x in data))
 
 
-def _size(qp: StageQP) -> ProblemSize:
+def problem_size(qp: StageQP) -> ProblemSize:
     """Size of the un-condensed problem: inputs and states as variables, the dynamics and
     the stage rows as constraints; ``nnz_paper`` is the un-condensed Hessian's upper
     triangle (the paper's 70000 is the condensed H's, which this path never forms)."""
@@ -149,5 +149,5 @@ class RiccatiPlanner:
         key = (*qp.G.shape, len(qp.y0))
         size = self.sizes.get(key)
         if size is None:  # counted once per shape (the pattern does not change)
-            size = self.sizes[key] = _size(qp)
+            size = self.sizes[key] = problem_size(qp)
         return RiccatiPlan(sol, elapsed, size)
