@@ -433,3 +433,51 @@ def test_an_exception_in_the_fast_path_falls_back(monkeypatch):
     expected = [codes.index(Status.OK), codes.index(Status.ERROR)] * len(status)
     assert calls["n"] == len(status) >= 4
     assert status.tolist() == expected[: len(status)]
+
+
+def _dense_solution(qp: StageQP) -> np.ndarray:
+    """The same QP condensed (states eliminated by the batch matrices of (43)) and solved by
+    daqp with the stage rows as general rows: inputs (N, m)."""
+    from controllers.anchoring.mpc_model import LinearModel, batch_matrices
+    from controllers.solvers.daqp_ import DaqpSolver
+
+    nh, nc, m = qp.G.shape
+    n = len(qp.y0)
+    s_y, s_all = batch_matrices(LinearModel(qp.A, np.column_stack((qp.B, qp.c))), nh)
+    cols = s_all.reshape(-1, nh, m + 1)
+    s_u = cols[:, :, :m].reshape(-1, nh * m)
+    free = s_y @ qp.y0 + cols[:, :, m].sum(axis=1)  # the drift enters every step
+    weights = [qp.Q] * nh + [qp.P]
+    qbar = scipy.linalg.block_diag(*weights)
+    hess = s_u.T @ qbar @ s_u + np.kron(np.eye(nh), qp.R)
+    grad = s_u.T @ (qbar @ free + qp.q.ravel()) + qp.r.ravel()
+    rows = scipy.linalg.block_diag(*qp.G)
+    solver = DaqpSolver()
+    solver.setup(hess, grad, rows, np.full(nh * nc, -np.inf), qp.h.ravel())
+    sol = solver.solve()
+    assert sol.status is Status.OK
+    return np.asarray(sol.x).reshape(nh, m)
+
+
+@pytest.mark.parametrize(("n", "m", "nc"), [(4, 4, 5), (3, 1, 2), (6, 3, 4)])
+def test_generic_sizes_match_a_dense_qp(n, m, nc):
+    """Random stage QPs of other state and input sizes (m = 4: two toes' forces) with rows
+    that bind: the fast path's plan equals the condensed QP's (daqp) to daqp's plan
+    tolerance, and it meets its rows. Rows have h > 0, so the anchor 0 is feasible."""
+    rng = np.random.default_rng(n * 100 + m * 10 + nc)
+    nh = 30
+    a = np.eye(n) + 0.05 * rng.normal(size=(n, n))
+    b = 0.1 * rng.normal(size=(n, m))
+    root = rng.normal(size=(n, n))
+    q_mat = root @ root.T
+    qp = StageQP(
+        a, b, 0.05 * rng.normal(size=n), q_mat, 2 * q_mat, np.eye(m) * 0.1,
+        rng.normal(size=(nh + 1, n)) * 5, rng.normal(size=(nh, m)), rng.normal(size=n),
+        rng.normal(size=(nh, nc, m)), rng.uniform(0.05, 0.5, size=(nh, nc)),
+    )  # fmt: skip
+    dense = _dense_solution(qp)
+    assert np.count_nonzero(_violation(qp, dense) >= -1e-6) > nh // 4  # rows bind
+    res = RiccatiActiveSet().solve(qp, np.zeros((nh, m)), -1)
+    assert res.status is Status.OK
+    assert rel_err(res.u, dense) <= PLAN_RTOL
+    assert _violation(qp, res.u).max() <= PRIMAL_TOL
