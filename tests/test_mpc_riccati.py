@@ -442,7 +442,6 @@ def _dense_solution(qp: StageQP) -> np.ndarray:
     from controllers.solvers.daqp_ import DaqpSolver
 
     nh, nc, m = qp.G.shape
-    n = len(qp.y0)
     s_y, s_all = batch_matrices(LinearModel(qp.A, np.column_stack((qp.B, qp.c))), nh)
     cols = s_all.reshape(-1, nh, m + 1)
     s_u = cols[:, :, :m].reshape(-1, nh * m)
