@@ -69,9 +69,10 @@ def _record(monkeypatch, variant, **options):
         self.t_now = t
         return replan(self, t, state, command)
 
-    def recording_condensed(self, start, lin, y0, ref, q, r, u_ref, mode, rows):
-        plan = condensed(self, start, lin, y0, ref, q, r, u_ref, mode, rows)
-        qp = stage_problem(lin, y0, ref, q, r, self.mu if self.friction else None, rows, u_ref)
+    def recording_condensed(self, start, lin, y0, ref, q, r, u_ref, mode, stages):
+        plan = condensed(self, start, lin, y0, ref, q, r, u_ref, mode, stages)
+        mu = self.mu if self.friction else None
+        qp = stage_problem(lin, y0, ref, q, r, mu, stages.rows, u_ref, self.k)
         problems.append((self.t_now, qp, plan.forces.copy(), plan.status))
         return plan
 
@@ -100,6 +101,33 @@ def recorded():
             problems = _record(mp, variant, **opts)
             out += [(name, t, qp, plan) for t, qp, plan, ok in problems if ok is Status.OK]
     return out
+
+
+def test_two_toe_fast_path_equals_the_dense_qp(monkeypatch):
+    """The biped's double-stance re-plans (two toes: 4 force inputs, friction rows per toe,
+    both legs' effort rows), recorded with the dense daqp MPC, solved by the fast path:
+    equal to daqp's plan tolerance, every row met."""
+    problems = []
+    condensed = MPCBackend._plan_condensed
+
+    def recording(self, start, lin, y0, ref, q, r, u_ref, mode, stages):
+        plan = condensed(self, start, lin, y0, ref, q, r, u_ref, mode, stages)
+        mu = self.mu if self.friction else None
+        if plan.status is Status.OK:
+            qp = stage_problem(lin, y0, ref, q, r, mu, stages.rows, u_ref, self.k)
+            problems.append((qp, plan.forces.copy()))
+        return plan
+
+    monkeypatch.setattr(MPCBackend, "_plan_condensed", recording)
+    get_scenario("biped_leap").run(backend="mpc", solver="daqp", variant="unlevel")
+    monkeypatch.undo()
+    assert problems and all(qp.B.shape[1] == 4 for qp, _ in problems)
+    planner = RiccatiPlanner()
+    for i, (qp, dense) in enumerate(problems):
+        res = planner.plan(1e-2 * i, 1e-3, qp).solution
+        assert res.status is Status.OK, (i, res.error)
+        assert rel_err(res.u, dense) <= PLAN_RTOL, i
+        assert _violation(qp, res.u).max() <= PRIMAL_TOL
 
 
 def _violation(qp: StageQP, u: np.ndarray) -> np.ndarray:
