@@ -14,6 +14,22 @@
 * :func:`study.run` (:mod:`study.api`): one trial from Python, results as DataFrames.
 """
 
-from study.api import RunResult, run
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from study.api import RunResult, run
 
 __all__ = ["RunResult", "run"]
+
+
+def __getattr__(name: str) -> Any:
+    """:func:`run` and :class:`RunResult`, imported on first use: importing the package
+    loads no numpy, so ``python -m study`` (:mod:`study.__main__`) pins the BLAS threads
+    before numpy is loaded."""
+    if name in __all__:
+        from study import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'study' has no attribute {name!r}")
