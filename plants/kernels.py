@@ -38,6 +38,7 @@ from plants.kinematics import RPLeg, TwoLinkLeg
 __all__ = [
     "LEG_FIELDS",
     "NOTE",
+    "available",
     "compiled",
     "leg_jacobian",
     "leg_joints",
@@ -124,6 +125,19 @@ def leg_table(legs: Sequence[Any], actuators: Sequence[Sequence[int]]) -> np.nda
         spring = [leg.stiffness, leg.rest_length, *leg.damping]
         rows.append([*head, hip_x, hip_z, float(a0), float(a1), *spring])
     return np.array(rows, dtype=float).reshape(len(rows), len(LEG_FIELDS))
+
+
+@njit
+def available(peak: float, speed: float, no_load: float) -> tuple[float, float]:
+    """:func:`plants.actuators._available` (the torque-speed line), compiled."""
+    if math.isinf(no_load) or math.isinf(peak):
+        return -peak, peak
+    derated = peak * max(0.0, 1.0 - abs(speed) / no_load)
+    if speed > 0:
+        return -peak, derated
+    if speed < 0:
+        return -derated, peak
+    return -peak, peak
 
 
 @njit

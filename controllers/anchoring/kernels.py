@@ -35,7 +35,14 @@ from controllers.tolerances import (
     PROP3_MIN_RTOL,
     SATURATION_BACKOFF,
 )
-from plants.kernels import REGULAR_TOL, leg_jacobian, leg_joints, njit, stance_kernel
+from plants.kernels import (
+    REGULAR_TOL,
+    available,
+    leg_jacobian,
+    leg_joints,
+    njit,
+    stance_kernel,
+)
 from plants.model import C_PHI_MIN_SQ
 
 __all__ = [
@@ -98,19 +105,6 @@ def _saturate(template, pitch, lower, upper, tau) -> tuple[float, float, int]:
     for i in range(m):
         tau[i] = min(max(s * template[i] + r * pitch[i], lower[i]), upper[i])
     return s, r, exceeded
-
-
-@njit
-def available(peak: float, speed: float, no_load: float) -> tuple[float, float]:
-    """:func:`plants.actuators._available`."""
-    if math.isinf(no_load) or math.isinf(peak):
-        return -peak, peak
-    derated = peak * max(0.0, 1.0 - abs(speed) / no_load)
-    if speed > 0:
-        return -peak, derated
-    if speed < 0:
-        return -derated, peak
-    return -peak, peak
 
 
 @njit

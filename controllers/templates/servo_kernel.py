@@ -17,8 +17,7 @@ import math
 
 import numpy as np
 
-from controllers.anchoring.kernels import available
-from plants.kernels import njit, stance_kernel
+from plants.kernels import available, njit, stance_kernel
 
 __all__ = ["servo_scale_kernel"]
 
