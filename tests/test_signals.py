@@ -154,7 +154,7 @@ variants = ["improved"]
 [sweep.grid]
 "mismatch.mass" = [-0.2, -0.1, 0.0, 0.1, 0.2, 0.3]
 [base]
-"monoped_leap.substeps" = 40
+"monoped_leap.substeps" = 100  # slow enough to stop mid-run (compiled RK4 is fast)
 """
 
 
