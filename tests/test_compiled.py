@@ -287,3 +287,23 @@ def test_fa_servo_scale_kernel_equals_python():
         got = servo.servo_scale(state, support, push)
         want = servo.servo_scale_python(state, support, push)
         assert abs(got - want) <= STEP_RTOL
+
+
+def test_the_leap_rollout_kernel_equals_its_python_reference():
+    """ImprovedLeap's rollout (the MPC's reference every re-plan): the compiled loop and
+    the Python one give the same horizon to round-off, in the wait and past the switch."""
+    from controllers.templates.leap_kernel import rollout_kernel, rollout_python
+    from controllers.templates.leap_planner import plan_push
+
+    from test_leap_planner import task, touchdown_state
+
+    plan = plan_push(touchdown_state(), task())
+    for t0 in (0.0, 0.6 * plan.duration):
+        times = t0 + 1e-3 * np.arange(101)
+        profiles = np.array(plan.sample(times))[[1, 2, 0, 3]]
+        state = np.array([0.35, 1.9, -0.4, 0.5])
+        params = np.array([0.0, 0.0, 0.01, 9.81, 3.0, -1.0, 30.0, 0.4, plan.switch_time])
+        got, ref = np.empty((101, 6)), np.empty((101, 6))
+        rollout_kernel(state, params, times, profiles, 1e-3, got)
+        rollout_python(state, params, times, profiles, 1e-3, ref)
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)

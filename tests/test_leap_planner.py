@@ -120,6 +120,20 @@ def test_continuation_is_the_rest_of_the_plan():
         assert bernstein(force, s) == pytest.approx(plan.force(t + s * rest), rel=1e-12)
 
 
+def test_sampled_profiles_equal_the_scalar_ones():
+    """PushPlan.sample (numpy, all stages at once) gives the values of force, pitch and
+    radial_speed, before, inside and past the plan (held / zero after its end)."""
+    plan = plan_push(touchdown_state(), task())
+    times = np.r_[np.linspace(-0.01, 1.2 * plan.duration, 301), plan.duration]
+    got = plan.sample(times)
+    for k, t in enumerate(times):
+        e, edot, _ = plan.pitch(float(t))
+        assert got.force[k] == pytest.approx(plan.force(float(t)), rel=1e-12, abs=1e-12)
+        assert got.e[k] == pytest.approx(e, rel=1e-12, abs=1e-14)
+        assert got.edot[k] == pytest.approx(edot, rel=1e-12, abs=1e-13)
+        assert got.radial_speed[k] == pytest.approx(plan.radial_speed(float(t)), rel=1e-12)
+
+
 @pytest.mark.parametrize(
     ("params", "match"),
     [

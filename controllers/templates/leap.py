@@ -47,7 +47,13 @@ from controllers.interface import (
     TemplateReference,
     TemplateState,
 )
-from controllers.templates.leap_kernel import LEAP_OUT, leap_stance_kernel, plan_arrays
+from controllers.templates.leap_kernel import (
+    LEAP_OUT,
+    leap_stance_kernel,
+    plan_arrays,
+    rollout_kernel,
+    rollout_python,
+)
 from controllers.templates.leap_planner import (
     PushPlan,
     PushTask,
@@ -532,36 +538,25 @@ class ImprovedLeap(CFALeap):
         """The template's own rollout from the body state: the planner's reduced dynamics
         (leap_planner docstring) with this controller's radial law along the plan from time
         ``t0`` of the plan (u_c = 0 once released: ballistic), and the planned pitch (phi*
-        and phidot = 0 after the plan's end). Semi-implicit Euler with the backend's step."""
+        and phidot = 0 after the plan's end). Semi-implicit Euler with the backend's step
+        (:func:`~controllers.templates.leap_kernel.rollout_python`, compiled when the
+        compiled paths are on)."""
         toe = np.array(self._toe, dtype=float)
         g, mass, kappa = self._gravity, self._mass, self.kappa
 
+        params = np.array(
+            [toe[0], toe[1], kappa, g, mass, self.phi_target, self.k_v, self.rho_lo,
+             plan.switch_time]
+        )  # fmt: skip
+        step = rollout_kernel if compiled() else rollout_python
+
         def rollout(y0: np.ndarray, n: int, dt: float) -> np.ndarray:
             rho, psi, rhodot, orbital = _polar(y0, toe)
-            ell = orbital + kappa * float(y0[5])
-            released = False
+            state = np.array([rho, psi, rhodot, orbital + kappa * float(y0[5])])
+            times = t0 + dt * np.arange(n + 1)
+            profiles = np.array(plan.sample(times))[[1, 2, 0, 3]]  # e, edot, u_c, rhodot
             out = np.empty((n + 1, 6))
-            for k in range(n + 1):
-                t = t0 + k * dt
-                e, edot, _ = plan.pitch(t)
-                psidot = (ell - kappa * edot) / (rho * rho)
-                c, s = math.cos(psi), math.sin(psi)
-                out[k] = (
-                    toe[0] + rho * c,
-                    toe[1] + rho * s,
-                    self.phi_target + e,
-                    rhodot * c - rho * psidot * s,
-                    rhodot * s + rho * psidot * c,
-                    edot,
-                )
-                released = released or (t >= plan.switch_time and rho >= self.rho_lo)
-                u_c = (
-                    0.0 if released else plan.force(t) + self.k_v * (plan.radial_speed(t) - rhodot)
-                )
-                rhodot += dt * (rho * psidot * psidot - g * s + u_c / mass)  # semi-implicit Euler
-                rho += dt * rhodot
-                ell -= dt * g * rho * c
-                psi += dt * psidot
+            step(state, params, times, profiles, dt, out)
             return out
 
         return rollout

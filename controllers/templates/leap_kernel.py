@@ -19,7 +19,7 @@ import numpy as np
 from controllers.templates.leap_planner import STEPS, PushPlan
 from plants.kernels import njit
 
-__all__ = ["LEAP_OUT", "leap_stance_kernel", "plan_arrays"]
+__all__ = ["LEAP_OUT", "leap_stance_kernel", "plan_arrays", "rollout_kernel", "rollout_python"]
 
 #: Entries of the kernel's output: u_c [N], u_plan [N], phi_ref [rad], pushing, release,
 #: final (0/1).
@@ -108,3 +108,44 @@ def leap_stance_kernel(
     out[3] = 1.0 if pushing else 0.0
     out[4] = 1.0 if release else 0.0
     out[5] = 1.0 if final else 0.0
+
+
+def rollout_python(
+    state: np.ndarray,
+    params: np.ndarray,
+    times: np.ndarray,
+    profiles: np.ndarray,
+    dt: float,
+    out: np.ndarray,
+) -> None:
+    """The template's rollout (:meth:`ImprovedLeap._rollout_function`, its docstring has the
+    model) into ``out`` (n + 1, 6): semi-implicit Euler of the reduced dynamics with the
+    radial law along the plan. ``state`` = (rho, psi, rhodot, ell) at ``times[0]``;
+    ``params`` = (toe_x, toe_z, kappa, g, m, phi*, k_v, rho_LO, switch time);
+    ``profiles`` (4, n + 1) = the plan's e, edot, u_c and rhodot at ``times``
+    (:meth:`~controllers.templates.leap_planner.PushPlan.sample`). The readable reference of
+    :func:`rollout_kernel` (the same code, compiled)."""
+    rho, psi, rhodot, ell = state[0], state[1], state[2], state[3]
+    toe_x, toe_z, kappa, g, mass = params[0], params[1], params[2], params[3], params[4]
+    phi_target, k_v, rho_lo, switch = params[5], params[6], params[7], params[8]
+    released = False
+    for k in range(times.shape[0]):
+        e, edot = profiles[0, k], profiles[1, k]
+        psidot = (ell - kappa * edot) / (rho * rho)
+        c, s = math.cos(psi), math.sin(psi)
+        out[k, 0] = toe_x + rho * c
+        out[k, 1] = toe_z + rho * s
+        out[k, 2] = phi_target + e
+        out[k, 3] = rhodot * c - rho * psidot * s
+        out[k, 4] = rhodot * s + rho * psidot * c
+        out[k, 5] = edot
+        released = released or (times[k] >= switch and rho >= rho_lo)
+        u_c = 0.0 if released else profiles[2, k] + k_v * (profiles[3, k] - rhodot)
+        rhodot += dt * (rho * psidot * psidot - g * s + u_c / mass)  # semi-implicit Euler
+        rho += dt * rhodot
+        ell -= dt * g * rho * c
+        psi += dt * psidot
+
+
+#: :func:`rollout_python` compiled (numba, cached on disk).
+rollout_kernel = njit(rollout_python)

@@ -56,7 +56,7 @@ import time
 from dataclasses import dataclass, field
 from functools import lru_cache
 from math import comb
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -504,6 +504,16 @@ def _solvers(speed_line: bool, frictionless: bool):
 
 
 # --------------------------------------------------------------------------- the plan
+class PlanSamples(NamedTuple):
+    """A plan's profiles at many times (:meth:`PushPlan.sample`): u_c [N], the pitch error
+    e [rad] and its rate [rad/s] (0 after the plan's end), the planned rhodot [m/s]."""
+
+    force: np.ndarray
+    e: np.ndarray
+    edot: np.ndarray
+    radial_speed: np.ndarray
+
+
 @dataclass(frozen=True, eq=False)
 class PushPlan:
     """A solved (or best-effort) push plan (module docstring).
@@ -597,6 +607,20 @@ class PushPlan:
         i = min(int(k), STEPS - 1)
         w = k - i
         return float((1 - w) * self.radial_speeds[i] + w * self.radial_speeds[i + 1])
+
+    def sample(self, times: np.ndarray) -> PlanSamples:
+        """The profiles at many ``times`` [s] from the plan's start at once (numpy): the
+        same values as :meth:`force`, :meth:`pitch` and :meth:`radial_speed` (the MPC's
+        rollout reference evaluates them at every horizon stage of every re-plan)."""
+        t = np.asarray(times, dtype=float)
+        s = np.clip(t / self.duration, 0.0, 1.0)
+        force, e, edot, _ = (np.polyval(c[::-1], s) for c in self._polynomials)
+        ended = t >= self.duration
+        e[ended] = 0.0
+        edot[ended] = 0.0
+        nodes = np.arange(STEPS + 1, dtype=float)
+        speed = np.interp(s * STEPS, nodes, self.radial_speeds)
+        return PlanSamples(force, e, edot, speed)
 
     def continuation(self, t: float, weight: float) -> np.ndarray:
         """A decision vector for re-planning at time ``t`` [s] from the plan's start: the
