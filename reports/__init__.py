@@ -8,12 +8,14 @@ be absent, never assumed. Module map: :mod:`reports.results` (reading the folder
 :mod:`reports.columns` (labels, units, formats), :mod:`reports.claims` (claims.json as
 written), :mod:`reports.tables`, :mod:`reports.figures` (per scenario) with
 :mod:`reports.snapshots`, :mod:`reports.contact`, :mod:`reports.timing`,
-:mod:`reports.horizon`, :mod:`reports.sweep`, and :mod:`reports.render` (HTML, PDF). This
+:mod:`reports.horizon`, :mod:`reports.sweep`, :mod:`reports.render` (HTML, PDF) and
+:mod:`reports.pdf` (WeasyPrint and its system libraries, checked before any work). This
 package imports only ``common`` and itself.
 """
 
 from reports.errors import ReportError
+from reports.pdf import check_pdf
 from reports.render import render_report
 from reports.results import Results, load_results
 
-__all__ = ["ReportError", "Results", "load_results", "render_report"]
+__all__ = ["ReportError", "Results", "check_pdf", "load_results", "render_report"]

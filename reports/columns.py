@@ -136,6 +136,18 @@ TIMING: dict[str, Column] = {
     "max_us": Column("max", US, ".1f"),
     "deadline_misses": Column("over the deadline", "calls", "d"),
     "ratio_to_decoupled": Column("median / decoupled step median", "-", ".2f"),
+    "steps": Column("steps per repeat", "steps", "d"),
+    "timed": Column("timed", fmt=_TEXT),
+    "median_lo_us": Column("median, min over repeats", US, ".1f"),
+    "median_hi_us": Column("median, max over repeats", US, ".1f"),
+    "control_period_us": Column("deadline (control period)", US, ".0f"),
+    "pass_misses_wall": Column("timing pass: over the deadline, wall clock", "samples", "d"),
+    "pass_misses_cpu": Column("timing pass: over the deadline, thread CPU", "samples", "d"),
+    "cpu_median_us": Column("thread CPU time, median", US, ".1f"),
+    "cpu_max_us": Column("thread CPU time, max", US, ".1f"),
+    "closed_loop_misses": Column("closed loop: steps over the deadline", "steps", "d"),
+    "closed_loop_max_us": Column("closed loop: max", US, ".1f"),
+    "iterations_median": Column("solver iterations, median", "-", ".3g"),
 }
 
 #: Trajectory columns (``trajectories/*.csv``); ``{j}`` is a leg index.

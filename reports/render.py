@@ -12,6 +12,8 @@ from __future__ import annotations
 import base64
 import json
 import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +21,7 @@ from common.files import write_atomic, write_atomic_with
 from reports.errors import ReportError
 from reports.figures import Figure, make_figures
 from reports.html import REPORT, SWEEP
+from reports.pdf import html_document
 from reports.results import Results, load_results, read_json
 from reports.tables import (
     bench_table,
@@ -27,7 +30,7 @@ from reports.tables import (
     paper_beside,
     scenario_tables,
     skipped_table,
-    timing_pass_table,
+    timing_pass_tables,
     write_csvs,
 )
 
@@ -62,10 +65,7 @@ def _scenario(
     results: Results, name: str, figures: list[Figure], csv: Path, root: Path
 ) -> dict[str, Any]:
     entry = results.scenarios.get(name, {})
-    tables = scenario_tables(results, name)
-    timing_pass = timing_pass_table(results, name)
-    if timing_pass is not None:
-        tables.append(timing_pass)
+    tables = scenario_tables(results, name) + timing_pass_tables(results, name)
     return {
         "name": name,
         "summary": entry.get("summary", "") if isinstance(entry, dict) else "",
@@ -143,39 +143,55 @@ def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
     if (d / "results.sqlite").exists() and not (d / "summary.json").exists():
         return render_sweep_report(d, pdf)
     results: Results = load_results(d)
-    try:
+    with _rendering(d):
         figures = make_figures(results, d / "figures")
         csvs = write_csvs(results, d / "tables")
-    except OSError as err:
-        raise ReportError(f"cannot write figures or tables in {d}: {err.strerror}") from None
-    scenarios = [
-        _scenario(results, name, figures, csvs[name], d) for name in results.scenario_names()
-    ]
-    across = [_figure(f) for f in figures if f.scenario is None]
-    html = (
-        Environment(autoescape=True)
-        .from_string(REPORT)
-        .render(
-            directory=str(d),
-            run=_run_line(results),
-            rows_ok=int((results.summary["status"] == "ok").sum()),
-            rows_total=len(results.summary),
-            planned=_planned(results.provenance),
-            rows_skipped=int((results.summary["status"] != "ok").sum()),
-            toc=_toc(scenarios, bool(across)),
-            scenarios=scenarios,
-            claims=claims_table(results),
-            across=across,
-            bench=bench_table(results),
-            skipped=skipped_table(results),
-            downloads=_downloads(results, csvs),
-            provenance=json.dumps(results.provenance, indent=1),
-            config=results.config_text,
+        scenarios = [
+            _scenario(results, name, figures, csvs[name], d) for name in results.scenario_names()
+        ]
+        across = [_figure(f) for f in figures if f.scenario is None]
+        html = (
+            Environment(autoescape=True)
+            .from_string(REPORT)
+            .render(
+                directory=str(d),
+                run=_run_line(results),
+                rows_ok=int((results.summary["status"] == "ok").sum()),
+                rows_total=len(results.summary),
+                planned=_planned(results.provenance),
+                rows_skipped=int((results.summary["status"] != "ok").sum()),
+                toc=_toc(scenarios, bool(across)),
+                scenarios=scenarios,
+                claims=claims_table(results),
+                across=across,
+                bench=bench_table(results),
+                skipped=skipped_table(results),
+                downloads=_downloads(results, csvs),
+                provenance=json.dumps(results.provenance, indent=1),
+                config=results.config_text,
+            )
         )
-    )
     written = _write(html, d, "report", pdf)
     written.update((f"figures/{f.path.name}", f.path) for f in figures)
     return written
+
+
+@contextmanager
+def _rendering(directory: Path) -> Iterator[None]:
+    """Figures and tables of stored results: a write failure, or data that passed the
+    loaders' checks but cannot be drawn (a trajectory without a column a figure needs, a
+    value of the wrong kind deep in a file), is one :class:`ReportError`."""
+    try:
+        yield
+    except ReportError:
+        raise
+    except OSError as err:
+        raise ReportError(
+            f"cannot write figures or tables in {directory}: {err.strerror or err}"
+        ) from None
+    except (KeyError, ValueError, TypeError, IndexError, AttributeError) as err:
+        reason = " ".join(f"{type(err).__name__}: {err}".split())
+        raise ReportError(f"{directory}: these results cannot be rendered ({reason})") from None
 
 
 def _planned(provenance: dict) -> int:
@@ -190,10 +206,8 @@ def _write(html: str, directory: Path, stem: str, pdf: bool) -> dict[str, Path]:
     try:
         write_atomic(out["html"], html)
         if pdf:
-            from weasyprint import HTML
-
             out["pdf"] = directory / f"{stem}.pdf"
-            document = HTML(string=html, base_url=str(directory))
+            document = html_document(html, str(directory))
             write_atomic_with(out["pdf"], lambda tmp: document.write_pdf(tmp))
     except OSError as err:
         raise ReportError(f"cannot write {stem} in {directory}: {err.strerror}") from None
@@ -213,26 +227,22 @@ def render_sweep_report(directory: Path, pdf: bool = True) -> dict[str, Path]:
     definition_path = directory / "sweep.json"
     definition = definition_path.read_text() if definition_path.exists() else ""
     spec = read_json(definition_path, dict) if definition else {}
-    try:
+    with _rendering(directory):
         figures = sweep_figures(df, directory / "figures", spec)
         exported = export(df, directory, spec)
-    except OSError as err:
-        raise ReportError(
-            f"cannot write figures or tables in {directory}: {err.strerror}"
-        ) from None
-    html = (
-        Environment(autoescape=True)
-        .from_string(SWEEP)
-        .render(
-            scenario=str(df["scenario"].iloc[0]),
-            n=len(df),
-            planned=int(spec.get("trials", len(df))),
-            errors=int((df["status"] != "ok").sum()),
-            rates=rates(df),
-            reasons=failure_causes(df),
-            figures=[_figure(f) for f in figures],
-            downloads=[{"href": p.name} for p in exported],
-            definition=definition,
+        html = (
+            Environment(autoescape=True)
+            .from_string(SWEEP)
+            .render(
+                scenario=str(df["scenario"].iloc[0]),
+                n=len(df),
+                planned=int(spec.get("trials", len(df))),
+                errors=int((df["status"] != "ok").sum()),
+                rates=rates(df),
+                reasons=failure_causes(df),
+                figures=[_figure(f) for f in figures],
+                downloads=[{"href": p.name} for p in exported],
+                definition=definition,
+            )
         )
-    )
     return _write(html, directory, "sweep_report", pdf)

@@ -6,15 +6,20 @@ untrusted input (a damaged file is one :class:`ReportError` naming it):
 numbers), ``scenarios.json`` (per scenario: summary, template, variants, figure names and,
 if the study records it, ``robot``: ``friction`` [-] and ``actuators``), ``config.toml``,
 ``provenance.json``, ``bench.json`` (``python -m study bench``), ``timing.json`` (the
-controller timing pass: a list of rows ``scenario, backend, solver, variant, phase,
-median_us, p90_us, p99_us, max_us`` and optionally ``ci_low_us, ci_high_us, repeats,
-samples``), ``trajectories/<trial>.csv`` and ``horizons/<trial>.csv`` (an MPC's predicted
-horizons: ``t_plan`` [s], ``t`` [s] and any of ``px, pz, phi, vx, vz, phidot``).
+controller timing pass, ``study.timing_pass``: an object with ``rows`` and the pass's
+``machine``, ``repeats``, ``what``, ``statistic``, ``checks``, or an older bare list of
+rows; a row has ``scenario, backend, solver, variant, phase, median_us, p90_us, p99_us,
+max_us`` and optionally the intervals ``median_lo_us, median_hi_us`` (older:
+``ci_low_us, ci_high_us``), ``repeats``, ``steps``, ``deadline_misses``,
+``cpu_deadline_misses``, ``closed_loop_misses``), ``trajectories/<trial>.csv`` and
+``horizons/<trial>.csv`` (an MPC's predicted horizons: ``t_plan`` [s], ``t`` [s] and any
+of ``px, pz, phi, vx, vz, phidot``).
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,9 +27,10 @@ from typing import Any
 import pandas as pd
 
 from common.toml import read_toml
+from reports.columns import SUMMARY
 from reports.errors import ReportError
 
-__all__ = ["REQUIRED_COLUMNS", "Results", "load_results", "read_json", "trial_name"]
+__all__ = ["REQUIRED_COLUMNS", "TEXT_COLUMNS", "Results", "load_results", "read_json", "trial_name"]
 
 
 @dataclass
@@ -40,6 +46,7 @@ class Results:
     scenarios: dict[str, Any] = field(default_factory=dict)
     bench: dict[str, Any] = field(default_factory=dict)
     timing: list[dict[str, Any]] = field(default_factory=list)
+    timing_info: dict[str, Any] = field(default_factory=dict)
     trajectories: dict[str, pd.DataFrame | None] = field(default_factory=dict)
 
     def trajectory(
@@ -80,6 +87,37 @@ def trial_name(scenario: str, backend: str, solver: str = "", variant: str = "")
 
 #: Columns every summary row carries (the keys of a row and whether it ran).
 REQUIRED_COLUMNS = ("scenario", "backend", "solver", "variant", "status")
+#: The summary's text columns (text, or null where not required); ``success`` is true,
+#: false or null; every other column :data:`reports.columns.SUMMARY` knows is a number or
+#: null; a column it does not know (a newer output) may hold any JSON scalar.
+TEXT_COLUMNS = (*REQUIRED_COLUMNS, *(c for c, col in SUMMARY.items() if not col.numeric))
+
+
+def _kind_error(key: str, value: Any) -> str:
+    """What ``value`` of summary column ``key`` should be ('' when it is that)."""
+    if key == "success":
+        return "" if value is None or isinstance(value, bool) else "true, false or null"
+    if key in TEXT_COLUMNS:
+        ok = isinstance(value, str) or (value is None and key not in REQUIRED_COLUMNS)
+        return "" if ok else "text"
+    if key in SUMMARY:
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        return "" if value is None or number else "a number or null"
+    return "" if value is None or isinstance(value, str | int | float) else "a JSON scalar"
+
+
+def _check_row(path: Path, index: int, row: Any) -> None:
+    """One summary row: an object with the required keys and values of the right kinds
+    (:data:`TEXT_COLUMNS`); :class:`ReportError` naming the row and the column."""
+    if not isinstance(row, dict):
+        raise ReportError(f"{path}: row {index} is not a JSON object")
+    missing = [c for c in REQUIRED_COLUMNS if c not in row]
+    if missing:
+        raise ReportError(f"{path}: row {index} lacks the column(s) {', '.join(missing)}")
+    for key, value in row.items():
+        expected = _kind_error(key, value)
+        if expected:
+            raise ReportError(f"{path}: row {index}: {key} = {value!r}; expected {expected}")
 
 
 def read_json(path: Path, kind: type | tuple[type, ...]) -> Any:
@@ -110,18 +148,20 @@ def _rows(path: Path, kind: type | tuple[type, ...]) -> Any:
 
 
 def _summary(path: Path) -> pd.DataFrame:
+    """The rows of ``summary.json``, checked row by row (:func:`_check_row`), with every
+    column of :data:`reports.columns.SUMMARY` present: a column an older output lacks is
+    filled empty (NaN; "" for text)."""
     rows = read_json(path, list)
     if not rows:
         raise ReportError(f"{path}: holds no rows")
-    if not all(isinstance(r, dict) for r in rows):
-        raise ReportError(f"{path}: every row must be a JSON object")
-    missing = [c for c in REQUIRED_COLUMNS if c not in rows[0]]
-    if missing:
-        raise ReportError(f"{path}: rows lack the column(s) {', '.join(missing)}")
+    for index, row in enumerate(rows):
+        _check_row(path, index, row)
     summary = pd.DataFrame(rows)
+    for col in SUMMARY:
+        if col not in summary:
+            summary[col] = None if col == "success" else "" if col in TEXT_COLUMNS else math.nan
     for col in ("solver", "variant", "failure_reason"):
-        if col in summary:
-            summary[col] = summary[col].fillna("")
+        summary[col] = summary[col].fillna("")
     return summary
 
 
@@ -152,5 +192,16 @@ def load_results(directory: str | Path) -> Results:
         _optional(d / "provenance.json", dict, {}),
         scenarios=_optional(d / "scenarios.json", dict, {}),
         bench=_optional(d / "bench.json", dict, {}),
-        timing=_rows(d / "timing.json", list),
+        **_timing(d / "timing.json"),
     )
+
+
+def _timing(path: Path) -> dict[str, Any]:
+    """``timing.json``: the timing pass's object (its ``rows`` and the rest: machine,
+    repeats, method, checks) or a bare list of rows; as :class:`Results` fields."""
+    data = _rows(path, (list, dict))
+    info = data if isinstance(data, dict) else {}
+    rows = info.get("rows", []) if isinstance(data, dict) else data
+    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+        raise ReportError(f"{path}: rows must be a list of JSON objects")
+    return {"timing": rows, "timing_info": {k: v for k, v in info.items() if k != "rows"}}

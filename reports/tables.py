@@ -20,7 +20,7 @@ from common.files import write_atomic
 from reports.claims import Claim, claim_list, legacy_rows, mentions, verdict_class
 from reports.columns import column, csv_header, format_value, header, is_missing
 from reports.results import Results
-from reports.timing import REPLAN, phases
+from reports.timing import REPLAN, phases, timing_pass_what
 from reports.trials import best_rows, ran, trials
 
 __all__ = [
@@ -34,7 +34,7 @@ __all__ = [
     "paper_beside",
     "scenario_tables",
     "skipped_table",
-    "timing_pass_table",
+    "timing_pass_tables",
     "write_csvs",
 ]
 
@@ -191,6 +191,18 @@ _TEXT_COLUMNS = {
 }
 
 
+#: Counts that are bad when above zero.
+_COUNTED_BAD = (
+    "cone_violations",
+    "slip_events",
+    "saturated_steps",
+    "deadline_misses",
+    "pass_misses_wall",
+    "pass_misses_cpu",
+    "closed_loop_misses",
+)
+
+
 def _bad(column: str, value: Any) -> bool:
     """Physically unrealizable or a missed task (shown in red)."""
     if isinstance(value, bool | np.bool_):
@@ -199,9 +211,7 @@ def _bad(column: str, value: Any) -> bool:
         return False
     if column in ("min_normal_force", "min_friction_margin"):
         return value < 0
-    return column in ("cone_violations", "slip_events", "saturated_steps", "deadline_misses") and (
-        value > 0
-    )
+    return column in _COUNTED_BAD and value > 0
 
 
 def _cell(column: str, value: Any) -> Cell:
@@ -427,22 +437,80 @@ def skipped_table(results: Results) -> Table:
     return table
 
 
-def timing_pass_table(results: Results, scenario: str) -> Table | None:
-    """The timing pass rows of ``scenario`` (``timing.json``), as stored, with units."""
+#: Columns of the timing pass table (``timing.json`` rows), after the row keys.
+TIMING_PASS = (
+    "phase",
+    "steps",
+    "median_us",
+    "median_lo_us",
+    "median_hi_us",
+    "ci_low_us",
+    "ci_high_us",
+    "p90_us",
+    "p99_us",
+    "max_us",
+    "cpu_median_us",
+    "iterations_median",
+)
+#: Columns of the deadline table: the timing pass's counts apart from the closed loop's.
+DEADLINES = (
+    "phase",
+    "control_period_us",
+    "steps",
+    "repeats",
+    "pass_misses_wall",
+    "pass_misses_cpu",
+    "cpu_max_us",
+    "closed_loop_misses",
+    "closed_loop_max_us",
+)
+
+
+def timing_pass_tables(results: Results, scenario: str) -> list[Table]:
+    """The timing pass rows of ``scenario`` (``timing.json``): the distributions per trial
+    and phase, and the deadline misses of the pass apart from the closed loop's."""
     rows = pd.DataFrame(results.timing)
     if rows.empty or "scenario" not in rows:
-        return None
+        return []
     rows = rows[rows["scenario"] == scenario].drop(columns="scenario")
     if rows.empty:
-        return None
-    cols = [c for c in rows.columns if c not in KEYS]
-    return _table(
-        f"{scenario}-timing-pass",
-        "Timing pass",
-        "The controller replayed alone on its recorded states (timing.json), per phase.",
-        rows,
-        _present(rows, cols),
+        return []
+    rows = rows.rename(
+        columns={"deadline_misses": "pass_misses_wall", "cpu_deadline_misses": "pass_misses_cpu"}
     )
+    what = timing_pass_what(results)
+    notes = [w for w in results.timing_info.get("warnings", []) if isinstance(w, str)]
+    mine = [w for w in notes if w.startswith(f"{scenario}/") or "/" not in w.split(":")[0]]
+    warned = f" Warnings of the pass: {'; '.join(mine)}." if mine else ""
+    out = [
+        _table(
+            f"{scenario}-timing-pass",
+            "Timing pass",
+            f"Per trial and phase of {scenario} (never pooled with another scenario). {what}. "
+            "step / flight / stance / touchdown: the whole control call on those steps; "
+            "template and anchoring: their shares of the stance steps; mpc_replan: a whole "
+            "re-plan (relinearize, discretize, condense, solve); mpc_between: applying the "
+            f"stored plan.{warned}",
+            rows,
+            _present(rows, TIMING_PASS),
+        )
+    ]
+    cols = _present(rows, DEADLINES)
+    if {"pass_misses_wall", "closed_loop_misses"} & set(cols):
+        out.append(
+            _table(
+                f"{scenario}-deadlines",
+                "Deadline misses: timing pass vs closed loop",
+                "Calls longer than the control period. Timing pass: samples (steps x "
+                "repeats) over it on the wall clock and on the thread's CPU time (a wall miss "
+                "within budget on the CPU is another process holding the core). Closed loop: "
+                "the steps over it as timed inside the simulation, trials in worker "
+                "processes, which also counts the machine's jitter.",
+                rows,
+                cols,
+            )
+        )
+    return out
 
 
 def bench_table(results: Results) -> Table | None:

@@ -28,11 +28,13 @@ from reports.trials import Trial, ran, stance, trials
 __all__ = [
     "bench_figure",
     "deadline_us",
+    "machine_line",
     "phases",
     "problem_size",
     "scenario_timing",
     "timed_what",
     "timing_pass_figures",
+    "timing_pass_what",
 ]
 
 REPLAN = "re-plan"
@@ -56,10 +58,46 @@ def timed_what(results: Results) -> str:
     )
 
 
+def machine_line(machine: Any, results: Results) -> str:
+    """What a timing file says it ran on (``study.timing_pass.machine_info``: CPU, cores
+    usable, BLAS and its thread variables, Python), or the run's provenance
+    (:func:`timed_what`) when it does not say."""
+    if not isinstance(machine, dict) or not machine.get("cpu"):
+        return timed_what(results)
+    threads = machine.get("threads")
+    pinned = threads.get("OPENBLAS_NUM_THREADS") if isinstance(threads, dict) else None
+    return (
+        f"CPU {machine['cpu']} ({machine.get('cpus_usable', '?')} of "
+        f"{machine.get('cpu_count', '?')} cores usable), BLAS {machine.get('blas', '?')} with "
+        f"OPENBLAS_NUM_THREADS = {pinned or 'not pinned'}, {machine.get('python', 'Python ?')}"
+    )
+
+
+def timing_pass_what(results: Results) -> str:
+    """The caption sentence of the timing pass (``timing.json``): what is timed, on what,
+    with which statistic."""
+    info = results.timing_info
+    repeats = info.get("repeats")
+    stat = (
+        f"median over {repeats} repeats, interval [min, max] over the repeats"
+        if isinstance(repeats, int) and not isinstance(repeats, bool)
+        else "statistics as timing.json gives them"
+    )
+    return (
+        "Timed: Python wall clock (time.perf_counter_ns) of each trial's controller replayed "
+        "alone in one process, nothing else of the study running, on the states the closed "
+        f"loop recorded ({stat}); {machine_line(info.get('machine'), results)}"
+    )
+
+
 def phases(traj: pd.DataFrame) -> pd.Series:
     """The phase of every sample: its template mode (``flight`` where none is logged and
     no toe touches), or :data:`REPLAN` where a horizon backend re-planned."""
-    mode = traj["mode"].fillna("").astype(str) if "mode" in traj else pd.Series("", traj.index)
+    mode = (
+        traj["mode"].astype(object).fillna("").astype(str)
+        if "mode" in traj
+        else pd.Series("", traj.index)
+    )
     mode = mode.where(mode != "", np.where(stance(traj), "stance", "flight"))
     if "replanned" in traj:
         mode = mode.where(traj["replanned"].fillna(0).to_numpy() != 1, REPLAN)
@@ -142,25 +180,48 @@ def _number(row: dict[str, Any], key: str) -> float:
     )
 
 
+#: Phases the timing pass figure shows (the table has them all): the whole step and its
+#: template and anchoring shares, an MPC's re-plans apart from the steps between them.
+FIGURE_PHASES = ("step", "template", "anchoring", "mpc_replan", "mpc_between")
+
+
+def _interval(part: list[dict[str, Any]], stat: str) -> tuple[np.ndarray, np.ndarray]:
+    """The interval of ``stat`` per row: ``<stat>_lo_us`` / ``<stat>_hi_us`` of the timing
+    pass, or the older ``ci_low_us`` / ``ci_high_us`` of the median."""
+    lo = np.array([_number(r, f"{stat}_lo_us") for r in part])
+    hi = np.array([_number(r, f"{stat}_hi_us") for r in part])
+    if stat == "median" and np.isnan(lo).all():
+        lo = np.array([_number(r, "ci_low_us") for r in part])
+        hi = np.array([_number(r, "ci_high_us") for r in part])
+    return lo, hi
+
+
 def timing_pass_figures(results: Results, out: Path) -> list[Figure]:
-    """Per scenario of ``timing.json``: median (dot, with its interval across repeats when
-    given), p90 (bar), p99 (triangle) and max (x) per backend row, one panel per phase."""
+    """Per scenario of ``timing.json`` (never pooled): median (dot, with its interval across
+    repeats), p90 (|), p99 (triangle) and max (x) per trial, one panel per phase of
+    :data:`FIGURE_PHASES` the scenario has."""
     made = []
     frame = pd.DataFrame(results.timing)
     if frame.empty or not {"scenario", "phase", "median_us"} <= set(frame.columns):
         return []
+    limit = deadline_us(results)
     for scenario, rows in frame.groupby("scenario", sort=False):
-        phase_names = list(dict.fromkeys(rows["phase"].astype(str)))
+        present = set(rows["phase"].astype(str))
+        phase_names = [p for p in FIGURE_PHASES if p in present] or sorted(present)
         n = max(len(g) for _, g in rows.groupby("phase"))
+        cols = min(len(phase_names), 3)
+        grid = -(-len(phase_names) // cols)
         fig, axes = plt.subplots(
-            1,
-            len(phase_names),
-            figsize=(4.4 * len(phase_names) + 2.5, 0.45 * n + 2.2),
+            grid,
+            cols,
+            figsize=(4.6 * cols + 2.5, (0.3 * n + 1.6) * grid + 0.8),
             squeeze=False,
             sharex=True,
             layout="constrained",
         )
-        for ax, phase in zip(axes[0], phase_names):
+        for ax in axes.ravel()[len(phase_names) :]:
+            ax.set_visible(False)
+        for ax, phase in zip(axes.ravel(), phase_names):
             part = rows[rows["phase"].astype(str) == phase].to_dict("records")
             labels = [
                 " / ".join(str(r[k]) for k in ("backend", "solver", "variant") if r.get(k))
@@ -168,8 +229,7 @@ def timing_pass_figures(results: Results, out: Path) -> list[Figure]:
             ]
             y = np.arange(len(part))
             med = np.array([_number(r, "median_us") for r in part])
-            lo = np.array([_number(r, "ci_low_us") for r in part])
-            hi = np.array([_number(r, "ci_high_us") for r in part])
+            lo, hi = _interval(part, "median")
             ax.errorbar(
                 med,
                 y,
@@ -182,7 +242,6 @@ def timing_pass_figures(results: Results, out: Path) -> list[Figure]:
             for key, marker, name in (("p90_us", "|", "p90"), ("p99_us", "^", "p99")):
                 ax.plot([_number(r, key) for r in part], y, marker, color="tab:blue", label=name)
             ax.plot([_number(r, "max_us") for r in part], y, "x", color="tab:red", label="max")
-            limit = deadline_us(results)
             if limit:
                 ax.axvline(limit, color="tab:red", ls=":", label=f"deadline {limit:g} {US}")
             ax.set_yticks(y, [plain(lab) for lab in labels], fontsize=8)
@@ -197,9 +256,10 @@ def timing_pass_figures(results: Results, out: Path) -> list[Figure]:
         made.append(
             Figure(
                 "timing_pass",
-                f"{scenario}: the timing pass (timing.json): each controller replayed alone "
-                "in one process on its recorded states, with repeats; Python wall clock; "
-                f"{timed_what(results)}.",
+                f"{scenario} only (scenarios are never pooled): the timing pass (timing.json), "
+                f"per trial and phase (step: the whole control call; template / anchoring: "
+                f"their shares of the stance steps; mpc_replan: a whole re-plan). "
+                f"{timing_pass_what(results)}. The dotted line is the control deadline.",
                 save_figure(fig, figure_path(out, str(scenario), "timing_pass")),
                 str(scenario),
             )
@@ -224,14 +284,16 @@ def bench_figure(results: Results, out: Path) -> list[Figure]:
     ax.set_xscale("log")
     ax.set(xlabel=f"time per call [{US}]", ylabel="benchmark", title="python -m study bench")
     ax.legend(fontsize=7, loc="lower right")
-    b = results.bench
+    machine = results.bench.get("timed_on")
     return [
         Figure(
             "bench",
             "Benchmarks (bench.json, python -m study bench: one process, benchmarks "
-            f"interleaved): Python {b.get('python', '?')} on {b.get('machine', '?')}; the "
-            f"compare run's machine: {timed_what(results)} (bench.json does not record its "
-            "own CPU).",
+            "interleaved, each on one scenario's recorded stance, study.bench). Timed: Python "
+            f"wall clock per call; "
+            f"{machine_line(machine, results)}"
+            + ("" if isinstance(machine, dict) else " (bench.json does not say its own)")
+            + ".",
             save_figure(fig, figure_path(out, None, "bench")),
         )
     ]
@@ -243,7 +305,8 @@ def problem_size(results: Results, out: Path) -> list[Figure]:
     df = results.summary
     if "qp_nnz" not in df:
         return []
-    df = df[(df["status"] == "ok") & pd.to_numeric(df["qp_nnz"], errors="coerce").notna()]
+    nnz = pd.to_numeric(df["qp_nnz"], errors="coerce")
+    df = df[(df["status"] == "ok") & (nnz > 0)]  # a count of 0: the solver reports none
     if df.empty:
         return []
     first = df.groupby(["scenario", "backend", "solver"], sort=False).first().reset_index()

@@ -173,7 +173,7 @@ def events(trial: Trial) -> Events:
     fall = np.flatnonzero(~on[1:] & on[:-1]) + 1
     switch: list[float] = []
     if "mode" in traj:
-        mode = traj["mode"].fillna("").astype(str).to_numpy()
+        mode = traj["mode"].astype(object).fillna("").astype(str).to_numpy()
         change = np.flatnonzero(mode[1:] != mode[:-1]) + 1
         switch = [float(t[i]) for i in change if on[i] and on[i - 1]]
     liftoff = [float(t[i]) for i in fall]

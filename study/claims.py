@@ -263,25 +263,106 @@ def _nnz_claims(rows: Sequence[Mapping[str, Any]], extra: Mapping[str, Any]) -> 
     ]
 
 
-def _cost_claims(rows: Sequence[Mapping[str, Any]], cpu: str) -> list[Claim]:
+@dataclass(frozen=True)
+class _CostNumbers:
+    """The numbers of the timing claims and what they are: the QP's and the MPC's cost per
+    trial, the MPC over decoupled ratio (numerator, denominator) [us], a phrase each saying
+    what was timed, and the rows or files they rest on (qp, mpc, decoupled)."""
+
+    qp: dict[str, float | None]
+    qp_what: str
+    mpc: dict[str, float | None]
+    mpc_what: str
+    ratio: tuple[float | None, float | None]
+    ratio_what: str
+    rests_on: tuple[str, str, str]
+
+
+def _of(rows: Sequence[Mapping[str, Any]], **match: str) -> list[Mapping[str, Any]]:
+    """Timing-pass rows (``study.timing_pass.COLUMNS``) whose fields equal ``match``."""
+    return [r for r in rows if all(r.get(k) == v for k, v in match.items())]
+
+
+def _pass_numbers(timing: Sequence[Mapping[str, Any]], cpu: str) -> _CostNumbers:
+    """The timing claims' numbers from the timing pass (the controller replayed alone in one
+    process, the median over its repeats)."""
+    mono = {"scenario": "monoped_leap"}
+    qp = _of(timing, **mono, backend="traction_qp", phase="anchoring")
+    replan = _of(timing, **mono, backend="mpc", phase="mpc_replan")
+    dec = _of(timing, **mono, backend="decoupled", phase="anchoring")
+    mpc: dict[str, float | None] = {}
+    for r in replan:
+        mpc[f"{_label(r)} median"] = _num(r, "median_us")
+        mpc[f"{_label(r)} p90"] = _num(r, "p90_us")
+    medians = [v for v in (_num(r, "median_us") for r in replan) if v is not None]
+    dec_known = [v for v in (_num(r, "median_us") for r in dec) if v is not None]
+    where = (
+        f"timing pass: Python wall clock of the controller replayed alone in one process on "
+        f"{cpu or 'this CPU'}, median over the repeats"
+    )
+    return _CostNumbers(
+        {_label(r): _num(r, "median_us") for r in qp},
+        f"median time of the traction QP backend's compute per stance step, QP build and "
+        f"solve, monoped ({where})",
+        mpc,
+        f"median and p90 of a whole MPC re-plan (relinearize, discretize, condense, solve) "
+        f"in the form the study ran, monoped ({where})",
+        (min(medians) if medians else None, max(dec_known) if dec_known else None),
+        "the cheapest MPC re-plan (median) over the costliest decoupled anchoring step "
+        f"(median), monoped ({where})",
+        (
+            _in_pass("traction_qp", "anchoring"),
+            _in_pass("mpc", "mpc_replan"),
+            _in_pass("decoupled", "anchoring"),
+        ),
+    )
+
+
+def _in_pass(backend: str, phase: str) -> str:
+    return f"timing.json: scenario=monoped_leap, backend={backend}, phase={phase}"
+
+
+def _loop_numbers(rows: Sequence[Mapping[str, Any]], cpu: str) -> _CostNumbers:
+    """The timing claims' numbers from the closed loop's summary (no timing pass ran)."""
     qp = _rows(rows, scenario="monoped_leap", backend="traction_qp")
     mpc = _rows(rows, scenario="monoped_leap", backend="mpc")
     dec = _rows(rows, scenario="monoped_leap", backend="decoupled")
-    qp_solve = {_label(r): _num(r, "solve_time_median_us") for r in qp}
     mpc_step = [_num(r, "step_time_p99_us") for r in mpc]
-    dec_step = [_num(r, "step_time_median_us") for r in dec]
     mpc_known = [v for v in mpc_step if v is not None]
-    dec_known = [v for v in dec_step if v is not None]
+    dec_known = [v for v in (_num(r, "step_time_median_us") for r in dec) if v is not None]
     where = f"Python wall clock on {cpu or 'this CPU'}, closed loop, 1 BLAS thread"
+    return _CostNumbers(
+        {_label(r): _num(r, "solve_time_median_us") for r in qp},
+        f"median solver time of the monoped's traction QP per solve ({where})",
+        {_label(r): v for r, v in zip(mpc, mpc_step)},
+        f"p99 controller time per step of the MPC, i.e. a whole re-plan (linearization, "
+        f"condensing, solve) ({where})",
+        (min(mpc_known) if mpc_known else None, max(dec_known) if dec_known else None),
+        "the cheapest MPC re-plan (p99 step) over the costliest decoupled step (median), "
+        f"monoped ({where})",
+        (
+            _where(scenario="monoped_leap", backend="traction_qp"),
+            _where(scenario="monoped_leap", backend="mpc"),
+            _where(scenario="monoped_leap", backend="decoupled"),
+        ),
+    )
+
+
+def _cost_claims(
+    rows: Sequence[Mapping[str, Any]], cpu: str, timing: Sequence[Mapping[str, Any]] = ()
+) -> list[Claim]:
+    """QP cost, MPC cost and the ratio of the two anchorings: from the timing pass when it
+    ran (``timing``), else from the closed loop's summary ``rows``."""
+    n = _pass_numbers(timing, cpu) if timing else _loop_numbers(rows, cpu)
     return [
         Claim(
             "qp_cost",
             "Sec. IV-B2.b",
             "[the QP] is solved onboard Minitaur's embedded 180MHz Cortex-M4 microcontroller "
             "in a few hundred microseconds",
-            f"median solver time of the monoped's traction QP per solve ({where})",
+            n.qp_what,
             "us",
-            qp_solve,
+            n.qp,
             Comparison(
                 "not_testable",
                 None,
@@ -289,17 +370,16 @@ def _cost_claims(rows: Sequence[Mapping[str, Any]], cpu: str) -> list[Claim]:
                 "the claim is about a Cortex-M4 in C; this study runs Python on a desktop "
                 "CPU, so it reports its own numbers beside the paper's",
             ),
-            rests_on=(_where(scenario="monoped_leap", backend="traction_qp"),),
+            rests_on=(n.rests_on[0],),
             timing=True,
         ),
         Claim(
             "mpc_cost",
             "Sec. IV-B2.b",
             "the latter [the MPC] takes about 120ms on a desktop processor",
-            f"p99 controller time per step of the MPC, i.e. a whole re-plan (linearization, "
-            f"condensing, solve) ({where})",
+            n.mpc_what,
             "us",
-            {_label(r): v for r, v in zip(mpc, mpc_step)},
+            n.mpc,
             Comparison(
                 "not_testable",
                 120000.0,
@@ -307,7 +387,7 @@ def _cost_claims(rows: Sequence[Mapping[str, Any]], cpu: str) -> list[Claim]:
                 "MATLAB's solvers vs this implementation: a time is a property of the "
                 "implementation; the ratio claim (hierarchical_cheaper) is the testable one",
             ),
-            rests_on=(_where(scenario="monoped_leap", backend="mpc"),),
+            rests_on=(n.rests_on[1],),
             timing=True,
         ),
         Claim(
@@ -315,22 +395,16 @@ def _cost_claims(rows: Sequence[Mapping[str, Any]], cpu: str) -> list[Claim]:
             "Sec. IV-B2.b",
             "[the hierarchical controller] is significantly more computationally-efficient "
             "than the MPC",
-            f"MPC re-plan (p99 step) over the decoupled step (median), monoped ({where})",
+            n.ratio_what,
             "-",
-            {
-                "numerator": max(mpc_known) if mpc_known else None,
-                "denominator": min(dec_known) if dec_known else None,
-            },
+            {"numerator": n.ratio[0], "denominator": n.ratio[1]},
             Comparison(
                 "ratio_at_least",
                 None,
                 10.0,
                 "'significantly': at least one order of magnitude per control step",
             ),
-            rests_on=(
-                _where(scenario="monoped_leap", backend="mpc"),
-                _where(scenario="monoped_leap", backend="decoupled"),
-            ),
+            rests_on=(n.rests_on[1], n.rests_on[2]),
             timing=True,
         ),
     ]
@@ -526,14 +600,17 @@ def build_claims(
     fig3_values: dict[str, float | None] | None = None,
     fig3_grid: str = "",
     cpu: str = "",
+    timing: Sequence[Mapping[str, Any]] = (),
 ) -> list[Claim]:
     """Every claim, judged, from the summary ``rows``, the scenarios' extra numbers
     (``extra``: e.g. the MPC's paper-form size), a trajectory lookup
     ``trajectories(scenario, backend, solver, variant) -> DataFrame | None`` and the Fig. 3
-    grid values (:func:`fig3_values`)."""
+    grid values (:func:`fig3_values`) and the timing pass's rows ``timing``
+    (``study.timing_pass.COLUMNS``; the timing claims fall back on the summary without
+    them)."""
     claims = [
         *_nnz_claims(rows, extra),
-        *_cost_claims(rows, cpu),
+        *_cost_claims(rows, cpu, timing),
         *_leap_claims(rows, trajectories),
         _biped_claim(rows),
     ]

@@ -48,6 +48,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures.process import BrokenProcessPool
+from importlib import metadata
 from typing import TYPE_CHECKING, Any
 
 from common.errors import StudyError
@@ -139,13 +140,14 @@ def _compare_config(args: argparse.Namespace) -> StudyConfig:
     return config
 
 
-def _capped(requested: int, work: int) -> int:
-    """:func:`study.workers.worker_count`, said on one line of stderr when it lowers
-    ``--jobs``."""
-    workers = worker_count(requested, work)
-    if workers < requested:
+def _capped(args: argparse.Namespace, work: int) -> int:
+    """Worker processes for ``work`` trials (:func:`study.workers.worker_count` of
+    ``--jobs`` or its default); a ``--jobs`` given and lowered by the cap is said on one
+    line of stderr (the default is capped silently)."""
+    workers = worker_count(args.jobs or args.default_jobs, work)
+    if args.jobs is not None and workers < args.jobs:
         print(
-            f"--jobs {requested}: {workers} worker process{'es' * (workers > 1)} "
+            f"--jobs {args.jobs}: {workers} worker process{'es' * (workers > 1)} "
             f"({work} trials, {cores()} cores)",
             file=sys.stderr,
         )
@@ -153,13 +155,16 @@ def _capped(requested: int, work: int) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from reports import ReportError, render_report
+    from reports import ReportError, check_pdf, render_report
     from study.runner import plan_trials, run_study
+    from study.timing_pass import time_study
 
     config = _compare_config(args)
+    if not args.no_pdf:
+        check_pdf()
     folder = OutputFolder.prepare(args.out, force=args.force)
     out = folder.path
-    jobs = _capped(args.jobs, len(plan_trials(config)))
+    jobs = _capped(args, len(plan_trials(config)))
     bar = _bar("compare")
 
     def progress(done: int, total: int) -> None:
@@ -169,7 +174,14 @@ def _compare(args: argparse.Namespace) -> int:
 
     start = time.perf_counter()
     try:
-        rows = run_study(config, folder, jobs=jobs, progress=progress, argv=sys.argv)
+        rows = run_study(
+            config,
+            folder,
+            jobs=jobs,
+            progress=progress,
+            argv=sys.argv,
+            timing=lambda: time_study(config, folder, args.timing_repeats),
+        )
     finally:
         if bar is not None:
             bar.close()
@@ -225,8 +237,10 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from reports import ReportError, render_report
+    from reports import ReportError, check_pdf, render_report
 
+    if not args.no_pdf:
+        check_pdf()
     try:
         out = render_report(args.directory, pdf=not args.no_pdf)
     except ReportError as err:
@@ -264,7 +278,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
     spec = load_sweep(args.config)
     planned = planned_count(spec)
-    jobs = _capped(args.jobs, min(planned, args.limit or planned))
+    jobs = _capped(args, min(planned, args.limit or planned))
     if args.dry_run:
         return _dry_run(spec, args, jobs)
     client = _dask_client(args, jobs) if args.scheduler or args.dask else None
@@ -369,23 +383,28 @@ def _executor_factory(client: Any, jobs: int) -> Callable[[], Any] | None:
     return None
 
 
-def _positive_int(text: str) -> int:
+def _integer(text: str, low: int = 1) -> int:
+    """``text`` as an integer >= ``low`` (argparse's error otherwise)."""
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} is out of range; allowed: >= 1")
+    if value < low:
+        raise argparse.ArgumentTypeError(f"{value} is out of range; allowed: >= {low}")
     return value
 
 
-def _bounded_int(high: int) -> Callable[[str], int]:
-    """An argparse type: an integer from 1 to ``high``."""
+def _positive_int(text: str) -> int:
+    return _integer(text)
+
+
+def _bounded_int(high: int, low: int = 1) -> Callable[[str], int]:
+    """An argparse type: an integer from ``low`` to ``high``."""
 
     def parse(text: str) -> int:
-        value = _positive_int(text)
+        value = _integer(text, low)
         if value > high:
-            raise argparse.ArgumentTypeError(f"{value} is out of range; allowed: 1 to {high}")
+            raise argparse.ArgumentTypeError(f"{value} is out of range; allowed: {low} to {high}")
         return value
 
     return parse
@@ -405,6 +424,12 @@ def _nonnegative_float(text: str) -> float:
 MAX_TIMEOUT = 3600.0
 #: Most ``bench --repeats`` (one float per sample and benchmark).
 MAX_REPEATS = 1_000_000
+#: ``compare --timing-repeats`` by default: the [min, max] interval over 2 repeats covers
+#: the median of a per-repeat statistic with probability 1 - 2^-1 = 50 %; the default
+#: study's pass then takes about 7 s of CPU here (10 s at 3 repeats).
+COMPARE_TIMING_REPEATS = 2
+#: Most ``compare --timing-repeats`` (each repeat replays every trial twice).
+MAX_TIMING_REPEATS = 1000
 
 
 def _timeout(text: str) -> float:
@@ -419,9 +444,23 @@ def _timeout(text: str) -> float:
     return value
 
 
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's default in its help, except where there is none to show (a flag
+    off by default, an option without a default: their help says what happens)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False or "default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (exit code 2, no usage dump) and "did you mean" for
-    every choice (subcommands included)."""
+    """argparse with one-line errors (exit code 2, no usage dump), "did you mean" for
+    every choice (subcommands included) and the defaults in every ``--help``."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # type: ignore[override]
         self.exit(2, f"error: {self.prog}: {message}\n")
@@ -447,8 +486,12 @@ def _choice(kind: str, allowed: Iterable[str]) -> Callable[[str], str]:
 
 def _add_jobs(parser: argparse.ArgumentParser, jobs: int, text: str) -> None:
     parser.add_argument(
-        "--jobs", type=_positive_int, default=jobs, help=f"{text} (default: {jobs})"
+        "--jobs",
+        type=_positive_int,
+        help=f"{text}, capped by the trials and the cores (default: {jobs}); a --jobs the "
+        "cap lowers is said on one line of stderr",
     )
+    parser.set_defaults(default_jobs=jobs)
 
 
 def _add_compare(sub: Any, jobs: int) -> None:
@@ -462,20 +505,23 @@ def _add_compare(sub: Any, jobs: int) -> None:
         "--scenario",
         action="append",
         type=_choice("scenario", SCENARIOS),
-        help=f"run only this scenario (repeatable): {', '.join(SCENARIOS)}",
+        help=f"run only this scenario (repeatable): {', '.join(SCENARIOS)} (default: "
+        "study.scenarios of the config)",
     )
     cmp_.add_argument(
         "--backend",
         action="append",
         type=_choice("backend", backends),
-        help=f"run only this backend (repeatable): {', '.join(backends)}",
+        help=f"run only this backend (repeatable): {', '.join(backends)} (default: "
+        "study.backends of the config)",
     )
     cmp_.add_argument(
         "--solver",
         action="append",
         type=_choice("solver", solvers),
         help="run only this solver (repeatable) with each selected backend that accepts it: "
-        + "; ".join(f"{b}: {', '.join(s)}" for b, s in _solvers().items()),
+        + "; ".join(f"{b}: {', '.join(s)}" for b, s in _solvers().items())
+        + " (default: <backend>.solvers of the config)",
     )
     cmp_.add_argument(
         "--out",
@@ -489,16 +535,30 @@ def _add_compare(sub: Any, jobs: int) -> None:
         help="replace an earlier compare output in --out: the files it wrote (listed in "
         "its outputs.json) are removed first, any other file is kept",
     )
-    cmp_.add_argument("--config", help="TOML file with config sections")
+    cmp_.add_argument(
+        "--config", help="TOML file with config sections (default: the built-in defaults)"
+    )
     cmp_.add_argument(
         "--set",
         action="append",
         metavar="KEY=VALUE",
         help="override a config key, e.g. monoped_leap.phi_target=-0.8",
     )
-    cmp_.add_argument("--seed", type=int, help="root seed of the study's random draws")
+    cmp_.add_argument(
+        "--seed",
+        type=int,
+        help="root seed of the study's random draws (default: study.seed of the config)",
+    )
     cmp_.add_argument("--quick", action="store_true", help="short study for smoke tests")
     cmp_.add_argument("--no-pdf", action="store_true", help="skip report.pdf")
+    cmp_.add_argument(
+        "--timing-repeats",
+        type=_bounded_int(MAX_TIMING_REPEATS, low=0),
+        default=COMPARE_TIMING_REPEATS,
+        metavar="N",
+        help="timed replays of every trial's controller in the timing pass after the trials "
+        "(one process, the workers stopped; timing.json, timing.csv); 0 skips it",
+    )
     _add_jobs(cmp_, jobs, "parallel worker processes")
     cmp_.set_defaults(func=_compare)
 
@@ -518,7 +578,7 @@ def _add_sweep(sub: Any, jobs: int) -> None:
         "--timeout",
         type=_timeout,
         default=10.0,
-        help=f"seconds to wait for the Dask scheduler, up to {MAX_TIMEOUT:g} (default 10)",
+        help=f"seconds to wait for the Dask scheduler, up to {MAX_TIMEOUT:g}",
     )
     sw.add_argument(
         "--retry-errors",
@@ -541,10 +601,19 @@ def _add_sweep(sub: Any, jobs: int) -> None:
     sw.set_defaults(func=_sweep)
 
 
+def _version() -> str:
+    """The installed version of the package (``anchoring-study``)."""
+    try:
+        return metadata.version("anchoring-study")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every command (choices from the registries)."""
     parser = _Parser(prog="python -m study", description=(__doc__ or "").split("\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     jobs = min(2, os.cpu_count() or 1)
     _add_compare(sub, jobs)
 
@@ -564,7 +633,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--repeats",
         type=_bounded_int(MAX_REPEATS),
         default=2000,
-        help=f"samples per micro-benchmark, up to {MAX_REPEATS} (default 2000)",
+        help=f"samples per micro-benchmark, up to {MAX_REPEATS}",
     )
     bench.add_argument("--quick", action="store_true", help="fewer samples (smoke test)")
     bench.set_defaults(func=_bench)
@@ -576,7 +645,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--tol",
         type=_nonnegative_float,
         default=0.0,
-        help="numbers differ when |a - b| > tol * max(1, |a|, |b|) (default 0: exactly)",
+        help="numbers differ when |a - b| > tol * max(1, |a|, |b|) (0: exactly)",
     )
     dif.add_argument(
         "--no-config", action="store_true", help="compare the summaries only, not config.toml"
@@ -609,8 +678,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as stop:  # argparse: --help (0) or a bad option (2, one line)
+    except SystemExit as stop:  # argparse: --help, --version (0) or a bad option (2, one line)
         return int(stop.code or 0)
+    if args.command is None:  # no command: what there is to run, on stderr, exit code 2
+        parser.print_help(sys.stderr)
+        return 2
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if in_main else None
     try:

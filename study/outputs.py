@@ -139,7 +139,8 @@ class OutputFolder:
     @staticmethod
     def _remove(out: Path, files: list[str], label: str) -> None:
         """Remove the listed files (links themselves, never their targets); all are checked
-        before the first is removed."""
+        before the first is removed. ``outputs.json`` itself stays until the new run
+        replaces it, so an interruption here leaves a folder ``--force`` still takes."""
         paths = [out / rel for rel in files]
         for path in paths:
             if path.is_dir() and not path.is_symlink():
@@ -147,7 +148,7 @@ class OutputFolder:
                     f"{label} {out}: {path.relative_to(out)} is a folder, not the file "
                     "compare wrote; move it away"
                 )
-        for path in [*paths, out / MANIFEST]:
+        for path in paths:
             try:
                 path.unlink(missing_ok=True)
             except OSError as err:

@@ -25,7 +25,7 @@ import os
 import platform
 import subprocess
 import sys
-from collections.abc import Callable, Generator
+from collections.abc import Callable, Generator, Mapping, Sequence
 from concurrent.futures import as_completed
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -336,6 +336,7 @@ def run_study(
     jobs: int = 1,
     progress: Callable[[int, int], None] | None = None,
     argv: list[str] | None = None,
+    timing: Callable[[], Sequence[Mapping[str, Any]]] | None = None,
 ) -> list[dict[str, Any]]:
     """Run every trial of ``config`` and write the outputs to ``out`` as they finish (module
     docstring); returns the rows in plan order.
@@ -353,6 +354,10 @@ def run_study(
         ``progress(done, total)`` after each finished trial.
     argv : list of str, optional
         The command line recorded in ``provenance.json``.
+    timing : callable, optional
+        The timing pass (``compare``: :func:`study.timing_pass.time_study`), called after
+        the trials with the workers stopped and before ``claims.json``; its rows feed the
+        timing claims.
     """
     trials = plan_trials(config)
     names = [f"trajectories/{trial_name(t)}.csv" for t in trials]
@@ -380,15 +385,23 @@ def run_study(
     finally:
         generator.close()  # stops the workers if the loop above ended early
     ordered = [rows[i] for i in sorted(rows)]
-    out.write("claims.json", json.dumps(claims_json(paper_claims(config, ordered, out.path))))
+    timed = timing() if timing is not None else ()
+    judged = paper_claims(config, ordered, out.path, timed)
+    out.write("claims.json", json.dumps(claims_json(judged)))
     return ordered
 
 
-def paper_claims(config: StudyConfig, rows: list[dict[str, Any]], directory: Path) -> list[Claim]:
+def paper_claims(
+    config: StudyConfig,
+    rows: list[dict[str, Any]],
+    directory: Path,
+    timing: Sequence[Mapping[str, Any]] = (),
+) -> list[Claim]:
     """The paper's claims judged on this run (:mod:`study.claims`): the summary ``rows``, the
-    scenarios' own numbers (:func:`claims`), the stored trajectories and, when the hopper is
-    studied, the Fig. 3 grid; a scenario whose numbers could not be computed is a claim
-    "not testable here" that says why."""
+    scenarios' own numbers (:func:`claims`), the stored trajectories, the timing pass's
+    ``timing`` rows (when it ran) and, when the hopper is studied, the Fig. 3 grid; a
+    scenario whose numbers could not be computed is a claim "not testable here" that says
+    why."""
     import pandas as pd
 
     extra = claims(config)
@@ -407,7 +420,7 @@ def paper_claims(config: StudyConfig, rows: list[dict[str, Any]], directory: Pat
             fig3, grid = fig3_values(config)
         except Exception as err:  # recorded with the other errors; the rest stays
             extra.setdefault("errors", {})["hopper_slip (Fig. 3 grid)"] = _reason(err)
-    judged = build_claims(rows, extra, trajectory, fig3, grid, cpu=_cpu())
+    judged = build_claims(rows, extra, trajectory, fig3, grid, cpu=_cpu(), timing=timing)
     for where, reason in extra.get("errors", {}).items():
         judged.append(
             Claim(

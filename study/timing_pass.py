@@ -73,10 +73,12 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from common.files import write_atomic
 from controllers import ControlStack
 from controllers.stack import MODE_CODES
 from plants import FloatingTorsoModel, HybridState
 from study.config import StudyConfig, load_config
+from study.outputs import OutputFolder
 from study.runner import Trial, backend_options, plan_trials, provenance, trial_name
 from study.scenarios import ScenarioRun, get_scenario
 from study.scenarios.base import ORACLE
@@ -89,12 +91,14 @@ __all__ = [
     "COLUMNS",
     "DEFAULT_REPEATS",
     "PHASES",
+    "TIMING_FILES",
     "Recording",
     "ReplayCheck",
     "TimingRow",
     "TimingTable",
     "machine_info",
     "time_results_folder",
+    "time_study",
     "timing_pass",
 ]
 
@@ -479,7 +483,7 @@ COLUMNS = _columns()
 def _phase_steps(rec: Recording, rep: _Replay) -> dict[str, np.ndarray]:
     """Step indices of every phase with at least one step."""
     legs = [s.stance_legs for s in rec.states]
-    stance = np.array([bool(lg) for lg in legs])
+    stance = np.array([bool(lg) for lg in legs], dtype=bool)
     before = [(), *legs[:-1]]
     touchdown = np.array([bool(lg) and lg != b for lg, b in zip(legs, before)])
     masks = {
@@ -682,13 +686,19 @@ class TimingTable:
             }
         )
 
+    def files(self) -> dict[str, str]:
+        """The text of ``timing.csv`` and ``timing.json``, by file name."""
+        return {
+            "timing.csv": self.to_dataframe().to_csv(index=False),
+            "timing.json": json.dumps(self.to_dict(), indent=1, allow_nan=False),
+        }
+
     def write(self, out_dir: str | Path) -> tuple[Path, Path]:
-        """Write ``timing.csv`` and ``timing.json`` into ``out_dir``; returns their paths."""
+        """Write ``timing.csv`` and ``timing.json`` into ``out_dir`` (atomically); returns
+        their paths."""
         out = Path(out_dir)
-        csv_path, json_path = out / "timing.csv", out / "timing.json"
-        self.to_dataframe().to_csv(csv_path, index=False)
-        json_path.write_text(json.dumps(self.to_dict(), indent=1))
-        return csv_path, json_path
+        paths = [write_atomic(out / name, text) for name, text in self.files().items()]
+        return paths[0], paths[1]
 
 
 def timing_pass(
@@ -767,14 +777,63 @@ def time_results_folder(
     ``config.toml`` and every trial of it with a ``trajectories/<trial>.csv`` (the
     controller's model is the scenario's robot, as in the closed loop; the oracle's rows
     replay a plan and are left out)."""
-    import pandas as pd
-
     folder = Path(path)
     config = load_config(folder / "config.toml")
+    return timing_pass(config, _recordings(config, folder), repeats, warmup)
+
+
+def _recordings(config: StudyConfig, folder: Path) -> list[Recording]:
+    """Every trial of ``config`` with a control step in its ``trajectories/<trial>.csv`` in
+    ``folder`` (the controller's model is the scenario's robot, as in the closed loop), the
+    oracle's open-loop replays left out."""
+    import pandas as pd
+
     recs = []
     for trial in plan_trials(config):
         csv = folder / "trajectories" / f"{trial_name(trial)}.csv"
-        if csv.is_file() and trial.backend != ORACLE:  # an open-loop replay: nothing to time
+        if not csv.is_file() or trial.backend == ORACLE:  # an open-loop replay: nothing to time
+            continue
+        table = pd.read_csv(csv)
+        if len(table):  # a trial that ended before its first control step has no state
             model = get_scenario(trial.scenario).robot()
-            recs.append(Recording.from_table(trial, pd.read_csv(csv), model))
-    return timing_pass(config, recs, repeats, warmup)
+            recs.append(Recording.from_table(trial, table, model))
+    return recs
+
+
+#: Files the timing pass of a compare run writes (:func:`time_study`).
+TIMING_FILES = ("timing.json", "timing.csv")
+
+
+def time_study(
+    config: StudyConfig, out: OutputFolder, repeats: int, warmup: int = DEFAULT_WARMUP
+) -> list[dict[str, Any]]:
+    """The timing pass of a ``compare`` run, after its trials (the caller has stopped its
+    worker processes, so nothing else of the study runs): every trial with a trajectory in
+    ``out`` replayed (:func:`timing_pass`), written to ``timing.json`` and ``timing.csv``
+    (:data:`TIMING_FILES`, claimed in ``outputs.json`` first).
+
+    Parameters
+    ----------
+    config : StudyConfig
+        The run's config.
+    out : OutputFolder
+        The run's folder (its ``trajectories/``).
+    repeats : int
+        Timed replays of every trial; 0 skips the pass (nothing is written).
+    warmup : int
+        Untimed replays of every trial first.
+
+    Returns
+    -------
+    list of dict
+        The rows (:data:`COLUMNS`; times in us), [] when skipped or when no trial has a
+        trajectory.
+    """
+    recs = _recordings(config, out.path) if repeats > 0 else []
+    if not recs:
+        return []
+    out.claim(*TIMING_FILES)
+    table = timing_pass(config, recs, repeats, warmup)
+    for name, text in table.files().items():
+        out.write(name, text)
+    return table.to_records()

@@ -10,6 +10,7 @@ import shutil
 import subprocess
 import sys
 import zlib
+from html import unescape
 from pathlib import Path
 
 import pandas as pd
@@ -17,6 +18,7 @@ import pytest
 from helpers import ENV, ROOT, one_line_error, run_main, study
 
 from study.metrics import SUMMARY_COLUMNS, TIMING_COLUMNS
+from study.workers import cores
 
 
 def pdf_pages(data: bytes) -> int:
@@ -361,3 +363,159 @@ def test_solver_option_is_checked_per_selected_backend():
     assert mixed.selected("mpc") == ("cvxpy", "clarabel")
     assert mixed.selected("traction_qp") == ("clarabel",)
     assert config("--solver", "cvxpy").selected("traction_qp") == ("daqp", "osqp", "clarabel")
+
+
+# ------------------------------------------------------------------- the command line itself
+def test_no_command_prints_the_usage_and_exits_2(capsys):
+    """``python -m study`` alone: the commands it offers on stderr, exit code 2 (as for any
+    incomplete command line), nothing on stdout."""
+    code, out, err = run_main(capsys)
+    assert code == 2 and out == ""
+    assert err.startswith("usage: python -m study")
+    for command in ("compare", "list", "report", "sweep", "bench", "diff"):
+        assert command in err
+
+
+def test_version_is_the_package_version(capsys):
+    from importlib import metadata
+
+    code, out, _ = run_main(capsys, "--version")
+    assert code == 0 and out.strip() == f"python -m study {metadata.version('anchoring-study')}"
+
+
+@pytest.mark.parametrize(
+    ("command", "defaults"),
+    [
+        (["compare"], ["(default: study-output)", "(default: 2)"]),
+        (["sweep"], ["(default: sweep-output)", "(default: 10.0)"]),
+        (["bench"], ["(default: 2000)"]),
+        (["diff"], ["(default: 0.0)"]),
+    ],
+)
+def test_every_help_shows_the_defaults(command, defaults, capsys):
+    from study.cli import COMPARE_TIMING_REPEATS, build_parser
+
+    code, out, _ = run_main(capsys, *command, "--help")
+    text = " ".join(out.split())
+    assert code == 0
+    for default in defaults:
+        assert default in text, default
+    assert "(default: None)" not in text and "(default: False)" not in text
+    if command == ["compare"]:
+        timing = next(a for a in build_parser()._actions if a.dest == "command")
+        sub = timing.choices["compare"]  # type: ignore[index]
+        assert sub.get_default("timing_repeats") == COMPARE_TIMING_REPEATS
+        assert "--jobs" in text and "default:" in text.split("--jobs", 2)[-1]
+
+
+def test_the_jobs_cap_is_said_only_for_a_jobs_given(capsys):
+    """The default is capped silently; an explicit --jobs the cap lowers is one line."""
+    from argparse import Namespace
+
+    from study.cli import _capped
+
+    assert _capped(Namespace(jobs=None, default_jobs=2), 1) == 1
+    assert capsys.readouterr().err == ""
+    assert _capped(Namespace(jobs=8, default_jobs=2), 1) == 1
+    said = capsys.readouterr().err.strip()
+    assert said == f"--jobs 8: 1 worker process (1 trials, {cores()} cores)"
+
+
+# ------------------------------------------------------------------- the PDF's system libraries
+class _BrokenWeasyPrint:
+    """A meta path finder whose ``import weasyprint`` fails as WeasyPrint does without Pango
+    (cffi's dlopen error, after its stdout banner)."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name == "weasyprint":
+            print("\n-----\nWeasyPrint could not import some external libraries.\n-----\n")
+            raise OSError(
+                "cannot load library 'libpango-1.0-0': libpango-1.0-0: cannot open shared "
+                "object file: No such file or directory"
+            )
+        return None
+
+
+@pytest.mark.parametrize("failure", ["system library", "not installed"])
+@pytest.mark.parametrize("command", ["compare", "report"])
+def test_a_missing_pdf_library_is_one_line_before_any_work(
+    failure, command, tmp_path, capsys, monkeypatch
+):
+    """Found at argument checking: one line naming the library (and its package) or
+    WeasyPrint, and --no-pdf; exit code 2; nothing written, nothing on stdout."""
+    for name in [m for m in sys.modules if m == "weasyprint" or m.startswith("weasyprint.")]:
+        monkeypatch.delitem(sys.modules, name)
+    if failure == "system library":
+        monkeypatch.setattr(sys, "meta_path", [_BrokenWeasyPrint(), *sys.meta_path])
+    else:
+        monkeypatch.setitem(sys.modules, "weasyprint", None)  # import raises ImportError
+    out = tmp_path / "o"
+    args = ["--out", str(out), "--scenario", "hopper_slip"] if command == "compare" else [str(out)]
+    code, stdout, err = run_main(capsys, command, *args)
+    line = one_line_error(code, err)
+    assert "--no-pdf" in line and stdout == ""
+    if failure == "system library":
+        assert "system library libpango-1.0-0" in line and "package libpango-1.0-0" in line
+        assert "sudo apt-get install" in line
+    else:
+        assert "needs WeasyPrint" in line and "anchoring-study[reports]" in line
+    assert not out.exists()  # before any work
+
+
+# ------------------------------------------------------------------- the timing pass in compare
+def test_compare_runs_the_timing_pass_and_the_claims_read_it(quick_run):
+    """After the trials: timing.json / timing.csv (listed in outputs.json), one set of rows
+    per simulated feedback trial, every replay the closed loop's computation; the timing
+    claims rest on it and their values are its numbers; the report shows it with the
+    deadline misses apart and says what was timed."""
+    from study.timing_pass import COLUMNS
+
+    listed = json.loads((quick_run / "outputs.json").read_text())["files"]
+    assert {"timing.json", "timing.csv"} <= set(listed)
+    data = json.loads((quick_run / "timing.json").read_text())
+    rows = data["rows"]
+    assert data["repeats"] == 2 and all(c["tau_match"] for c in data["checks"])
+    csv = pd.read_csv(quick_run / "timing.csv")
+    assert list(csv.columns) == list(COLUMNS) and len(csv) == len(rows)
+    df = pd.read_csv(quick_run / "summary.csv", keep_default_na=False)
+    fed = df[(df["status"] == "ok") & (df["backend"] != "oracle")]
+    timed = {(r["scenario"], r["backend"], r["solver"], r["variant"]) for r in rows}
+    stepped = {
+        (r.scenario, r.backend, r.solver, r.variant)
+        for r in fed.itertuples()
+        if len(pd.read_csv(quick_run / "trajectories" / _name(r)))
+    }
+    assert timed == stepped
+    claims = {c["id"]: c for c in json.loads((quick_run / "claims.json").read_text())}
+
+    def of(backend: str, phase: str) -> list[dict]:
+        return [
+            r
+            for r in rows
+            if (r["scenario"], r["backend"], r["phase"]) == ("monoped_leap", backend, phase)
+        ]
+
+    replans = of("mpc", "mpc_replan")
+    assert replans
+    mpc = claims["mpc_cost"]
+    assert mpc["timing"] and mpc["rests_on"][0].startswith("timing.json")
+    for r in replans:
+        label = "/".join(p for p in (r["backend"], r["solver"], r["variant"]) if p)
+        assert mpc["values"][f"{label} median"] == r["median_us"]
+    ratio = claims["hierarchical_cheaper"]["values"]
+    decoupled = [r["median_us"] for r in of("decoupled", "anchoring")]
+    assert ratio["numerator"] == min(r["median_us"] for r in replans)
+    assert ratio["denominator"] == max(decoupled)
+    html = (quick_run / "report.html").read_text()
+    assert "Timing pass" in html and "Deadline misses: timing pass vs closed loop" in html
+    captions = re.findall(r"<figcaption>(.*?)</figcaption>", html, re.S)
+    timing = [c for c in captions if "timing" in c.lower() and "Timed" in c]
+    assert len(timing) >= 2 * len(set(df["scenario"]))  # closed loop and pass, per scenario
+    for caption in timing:
+        text = unescape(" ".join(caption.split()))
+        assert "Python wall clock" in text and "CPU " in text and "OPENBLAS_NUM_THREADS" in text
+
+
+def _name(row) -> str:
+    parts = [row.scenario, row.backend] + [p for p in (row.solver, row.variant) if p]
+    return "__".join(parts) + ".csv"

@@ -24,9 +24,10 @@ from study.cli import main
 from study.metrics import TIMING_COLUMNS
 from study.outputs import MANIFEST
 
-#: No report PDF, one process, and no oracle rows (tests of the study's plumbing count their
-#: feedback trials; the oracle has its own tests).
-FAST = ["--no-pdf", "--jobs", "1", "--set", "study.oracle=false"]
+#: No report PDF, one process, no timing pass (its own tests are in test_timing_pass.py and
+#: test_cli.py) and no oracle rows (tests of the study's plumbing count their feedback
+#: trials; the oracle has its own tests).
+FAST = ["--no-pdf", "--jobs", "1", "--timing-repeats", "0", "--set", "study.oracle=false"]
 #: A study of five trials: the hopper (the trial that must stay intact) and the monoped's
 #: four variants with the decoupled backend (paper_tuned skipped).
 #: A small study: the hopper on the paper's pinned toe (under unilateral contact its pitch
@@ -197,6 +198,40 @@ def test_a_non_empty_out_is_refused_and_force_keeps_what_compare_did_not_write(t
     listed = json.loads((out / MANIFEST).read_text())["files"]
     assert "notes.txt" not in listed and "summary.csv" in listed
     assert all((out / f).exists() for f in listed if not f.startswith("trajectories/"))
+
+
+def test_an_interrupted_force_leaves_a_folder_force_still_takes(tmp_path, monkeypatch):
+    """``outputs.json`` stays until the new run replaces it: a --force stopped while it
+    removes the old files leaves their list, and the next --force finishes the job (the
+    user's file survives both)."""
+    from study.outputs import OutputFolder
+
+    out = tmp_path / "o"
+    old = ["summary.csv", "claims.json", "trajectories/a.csv"]
+    for name in [*old, "notes.txt"]:
+        write(out, name, "x")
+    manifest = {"kind": "anchoring-study compare outputs", "files": old}
+    write(out, MANIFEST, json.dumps(manifest))
+    real_unlink = Path.unlink
+    removed: list[str] = []
+
+    def unlink(self, missing_ok=False):
+        if removed:  # the second removal is interrupted
+            raise KeyboardInterrupt
+        removed.append(self.name)
+        return real_unlink(self, missing_ok=missing_ok)
+
+    monkeypatch.setattr(Path, "unlink", unlink)
+    with pytest.raises(KeyboardInterrupt):
+        OutputFolder.prepare(str(out), force=True)
+    monkeypatch.undo()
+    assert removed == ["summary.csv"] and (out / "claims.json").exists()
+    assert json.loads((out / MANIFEST).read_text()) == manifest  # still the old run's list
+    folder = OutputFolder.prepare(str(out), force=True)
+    assert not any((out / f).exists() for f in old)
+    assert (out / "notes.txt").read_text() == "x"
+    assert json.loads((out / MANIFEST).read_text())["files"] == []  # the new run's list
+    assert folder.path == out
 
 
 @pytest.mark.parametrize("what", ["no manifest", "a folder in the way", "linked subfolder"])

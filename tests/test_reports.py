@@ -47,14 +47,21 @@ def test_a_valid_folder_loads(tmp_path):
         ({"summary.json": ""}, "summary.json: not valid JSON"),
         ({"summary.json": "[]"}, "summary.json: holds no rows"),
         ({"summary.json": "{}"}, "summary.json: expected a JSON list, got dict"),
-        ({"summary.json": "[1, 2]"}, "every row must be a JSON object"),
-        ({"summary.json": '[{"scenario": "s"}]'}, "lack the column(s) backend"),
+        ({"summary.json": "[1, 2]"}, "row 0 is not a JSON object"),
+        ({"summary.json": '[{"scenario": "s"}]'}, "row 0 lacks the column(s) backend"),
+        ({"summary.json": json.dumps([ROW, {**ROW, "status": 3}])}, "row 1: status = 3; exp"),
+        ({"summary.json": json.dumps([{**ROW, "qp_nnz": "x"}])}, "qp_nnz = 'x'; expected a"),
+        ({"summary.json": json.dumps([{**ROW, "success": 1}])}, "success = 1; expected true"),
+        ({"summary.json": json.dumps([{**ROW, "solver": None}])}, "solver = None; expected"),
+        ({"summary.json": json.dumps([{**ROW, "new_col": [1]}])}, "new_col = [1]; expected"),
         ({"summary.json": b"\xff\xfe\x00binary"}, "summary.json: not valid JSON"),
         ({"claims.json": "[1]"}, "claims.json: every item must be a JSON object"),
         ({"claims.json": '"text"'}, "claims.json: expected a JSON list or dict, got str"),
         ({"scenarios.json": "[]"}, "scenarios.json: expected a JSON dict, got list"),
         ({"bench.json": "{"}, "bench.json: not valid JSON"),
-        ({"timing.json": "{}"}, "timing.json: expected a JSON list, got dict"),
+        ({"timing.json": '"x"'}, "timing.json: expected a JSON list or dict, got str"),
+        ({"timing.json": '{"rows": {}}'}, "timing.json: rows must be a list of JSON objects"),
+        ({"timing.json": '{"rows": [1]}'}, "timing.json: rows must be a list of JSON objects"),
         ({"provenance.json": "nul"}, "provenance.json: not valid JSON"),
         ({"config.toml": "[study\n"}, "config.toml: malformed TOML"),
         ({"config.toml": b"\x00\x01"}, "config.toml: binary data"),
@@ -264,3 +271,39 @@ def test_a_minimal_folder_renders(tmp_path):
 def test_claims_table_without_claims_is_empty(tmp_path):
     res = load_results(folder(tmp_path))
     assert claims_table(res).rows == []
+
+
+def test_a_summary_of_an_older_version_gets_the_missing_columns_empty(tmp_path):
+    """Every column the report knows is there, empty, when an older summary lacks it; a
+    column it does not know (a newer output) passes through with any scalar."""
+    row = {**ROW, "newer_column": "text", "newer_number": 2.5}
+    res = load_results(folder(tmp_path, **{"summary.json": json.dumps([row])}))
+    df = res.summary
+    assert set(SUMMARY) <= set(df.columns)
+    assert df["solves_ok"].isna().all() and (df["failure_reason"] == "").all()
+    assert df["success"].isna().all()
+    assert list(df["newer_column"]) == ["text"] and list(df["newer_number"]) == [2.5]
+
+
+def test_results_that_cannot_be_rendered_are_one_report_error(tmp_path):
+    """A folder that passes the loaders with data no figure can draw (a trajectory without
+    the columns a figure needs) is one ReportError naming the folder, not a traceback."""
+    row = {**ROW, "scenario": "monoped_leap", "backend": "decoupled", "success": True}
+    d = folder(
+        tmp_path,
+        **{
+            "summary.json": json.dumps([row]),
+            "trajectories/monoped_leap__decoupled.csv": "t,phi\n0,0\n",
+        },
+    )
+    with pytest.raises(ReportError, match=r"results cannot be rendered \((KeyError|ValueError)"):
+        render_report(d, pdf=False)
+
+
+def test_timing_json_of_the_pass_loads_with_its_machine(tmp_path):
+    """The timing pass's object form: its rows, and the rest (machine, repeats) apart."""
+    rows = [{**ROW, "phase": "step", "median_us": 12.5, "median_lo_us": 12.0}]
+    payload = {"repeats": 3, "machine": {"cpu": "Some CPU"}, "rows": rows}
+    res = load_results(folder(tmp_path, **{"timing.json": json.dumps(payload)}))
+    assert res.timing == rows
+    assert res.timing_info == {"repeats": 3, "machine": {"cpu": "Some CPU"}}

@@ -26,6 +26,7 @@ from study.timing_pass import (
     _Replays,
     _rows,
     time_results_folder,
+    time_study,
     timing_pass,
 )
 
@@ -209,3 +210,81 @@ def test_results_folder_replays_the_stored_trajectories(tmp_path):
     assert [(c.backend, c.ok) for c in out.checks] == [("decoupled", True), ("mpc", True)]
     assert out.checks[1].replans_match is True
     assert {r.phase for r in out.rows if r.backend == "mpc"} >= {"mpc_replan", "mpc_between"}
+
+
+def test_compare_s_pass_writes_its_files_through_the_output_folder(tmp_path):
+    """:func:`time_study` claims ``timing.json`` / ``timing.csv`` in ``outputs.json``
+    before it writes them, replays every trial with a control step (a trial that ended
+    before its first step is left out), and with 0 repeats writes nothing."""
+    from study.outputs import MANIFEST, OutputFolder
+
+    config = CONFIG.replace("study", scenarios=("monoped_leap",), backends=("decoupled",))
+    config = config.replace("monoped_leap", variants=("paper",))
+    folder = OutputFolder.prepare(str(tmp_path / "o"))
+    run_study(config, folder)
+    out = folder.path
+    assert time_study(config, folder, repeats=0) == []
+    assert not (out / "timing.json").exists()
+    listed = json.loads((out / MANIFEST).read_text())["files"]
+    assert "timing.json" not in listed
+    rows = time_study(config, folder, repeats=1, warmup=0)
+    assert {(r["backend"], r["variant"]) for r in rows} == {("decoupled", "paper")}
+    listed = json.loads((out / MANIFEST).read_text())["files"]
+    assert {"timing.json", "timing.csv"} <= set(listed)
+    stored = json.loads((out / "timing.json").read_text())
+    assert stored["rows"] == json.loads(json.dumps(rows).replace("NaN", "null"))
+    header = (out / "trajectories" / "monoped_leap__decoupled__paper.csv").read_text()
+    (out / "trajectories" / "monoped_leap__decoupled__paper.csv").write_text(
+        header.splitlines()[0] + "\n"
+    )  # a trial that ended before its first control step
+    assert time_study(config, folder, repeats=1, warmup=0) == []
+
+
+def _pass_row(backend: str, solver: str, variant: str, phase: str, median: float) -> dict:
+    trial = {"scenario": "monoped_leap", "backend": backend, "solver": solver, "variant": variant}
+    return {**trial, "phase": phase, "median_us": median, "p90_us": 2 * median}
+
+
+def test_the_timing_claims_read_the_pass_when_it_ran():
+    """With the pass's rows, QP cost is the traction QP's anchoring share, MPC cost a whole
+    re-plan (median and p90) and the ratio the cheapest re-plan over the costliest decoupled
+    anchoring; every value is a number of the rows and the verdict follows from them.
+    Without them the claims keep the closed loop's summary."""
+    from study.claims import build_claims, verdict_of
+
+    timing = [
+        _pass_row("traction_qp", "daqp", "paper", "anchoring", 20.0),
+        _pass_row("mpc", "daqp", "paper", "mpc_replan", 2000.0),
+        _pass_row("mpc", "daqp", "paper_alpha", "mpc_replan", 2500.0),
+        _pass_row("mpc", "daqp", "paper", "mpc_between", 12.0),
+        _pass_row("decoupled", "", "paper", "anchoring", 15.0),
+        _pass_row("decoupled", "", "improved", "anchoring", 10.0),
+        {**_pass_row("decoupled", "", "paper", "anchoring", 1e6), "scenario": "biped_leap"},
+    ]
+    rows = [
+        {"scenario": "monoped_leap", "backend": "mpc", "solver": "daqp", "variant": "paper",
+         "status": "ok", "step_time_p99_us": 4000.0},
+        {"scenario": "monoped_leap", "backend": "decoupled", "solver": "", "variant": "paper",
+         "status": "ok", "step_time_median_us": 20.0},
+    ]  # fmt: skip
+
+    def claims(**kw):
+        return {c.id: c for c in build_claims(rows, {}, lambda *a: None, **kw)}
+
+    timed = claims(timing=timing)
+    assert timed["qp_cost"].values == {"traction_qp/daqp/paper": 20.0}
+    assert timed["mpc_cost"].values == {
+        "mpc/daqp/paper median": 2000.0,
+        "mpc/daqp/paper p90": 4000.0,
+        "mpc/daqp/paper_alpha median": 2500.0,
+        "mpc/daqp/paper_alpha p90": 5000.0,
+    }
+    ratio = timed["hierarchical_cheaper"]
+    assert ratio.values == {"numerator": 2000.0, "denominator": 15.0}
+    assert ratio.verdict == verdict_of(ratio.comparison, ratio.values) == "reproduced"
+    for cid in ("qp_cost", "mpc_cost", "hierarchical_cheaper"):
+        assert timed[cid].timing and all(r.startswith("timing.json") for r in timed[cid].rests_on)
+        assert "timing pass" in timed[cid].quantity
+    loop = claims()
+    assert loop["hierarchical_cheaper"].values == {"numerator": 4000.0, "denominator": 20.0}
+    assert loop["mpc_cost"].rests_on[0].startswith("summary.csv")
