@@ -120,6 +120,8 @@ SUMMARY: dict[str, Column] = {
     "qp_constraints": Column("constraint rows", "-", "d"),
     "qp_nnz": Column("nonzeros (paper's counting)", "-", "d"),
     "replan_step_median_us": Column("re-plan step time, median", US, ".1f"),
+    "pass_step_median_us": Column("step time, timing pass median", US, ".1f"),
+    "pass_replan_median_us": Column("re-plan, timing pass median", US, ".1f"),
 }
 
 #: Columns of timing rows (``bench.json`` results, ``timing.json``): :mod:`study.timing`.

@@ -150,16 +150,17 @@ def _rows(path: Path, kind: type | tuple[type, ...]) -> Any:
 def _summary(path: Path) -> pd.DataFrame:
     """The rows of ``summary.json``, checked row by row (:func:`_check_row`), with every
     column of :data:`reports.columns.SUMMARY` present: a column an older output lacks is
-    filled empty (NaN; "" for text)."""
+    filled empty (NaN; "" for text) and named in ``summary.attrs["filled"]``."""
     rows = read_json(path, list)
     if not rows:
         raise ReportError(f"{path}: holds no rows")
     for index, row in enumerate(rows):
         _check_row(path, index, row)
     summary = pd.DataFrame(rows)
-    for col in SUMMARY:
-        if col not in summary:
-            summary[col] = None if col == "success" else "" if col in TEXT_COLUMNS else math.nan
+    filled = [c for c in SUMMARY if c not in summary]
+    for col in filled:
+        summary[col] = None if col == "success" else "" if col in TEXT_COLUMNS else math.nan
+    summary.attrs["filled"] = tuple(filled)  # not the folder's: left out of CSV exports
     for col in ("solver", "variant", "failure_reason"):
         summary[col] = summary[col].fillna("")
     return summary

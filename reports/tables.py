@@ -177,6 +177,8 @@ HEADLINE = (
     "step_time_median_us",
     "step_time_p90_us",
     "replan_step_median_us",
+    "pass_step_median_us",
+    "pass_replan_median_us",
     "contact_model",
 )
 _TEXT_COLUMNS = {
@@ -310,20 +312,42 @@ def _replan_median(results: Results, rows: pd.DataFrame) -> pd.Series:
     return pd.Series(values, index=rows.index, dtype=float)
 
 
+def _pass_median(results: Results, scenario: str, rows: pd.DataFrame, phase: str) -> pd.Series:
+    """The timing pass's median of ``phase`` per row [us] (NaN where it has none)."""
+    medians = {
+        (r.get("backend"), r.get("solver") or "", r.get("variant") or ""): r.get("median_us")
+        for r in results.timing
+        if r.get("scenario") == scenario and r.get("phase") == phase
+    }
+    values = [
+        medians.get((r.get("backend"), r.get("solver") or "", r.get("variant") or ""))
+        for _, r in rows.iterrows()
+    ]
+    numbers = [
+        v if isinstance(v, int | float) and not isinstance(v, bool) else np.nan for v in values
+    ]
+    return pd.Series(numbers, index=rows.index, dtype=float)
+
+
 def headline(results: Results, scenario: str) -> Table | None:
     """Each backend's best row of ``scenario`` (:func:`reports.trials.best_rows`) on
     accuracy, contact feasibility, efforts and time per step and per re-plan."""
     rows = best_rows(results, scenario)
     if rows.empty:
         return None
-    rows = rows.assign(replan_step_median_us=_replan_median(results, rows))
+    rows = rows.assign(
+        replan_step_median_us=_replan_median(results, rows),
+        pass_step_median_us=_pass_median(results, scenario, rows, "step"),
+        pass_replan_median_us=_pass_median(results, scenario, rows, "mpc_replan"),
+    )
     cols, same = _constant(rows, _present(rows, HEADLINE))
     return _table(
         f"{scenario}-headline",
         scenario,
         "Each backend's best row (task met first, then the smallest liftoff velocity "
         "error, then pitch error); red: a missed task, a pulling toe, force outside the "
-        "cone, a saturated actuator." + same,
+        "cone, a saturated actuator. Step and re-plan times: the closed loop's, and the "
+        "timing pass's (the controller alone, timing.json) where it ran." + same,
         rows,
         cols,
     )
@@ -539,7 +563,7 @@ def write_csvs(results: Results, out: Path) -> dict[str, Path]:
     (all rows) and ``tables/claims.csv`` (list-form claims), headers ``name [unit]`` in the
     stored units; returns the paths by name."""
     out.mkdir(parents=True, exist_ok=True)
-    df = results.summary
+    df = results.summary.drop(columns=list(results.summary.attrs.get("filled", ())))
     paths = {"summary": write_atomic(out / "summary.csv", _csv(df))}
     for scenario in results.scenario_names():
         stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", scenario)

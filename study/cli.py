@@ -3,11 +3,13 @@
 Commands
 --------
 compare
-    Run the study (every scenario x applicable backend x solver x variant), write the
-    results, figures, ``report.html`` and ``report.pdf`` to ``--out`` (default
-    ``./study-output``): a missing or empty folder, or with ``--force`` an earlier compare
-    output, whose files (and only those) are replaced (:mod:`study.outputs`). A trial that
-    fails is a row with its reason; the study goes on.
+    Run the study (every scenario x applicable backend x solver x variant), then the timing
+    pass in this process with the workers stopped (:func:`study.timing_pass.time_study`,
+    ``--timing-repeats N``, 0 skips it), and write the results, ``timing.json``, figures,
+    ``report.html`` and ``report.pdf`` to ``--out`` (default ``./study-output``): a missing
+    or empty folder, or with ``--force`` an earlier compare output, whose files (and only
+    those) are replaced (:mod:`study.outputs`). A trial that fails is a row with its reason;
+    the study goes on.
 list
     Scenarios and their variants, backends and their solvers, and whether each is available
     (and why not).
@@ -25,15 +27,19 @@ diff DIR_A DIR_B [--tol T]
     The config keys and the non-timing summary values that differ between two ``compare``
     outputs (:mod:`study.diff`); exit code 0 when equal, 1 when not.
 
+``python -m study`` without a command prints the usage on stderr and exits with code 2;
+``--version`` prints the package version; every ``--help`` shows the defaults.
+
 The choices of ``--scenario``, ``--backend`` and ``--solver`` come from the registries
 (:data:`study.scenarios.SCENARIOS`, :func:`controllers.available_backends` and each
 backend's ``solvers``). User errors (unknown names, bad config keys or values, malformed
-TOML, unwritable paths) print one line ``error: ...`` to stderr and exit with code 2, before
-any work; there is no traceback. A file that cannot be written once the work started is one
-line too (exit code 2; what was written before is kept). ``--jobs`` is capped by the trials
-and the cores (said on one line of stderr when it is). Ctrl-C (SIGINT) and SIGTERM stop the
-worker processes and print one line (exit codes 130 and 143); workers die with the main
-process.
+TOML, unwritable paths, a PDF wanted without WeasyPrint or its system libraries:
+:func:`reports.check_pdf`) print one line ``error: ...`` to stderr and exit with code 2,
+before any work; there is no traceback. A file that cannot be written once the work started
+is one line too (exit code 2; what was written before is kept). ``--jobs`` is capped by the
+trials and the cores (said on one line of stderr when a ``--jobs`` given is lowered). Ctrl-C
+(SIGINT) and SIGTERM stop the worker processes and print one line (exit codes 130 and 143);
+workers die with the main process.
 """
 
 from __future__ import annotations

@@ -14,7 +14,8 @@ and the study goes on. Every file is written atomically; ``config.toml``,
 ``provenance.json`` (with ``planned_trials``), ``scenarios.json`` and an empty summary
 first, then after each finished trial its trajectory and the whole ``summary.csv`` /
 ``summary.json`` so far (rows in plan order), so an interrupted run keeps every finished
-trial; ``claims.json`` last.
+trial; then the caller's timing pass (``compare``: ``timing.json``, ``timing.csv``) and
+``claims.json`` last.
 """
 
 from __future__ import annotations

@@ -54,7 +54,10 @@ call; ``template`` the template controller's share; ``anchoring``, ``mpc_replan`
 solvers and variants are never pooled.
 
 Output (:meth:`TimingTable.write`): ``timing.csv`` (one row per trial and phase,
-:data:`COLUMNS`) and ``timing.json`` (rows, replay checks, machine, method).
+:data:`COLUMNS`) and ``timing.json`` (rows, replay checks, machine, method). ``compare``
+runs the pass after its trials, with its worker processes stopped, on the trajectories it
+wrote (:func:`time_study`, through its :class:`~study.outputs.OutputFolder`); the timing
+claims (:mod:`study.claims`) read its rows.
 """
 
 from __future__ import annotations

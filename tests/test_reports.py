@@ -283,6 +283,12 @@ def test_a_summary_of_an_older_version_gets_the_missing_columns_empty(tmp_path):
     assert df["solves_ok"].isna().all() and (df["failure_reason"] == "").all()
     assert df["success"].isna().all()
     assert list(df["newer_column"]) == ["text"] and list(df["newer_number"]) == [2.5]
+    filled = set(df.attrs["filled"])
+    assert "solves_ok" in filled and not {"newer_column", "scenario"} & filled
+    from reports.tables import write_csvs
+
+    exported = pd.read_csv(write_csvs(res, tmp_path / "tables")["summary"])
+    assert not any(c.split(" [")[0] in filled for c in exported.columns)  # not the folder's
 
 
 def test_results_that_cannot_be_rendered_are_one_report_error(tmp_path):
