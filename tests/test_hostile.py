@@ -208,6 +208,7 @@ def test_an_interrupted_force_leaves_a_folder_force_still_takes(tmp_path, monkey
 
     out = tmp_path / "o"
     old = ["summary.csv", "claims.json", "trajectories/a.csv"]
+    (out / "trajectories").mkdir(parents=True)
     for name in [*old, "notes.txt"]:
         write(out, name, "x")
     manifest = {"kind": "anchoring-study compare outputs", "files": old}
