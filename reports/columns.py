@@ -122,7 +122,30 @@ SUMMARY: dict[str, Column] = {
     "replan_step_median_us": Column("re-plan step time, median", US, ".1f"),
     "pass_step_median_us": Column("step time, timing pass median", US, ".1f"),
     "pass_replan_median_us": Column("re-plan, timing pass median", US, ".1f"),
+    "draw": Column("draw", "-", "d"),
+    "start": Column("starting condition", fmt=_TEXT),
+    # cases.json (study.cases): a case over its drawn starting conditions
+    "trials": Column("trials", "-", "d"),
+    "simulated": Column("simulated", "-", "d"),
+    "successes": Column("task met", "trials", "d"),
+    "success_fraction": Column("success fraction", "-", ".2f"),
+    "success_ci_low": Column("95 % interval, low", "-", ".2f"),
+    "success_ci_high": Column("95 % interval, high", "-", ".2f"),
+    "min_friction_margin_min": Column("min friction margin, over draws", "N", ".2f"),
+    "failure_reasons": Column("why not (trials)", fmt=_TEXT),
 }
+SUMMARY.update(
+    {
+        f"{m}_{q}": Column(f"{SUMMARY[m].label}, {q}", SUMMARY[m].unit, SUMMARY[m].fmt)
+        for m in (
+            "liftoff_velocity_error",
+            "pitch_error_at_liftoff",
+            "peak_shank_force",
+            "peak_hip_torque",
+        )
+        for q in ("median", "p90", "max")
+    }
+)
 
 #: Columns of timing rows (``bench.json`` results, ``timing.json``): :mod:`study.timing`.
 TIMING: dict[str, Column] = {
@@ -139,6 +162,7 @@ TIMING: dict[str, Column] = {
     "deadline_misses": Column("over the deadline", "calls", "d"),
     "ratio_to_decoupled": Column("median / decoupled step median", "-", ".2f"),
     "steps": Column("steps per repeat", "steps", "d"),
+    "draws": Column("drawn starting conditions", "-", "d"),
     "timed": Column("timed", fmt=_TEXT),
     "median_lo_us": Column("median, min over repeats", US, ".1f"),
     "median_hi_us": Column("median, max over repeats", US, ".1f"),

@@ -5,8 +5,9 @@ untrusted input (a damaged file is one :class:`ReportError` naming it):
 ``claims.json`` (a list of claim objects, :mod:`reports.claims`, or the older dict of
 numbers), ``scenarios.json`` (per scenario: summary, template, variants, figure names and,
 if the study records it, ``robot``: ``friction`` [-] and ``actuators``), ``config.toml``,
-``provenance.json``, ``bench.json`` (``python -m study bench``), ``timing.json`` (the
-controller timing pass, ``study.timing_pass``: an object with ``rows`` and the pass's
+``provenance.json``, ``cases.json`` (a list of case rows, :mod:`study.cases`: a case over
+its drawn starting conditions), ``bench.json`` (``python -m study bench``), ``timing.json``
+(the controller timing pass, ``study.timing_pass``: an object with ``rows`` and the pass's
 ``machine``, ``repeats``, ``what``, ``statistic``, ``checks``, or an older bare list of
 rows; a row has ``scenario, backend, solver, variant, phase, median_us, p90_us, p99_us,
 max_us`` and optionally the intervals ``median_lo_us, median_hi_us`` (older:
@@ -30,7 +31,15 @@ from common.toml import read_toml
 from reports.columns import SUMMARY
 from reports.errors import ReportError
 
-__all__ = ["REQUIRED_COLUMNS", "TEXT_COLUMNS", "Results", "load_results", "read_json", "trial_name"]
+__all__ = [
+    "REQUIRED_COLUMNS",
+    "TEXT_COLUMNS",
+    "Results",
+    "load_results",
+    "read_json",
+    "row_draw",
+    "trial_name",
+]
 
 
 @dataclass
@@ -47,19 +56,31 @@ class Results:
     bench: dict[str, Any] = field(default_factory=dict)
     timing: list[dict[str, Any]] = field(default_factory=list)
     timing_info: dict[str, Any] = field(default_factory=dict)
+    cases: list[dict[str, Any]] = field(default_factory=list)
     trajectories: dict[str, pd.DataFrame | None] = field(default_factory=dict)
 
     def trajectory(
-        self, scenario: str, backend: str, solver: str = "", variant: str = ""
+        self,
+        scenario: str,
+        backend: str,
+        solver: str = "",
+        variant: str = "",
+        draw: int | None = None,
     ) -> pd.DataFrame | None:
-        """The trajectory table of one row, or None if it was not run."""
-        return self._table("trajectories", trial_name(scenario, backend, solver, variant))
+        """The trajectory table of one row (``draw``: its drawn starting condition, None
+        without one), or None if it was not run."""
+        return self._table("trajectories", trial_name(scenario, backend, solver, variant, draw))
 
     def horizon(
-        self, scenario: str, backend: str, solver: str = "", variant: str = ""
+        self,
+        scenario: str,
+        backend: str,
+        solver: str = "",
+        variant: str = "",
+        draw: int | None = None,
     ) -> pd.DataFrame | None:
         """The predicted horizons of one row (``horizons/<trial>.csv``), or None."""
-        return self._table("horizons", trial_name(scenario, backend, solver, variant))
+        return self._table("horizons", trial_name(scenario, backend, solver, variant, draw))
 
     def _table(self, folder: str, name: str) -> pd.DataFrame | None:
         key = f"{folder}/{name}"
@@ -80,9 +101,25 @@ class Results:
         return listed + [s for s in dict.fromkeys(self.summary["scenario"]) if s not in listed]
 
 
-def trial_name(scenario: str, backend: str, solver: str = "", variant: str = "") -> str:
-    """File stem of a trial: ``<scenario>__<backend>[__<solver>][__<variant>]``."""
-    return "__".join([scenario, backend] + [p for p in (solver, variant) if p])
+def trial_name(
+    scenario: str, backend: str, solver: str = "", variant: str = "", draw: int | None = None
+) -> str:
+    """File stem of a trial: ``<scenario>__<backend>[__<solver>][__<variant>][__d<draw>]``
+    (the draw two digits at least; None: a trial without a drawn starting condition)."""
+    parts = [scenario, backend] + [p for p in (solver, variant) if p]
+    return "__".join(parts + ([f"d{draw:02d}"] if draw is not None else []))
+
+
+def row_draw(row: Any) -> int | None:
+    """The drawn starting condition of a summary row (its ``draw`` when its ``start`` is
+    not empty), None for a trial run from the config's own values (or an older output)."""
+    start, draw = row.get("start"), row.get("draw")
+    if not isinstance(start, str) or not start.strip():
+        return None
+    try:
+        return int(draw)
+    except (TypeError, ValueError):
+        return None
 
 
 #: Columns every summary row carries (the keys of a row and whether it ran).
@@ -91,6 +128,18 @@ REQUIRED_COLUMNS = ("scenario", "backend", "solver", "variant", "status")
 #: false or null; every other column :data:`reports.columns.SUMMARY` knows is a number or
 #: null; a column it does not know (a newer output) may hold any JSON scalar.
 TEXT_COLUMNS = (*REQUIRED_COLUMNS, *(c for c, col in SUMMARY.items() if not col.numeric))
+
+
+#: Columns the report reads by name, and the value a summary without one (an older
+#: output) gets: the text keys empty, ``success`` and ``draw`` unknown.
+READ_COLUMNS: dict[str, Any] = {
+    "solver": "",
+    "variant": "",
+    "start": "",
+    "failure_reason": "",
+    "success": None,
+    "draw": math.nan,
+}
 
 
 def _kind_error(key: str, value: Any) -> str:
@@ -149,19 +198,19 @@ def _rows(path: Path, kind: type | tuple[type, ...]) -> Any:
 
 def _summary(path: Path) -> pd.DataFrame:
     """The rows of ``summary.json``, checked row by row (:func:`_check_row`), with every
-    column of :data:`reports.columns.SUMMARY` present: a column an older output lacks is
-    filled empty (NaN; "" for text) and named in ``summary.attrs["filled"]``."""
+    column of :data:`READ_COLUMNS` present: one an older output lacks is filled empty and
+    named in ``summary.attrs["filled"]``."""
     rows = read_json(path, list)
     if not rows:
         raise ReportError(f"{path}: holds no rows")
     for index, row in enumerate(rows):
         _check_row(path, index, row)
     summary = pd.DataFrame(rows)
-    filled = [c for c in SUMMARY if c not in summary]
+    filled = [c for c in READ_COLUMNS if c not in summary]
     for col in filled:
-        summary[col] = None if col == "success" else "" if col in TEXT_COLUMNS else math.nan
+        summary[col] = READ_COLUMNS[col]
     summary.attrs["filled"] = tuple(filled)  # not the folder's: left out of CSV exports
-    for col in ("solver", "variant", "failure_reason"):
+    for col in ("solver", "variant", "start", "failure_reason"):
         summary[col] = summary[col].fillna("")
     return summary
 
@@ -194,6 +243,7 @@ def load_results(directory: str | Path) -> Results:
         scenarios=_optional(d / "scenarios.json", dict, {}),
         bench=_optional(d / "bench.json", dict, {}),
         **_timing(d / "timing.json"),
+        cases=_rows(d / "cases.json", list),
     )
 
 

@@ -26,7 +26,9 @@ from reports.style import styles
 from reports.trials import Trial, ran, stance, trials
 
 __all__ = [
+    "CASE_KEYS",
     "bench_figure",
+    "by_case",
     "deadline_us",
     "machine_line",
     "phases",
@@ -180,6 +182,41 @@ def _number(row: dict[str, Any], key: str) -> float:
     )
 
 
+#: The keys of one timing-pass row of a case (its draws combined, :func:`by_case`).
+CASE_KEYS = ("scenario", "backend", "solver", "variant", "phase")
+
+
+def _combine(name: str) -> str:
+    """How a timing-pass column combines over a case's draws (:func:`by_case`)."""
+    if name.endswith(("max_us", "_hi_us", "ci_high_us")):
+        return "max"
+    if name.endswith(("_lo_us", "ci_low_us")):
+        return "min"
+    return "sum" if "misses" in name else "median"
+
+
+def by_case(frame: pd.DataFrame) -> pd.DataFrame:
+    """Timing-pass rows with the drawn starting conditions of a case (one scenario, backend,
+    solver, variant and phase; ``timing.json``'s ``draw``) as one row: ``draws`` of them, the
+    median over the draws of each median, p90 and p99, the extremes of the intervals and
+    maxima, the sums of the deadline counts. A case without draws keeps its values."""
+    if frame.empty or "draw" not in frame or not set(CASE_KEYS) <= set(frame.columns):
+        return frame
+    numeric = [
+        c
+        for c in frame.columns
+        if c not in (*CASE_KEYS, "draw") and pd.api.types.is_numeric_dtype(frame[c])
+    ]
+    rest = [c for c in frame.columns if c not in (*CASE_KEYS, "draw", *numeric)]
+    keys = frame[list(CASE_KEYS)].fillna("")
+    how: dict[str, Any] = {c: _combine(c) for c in numeric} | dict.fromkeys(rest, "first")
+    grouped = frame.assign(**keys, draws=1).groupby(list(CASE_KEYS), sort=False)
+    out = grouped.agg({**how, "draws": "count"}).reset_index()
+    counts = [c for c in numeric if _combine(c) == "sum"]
+    out[counts] = grouped[counts].sum(min_count=1).to_numpy()  # no count stays no count
+    return out
+
+
 #: Phases the timing pass figure shows (the table has them all): the whole step and its
 #: template and anchoring shares, an MPC's re-plans apart from the steps between them.
 FIGURE_PHASES = ("step", "template", "anchoring", "mpc_replan", "mpc_between")
@@ -201,7 +238,7 @@ def timing_pass_figures(results: Results, out: Path) -> list[Figure]:
     repeats), p90 (|), p99 (triangle) and max (x) per trial, one panel per phase of
     :data:`FIGURE_PHASES` the scenario has."""
     made = []
-    frame = pd.DataFrame(results.timing)
+    frame = by_case(pd.DataFrame(results.timing))
     if frame.empty or not {"scenario", "phase", "median_us"} <= set(frame.columns):
         return []
     limit = deadline_us(results)
@@ -258,7 +295,9 @@ def timing_pass_figures(results: Results, out: Path) -> list[Figure]:
                 "timing_pass",
                 f"{scenario} only (scenarios are never pooled): the timing pass (timing.json), "
                 f"per trial and phase (step: the whole control call; template / anchoring: "
-                f"their shares of the stance steps; mpc_replan: a whole re-plan). "
+                f"their shares of the stance steps; mpc_replan: a whole re-plan; a case run "
+                f"from several drawn starting conditions is one row: the median of its draws' "
+                f"statistics, the largest maximum). "
                 f"{timing_pass_what(results)}. The dotted line is the control deadline.",
                 save_figure(fig, figure_path(out, str(scenario), "timing_pass")),
                 str(scenario),

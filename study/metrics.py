@@ -5,6 +5,9 @@ Columns of ``summary.csv`` (units; NaN where a column does not apply):
 =============================  ==========================================================
 scenario, backend, solver,     what ran (solver '' for backends without one)
 variant
+draw, start                    the starting condition: its index among the variant's
+                               draws and the drawn config values (``key=value``; '' and
+                               draw 0 for a scenario without draws)
 status                         ``ok`` (simulated: the controller ran), ``skipped``
                                (unsupported pairing), ``failed`` (the trial ended on an
                                error the project checks for: a refusal or bad input found
@@ -95,7 +98,8 @@ __all__ = [
 ]
 
 SUMMARY_COLUMNS = [
-    "scenario", "backend", "solver", "variant", "status", "success", "failure_reason",
+    "scenario", "backend", "solver", "variant", "draw", "start", "status", "success",
+    "failure_reason",
     "liftoff_time_s", "liftoff_vx", "liftoff_vz", "target_vx", "target_vz",
     "liftoff_velocity_error", "pitch_at_liftoff", "pitch_target", "pitch_error_at_liftoff",
     "pitch_rate_at_liftoff", "alpha_touchdown", "alpha_liftoff", "alpha_std",
@@ -106,10 +110,16 @@ SUMMARY_COLUMNS = [
     "solves_error", "fallbacks",
 ]  # fmt: skip
 
-#: Columns that hold wall-clock measurements (they differ between identical runs).
+#: Columns that hold wall-clock measurements (they differ between identical runs), named
+#: one by one (a new column is a measurement only if it is listed here).
 TIMING_COLUMNS = [
-    c for c in SUMMARY_COLUMNS if "time" in c and c not in ("liftoff_time_s", "solves_time_limit")
-] + ["deadline_misses"]
+    "step_time_median_us",
+    "step_time_p90_us",
+    "step_time_p99_us",
+    "step_time_max_us",
+    "solve_time_median_us",
+    "deadline_misses",
+]
 
 NAN = math.nan
 _MODE_NAMES = {v: k for k, v in MODE_CODES.items()}
@@ -240,7 +250,7 @@ def _percentiles(values: np.ndarray) -> tuple[float, float, float, float]:
 
 def _blank_row(scenario: str, backend: str, solver: str, variant: str) -> dict[str, Any]:
     row: dict[str, Any] = dict.fromkeys(SUMMARY_COLUMNS, NAN)
-    row.update(scenario=scenario, backend=backend, solver=solver, variant=variant)
+    row.update(scenario=scenario, backend=backend, solver=solver, variant=variant, draw=0, start="")
     return row
 
 

@@ -70,7 +70,7 @@ import platform
 import time
 import warnings
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -191,8 +191,10 @@ class Recording:
     backend_time_s: np.ndarray
 
     @classmethod
-    def from_run(cls, run: ScenarioRun) -> Recording:
-        """From a :class:`~study.scenarios.ScenarioRun` (its trajectory and models)."""
+    def from_run(cls, run: ScenarioRun, trial: Trial | None = None) -> Recording:
+        """From a :class:`~study.scenarios.ScenarioRun` (its trajectory and models); ``trial``
+        when it ran from a drawn starting condition (default: the run's cell, the config's
+        own values)."""
         tr = run.trajectory
         diag = tr.diagnostics
         nan = np.full(len(tr), np.nan)
@@ -209,7 +211,7 @@ class Recording:
             diag.get("controller_time_s", nan),
             diag.get("backend_time_s", nan),
         )
-        trial = Trial(run.scenario, run.backend, run.solver, run.variant)
+        trial = trial or Trial(run.scenario, run.backend, run.solver, run.variant)
         return cls._from_log(trial, run.controller_model, log)
 
     @classmethod
@@ -278,10 +280,11 @@ class Recording:
 
 
 def _build_stack(config: StudyConfig, trial: Trial, model: FloatingTorsoModel) -> ControlStack:
-    """The trial's control stack as :func:`study.runner.run_trial` builds it (the config's
-    backend options with the variant's on top, then the trial's solver)."""
+    """The trial's control stack as :func:`study.runner.run_trial` builds it (the scenario's
+    config with the trial's drawn starting condition; the config's backend options with the
+    variant's on top, then the trial's solver)."""
     spec = get_scenario(trial.scenario)
-    cfg = config.section(trial.scenario)
+    cfg = replace(config.section(trial.scenario), **dict(trial.start))
     variant = spec.variant(trial.variant)
     options = backend_options(config, trial)
     solver = options.pop("solver", None)
@@ -366,12 +369,25 @@ class _Replays(NamedTuple):
 @dataclass(frozen=True)
 class _TrialColumns:
     """The first columns of every result row: the trial's ``scenario``, ``backend``,
-    ``solver`` and ``variant`` (those of :class:`~study.runner.Trial`)."""
+    ``solver``, ``variant`` and ``draw`` (its drawn starting condition; 0 without one), those
+    of :class:`~study.runner.Trial`."""
 
     scenario: str
     backend: str
     solver: str
     variant: str
+    draw: int
+
+    @staticmethod
+    def of(t: Trial) -> dict[str, Any]:
+        """The columns of trial ``t``, by name."""
+        return {f.name: getattr(t, f.name) for f in fields(_TrialColumns)}
+
+    @property
+    def label(self) -> str:
+        """``scenario/backend/solver/variant`` and ``/d<draw>`` for a drawn one."""
+        parts = [self.scenario, self.backend, self.solver, self.variant]
+        return "/".join(parts) + (f"/d{self.draw:02d}" if self.draw else "")
 
 
 @dataclass(frozen=True)
@@ -525,7 +541,7 @@ def _rows(config: StudyConfig, rec: Recording, runs: _Replays) -> list[TimingRow
         cpu = RepeatedDistribution.of("cpu", cpu_s) if whole else None
         rows.append(
             TimingRow(
-                **asdict(t),
+                **_TrialColumns.of(t),
                 phase=phase,
                 timed=timed,
                 distribution=RepeatedDistribution.of(f"{trial_name(t)}:{phase}", samples),
@@ -558,7 +574,7 @@ def _check(rec: Recording, runs: _Replays) -> ReplayCheck:
     if rec.replanned is not None:
         replans = all(bool(np.array_equal(r.replanned, rec.replanned)) for r in replays)
     return ReplayCheck(
-        **asdict(t),
+        **_TrialColumns.of(t),
         steps=len(rec.states),
         tau_max_abs_error=max(float(e.max(initial=0.0)) for e in errors),
         tau_match=all(bool(np.all(e <= bound)) for e in errors),
@@ -752,7 +768,7 @@ def timing_pass(
     rows = [row for rec, done in zip(recs, runs_of) for row in _rows(config, rec, done)]
     checks = tuple(_check(rec, done) for rec, done in zip(recs, runs_of))
     notes = [
-        f"{c.scenario}/{c.backend}/{c.solver}/{c.variant}: the replay differs from the closed "
+        f"{c.label}: the replay differs from the closed "
         f"loop (max |d tau| = {c.tau_max_abs_error:.3g}, re-plans match: {c.replans_match})"
         for c in checks
         if not c.ok

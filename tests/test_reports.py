@@ -21,6 +21,7 @@ from report_data import UNHEARD_OF, VERDICTS, synthetic_claims
 from reports import ReportError, load_results, render_report
 from reports.claims import verdict_class
 from reports.columns import SUMMARY, format_value, header
+from reports.results import READ_COLUMNS
 from reports.tables import GROUPS, claims_table, headline, scenario_tables
 
 ROW = {"scenario": "s", "backend": "b", "solver": "", "variant": "", "status": "ok"}
@@ -279,12 +280,12 @@ def test_a_summary_of_an_older_version_gets_the_missing_columns_empty(tmp_path):
     row = {**ROW, "newer_column": "text", "newer_number": 2.5}
     res = load_results(folder(tmp_path, **{"summary.json": json.dumps([row])}))
     df = res.summary
-    assert set(SUMMARY) <= set(df.columns)
-    assert df["solves_ok"].isna().all() and (df["failure_reason"] == "").all()
-    assert df["success"].isna().all()
+    assert set(READ_COLUMNS) <= set(df.columns)
+    assert df["draw"].isna().all() and (df["failure_reason"] == "").all()
+    assert df["success"].isna().all() and (df["start"] == "").all()
     assert list(df["newer_column"]) == ["text"] and list(df["newer_number"]) == [2.5]
     filled = set(df.attrs["filled"])
-    assert "solves_ok" in filled and not {"newer_column", "scenario"} & filled
+    assert {"draw", "start"} <= filled and not {"newer_column", "scenario"} & filled
     from reports.tables import write_csvs
 
     exported = pd.read_csv(write_csvs(res, tmp_path / "tables")["summary"])

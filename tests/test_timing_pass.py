@@ -155,7 +155,8 @@ def test_the_pass_never_pools_trials(table, runs):
     """One row per trial and phase; each row's steps are its own trial's."""
     keys = [(r.scenario, r.backend, r.solver, r.variant, r.phase) for r in table.rows]
     assert len(keys) == len(set(keys))
-    assert {k[:4] for k in keys} == {tuple(dataclasses.astuple(t)) for t in TRIALS.values()}
+    cells = {(t.scenario, t.backend, t.solver, t.variant) for t in TRIALS.values()}
+    assert {k[:4] for k in keys} == cells and {r.draw for r in table.rows} == {0}
     for key, trial in TRIALS.items():
         tr = runs[key].trajectory
         rows = _rows_of(table, trial)
