@@ -85,10 +85,18 @@ def timing_pass_what(results: Results) -> str:
         if isinstance(repeats, int) and not isinstance(repeats, bool)
         else "statistics as timing.json gives them"
     )
+    machine = info.get("machine")
+    share = machine.get("cpu_share") if isinstance(machine, dict) else None
+    busy = (
+        f"; the pass had {share:.0%} of a core (other processes ran on the machine: the "
+        "wall-clock tails are theirs as much as the controller's)"
+        if isinstance(share, int | float) and not isinstance(share, bool) and share < 0.9
+        else ""
+    )
     return (
         "Timed: Python wall clock (time.perf_counter_ns) of each trial's controller replayed "
         "alone in one process, nothing else of the study running, on the states the closed "
-        f"loop recorded ({stat}); {machine_line(info.get('machine'), results)}"
+        f"loop recorded ({stat}); {machine_line(machine, results)}{busy}"
     )
 
 

@@ -801,16 +801,19 @@ def time_results_folder(
     return timing_pass(config, _recordings(config, folder), repeats, warmup)
 
 
-def _recordings(config: StudyConfig, folder: Path) -> list[Recording]:
+def _recordings(config: StudyConfig, folder: Path, draws: int | None = None) -> list[Recording]:
     """Every trial of ``config`` with a control step in its ``trajectories/<trial>.csv`` in
     ``folder`` (the controller's model is the scenario's robot, as in the closed loop), the
-    oracle's open-loop replays left out."""
+    oracle's open-loop replays left out; of a case run from drawn starting conditions, its
+    first ``draws`` (None: all)."""
     import pandas as pd
 
     recs = []
     for trial in plan_trials(config):
         csv = folder / "trajectories" / f"{trial_name(trial)}.csv"
         if not csv.is_file() or trial.backend == ORACLE:  # an open-loop replay: nothing to time
+            continue
+        if draws is not None and trial.draw >= draws:
             continue
         table = pd.read_csv(csv)
         if len(table):  # a trial that ended before its first control step has no state
@@ -821,6 +824,10 @@ def _recordings(config: StudyConfig, folder: Path) -> list[Recording]:
 
 #: Files the timing pass of a compare run writes (:func:`time_study`).
 TIMING_FILES = ("timing.json", "timing.csv")
+#: Drawn starting conditions of a case that compare's pass replays: its first. The draws
+#: change the initial state, not the controller's computation per step, and the default
+#: study draws 10 per biped case (90 of its trials): all of them would triple the pass.
+COMPARE_DRAWS = 1
 
 
 def time_study(
@@ -828,7 +835,8 @@ def time_study(
 ) -> list[dict[str, Any]]:
     """The timing pass of a ``compare`` run, after its trials (the caller has stopped its
     worker processes, so nothing else of the study runs): every trial with a trajectory in
-    ``out`` replayed (:func:`timing_pass`), written to ``timing.json`` and ``timing.csv``
+    ``out`` (of a case with drawn starting conditions its first :data:`COMPARE_DRAWS`)
+    replayed (:func:`timing_pass`), written to ``timing.json`` and ``timing.csv``
     (:data:`TIMING_FILES`, claimed in ``outputs.json`` first).
 
     Parameters
@@ -848,7 +856,7 @@ def time_study(
         The rows (:data:`COLUMNS`; times in us), [] when skipped or when no trial has a
         trajectory.
     """
-    recs = _recordings(config, out.path) if repeats > 0 else []
+    recs = _recordings(config, out.path, COMPARE_DRAWS) if repeats > 0 else []
     if not recs:
         return []
     out.claim(*TIMING_FILES)

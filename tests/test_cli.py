@@ -469,7 +469,7 @@ def test_compare_runs_the_timing_pass_and_the_claims_read_it(quick_run):
     per simulated feedback trial, every replay the closed loop's computation; the timing
     claims rest on it and their values are its numbers; the report shows it with the
     deadline misses apart and says what was timed."""
-    from study.timing_pass import COLUMNS
+    from study.timing_pass import COLUMNS, COMPARE_DRAWS
 
     listed = json.loads((quick_run / "outputs.json").read_text())["files"]
     assert {"timing.json", "timing.csv"} <= set(listed)
@@ -480,11 +480,12 @@ def test_compare_runs_the_timing_pass_and_the_claims_read_it(quick_run):
     assert list(csv.columns) == list(COLUMNS) and len(csv) == len(rows)
     df = pd.read_csv(quick_run / "summary.csv", keep_default_na=False)
     fed = df[(df["status"] == "ok") & (df["backend"] != "oracle")]
-    timed = {(r["scenario"], r["backend"], r["solver"], r["variant"]) for r in rows}
+    timed = {(r["scenario"], r["backend"], r["solver"], r["variant"], r["draw"]) for r in rows}
     stepped = {
-        (r.scenario, r.backend, r.solver, r.variant)
+        (r.scenario, r.backend, r.solver, r.variant, int(r.draw) if r.start else 0)
         for r in fed.itertuples()
-        if len(pd.read_csv(quick_run / "trajectories" / _name(r)))
+        if (not r.start or int(r.draw) < COMPARE_DRAWS)  # a case's first draws
+        and len(pd.read_csv(quick_run / "trajectories" / _name(r)))
     }
     assert timed == stepped
     claims = {c["id"]: c for c in json.loads((quick_run / "claims.json").read_text())}
@@ -518,5 +519,6 @@ def test_compare_runs_the_timing_pass_and_the_claims_read_it(quick_run):
 
 
 def _name(row) -> str:
+    """A summary row's trajectory file (``__d<draw>`` for a drawn starting condition)."""
     parts = [row.scenario, row.backend] + [p for p in (row.solver, row.variant) if p]
-    return "__".join(parts) + ".csv"
+    return "__".join(parts) + (f"__d{int(row.draw):02d}" if row.start else "") + ".csv"

@@ -314,3 +314,28 @@ def test_timing_json_of_the_pass_loads_with_its_machine(tmp_path):
     res = load_results(folder(tmp_path, **{"timing.json": json.dumps(payload)}))
     assert res.timing == rows
     assert res.timing_info == {"repeats": 3, "machine": {"cpu": "Some CPU"}}
+
+
+def test_a_case_s_draws_are_one_timing_row_per_phase():
+    """The draws of one case combine: the median of their medians, the largest maximum,
+    the widest interval, the summed deadline counts; other cases keep their values."""
+    from reports.timing import by_case
+
+    def row(variant, draw, median, high, misses):
+        return {"scenario": "biped_leap", "backend": "decoupled", "solver": "",
+                "variant": variant, "draw": draw, "phase": "step", "median_us": median,
+                "median_lo_us": median - 1, "median_hi_us": median + 1, "max_us": high,
+                "deadline_misses": misses, "cpu_deadline_misses": None}  # fmt: skip
+
+    frame = pd.DataFrame(
+        [row("unlevel", 0, 10.0, 50.0, 1), row("unlevel", 1, 20.0, 90.0, 2),
+         row("unlevel", 2, 40.0, 60.0, 0), row("uneven", 0, 7.0, 8.0, 0)]
+    )  # fmt: skip
+    out = by_case(frame).set_index("variant")
+    assert list(out.index) == ["unlevel", "uneven"]
+    case = out.loc["unlevel"]
+    assert case["draws"] == 3 and case["median_us"] == 20.0 and case["max_us"] == 90.0
+    assert (case["median_lo_us"], case["median_hi_us"]) == (9.0, 41.0)
+    assert case["deadline_misses"] == 3 and pd.isna(case["cpu_deadline_misses"])
+    single = out.loc["uneven"]
+    assert single["draws"] == 1 and single["median_us"] == 7.0 and single["max_us"] == 8.0
