@@ -289,3 +289,21 @@ def test_the_timing_claims_read_the_pass_when_it_ran():
     loop = claims()
     assert loop["hierarchical_cheaper"].values == {"numerator": 4000.0, "denominator": 20.0}
     assert loop["mpc_cost"].rests_on[0].startswith("summary.csv")
+
+
+def test_compare_s_pass_times_the_first_draw_of_a_case_keyed_by_draw(tmp_path):
+    """A case run from drawn starting conditions: compare's pass replays its first
+    (:data:`COMPARE_DRAWS`), rebuilt from the drawn config (the replay is the closed loop's
+    computation), its rows keyed by the draw; the folder's pass replays every draw."""
+    from study.outputs import OutputFolder
+    from study.timing_pass import COMPARE_DRAWS
+
+    config = CONFIG.replace("study", scenarios=("biped_leap",), backends=("decoupled",))
+    config = config.replace("study", oracle=False).replace("biped_leap", variants=("unlevel",))
+    folder = OutputFolder.prepare(str(tmp_path / "o"))
+    run_study(config, folder)
+    rows = time_study(config, folder, repeats=1, warmup=0)
+    assert {r["draw"] for r in rows} == set(range(COMPARE_DRAWS))
+    every = time_results_folder(folder.path, repeats=1, warmup=0)
+    assert len(every.checks) > COMPARE_DRAWS and all(c.ok for c in every.checks)
+    assert len({c.draw for c in every.checks}) == len(every.checks)
