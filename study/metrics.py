@@ -45,6 +45,12 @@ contact and effort columns     ``contact_model``, ``min_normal_force``,
 step_time_*_us                 controller time per control step (template + anchoring):
                                median, p90, p99, max [us]
 deadline_misses                control steps longer than the deadline (1 ms)
+applied_delay_median_periods,  with a compute delay in the loop (``compute_delay`` of the
+applied_delay_max_periods      scenario, :mod:`controllers.latency`): median and largest
+                               delay applied to the commands computed at the trial's steps
+                               (from the computation to the plant, in order) [control
+                               periods]; NaN without a compute delay. With ``measured``
+                               delays they depend on the machine and its load.
 solves                         QP solves (traction QP: per stance step; MPC: re-plans)
 solve_time_median_us           median solver time per solve [us]
 qp_variables, qp_constraints,  the backend's problem size; qp_nnz in the paper's counting
@@ -91,6 +97,7 @@ __all__ = [
     "MAX_DEGRADED_FRACTION",
     "SUMMARY_COLUMNS",
     "TIMING_COLUMNS",
+    "horizon_table",
     "skipped_row",
     "summary_row",
     "trajectory_table",
@@ -105,7 +112,8 @@ SUMMARY_COLUMNS = [
     "pitch_rate_at_liftoff", "alpha_touchdown", "alpha_liftoff", "alpha_std",
     "virtual_vs_template_rms_m", *REALIZABLE_COLUMNS,
     "step_time_median_us", "step_time_p90_us", "step_time_p99_us", "step_time_max_us",
-    "deadline_misses", "solves", "solve_time_median_us", "qp_variables", "qp_constraints",
+    "deadline_misses", "applied_delay_median_periods", "applied_delay_max_periods",
+    "solves", "solve_time_median_us", "qp_variables", "qp_constraints",
     "qp_nnz", "solves_ok", "solves_inaccurate", "solves_time_limit", "solves_infeasible",
     "solves_error", "fallbacks",
 ]  # fmt: skip
@@ -158,6 +166,24 @@ def virtual_com_series(run: ScenarioRun) -> dict[str, np.ndarray]:
         out["rvx"][i], out["rvz"][i] = ts.rdot
         out["alpha"][i] = ts.alpha
     return out
+
+
+def horizon_table(run: ScenarioRun) -> pd.DataFrame | None:
+    """The horizons a horizon backend predicted (``horizons/<trial>.csv``; None without
+    any): one row per predicted state, columns ``t_plan`` (the re-plan) [s], ``t`` [s] and
+    ``px, pz`` [m], ``phi`` [rad], ``vx, vz`` [m/s], ``phidot`` [rad/s]."""
+    import pandas as pd
+
+    if not run.horizons:
+        return None
+    frames = [
+        pd.DataFrame(h.states, columns=["px", "pz", "phi", "vx", "vz", "phidot"]).assign(
+            t=h.t, t_plan=h.t_plan
+        )
+        for h in run.horizons
+    ]
+    columns = ["t_plan", "t", "px", "pz", "phi", "vx", "vz", "phidot"]
+    return pd.concat(frames, ignore_index=True)[columns]
 
 
 def trajectory_table(
@@ -320,6 +346,18 @@ def _timing_metrics(run: ScenarioRun, deadline: float) -> dict[str, Any]:
     }
 
 
+def _latency_metrics(run: ScenarioRun) -> dict[str, Any]:
+    """Median and largest delay applied to the computed commands [control periods] ({}
+    without a compute delay)."""
+    delay = run.trajectory.diagnostics.get("applied_delay_periods")
+    if delay is None:
+        return {}
+    return {
+        "applied_delay_median_periods": float(np.median(delay)),
+        "applied_delay_max_periods": float(delay.max()),
+    }
+
+
 def _solver_metrics(run: ScenarioRun) -> dict[str, Any]:
     """Solves (a horizon backend's re-plans, else the steps with a solver time), the median
     solver time and the problem size; ``solves = 0`` for a backend without a solver."""
@@ -427,6 +465,7 @@ def summary_row(
     row.update(_outcome(run, row, success_velocity_tol, success_pitch_tol))
     row.update(_stance_metrics(run, virtual))
     row.update(_timing_metrics(run, deadline))
+    row.update(_latency_metrics(run))
     row.update(_solver_metrics(run))
     row.update(_status_metrics(run))
     row.update(_degraded_outcome(row))

@@ -4,6 +4,8 @@ and written to disk.
 Output directory layout (stable; tests and downstream users parse it):
 ``summary.csv``, ``summary.json`` (rows of :data:`study.metrics.SUMMARY_COLUMNS`),
 ``trajectories/<scenario>__<backend>[__<solver>][__<variant>][__d<draw>].csv``,
+``horizons/<same>.csv`` (a horizon backend's predictions at each re-plan,
+:func:`study.metrics.horizon_table`),
 ``cases.csv`` / ``cases.json`` (each case run from several drawn starting conditions: success
 fraction with its confidence interval and error quantiles, :mod:`study.cases`),
 ``claims.json`` (the paper's claims judged on this run), ``config.toml`` (resolved),
@@ -51,6 +53,7 @@ from study.claims import Claim, Comparison, build_claims, claims_json, fig3_valu
 from study.config import StudyConfig, to_toml
 from study.metrics import (
     SUMMARY_COLUMNS,
+    horizon_table,
     skipped_row,
     summary_row,
     trajectory_table,
@@ -254,6 +257,7 @@ class TrialOutcome:
 
     row: dict[str, Any]
     trajectory: str | None = None
+    horizons: str | None = None
 
 
 def _reason(err: BaseException) -> str:
@@ -284,9 +288,10 @@ def _execute(config: StudyConfig, trial: Trial) -> TrialOutcome:
         virtual = virtual_com_series(run)
         row = summary_row(run, s.success_velocity_tol, s.success_pitch_tol, s.deadline, virtual)
         table = trajectory_table(run, virtual).to_csv(index=False)
+        plans = horizon_table(run)
     except Exception as err:  # the metrics of this trial failed: so did the trial
         return TrialOutcome(skipped_row(*identity, _reason(err), status="error"))
-    return TrialOutcome(row, table)
+    return TrialOutcome(row, table, None if plans is None else plans.to_csv(index=False))
 
 
 def _git_commit() -> str:
@@ -376,6 +381,9 @@ def scenario_manifest(config: StudyConfig) -> dict[str, Any]:
             "summary": spec.summary,
             "template": spec.template_class,
             "variants": [v for v in config.selected(name) if v],
+            "axes": {
+                v: spec.variant(v).axis for v in config.selected(name) if spec.variant(v).axis
+            },
             "figures": list(spec.figures),
         }
     return out
@@ -433,6 +441,7 @@ def run_study(
     """
     trials = plan_trials(config)
     names = [f"trajectories/{trial_name(t)}.csv" for t in trials]
+    horizons = [f"horizons/{trial_name(t)}.csv" for t in trials]
     out.claim("config.toml", "provenance.json", "scenarios.json", "summary.csv", "summary.json")
     out.claim(*names, "cases.csv", "cases.json", "claims.json")
     out.write("config.toml", to_toml(config))
@@ -450,6 +459,8 @@ def run_study(
             with uninterrupted():  # a trial is recorded whole or not at all
                 if outcome.trajectory is not None:
                     out.write(names[index], outcome.trajectory)
+                if outcome.horizons is not None:
+                    out.write(horizons[index], outcome.horizons)
                 out.write("summary.csv", csv)
                 out.write("summary.json", data)
             if progress:
@@ -466,6 +477,14 @@ def run_study(
     return ordered
 
 
+def _axis(row: Mapping[str, Any]) -> str:
+    """The study axis of a row's variant ('' for the paper's experiment)."""
+    try:
+        return get_scenario(row["scenario"]).variant(row["variant"] or None).axis
+    except StudyError:  # an unknown variant (a renamed one in an old output): not an axis
+        return ""
+
+
 def paper_claims(
     config: StudyConfig,
     rows: list[dict[str, Any]],
@@ -480,6 +499,10 @@ def paper_claims(
     import pandas as pd
 
     extra = claims(config)
+    # the paper's experiment only: variants along another study axis (latency, re-plan
+    # rate) change what the claims are about
+    rows = [r for r in rows if not _axis(r)]
+    timing = [r for r in timing if not _axis(r)]
 
     def trajectory(scenario: str, backend: str, solver: str, variant: str) -> Any:
         path = (
