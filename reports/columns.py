@@ -122,8 +122,8 @@ SUMMARY: dict[str, Column] = {
     "replan_step_median_us": Column("re-plan step time, median", US, ".1f"),
     "pass_step_median_us": Column("step time, timing pass median", US, ".1f"),
     "pass_replan_median_us": Column("re-plan, timing pass median", US, ".1f"),
-    "applied_delay_median_periods": Column("compute delay applied, median", "periods", ".0f"),
-    "applied_delay_max_periods": Column("compute delay applied, max", "periods", ".0f"),
+    "applied_delay_median_periods": Column("compute delay applied, median", "periods", ".1f"),
+    "applied_delay_max_periods": Column("compute delay applied, max", "periods", "d"),
     "draw": Column("draw", "-", "d"),
     "start": Column("starting condition", fmt=_TEXT),
     # cases.json (study.cases): a case over its drawn starting conditions

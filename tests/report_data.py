@@ -100,7 +100,7 @@ def enrich(d: Path) -> None:
         plan[["pz", "phi", "vx", "vz"]] *= 1.02  # a prediction a little off
         plan.insert(0, "t_plan", mpc["t"].iloc[i])
         plans.append(plan)
-    (d / "horizons").mkdir()
+    (d / "horizons").mkdir(exist_ok=True)  # the study writes its MPC trials' horizons too
     pd.concat(plans).to_csv(d / "horizons" / "monoped_leap__mpc__daqp__improved.csv", index=False)
 
 

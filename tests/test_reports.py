@@ -217,8 +217,11 @@ def test_tables_are_grouped_per_scenario_with_a_toc_and_csv_links(compare_run):
         assert set(df.iloc[:, 0]) == {scenario}
         assert "liftoff_velocity_error [m/s]" in df.columns
         assert "virtual_vs_template_rms_m [m]" in df.columns  # stored unit, not the shown mm
-    for title in (g.title for g in GROUPS.values() if g.title != "Efforts"):
-        assert f">{title}</h4>" in html
+    summary = pd.read_csv(compare_run / "summary.csv")
+    for group in GROUPS.values():  # every group the run has values for (not: latency axes)
+        held = summary.reindex(columns=list(group.columns)).notna().any(axis=None)
+        if group.title != "Efforts" and held:
+            assert f">{group.title}</h4>" in html
 
 
 def test_text_is_never_smaller_than_10_px():
