@@ -132,14 +132,15 @@ def test_bounds_are_drawn_where_recorded_and_said_absent_otherwise(rich_run, com
 def test_optional_inputs_get_their_figures_and_tables(rich_run, compare_run):
     rich = (rich_run / "report.html").read_text()
     plain = (compare_run / "report.html").read_text()
-    for present in (
-        'id="fig-monoped_leap-horizon-improved"',  # horizons/<trial>.csv
-        'id="fig-monoped_leap-timing_pass"',  # timing.json
-        '<table id="monoped_leap-timing-pass">',
-        'id="fig-bench"',  # bench.json
-        '<table id="bench">',
-    ):
+    for present in ('id="fig-bench"', '<table id="bench">'):  # bench.json
         assert present in rich and present not in plain, present
+    for written in (  # compare writes these itself: horizons/<trial>.csv, timing.json
+        'id="fig-monoped_leap-horizon-improved"',
+        'id="fig-monoped_leap-timing_pass"',
+        '<table id="monoped_leap-timing-pass">',
+    ):
+        assert written in rich and written in plain, written
+    assert '<table id="monoped_leap-deadlines">' in plain  # the pass's own timing.json
 
 
 def _trial(**columns) -> Trial:
