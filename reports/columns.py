@@ -123,7 +123,7 @@ SUMMARY: dict[str, Column] = {
     "pass_step_median_us": Column("step time, timing pass median", US, ".1f"),
     "pass_replan_median_us": Column("re-plan, timing pass median", US, ".1f"),
     "applied_delay_median_periods": Column("compute delay applied, median", "periods", ".1f"),
-    "applied_delay_max_periods": Column("compute delay applied, max", "periods", "d"),
+    "applied_delay_max_periods": Column("compute delay applied, max", "periods", ".1f"),
     "draw": Column("draw", "-", "d"),
     "start": Column("starting condition", fmt=_TEXT),
     # cases.json (study.cases): a case over its drawn starting conditions

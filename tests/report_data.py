@@ -62,6 +62,7 @@ def enrich(d: Path) -> None:
     for i, r in enumerate(rows):
         r.update(peak_shank_force=80.5 + i, peak_hip_torque=4.25 + i, min_friction_margin=i - 5)
         r.update(saturated_steps=i % 3, slip_events=0, contact_model="pinned")
+        r.update(applied_delay_median_periods=1.5 * (i % 2), applied_delay_max_periods=float(i))
     oracle = next(r for r in rows if r["scenario"] == "monoped_leap" and r["status"] == "ok")
     rows.append({**oracle, "backend": "oracle", "solver": "", "variant": oracle["variant"]})
     (d / "summary.json").write_text(json.dumps(rows))
@@ -100,7 +101,7 @@ def enrich(d: Path) -> None:
         plan[["pz", "phi", "vx", "vz"]] *= 1.02  # a prediction a little off
         plan.insert(0, "t_plan", mpc["t"].iloc[i])
         plans.append(plan)
-    (d / "horizons").mkdir(exist_ok=True)  # the study writes its MPC trials' horizons too
+    (d / "horizons").mkdir(exist_ok=True)
     pd.concat(plans).to_csv(d / "horizons" / "monoped_leap__mpc__daqp__improved.csv", index=False)
 
 
