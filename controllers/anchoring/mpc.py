@@ -86,7 +86,9 @@ weights steer the pitch).
 
 Extras per call: ``replanned``, ``plan_index``, ``remap_clipped``, ``remap_correction``; on a
 re-plan also ``qp_path`` and the plan's ``active_friction_rows`` and ``active_limit_rows``
-(rows within :data:`~controllers.tolerances.ACTIVE_ROW_ATOL` of a bound, over the horizon).
+(rows within :data:`~controllers.tolerances.ACTIVE_ROW_ATOL` of a bound, over the horizon),
+and with ``solver="riccati"`` its Riccati passes ``riccati_passes`` and floating-point
+operations ``riccati_flops`` (:mod:`controllers.anchoring.mpc_riccati`).
 """
 
 from __future__ import annotations
@@ -109,6 +111,12 @@ from controllers.anchoring.mpc_model import (
     predict,
 )
 from controllers.anchoring.mpc_reference import CVXPY, solve_reference
+from controllers.anchoring.mpc_riccati import (
+    RICCATI,
+    RiccatiPlanner,
+    problem_size,
+    stage_problem,
+)
 from controllers.errors import (
     ControllerError,
     UnknownSolver,
@@ -202,8 +210,10 @@ WEIGHT_SETS = {
     for name, cfa in (("leap", LEAP_WEIGHTS), ("paper", PAPER_WEIGHTS))
 }
 
-#: Accepted values of the ``solver`` option: the QP solvers and the cvxpy reference.
-SOLVERS = ("daqp", "osqp", "clarabel", CVXPY.name)
+#: Accepted values of the ``solver`` option: the QP solvers of the condensed QP, the
+#: stage-structured fast path (:mod:`controllers.anchoring.mpc_riccati`) and the cvxpy
+#: reference.
+SOLVERS = ("daqp", "osqp", "clarabel", RICCATI.name, CVXPY.name)
 
 #: Plans a trial keeps for :meth:`MPCBackend.predicted_horizons` (a 1 s stance re-planned
 #: every control period at 1 kHz; each plan holds its (N, 2k) forces).
@@ -230,6 +240,7 @@ _QP_PATHS = {
     "osqp": 4.0,
     "clarabel": 5.0,
     "cvxpy": 6.0,
+    "riccati": 7.0,
 }
 
 
@@ -256,9 +267,11 @@ class MPCOptions:
     cone : bool
         Fast form in cone coordinates (bound-constrained up to the effort rows); needs
         mu_c > 0.
-    solver : {"daqp", "osqp", "clarabel", "cvxpy"}
-        QP solver; ``cvxpy`` solves the non-condensed problem (states as variables) - slow,
-        the reference in tests (:mod:`controllers.anchoring.mpc_reference`).
+    solver : {"daqp", "osqp", "clarabel", "riccati", "cvxpy"}
+        QP solver; ``riccati`` solves the fast form on its stage structure (a compiled
+        Riccati recursion and active set, :mod:`controllers.anchoring.mpc_riccati`; needs
+        numba, the ``fast`` extra); ``cvxpy`` solves the non-condensed problem (states as
+        variables) - slow, the reference in tests (:mod:`controllers.anchoring.mpc_reference`).
     reference : {"rollout", "constant"}
         Reading of y* (module docstring).
     weights : {"leap", "paper"}
@@ -311,6 +324,11 @@ class MPCOptions:
         check_friction_margin(self.friction_margin)
         check_option_choice("form", self.form, ("fast", "paper"))
         check_option_choice("solver", self.solver, SOLVERS, UnknownSolver)
+        if self.solver == RICCATI.name and self.form != "fast":
+            raise ControllerError(
+                f"solver = 'riccati' with form = {self.form!r}; allowed: form = 'fast' (the "
+                "fast path keeps the stage structure; u_3 = 1 is its drift)"
+            )
         check_option_choice("reference", self.reference, ("rollout", "constant"))
         check_option_choice("weights", self.weights, tuple(WEIGHT_SETS))
         for name, size in (("q_wait", 6), ("r_wait", 3), ("q_push", 6), ("r_push", 3)):
@@ -330,7 +348,8 @@ class MPCOptions:
 
 class _Plan(NamedTuple):
     """One re-plan's outcome: forces (N, 2) [N], status, iterations, build and solve times
-    [s], problem size, the QP path taken and a solver error message ('' if none)."""
+    [s], problem size, the QP path taken, a solver error message ('' if none) and the
+    path's own diagnostics (the fast path's operation counts)."""
 
     forces: np.ndarray
     status: Status
@@ -340,6 +359,7 @@ class _Plan(NamedTuple):
     size: ProblemSize
     path: str
     error: str = ""
+    extras: dict[str, float] | None = None
 
 
 class _Stages(NamedTuple):
@@ -350,6 +370,16 @@ class _Stages(NamedTuple):
 
     rows: BlockRows | None
     drift: np.ndarray
+
+
+def _fast_path_takes(stages: _Stages) -> bool:
+    """Whether the fast path takes a re-plan: no passive drift and no equality row (a
+    passive joint: lower = upper). Its active set takes inequality rows only and starts from
+    zero force, feasible only without drift; the other re-plans (the hopper's spring leg)
+    go to the condensed QP with daqp."""
+    rows = stages.rows
+    equality = rows is not None and bool(np.any(rows.lower == rows.upper))
+    return not equality and not stages.drift.any()
 
 
 class _QP(NamedTuple):
@@ -394,7 +424,10 @@ class MPCBackend(AnchoringBackend):
     )
     Options = MPCOptions
     solvers = SOLVERS
-    study_solvers = ("daqp",)
+    #: The study's MPC solver: the fast path where numba is installed (its plans equal the
+    #: dense daqp plans to 1e-8, tests/test_mpc_riccati.py, at a fraction of the time,
+    #: ``python -m study bench``), else the dense daqp path.
+    study_solvers = (RICCATI.name,) if RICCATI.available else ("daqp",)
     options: MPCOptions
 
     def __init__(self, options: MPCOptions | None = None) -> None:
@@ -402,9 +435,14 @@ class MPCBackend(AnchoringBackend):
         opts = self.options
         if opts.solver == CVXPY.name:
             CVXPY.load("solver")  # availability now, not mid-trial
+        elif opts.solver == RICCATI.name:
+            RICCATI.load("solver").prepare()  # and the compiled kernels
         else:
             solver_class(opts.solver)
         self._solver_settings = {"max_iter": opts.max_iter} if opts.max_iter else {}
+        # the condensed QP's solver (the fast path hands the re-plans it cannot take, those
+        # with a passive joint's equality row, to daqp)
+        self.qp_solver = "daqp" if opts.solver == RICCATI.name else opts.solver
         self.N, self.dt, self.period = opts.horizon, opts.dt, opts.recompute_period
         self.on_mode_change = opts.recompute_on_mode_change
         self.friction, self.form, self.cone = opts.friction, opts.form, opts.cone
@@ -475,6 +513,7 @@ class MPCBackend(AnchoringBackend):
         self.solver: QPSolver | None = None
         self.box: DaqpBoxSolver | None = None
         self.projectors: dict[int, DaqpSolver] = {}  # per leg
+        self.riccati: RiccatiPlanner | None = None  # the fast path's warm start
         self.size: ProblemSize | None = None
         self.sizes: dict[str, ProblemSize] = {}
 
@@ -631,7 +670,7 @@ class MPCBackend(AnchoringBackend):
             x = scipy.linalg.cho_solve(scipy.linalg.cho_factor(qp.h), -qp.f)
             status = Status.OK if np.all(np.isfinite(x)) else Status.ERROR
             return x, status, 0, 0.0, time.perf_counter() - start, "unconstrained"
-        if qp.a.shape[0] == 0 and self.options.solver == "daqp":
+        if qp.a.shape[0] == 0 and self.qp_solver == "daqp":
             if self.box is None:
                 self.box = DaqpBoxSolver(**self._solver_settings)
             bounds = qp.lower_x if qp.lower_x is not None else np.full(nv, -np.inf)
@@ -651,13 +690,13 @@ class MPCBackend(AnchoringBackend):
         a_all, lo, up = np.vstack(mats), np.concatenate(lower), np.concatenate(upper)
         start = time.perf_counter()
         if self.solver is None:
-            self.solver = make_solver(self.options.solver, **self._solver_settings)
+            self.solver = make_solver(self.qp_solver, **self._solver_settings)
             self.solver.setup(qp.h, qp.f, a_all, lo, up, pattern=np.vstack(pattern))
         else:
             self.solver.update(H=qp.h, f=qp.f, A=a_all, lower=lo, upper=up)
         update = time.perf_counter() - start
         sol = self.solver.solve()
-        return sol.x, sol.status, sol.iterations, update, sol.solve_time_s, self.options.solver
+        return sol.x, sol.status, sol.iterations, update, sol.solve_time_s, self.qp_solver
 
     def _reference_forces(self, ref: np.ndarray, toes: np.ndarray, drift: np.ndarray):
         """u*_k of the input cost for the rollout (None, App. D's u* = 0, for a constant
@@ -744,7 +783,7 @@ class MPCBackend(AnchoringBackend):
             self.solver = self.box = None  # set up afresh at the next re-plan
             nan = np.full((self.N, self.nf), np.nan)
             reason = " ".join(f"{type(err).__name__}: {err}".split())
-            return _Plan(nan, Status.ERROR, 0, build, 0.0, size, self.options.solver, reason)
+            return _Plan(nan, Status.ERROR, 0, build, 0.0, size, self.qp_solver, reason)
         return _Plan(self._forces(x), status, iters, build + update, solve_time, size, path)
 
     def _plan_reference(self, start: float, lin, y0, ref, q, r, u_ref, stages: _Stages) -> _Plan:
@@ -769,6 +808,31 @@ class MPCBackend(AnchoringBackend):
             "cvxpy",
             sol.error,
         )
+
+    def _plan_riccati(
+        self, start: float, t: float, lin, y0, ref, q, r, u_ref, stages: _Stages
+    ) -> _Plan:
+        """The stage-structured fast path (:mod:`controllers.anchoring.mpc_riccati`) of a
+        re-plan it takes (:func:`_fast_path_takes`: no drift)."""
+        if self.riccati is None:
+            self.riccati = RiccatiPlanner(self.options.max_iter)
+        mu = self.mu if self.friction else None
+        qp = stage_problem(lin, y0, ref, q, r, mu, stages.rows, u_ref, self.k)
+        try:
+            res = self.riccati.plan(t, self.dt, qp)
+        except Exception as err:  # as _plan_condensed: fall back, start cold next time
+            self.riccati = None
+            reason = " ".join(f"{type(err).__name__}: {err}".split())
+            nan = np.full((self.N, self.nf), np.nan)
+            build = time.perf_counter() - start
+            return _Plan(nan, Status.ERROR, 0, build, 0.0, problem_size(qp), "riccati", reason)
+        sol = res.solution
+        build = time.perf_counter() - start - res.solve_time_s
+        extras = {"riccati_passes": float(sol.eqp_solves), "riccati_flops": float(sol.flops)}
+        return _Plan(
+            sol.u, sol.status, sol.iterations, build, res.solve_time_s, res.size, "riccati",
+            sol.error, extras,
+        )  # fmt: skip
 
     def _store(
         self, t: float, plan: _Plan, lin: LinearModel, y0: np.ndarray, drift: np.ndarray
@@ -833,6 +897,8 @@ class MPCBackend(AnchoringBackend):
         u_ref = self._reference_forces(ref, toes, stages.drift)
         if self.options.solver == CVXPY.name:
             plan = self._plan_reference(start, lin, y0, ref, q, r, u_ref, stages)
+        elif self.options.solver == RICCATI.name and _fast_path_takes(stages):
+            plan = self._plan_riccati(start, t, lin, y0, ref, q, r, u_ref, stages)
         else:
             plan = self._plan_condensed(start, lin, y0, ref, q, r, u_ref, mode, stages)
         fallback = self._store(t, plan, lin, y0, stages.drift)
@@ -852,6 +918,7 @@ class MPCBackend(AnchoringBackend):
                 "qp_path": _QP_PATHS.get(plan.path, -1.0),
                 "active_friction_rows": fric,
                 "active_limit_rows": lim,
+                **(plan.extras or {}),
             },
         )
 
