@@ -20,7 +20,7 @@ from common.files import write_atomic
 from reports.claims import Claim, claim_list, legacy_rows, mentions, verdict_class
 from reports.columns import column, csv_header, format_value, header, is_missing
 from reports.results import Results
-from reports.timing import REPLAN, phases
+from reports.timing import REPLAN, phases, timing_pass_what
 from reports.trials import best_rows, ran, trials
 
 __all__ = [
@@ -35,7 +35,7 @@ __all__ = [
     "paper_beside",
     "scenario_tables",
     "skipped_table",
-    "timing_pass_table",
+    "timing_pass_tables",
     "write_csvs",
 ]
 
@@ -184,6 +184,8 @@ HEADLINE = (
     "step_time_median_us",
     "step_time_p90_us",
     "replan_step_median_us",
+    "pass_step_median_us",
+    "pass_replan_median_us",
     "contact_model",
 )
 _TEXT_COLUMNS = {
@@ -198,6 +200,18 @@ _TEXT_COLUMNS = {
 }
 
 
+#: Counts that are bad when above zero.
+_COUNTED_BAD = (
+    "cone_violations",
+    "slip_events",
+    "saturated_steps",
+    "deadline_misses",
+    "pass_misses_wall",
+    "pass_misses_cpu",
+    "closed_loop_misses",
+)
+
+
 def _bad(column: str, value: Any) -> bool:
     """Physically unrealizable or a missed task (shown in red)."""
     if isinstance(value, bool | np.bool_):
@@ -206,9 +220,7 @@ def _bad(column: str, value: Any) -> bool:
         return False
     if column in ("min_normal_force", "min_friction_margin"):
         return value < 0
-    return column in ("cone_violations", "slip_events", "saturated_steps", "deadline_misses") and (
-        value > 0
-    )
+    return column in _COUNTED_BAD and value > 0
 
 
 def _cell(column: str, value: Any) -> Cell:
@@ -353,20 +365,42 @@ def _replan_median(results: Results, rows: pd.DataFrame) -> pd.Series:
     return pd.Series(values, index=rows.index, dtype=float)
 
 
+def _pass_median(results: Results, scenario: str, rows: pd.DataFrame, phase: str) -> pd.Series:
+    """The timing pass's median of ``phase`` per row [us] (NaN where it has none)."""
+    medians = {
+        (r.get("backend"), r.get("solver") or "", r.get("variant") or ""): r.get("median_us")
+        for r in results.timing
+        if r.get("scenario") == scenario and r.get("phase") == phase
+    }
+    values = [
+        medians.get((r.get("backend"), r.get("solver") or "", r.get("variant") or ""))
+        for _, r in rows.iterrows()
+    ]
+    numbers = [
+        v if isinstance(v, int | float) and not isinstance(v, bool) else np.nan for v in values
+    ]
+    return pd.Series(numbers, index=rows.index, dtype=float)
+
+
 def headline(results: Results, scenario: str) -> Table | None:
     """Each backend's best row of ``scenario`` (:func:`reports.trials.best_rows`) on
     accuracy, contact feasibility, efforts and time per step and per re-plan."""
     rows = best_rows(results, scenario)
     if rows.empty:
         return None
-    rows = rows.assign(replan_step_median_us=_replan_median(results, rows))
+    rows = rows.assign(
+        replan_step_median_us=_replan_median(results, rows),
+        pass_step_median_us=_pass_median(results, scenario, rows, "step"),
+        pass_replan_median_us=_pass_median(results, scenario, rows, "mpc_replan"),
+    )
     cols, same = _constant(rows, _present(rows, HEADLINE))
     return _table(
         f"{scenario}-headline",
         scenario,
         "Each backend's best row (task met first, then the smallest liftoff velocity "
         "error, then pitch error); red: a missed task, a pulling toe, force outside the "
-        "cone, a saturated actuator." + same,
+        "cone, a saturated actuator. Step and re-plan times: the closed loop's, and the "
+        "timing pass's (the controller alone, timing.json) where it ran." + same,
         rows,
         cols,
     )
@@ -480,22 +514,82 @@ def skipped_table(results: Results) -> Table:
     return table
 
 
-def timing_pass_table(results: Results, scenario: str) -> Table | None:
-    """The timing pass rows of ``scenario`` (``timing.json``), as stored, with units."""
+#: Columns of the timing pass table (``timing.json`` rows), after the row keys.
+TIMING_PASS = (
+    "phase",
+    "steps",
+    "median_us",
+    "median_lo_us",
+    "median_hi_us",
+    "ci_low_us",
+    "ci_high_us",
+    "p90_us",
+    "p99_us",
+    "max_us",
+    "cpu_median_us",
+    "iterations_median",
+)
+#: Columns of the deadline table: the timing pass's counts apart from the closed loop's.
+DEADLINES = (
+    "phase",
+    "control_period_us",
+    "steps",
+    "repeats",
+    "pass_misses_wall",
+    "pass_misses_cpu",
+    "cpu_max_us",
+    "closed_loop_misses",
+    "closed_loop_max_us",
+)
+
+
+def timing_pass_tables(results: Results, scenario: str) -> list[Table]:
+    """The timing pass rows of ``scenario`` (``timing.json``): the distributions per trial
+    and phase, and the deadline misses of the pass apart from the closed loop's."""
     rows = pd.DataFrame(results.timing)
     if rows.empty or "scenario" not in rows:
-        return None
+        return []
     rows = rows[rows["scenario"] == scenario].drop(columns="scenario")
     if rows.empty:
-        return None
-    cols = [c for c in rows.columns if c not in KEYS]
-    return _table(
-        f"{scenario}-timing-pass",
-        "Timing pass",
-        "The controller replayed alone on its recorded states (timing.json), per phase.",
-        rows,
-        _present(rows, cols),
+        return []
+    rows = rows.rename(
+        columns={"deadline_misses": "pass_misses_wall", "cpu_deadline_misses": "pass_misses_cpu"}
     )
+    what = timing_pass_what(results)
+    notes = [w for w in results.timing_info.get("warnings", []) if isinstance(w, str)]
+    mine = [w for w in notes if w.startswith(f"{scenario}/") or "/" not in w.split(":")[0]]
+    warned = f" Warnings of the pass: {'; '.join(mine)}." if mine else ""
+    out = [
+        _table(
+            f"{scenario}-timing-pass",
+            "Timing pass",
+            f"Per trial and phase of {scenario} (never pooled with another scenario). {what}. "
+            "step / flight / stance / touchdown: the whole control call on those steps; "
+            "template and anchoring: their shares of the stance steps; mpc_replan: a whole "
+            "re-plan (relinearize, discretize, condense, solve); mpc_between: applying the "
+            "stored plan. A case run from several drawn starting conditions is one row: the "
+            "median over its draws of each statistic, the largest maximum, the summed counts "
+            f"(every draw is in timing.csv).{warned}",
+            rows,
+            _present(rows, TIMING_PASS),
+        )
+    ]
+    cols = _present(rows, DEADLINES)
+    if {"pass_misses_wall", "closed_loop_misses"} & set(cols):
+        out.append(
+            _table(
+                f"{scenario}-deadlines",
+                "Deadline misses: timing pass vs closed loop",
+                "Calls longer than the control period. Timing pass: samples (steps x "
+                "repeats) over it on the wall clock and on the thread's CPU time (a wall miss "
+                "within budget on the CPU is another process holding the core). Closed loop: "
+                "the steps over it as timed inside the simulation, trials in worker "
+                "processes, which also counts the machine's jitter.",
+                rows,
+                cols,
+            )
+        )
+    return out
 
 
 def bench_table(results: Results) -> Table | None:
@@ -524,7 +618,7 @@ def write_csvs(results: Results, out: Path) -> dict[str, Path]:
     (all rows) and ``tables/claims.csv`` (list-form claims), headers ``name [unit]`` in the
     stored units; returns the paths by name."""
     out.mkdir(parents=True, exist_ok=True)
-    df = results.summary
+    df = results.summary.drop(columns=list(results.summary.attrs.get("filled", ())))
     paths = {"summary": write_atomic(out / "summary.csv", _csv(df))}
     for scenario in results.scenario_names():
         stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", scenario)

@@ -20,7 +20,8 @@ and the study goes on. Every file is written atomically; ``config.toml``,
 ``provenance.json`` (with ``planned_trials``), ``scenarios.json`` and an empty summary
 first, then after each finished trial its trajectory and the whole ``summary.csv`` /
 ``summary.json`` so far (rows in plan order), so an interrupted run keeps every finished
-trial; ``cases`` and ``claims.json`` last.
+trial; then the caller's timing pass (``compare``: ``timing.json``, ``timing.csv``),
+``cases`` and ``claims.json`` last.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ import platform
 import subprocess
 import sys
 import zlib
-from collections.abc import Callable, Generator
+from collections.abc import Callable, Generator, Mapping, Sequence
 from concurrent.futures import as_completed
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
@@ -415,6 +416,7 @@ def run_study(
     jobs: int = 1,
     progress: Callable[[int, int], None] | None = None,
     argv: list[str] | None = None,
+    timing: Callable[[], Sequence[Mapping[str, Any]]] | None = None,
 ) -> list[dict[str, Any]]:
     """Run every trial of ``config`` and write the outputs to ``out`` as they finish (module
     docstring); returns the rows in plan order.
@@ -432,6 +434,10 @@ def run_study(
         ``progress(done, total)`` after each finished trial.
     argv : list of str, optional
         The command line recorded in ``provenance.json``.
+    timing : callable, optional
+        The timing pass (``compare``: :func:`study.timing_pass.time_study`), called after
+        the trials with the workers stopped and before ``claims.json``; its rows feed the
+        timing claims.
     """
     trials = plan_trials(config)
     names = [f"trajectories/{trial_name(t)}.csv" for t in trials]
@@ -462,14 +468,16 @@ def run_study(
     finally:
         generator.close()  # stops the workers if the loop above ended early
     ordered = [rows[i] for i in sorted(rows)]
+    timed = timing() if timing is not None else ()
     cases = case_rows(ordered)
     out.write("cases.csv", pd.DataFrame(cases, columns=CASE_COLUMNS).to_csv(index=False))
     out.write("cases.json", json.dumps([{k: _json_safe(v) for k, v in c.items()} for c in cases]))
-    out.write("claims.json", json.dumps(claims_json(paper_claims(config, ordered, out.path))))
+    judged = paper_claims(config, ordered, out.path, timed)
+    out.write("claims.json", json.dumps(claims_json(judged)))
     return ordered
 
 
-def _axis(row: dict[str, Any]) -> str:
+def _axis(row: Mapping[str, Any]) -> str:
     """The study axis of a row's variant ('' for the paper's experiment)."""
     try:
         return get_scenario(row["scenario"]).variant(row["variant"] or None).axis
@@ -477,17 +485,24 @@ def _axis(row: dict[str, Any]) -> str:
         return ""
 
 
-def paper_claims(config: StudyConfig, rows: list[dict[str, Any]], directory: Path) -> list[Claim]:
+def paper_claims(
+    config: StudyConfig,
+    rows: list[dict[str, Any]],
+    directory: Path,
+    timing: Sequence[Mapping[str, Any]] = (),
+) -> list[Claim]:
     """The paper's claims judged on this run (:mod:`study.claims`): the summary ``rows``, the
-    scenarios' own numbers (:func:`claims`), the stored trajectories and, when the hopper is
-    studied, the Fig. 3 grid; a scenario whose numbers could not be computed is a claim
-    "not testable here" that says why."""
+    scenarios' own numbers (:func:`claims`), the stored trajectories, the timing pass's
+    ``timing`` rows (when it ran) and, when the hopper is studied, the Fig. 3 grid; a
+    scenario whose numbers could not be computed is a claim "not testable here" that says
+    why."""
     import pandas as pd
 
     extra = claims(config)
     # the paper's experiment only: variants along another study axis (latency, re-plan
     # rate) change what the claims are about
     rows = [r for r in rows if not _axis(r)]
+    timing = [r for r in timing if not _axis(r)]
 
     def trajectory(scenario: str, backend: str, solver: str, variant: str) -> Any:
         path = (
@@ -503,7 +518,7 @@ def paper_claims(config: StudyConfig, rows: list[dict[str, Any]], directory: Pat
             fig3, grid = fig3_values(config)
         except Exception as err:  # recorded with the other errors; the rest stays
             extra.setdefault("errors", {})["hopper_slip (Fig. 3 grid)"] = _reason(err)
-    judged = build_claims(rows, extra, trajectory, fig3, grid, cpu=_cpu())
+    judged = build_claims(rows, extra, trajectory, fig3, grid, cpu=_cpu(), timing=timing)
     for where, reason in extra.get("errors", {}).items():
         judged.append(
             Claim(

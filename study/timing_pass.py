@@ -54,7 +54,10 @@ call; ``template`` the template controller's share; ``anchoring``, ``mpc_replan`
 solvers and variants are never pooled.
 
 Output (:meth:`TimingTable.write`): ``timing.csv`` (one row per trial and phase,
-:data:`COLUMNS`) and ``timing.json`` (rows, replay checks, machine, method).
+:data:`COLUMNS`) and ``timing.json`` (rows, replay checks, machine, method). ``compare``
+runs the pass after its trials, with its worker processes stopped, on the trajectories it
+wrote (:func:`time_study`, through its :class:`~study.outputs.OutputFolder`); the timing
+claims (:mod:`study.claims`) read its rows.
 """
 
 from __future__ import annotations
@@ -67,16 +70,18 @@ import platform
 import time
 import warnings
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from common.files import write_atomic
 from controllers import ControlStack
 from controllers.stack import MODE_CODES
 from plants import FloatingTorsoModel, HybridState
 from study.config import StudyConfig, load_config
+from study.outputs import OutputFolder
 from study.runner import Trial, backend_options, plan_trials, provenance, trial_name
 from study.scenarios import ScenarioRun, get_scenario
 from study.scenarios.base import ORACLE
@@ -89,12 +94,14 @@ __all__ = [
     "COLUMNS",
     "DEFAULT_REPEATS",
     "PHASES",
+    "TIMING_FILES",
     "Recording",
     "ReplayCheck",
     "TimingRow",
     "TimingTable",
     "machine_info",
     "time_results_folder",
+    "time_study",
     "timing_pass",
 ]
 
@@ -184,8 +191,10 @@ class Recording:
     backend_time_s: np.ndarray
 
     @classmethod
-    def from_run(cls, run: ScenarioRun) -> Recording:
-        """From a :class:`~study.scenarios.ScenarioRun` (its trajectory and models)."""
+    def from_run(cls, run: ScenarioRun, trial: Trial | None = None) -> Recording:
+        """From a :class:`~study.scenarios.ScenarioRun` (its trajectory and models); ``trial``
+        when it ran from a drawn starting condition (default: the run's cell, the config's
+        own values)."""
         tr = run.trajectory
         diag = tr.diagnostics
         nan = np.full(len(tr), np.nan)
@@ -202,7 +211,7 @@ class Recording:
             diag.get("controller_time_s", nan),
             diag.get("backend_time_s", nan),
         )
-        trial = Trial(run.scenario, run.backend, run.solver, run.variant)
+        trial = trial or Trial(run.scenario, run.backend, run.solver, run.variant)
         return cls._from_log(trial, run.controller_model, log)
 
     @classmethod
@@ -271,10 +280,11 @@ class Recording:
 
 
 def _build_stack(config: StudyConfig, trial: Trial, model: FloatingTorsoModel) -> ControlStack:
-    """The trial's control stack as :func:`study.runner.run_trial` builds it (the config's
-    backend options with the variant's on top, then the trial's solver)."""
+    """The trial's control stack as :func:`study.runner.run_trial` builds it (the scenario's
+    config with the trial's drawn starting condition; the config's backend options with the
+    variant's on top, then the trial's solver)."""
     spec = get_scenario(trial.scenario)
-    cfg = config.section(trial.scenario)
+    cfg = replace(config.section(trial.scenario), **dict(trial.start))
     variant = spec.variant(trial.variant)
     options = backend_options(config, trial)
     solver = options.pop("solver", None)
@@ -359,12 +369,25 @@ class _Replays(NamedTuple):
 @dataclass(frozen=True)
 class _TrialColumns:
     """The first columns of every result row: the trial's ``scenario``, ``backend``,
-    ``solver`` and ``variant`` (those of :class:`~study.runner.Trial`)."""
+    ``solver``, ``variant`` and ``draw`` (its drawn starting condition; 0 without one), those
+    of :class:`~study.runner.Trial`."""
 
     scenario: str
     backend: str
     solver: str
     variant: str
+    draw: int
+
+    @staticmethod
+    def of(t: Trial) -> dict[str, Any]:
+        """The columns of trial ``t``, by name."""
+        return {f.name: getattr(t, f.name) for f in fields(_TrialColumns)}
+
+    @property
+    def label(self) -> str:
+        """``scenario/backend/solver/variant`` and ``/d<draw>`` for a drawn one."""
+        parts = [self.scenario, self.backend, self.solver, self.variant]
+        return "/".join(parts) + (f"/d{self.draw:02d}" if self.draw else "")
 
 
 @dataclass(frozen=True)
@@ -479,7 +502,7 @@ COLUMNS = _columns()
 def _phase_steps(rec: Recording, rep: _Replay) -> dict[str, np.ndarray]:
     """Step indices of every phase with at least one step."""
     legs = [s.stance_legs for s in rec.states]
-    stance = np.array([bool(lg) for lg in legs])
+    stance = np.array([bool(lg) for lg in legs], dtype=bool)
     before = [(), *legs[:-1]]
     touchdown = np.array([bool(lg) and lg != b for lg, b in zip(legs, before)])
     masks = {
@@ -518,7 +541,7 @@ def _rows(config: StudyConfig, rec: Recording, runs: _Replays) -> list[TimingRow
         cpu = RepeatedDistribution.of("cpu", cpu_s) if whole else None
         rows.append(
             TimingRow(
-                **asdict(t),
+                **_TrialColumns.of(t),
                 phase=phase,
                 timed=timed,
                 distribution=RepeatedDistribution.of(f"{trial_name(t)}:{phase}", samples),
@@ -551,7 +574,7 @@ def _check(rec: Recording, runs: _Replays) -> ReplayCheck:
     if rec.replanned is not None:
         replans = all(bool(np.array_equal(r.replanned, rec.replanned)) for r in replays)
     return ReplayCheck(
-        **asdict(t),
+        **_TrialColumns.of(t),
         steps=len(rec.states),
         tau_max_abs_error=max(float(e.max(initial=0.0)) for e in errors),
         tau_match=all(bool(np.all(e <= bound)) for e in errors),
@@ -682,13 +705,19 @@ class TimingTable:
             }
         )
 
+    def files(self) -> dict[str, str]:
+        """The text of ``timing.csv`` and ``timing.json``, by file name."""
+        return {
+            "timing.csv": self.to_dataframe().to_csv(index=False),
+            "timing.json": json.dumps(self.to_dict(), indent=1, allow_nan=False),
+        }
+
     def write(self, out_dir: str | Path) -> tuple[Path, Path]:
-        """Write ``timing.csv`` and ``timing.json`` into ``out_dir``; returns their paths."""
+        """Write ``timing.csv`` and ``timing.json`` into ``out_dir`` (atomically); returns
+        their paths."""
         out = Path(out_dir)
-        csv_path, json_path = out / "timing.csv", out / "timing.json"
-        self.to_dataframe().to_csv(csv_path, index=False)
-        json_path.write_text(json.dumps(self.to_dict(), indent=1))
-        return csv_path, json_path
+        paths = [write_atomic(out / name, text) for name, text in self.files().items()]
+        return paths[0], paths[1]
 
 
 def timing_pass(
@@ -739,7 +768,7 @@ def timing_pass(
     rows = [row for rec, done in zip(recs, runs_of) for row in _rows(config, rec, done)]
     checks = tuple(_check(rec, done) for rec, done in zip(recs, runs_of))
     notes = [
-        f"{c.scenario}/{c.backend}/{c.solver}/{c.variant}: the replay differs from the closed "
+        f"{c.label}: the replay differs from the closed "
         f"loop (max |d tau| = {c.tau_max_abs_error:.3g}, re-plans match: {c.replans_match})"
         for c in checks
         if not c.ok
@@ -767,14 +796,71 @@ def time_results_folder(
     ``config.toml`` and every trial of it with a ``trajectories/<trial>.csv`` (the
     controller's model is the scenario's robot, as in the closed loop; the oracle's rows
     replay a plan and are left out)."""
-    import pandas as pd
-
     folder = Path(path)
     config = load_config(folder / "config.toml")
+    return timing_pass(config, _recordings(config, folder), repeats, warmup)
+
+
+def _recordings(config: StudyConfig, folder: Path, draws: int | None = None) -> list[Recording]:
+    """Every trial of ``config`` with a control step in its ``trajectories/<trial>.csv`` in
+    ``folder`` (the controller's model is the scenario's robot, as in the closed loop), the
+    oracle's open-loop replays left out; of a case run from drawn starting conditions, its
+    first ``draws`` (None: all)."""
+    import pandas as pd
+
     recs = []
     for trial in plan_trials(config):
         csv = folder / "trajectories" / f"{trial_name(trial)}.csv"
-        if csv.is_file() and trial.backend != ORACLE:  # an open-loop replay: nothing to time
+        if not csv.is_file() or trial.backend == ORACLE:  # an open-loop replay: nothing to time
+            continue
+        if draws is not None and trial.draw >= draws:
+            continue
+        table = pd.read_csv(csv)
+        if len(table):  # a trial that ended before its first control step has no state
             model = get_scenario(trial.scenario).robot()
-            recs.append(Recording.from_table(trial, pd.read_csv(csv), model))
-    return timing_pass(config, recs, repeats, warmup)
+            recs.append(Recording.from_table(trial, table, model))
+    return recs
+
+
+#: Files the timing pass of a compare run writes (:func:`time_study`).
+TIMING_FILES = ("timing.json", "timing.csv")
+#: Drawn starting conditions of a case that compare's pass replays: its first. The draws
+#: change the initial state, not the controller's computation per step, and the default
+#: study draws 10 per biped case (90 of its trials): all of them would triple the pass.
+COMPARE_DRAWS = 1
+
+
+def time_study(
+    config: StudyConfig, out: OutputFolder, repeats: int, warmup: int = DEFAULT_WARMUP
+) -> list[dict[str, Any]]:
+    """The timing pass of a ``compare`` run, after its trials (the caller has stopped its
+    worker processes, so nothing else of the study runs): every trial with a trajectory in
+    ``out`` (of a case with drawn starting conditions its first :data:`COMPARE_DRAWS`)
+    replayed (:func:`timing_pass`), written to ``timing.json`` and ``timing.csv``
+    (:data:`TIMING_FILES`, claimed in ``outputs.json`` first).
+
+    Parameters
+    ----------
+    config : StudyConfig
+        The run's config.
+    out : OutputFolder
+        The run's folder (its ``trajectories/``).
+    repeats : int
+        Timed replays of every trial; 0 skips the pass (nothing is written).
+    warmup : int
+        Untimed replays of every trial first.
+
+    Returns
+    -------
+    list of dict
+        The rows (:data:`COLUMNS`; times in us), [] when skipped or when no trial has a
+        trajectory.
+    """
+    recs = _recordings(config, out.path, COMPARE_DRAWS) if repeats > 0 else []
+    if not recs:
+        return []
+    out.claim(*TIMING_FILES)
+    table = timing_pass(config, recs, repeats, warmup)
+    for name, text in table.files().items():
+        out.write(name, text)
+    return table.to_records()

@@ -21,6 +21,7 @@ from report_data import UNHEARD_OF, VERDICTS, synthetic_claims
 from reports import ReportError, load_results, render_report
 from reports.claims import verdict_class
 from reports.columns import SUMMARY, format_value, header
+from reports.results import READ_COLUMNS
 from reports.tables import GROUPS, claims_table, headline, scenario_tables
 
 ROW = {"scenario": "s", "backend": "b", "solver": "", "variant": "", "status": "ok"}
@@ -47,14 +48,21 @@ def test_a_valid_folder_loads(tmp_path):
         ({"summary.json": ""}, "summary.json: not valid JSON"),
         ({"summary.json": "[]"}, "summary.json: holds no rows"),
         ({"summary.json": "{}"}, "summary.json: expected a JSON list, got dict"),
-        ({"summary.json": "[1, 2]"}, "every row must be a JSON object"),
-        ({"summary.json": '[{"scenario": "s"}]'}, "lack the column(s) backend"),
+        ({"summary.json": "[1, 2]"}, "row 0 is not a JSON object"),
+        ({"summary.json": '[{"scenario": "s"}]'}, "row 0 lacks the column(s) backend"),
+        ({"summary.json": json.dumps([ROW, {**ROW, "status": 3}])}, "row 1: status = 3; exp"),
+        ({"summary.json": json.dumps([{**ROW, "qp_nnz": "x"}])}, "qp_nnz = 'x'; expected a"),
+        ({"summary.json": json.dumps([{**ROW, "success": 1}])}, "success = 1; expected true"),
+        ({"summary.json": json.dumps([{**ROW, "solver": None}])}, "solver = None; expected"),
+        ({"summary.json": json.dumps([{**ROW, "new_col": [1]}])}, "new_col = [1]; expected"),
         ({"summary.json": b"\xff\xfe\x00binary"}, "summary.json: not valid JSON"),
         ({"claims.json": "[1]"}, "claims.json: every item must be a JSON object"),
         ({"claims.json": '"text"'}, "claims.json: expected a JSON list or dict, got str"),
         ({"scenarios.json": "[]"}, "scenarios.json: expected a JSON dict, got list"),
         ({"bench.json": "{"}, "bench.json: not valid JSON"),
-        ({"timing.json": "{}"}, "timing.json: expected a JSON list, got dict"),
+        ({"timing.json": '"x"'}, "timing.json: expected a JSON list or dict, got str"),
+        ({"timing.json": '{"rows": {}}'}, "timing.json: rows must be a list of JSON objects"),
+        ({"timing.json": '{"rows": [1]}'}, "timing.json: rows must be a list of JSON objects"),
         ({"provenance.json": "nul"}, "provenance.json: not valid JSON"),
         ({"config.toml": "[study\n"}, "config.toml: malformed TOML"),
         ({"config.toml": b"\x00\x01"}, "config.toml: binary data"),
@@ -268,3 +276,70 @@ def test_a_minimal_folder_renders(tmp_path):
 def test_claims_table_without_claims_is_empty(tmp_path):
     res = load_results(folder(tmp_path))
     assert claims_table(res).rows == []
+
+
+def test_a_summary_of_an_older_version_gets_the_missing_columns_empty(tmp_path):
+    """Every column the report knows is there, empty, when an older summary lacks it; a
+    column it does not know (a newer output) passes through with any scalar."""
+    row = {**ROW, "newer_column": "text", "newer_number": 2.5}
+    res = load_results(folder(tmp_path, **{"summary.json": json.dumps([row])}))
+    df = res.summary
+    assert set(READ_COLUMNS) <= set(df.columns)
+    assert df["draw"].isna().all() and (df["failure_reason"] == "").all()
+    assert df["success"].isna().all() and (df["start"] == "").all()
+    assert list(df["newer_column"]) == ["text"] and list(df["newer_number"]) == [2.5]
+    filled = set(df.attrs["filled"])
+    assert {"draw", "start"} <= filled and not {"newer_column", "scenario"} & filled
+    from reports.tables import write_csvs
+
+    exported = pd.read_csv(write_csvs(res, tmp_path / "tables")["summary"])
+    assert not any(c.split(" [")[0] in filled for c in exported.columns)  # not the folder's
+
+
+def test_results_that_cannot_be_rendered_are_one_report_error(tmp_path):
+    """A folder that passes the loaders with data no figure can draw (a trajectory without
+    the columns a figure needs) is one ReportError naming the folder, not a traceback."""
+    row = {**ROW, "scenario": "monoped_leap", "backend": "decoupled", "success": True}
+    d = folder(
+        tmp_path,
+        **{
+            "summary.json": json.dumps([row]),
+            "trajectories/monoped_leap__decoupled.csv": "t,phi\n0,0\n",
+        },
+    )
+    with pytest.raises(ReportError, match=r"results cannot be rendered \((KeyError|ValueError)"):
+        render_report(d, pdf=False)
+
+
+def test_timing_json_of_the_pass_loads_with_its_machine(tmp_path):
+    """The timing pass's object form: its rows, and the rest (machine, repeats) apart."""
+    rows = [{**ROW, "phase": "step", "median_us": 12.5, "median_lo_us": 12.0}]
+    payload = {"repeats": 3, "machine": {"cpu": "Some CPU"}, "rows": rows}
+    res = load_results(folder(tmp_path, **{"timing.json": json.dumps(payload)}))
+    assert res.timing == rows
+    assert res.timing_info == {"repeats": 3, "machine": {"cpu": "Some CPU"}}
+
+
+def test_a_case_s_draws_are_one_timing_row_per_phase():
+    """The draws of one case combine: the median of their medians, the largest maximum,
+    the widest interval, the summed deadline counts; other cases keep their values."""
+    from reports.timing import by_case
+
+    def row(variant, draw, median, high, misses):
+        return {"scenario": "biped_leap", "backend": "decoupled", "solver": "",
+                "variant": variant, "draw": draw, "phase": "step", "median_us": median,
+                "median_lo_us": median - 1, "median_hi_us": median + 1, "max_us": high,
+                "deadline_misses": misses, "cpu_deadline_misses": None}  # fmt: skip
+
+    frame = pd.DataFrame(
+        [row("unlevel", 0, 10.0, 50.0, 1), row("unlevel", 1, 20.0, 90.0, 2),
+         row("unlevel", 2, 40.0, 60.0, 0), row("uneven", 0, 7.0, 8.0, 0)]
+    )  # fmt: skip
+    out = by_case(frame).set_index("variant")
+    assert list(out.index) == ["unlevel", "uneven"]
+    case = out.loc["unlevel"]
+    assert case["draws"] == 3 and case["median_us"] == 20.0 and case["max_us"] == 90.0
+    assert (case["median_lo_us"], case["median_hi_us"]) == (9.0, 41.0)
+    assert case["deadline_misses"] == 3 and pd.isna(case["cpu_deadline_misses"])
+    single = out.loc["uneven"]
+    assert single["draws"] == 1 and single["median_us"] == 7.0 and single["max_us"] == 8.0
