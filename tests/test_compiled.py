@@ -292,10 +292,10 @@ def test_fa_servo_scale_kernel_equals_python():
 def test_the_leap_rollout_kernel_equals_its_python_reference():
     """ImprovedLeap's rollout (the MPC's reference every re-plan): the compiled loop and
     the Python one give the same horizon to round-off, in the wait and past the switch."""
+    from test_leap_planner import task, touchdown_state
+
     from controllers.templates.leap_kernel import rollout_kernel, rollout_python
     from controllers.templates.leap_planner import plan_push
-
-    from test_leap_planner import task, touchdown_state
 
     plan = plan_push(touchdown_state(), task())
     for t0 in (0.0, 0.6 * plan.duration):
