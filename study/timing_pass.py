@@ -564,6 +564,14 @@ def _rows(config: StudyConfig, rec: Recording, runs: _Replays) -> list[TimingRow
     return rows
 
 
+def _measured_delay(config: StudyConfig, trial: Trial) -> bool:
+    """Whether ``trial`` ran with a measured compute delay (its applied commands depend on
+    the compute times of that run, so no replay reproduces them)."""
+    spec = get_scenario(trial.scenario)
+    mode = spec.variant(trial.variant or None).compute_delay
+    return (mode or config.section(trial.scenario).compute_delay) == "measured"
+
+
 def _check(rec: Recording, runs: _Replays) -> ReplayCheck:
     """Compare every replay of ``rec`` with the closed loop's efforts and re-plans."""
     t = rec.trial
@@ -767,16 +775,24 @@ def timing_pass(
     share = (time.process_time() - cpu0) / max(time.perf_counter() - wall0, 1e-12)
     rows = [row for rec, done in zip(recs, runs_of) for row in _rows(config, rec, done)]
     checks = tuple(_check(rec, done) for rec, done in zip(recs, runs_of))
-    notes = [
-        f"{c.label}: the replay differs from the closed "
-        f"loop (max |d tau| = {c.tau_max_abs_error:.3g}, re-plans match: {c.replans_match})"
-        for c in checks
-        if not c.ok
-    ]
+    measured = {rec.trial: _measured_delay(config, rec.trial) for rec in recs}
+    notes, expected = [], []
+    for c, rec in zip(checks, recs):
+        if c.ok:
+            continue
+        note = (
+            f"{c.label}: the replay differs from the closed loop (max |d tau| = "
+            f"{c.tau_max_abs_error:.3g}, re-plans match: {c.replans_match})"
+        )
+        if measured[rec.trial]:  # its delays were measured: a replay measures its own
+            expected.append(f"{note}, as expected with a measured compute delay")
+        else:
+            notes.append(note)
     if machine["threads"]["OPENBLAS_NUM_THREADS"] != "1":
         notes.append("OPENBLAS_NUM_THREADS is not 1: BLAS threads add tail latency")
     for note in notes:
         warnings.warn(note, RuntimeWarning, stacklevel=2)
+    notes += expected
     machine = {**machine, "load_average_1min_after": os.getloadavg()[0], "cpu_share": share}
     return TimingTable(
         tuple(rows),
