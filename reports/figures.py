@@ -10,8 +10,11 @@ Then the figures across scenarios: problem size and the benchmarks.
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
+from itertools import repeat
 from pathlib import Path
 
 import numpy as np
@@ -281,12 +284,20 @@ def _scenario_figures(results: Results, scenario: str, out: Path) -> list[Figure
     return made
 
 
-def make_figures(results: Results, out: Path) -> list[Figure]:
-    """Every figure the results allow, per scenario, then across scenarios."""
+def make_figures(results: Results, out: Path, jobs: int = 1) -> list[Figure]:
+    """Every figure the results allow, per scenario (on up to ``jobs`` processes, one
+    scenario each: drawing is most of a report's time), then across scenarios."""
     out.mkdir(parents=True, exist_ok=True)
+    scenarios = results.scenario_names()
     made: list[Figure] = []
-    for scenario in results.scenario_names():
-        made += _scenario_figures(results, scenario, out)
+    if jobs > 1 and len(scenarios) > 1:
+        context = multiprocessing.get_context("fork")  # the loaded modules, no re-import
+        with ProcessPoolExecutor(min(jobs, len(scenarios)), mp_context=context) as pool:
+            for figures in pool.map(_scenario_figures, repeat(results), scenarios, repeat(out)):
+                made += figures
+    else:
+        for scenario in scenarios:
+            made += _scenario_figures(results, scenario, out)
     made += timing_pass_figures(results, out)
     for draw in (problem_size, bench_figure):
         made += draw(results, out)

@@ -124,9 +124,10 @@ def _downloads(results: Results, csvs: dict[str, Path]) -> list[dict[str, str]]:
     return out
 
 
-def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
+def render_report(directory: str | Path, pdf: bool = True, jobs: int = 1) -> dict[str, Path]:
     """Render ``figures/``, ``tables/``, ``report.html`` and (if ``pdf``) ``report.pdf`` in
-    ``directory`` (a sweep folder gets ``sweep_report.html``, :func:`render_sweep_report`).
+    ``directory`` (a sweep folder gets ``sweep_report.html``, :func:`render_sweep_report`);
+    the figures on up to ``jobs`` processes.
 
     Returns
     -------
@@ -145,7 +146,7 @@ def render_report(directory: str | Path, pdf: bool = True) -> dict[str, Path]:
         return render_sweep_report(d, pdf)
     results: Results = load_results(d)
     with _rendering(d):
-        figures = make_figures(results, d / "figures")
+        figures = make_figures(results, d / "figures", jobs)
         csvs = write_csvs(results, d / "tables")
         scenarios = [
             _scenario(results, name, figures, csvs[name], d) for name in results.scenario_names()

@@ -201,7 +201,7 @@ def _compare(args: argparse.Namespace) -> int:
             bar.close()
     folder.claim("report.html", *(("report.pdf",) if not args.no_pdf else ()))
     try:
-        rendered = render_report(out, pdf=not args.no_pdf)
+        rendered = render_report(out, pdf=not args.no_pdf, jobs=jobs)
     except ReportError as err:
         raise UsageError(f"{err}; the results are kept in {out}") from None
     folder.claim(*(str(p.relative_to(out)) for p in rendered.values()))

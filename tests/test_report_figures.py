@@ -201,3 +201,18 @@ def test_sweep_heatmap_and_lines_label_their_units(tmp_path, monkeypatch):
     for fig in drawn:
         for ax in fig["axes"]:
             assert re.search(r"\[[^\]]+\]", ax["xlabel"]) and re.search(r"\[[^\]]+\]", ax["ylabel"])
+
+
+def test_figures_drawn_on_two_processes_are_the_same_figures(compare_run, tmp_path):
+    """make_figures(jobs=2) draws the scenarios in parallel: the same figures, in the same
+    order, with the same captions, as one process."""
+    from reports.figures import make_figures
+    from reports.results import load_results
+
+    results = load_results(compare_run)
+    one = make_figures(results, tmp_path / "one", jobs=1)
+    two = make_figures(results, tmp_path / "two", jobs=2)
+    assert [(f.key, f.scenario, f.caption, f.path.name) for f in one] == [
+        (f.key, f.scenario, f.caption, f.path.name) for f in two
+    ]
+    assert all(f.path.is_file() for f in two)
