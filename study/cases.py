@@ -33,6 +33,7 @@ failure_reasons                     ``cause (count)`` (:func:`reports.sweep.caus
 from __future__ import annotations
 
 import math
+import re
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from typing import Any
@@ -44,6 +45,9 @@ from reports.sweep import cause
 
 __all__ = ["CASE_COLUMNS", "CASE_KEY", "CONFIDENCE", "case_rows", "success_interval"]
 
+#: Where a failure reason splits into its clauses: "; " outside parentheses (a clause may
+#: hold its own, e.g. "(134 inaccurate, 0 fell back; allowed: 5%)").
+_CLAUSES = re.compile(r";\s*(?![^()]*\))")
 #: The columns that identify a case.
 CASE_KEY = ("scenario", "backend", "solver", "variant")
 #: Confidence level of the success-fraction interval.
@@ -112,7 +116,7 @@ def _case(rows: list[Mapping[str, Any]]) -> dict[str, Any]:
         cause(clause)
         for r in rows
         if not r.get("success")
-        for clause in str(r.get("failure_reason") or "").split(";")
+        for clause in _CLAUSES.split(str(r.get("failure_reason") or ""))
         if clause.strip()
     )
     out["failure_reasons"] = "; ".join(f"{why} ({n})" for why, n in reasons.most_common())

@@ -123,11 +123,18 @@ def _within_rel(c: Comparison, values: Values) -> str:
 
 
 def _all_at_most(c: Comparison, values: Values) -> str:
-    got = _known(values)
-    if not got or c.threshold is None:
+    """Every value <= threshold; ``no_liftoff`` (a count, when given) are rows that ran but
+    never lifted off (a slip, a fall): each a value that missed."""
+    missed = int(values.get(NO_LIFTOFF) or 0)
+    got = _known({k: v for k, v in values.items() if k != NO_LIFTOFF})
+    if (not got and not missed) or c.threshold is None:
         return "not testable here"
-    ok = [v <= c.threshold for v in got]
+    ok = [v <= c.threshold for v in got] + [False] * missed
     return "reproduced" if all(ok) else "partly" if any(ok) else "not reproduced"
+
+
+#: The value key of :func:`_all_at_most` that counts rows without a liftoff.
+NO_LIFTOFF = "no_liftoff"
 
 
 def _ratio_at_least(c: Comparison, values: Values) -> str:
@@ -423,7 +430,7 @@ def _leap_claims(rows: Sequence[Mapping[str, Any]], trajectories: Trajectories) 
             "CoM velocity",
             "pitch error at liftoff of the decoupled anchoring, every template variant",
             "rad",
-            {_label(r): _abs(_num(r, "pitch_error_at_liftoff")) for r in dec},
+            _with_no_liftoff(dec, lambda r: _abs(_num(r, "pitch_error_at_liftoff"))),
             Comparison("all_at_most", None, 0.05, "the study's success tolerance on pitch"),
             rests_on=(_where(scenario="monoped_leap", backend="decoupled"),),
         ),
@@ -433,7 +440,7 @@ def _leap_claims(rows: Sequence[Mapping[str, Any]], trajectories: Trajectories) 
             "the template controller (30)-(34) attains the desired liftoff velocity",
             "liftoff velocity error of the paper's template (30)-(34) with decoupled anchoring",
             "m/s",
-            {_label(r): _num(r, "liftoff_velocity_error") for r in paper},
+            _with_no_liftoff(paper, lambda r: _num(r, "liftoff_velocity_error")),
             Comparison(
                 "all_at_most", None, 0.1, "the study's success tolerance on liftoff velocity"
             ),
@@ -443,6 +450,22 @@ def _leap_claims(rows: Sequence[Mapping[str, Any]], trajectories: Trajectories) 
     for variant in ("paper", "paper_alpha"):
         claims.append(_similar_claim(rows, trajectories, variant))
     return claims
+
+
+def _with_no_liftoff(
+    rows: Sequence[Mapping[str, Any]], value: Callable[[Mapping[str, Any]], float | None]
+) -> dict[str, float | None]:
+    """``value`` of every row that lifted off, by label, and :data:`NO_LIFTOFF`: how many
+    ran without lifting off (they missed the target; their error is undefined)."""
+    out: dict[str, float | None] = {}
+    missed = 0
+    for r in rows:
+        if _num(r, "liftoff_time_s") is None:
+            missed += 1
+        else:
+            out[_label(r)] = value(r)
+    out[NO_LIFTOFF] = float(missed)
+    return out
 
 
 def _abs(v: float | None) -> float | None:

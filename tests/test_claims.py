@@ -184,3 +184,24 @@ def test_the_model_reliance_verdict_is_computed_from_a_sweep(tmp_path):
         "total:monoped_leap: traction_qp/daqp/improved",
         "total:monoped_leap: mpc/daqp/improved",
     }
+
+
+def test_rows_that_never_lift_off_miss_an_all_at_most_claim():
+    """A row that ran but never lifted off (a slip) has no liftoff error: it counts as a
+    miss, not as a missing number (the paper template 'attains the target' is not judged
+    'not testable' when it slips)."""
+    rule = Comparison("all_at_most", None, 0.1, "")
+    assert verdict_of(rule, {"a": 0.01, "no_liftoff": 0.0}) == "reproduced"
+    assert verdict_of(rule, {"a": 0.01, "no_liftoff": 1.0}) == "partly"
+    assert verdict_of(rule, {"no_liftoff": 2.0}) == "not reproduced"
+    assert verdict_of(rule, {"no_liftoff": 0.0}) == "not testable here"
+    rows = [
+        _row(scenario="monoped_leap", backend="decoupled", variant="paper", liftoff_time_s=None,
+             liftoff_velocity_error=None, pitch_error_at_liftoff=None),
+        _row(scenario="monoped_leap", backend="decoupled", variant="improved",
+             liftoff_time_s=0.27, liftoff_velocity_error=0.002, pitch_error_at_liftoff=0.001),
+    ]  # fmt: skip
+    claims = {c.id: c for c in build_claims(rows, {}, lambda *a: None)}
+    target = claims["fig4_paper_template_reaches_target"]
+    assert target.values["no_liftoff"] == 1.0 and target.verdict == "not reproduced"
+    assert claims["fig4_pitch_converges"].verdict == "partly"

@@ -149,9 +149,12 @@ def test_cases_aggregate_the_draws_of_each_case():
         row("a", 0, True, 0.01),
         row("a", 1, False, 0.3, "liftoff velocity error 0.3 m/s > 0.1"),
         row("a", 2, False, 0.2, "liftoff velocity error 0.2 m/s > 0.1; slip (t = 0.1 s)"),
+        row("c", 0, False, 0.0, "solver: 3 of 4 solves degraded (3 inaccurate; allowed: 5%)"),
+        row("c", 1, True, 0.0),
         row("b", 0, True, 0.0),  # a single run: no case row
     ]
-    (case,) = case_rows(rows)
+    case, solver = case_rows(rows)
+    assert solver["failure_reasons"] == "solver (1)"  # the ';' inside parentheses stays
     assert (case["variant"], case["trials"], case["successes"]) == ("a", 3, 1)
     assert case["success_fraction"] == pytest.approx(1 / 3)
     assert case["liftoff_velocity_error_median"] == pytest.approx(0.2)
