@@ -357,12 +357,31 @@ def _loop_numbers(rows: Sequence[Mapping[str, Any]], cpu: str) -> _CostNumbers:
     )
 
 
+#: What the paper-form MPC timing is (``mpc_paper_form`` of the monoped's claims).
+PAPER_FORM_NOTE = "warm re-plans at the touchdown state, one per re-plan period (wall clock)"
+
+
 def _cost_claims(
-    rows: Sequence[Mapping[str, Any]], cpu: str, timing: Sequence[Mapping[str, Any]] = ()
+    rows: Sequence[Mapping[str, Any]],
+    cpu: str,
+    timing: Sequence[Mapping[str, Any]] = (),
+    extra: Mapping[str, Any] | None = None,
 ) -> list[Claim]:
-    """QP cost, MPC cost and the ratio of the two anchorings: from the timing pass when it
-    ran (``timing``), else from the closed loop's summary ``rows``."""
+    """QP cost, MPC cost (the study's form and, from ``extra``, the paper's) and the ratio
+    of the two anchorings: from the timing pass when it ran (``timing``), else from the
+    closed loop's summary ``rows``."""
     n = _pass_numbers(timing, cpu) if timing else _loop_numbers(rows, cpu)
+    paper = (extra or {}).get("mpc_paper_form") or {}
+    mpc = dict(n.mpc)
+    mpc_what = n.mpc_what
+    if "replan_median_us" in paper:  # the paper's form, timed by the monoped's claims pass
+        label = f"mpc/paper form/{paper.get('solver', '')}"
+        mpc[f"{label} median"] = paper["replan_median_us"]
+        mpc[f"{label} p90"] = paper["replan_p90_us"]
+        mpc_what += (
+            f"; and the paper's form (N = {paper.get('horizon')}, its three inputs per stage, "
+            f"{paper.get('solver')}) timed over {PAPER_FORM_NOTE}"
+        )
     return [
         Claim(
             "qp_cost",
@@ -386,9 +405,9 @@ def _cost_claims(
             "mpc_cost",
             "Sec. IV-B2.b",
             "the latter [the MPC] takes about 120ms on a desktop processor",
-            n.mpc_what,
+            mpc_what,
             "us",
-            n.mpc,
+            mpc,
             Comparison(
                 "not_testable",
                 120000.0,
@@ -648,7 +667,7 @@ def build_claims(
     them)."""
     claims = [
         *_nnz_claims(rows, extra),
-        *_cost_claims(rows, cpu, timing),
+        *_cost_claims(rows, cpu, timing, extra),
         *_leap_claims(rows, trajectories),
         _biped_claim(rows),
     ]

@@ -205,3 +205,26 @@ def test_rows_that_never_lift_off_miss_an_all_at_most_claim():
     target = claims["fig4_paper_template_reaches_target"]
     assert target.values["no_liftoff"] == 1.0 and target.verdict == "not reproduced"
     assert claims["fig4_pitch_converges"].verdict == "partly"
+
+
+def test_the_mpc_cost_claim_shows_the_papers_form_beside_the_studys():
+    """The monoped's claims pass times whole re-plans in the paper's form; the MPC cost
+    claim lists them beside the form the study runs (both forms, as the issue asks)."""
+    extra = {
+        "mpc_paper_form": {"horizon": 100, "solver": "daqp", "replan_median_us": 9000.0,
+                           "replan_p90_us": 9500.0, "nnz_H": 70000, "variables": 300,
+                           "constraints": 100},
+    }  # fmt: skip
+    claims = {c.id: c for c in build_claims(ROWS, extra, lambda *a: None)}
+    cost = claims["mpc_cost"]
+    assert cost.values["mpc/paper form/daqp median"] == 9000.0
+    assert cost.values["mpc/paper form/daqp p90"] == 9500.0
+    assert "paper's form" in cost.quantity and cost.verdict == "not testable here"
+
+
+def test_the_monoped_claims_time_the_paper_form():
+    from study.scenarios import get_scenario
+
+    paper = get_scenario("monoped_leap").claims(load_config())["mpc_paper_form"]
+    assert paper["nnz_H"] == 70000
+    assert 0 < paper["replan_median_us"] <= paper["replan_p90_us"]

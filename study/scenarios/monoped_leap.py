@@ -29,6 +29,7 @@ Re-planning rate and compute latency (``improved`` otherwise; :mod:`controllers.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -181,6 +182,8 @@ class LeapVariant(Variant):
     momentum: Literal["total", "alpha"] = "total"
 
 
+#: Re-plans timed in the paper form for the MPC cost claim (:meth:`MonopedLeap.claims`).
+PAPER_FORM_REPLANS = 5
 #: The backend of App. D: ``paper_tuned`` tunes its push weights, and its paper-form problem
 #: size at touchdown is the paper's nnz(H) ~ 70000 claim (:meth:`MonopedLeap.claims`).
 MPC = "mpc"
@@ -304,7 +307,9 @@ class MonopedLeap(Scenario[MonopedLeapConfig, LeapVariant]):
         return target_metrics(run)
 
     def claims(self, config: StudyConfig) -> dict[str, Any]:
-        """The MPC paper form's problem size at touchdown (the paper: nnz(H) ~ 70000)."""
+        """The MPC paper form's problem size at touchdown (the paper: nnz(H) ~ 70000) and
+        the wall-clock time of :data:`PAPER_FORM_REPLANS` whole re-plans in that form (the
+        MPC cost claim sets it beside the form the study runs)."""
         if not available_backends()[MPC].available:
             return {}
         model = self.robot()
@@ -320,11 +325,22 @@ class MonopedLeap(Scenario[MonopedLeapConfig, LeapVariant]):
         size = backend.compute(0.0, state, command).problem
         if size is None:
             return {}
+        # whole re-plans in the paper form (relinearize, condense, solve) at the touchdown
+        # state, one per re-plan period after the first (cold) one, wall clock [us]
+        period = backend.options.recompute_period
+        times = []
+        for k in range(1, PAPER_FORM_REPLANS + 1):
+            start = time.perf_counter()
+            backend.compute(k * period, state, command)
+            times.append((time.perf_counter() - start) * 1e6)
         return {
             "mpc_paper_form": {
                 "variables": size.variables,
                 "constraints": size.constraints,
                 "nnz_H": size.nnz_paper,
                 "horizon": options["horizon"],
+                "solver": backend.options.solver,
+                "replan_median_us": float(np.median(times)),
+                "replan_p90_us": float(np.percentile(times, 90)),
             }
         }
