@@ -141,7 +141,7 @@ def first_calls() -> dict[str, float]:
             np.array([[0.05, 0.0], [-0.05, 0.0]]),
             np.array([0.0, 30.0]),
             np.array([1.0, 1.0]),
-            np.ones(9),
+            np.ones(5 + 2 * 4),  # k_p, k_d, phi*, keep, mu, then (peak, no-load) per actuator
             np.empty(2),
         ),
         "anchoring.traction_build_kernel": lambda: anchoring.traction_build_kernel(
