@@ -243,7 +243,7 @@ def run_benchmarks(repeats: int = 2000, quick: bool = False) -> dict[str, Any]:
         "timed_on": machine_info(),
         "unit": "us",
         "results": rows,
-        "compiled": _compiled_section(),
+        "compiled": _compiled_section(measure_jit=not quick),
     }
     if operations:  # the fast path ran
         jit = jit_times(compile_too=not quick)
@@ -251,7 +251,7 @@ def run_benchmarks(repeats: int = 2000, quick: bool = False) -> dict[str, Any]:
     return payload
 
 
-def _compiled_section() -> dict[str, Any]:
+def _compiled_section(measure_jit: bool = True) -> dict[str, Any]:
     """The compiled paths: whether on (and why not), JIT compile times cold and warm, and
     the operation counts per control step with the Cortex-M4 estimate."""
     from controllers.templates.leap_kernel import plan_arrays
@@ -267,7 +267,7 @@ def _compiled_section() -> dict[str, Any]:
     return {
         "on": kernels.compiled(),
         "note": kernels.NOTE,
-        "jit": jit_compile_times(),
+        "jit": jit_compile_times(measure_jit),
         "operations": operation_counts(width),
     }
 

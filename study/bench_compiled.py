@@ -178,13 +178,16 @@ def _first_calls_in_subprocess(cache_dir: str) -> dict[str, float]:
     return json.loads(run.stdout.strip().splitlines()[-1])
 
 
-def jit_compile_times() -> dict[str, Any]:
+def jit_compile_times(measure: bool = True) -> dict[str, Any]:
     """First calls of every kernel in a fresh process, cold (empty numba cache) and warm (the
-    cache the cold run wrote) [s], per kernel and in total."""
+    cache the cold run wrote) [s], per kernel and in total; ``measure=False`` (``bench
+    --quick``) skips the two compiling processes and says so."""
     from plants.kernels import HAVE_NUMBA, NOTE
 
     if not HAVE_NUMBA:
         return {"note": NOTE}
+    if not measure:
+        return {"note": "not measured (bench --quick)"}
     with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
         cold = _first_calls_in_subprocess(cache)
         warm = _first_calls_in_subprocess(cache)

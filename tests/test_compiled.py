@@ -307,3 +307,13 @@ def test_the_leap_rollout_kernel_equals_its_python_reference():
         rollout_kernel(state, params, times, profiles, 1e-3, got)
         rollout_python(state, params, times, profiles, 1e-3, ref)
         np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+
+
+def test_the_benchmarks_first_calls_run_every_kernel():
+    """``bench``'s JIT timing calls each kernel once on loop-shaped arguments (in a fresh
+    process there; here in this one): every kernel runs, none reads past its inputs."""
+    from study.bench_compiled import first_calls
+
+    times = first_calls()
+    assert {"plants.stance_kernel", "templates.servo_scale_kernel"} <= set(times)
+    assert all(t >= 0 for t in times.values())
