@@ -491,8 +491,9 @@ def test_a_worker_that_dies_is_one_line_and_the_finished_trials_stay(tmp_path, c
     assert code == 1 and len(lines) == 1 and "Traceback" not in err
     assert lines[0].startswith("error: a worker process died") and str(out) in lines[0]
     kept = summary(out)  # what finished before the pool broke, each row whole
-    assert (kept["status"] == "ok").all() and "paper" not in set(kept["variant"])
-    for _, row in kept.iterrows():
+    # a skipped pairing finishes at once, so it may be among them: finished too, no trajectory
+    assert kept["status"].isin(["ok", "skipped"]).all() and "paper" not in set(kept["variant"])
+    for _, row in kept[kept["status"] == "ok"].iterrows():
         name = "__".join(p for p in (row["scenario"], "decoupled", row["variant"]) if p)
         assert (out / "trajectories" / f"{name}.csv").is_file()
 
