@@ -17,11 +17,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="session")
 def compare_run(tmp_path_factory) -> Path:
-    """``python -m study compare --quick --no-pdf`` into a fresh folder (read-only for
-    tests: copy it before changing anything)."""
+    """``python -m study compare --quick`` (HTML and PDF) into a fresh folder, once per
+    session for every test that reads a real compare output (read-only for tests: copy it
+    before changing anything)."""
     out = tmp_path_factory.mktemp("compare") / "out"
     proc = subprocess.run(
-        [sys.executable, "-m", "study", "compare", "--quick", "--no-pdf", "--out", str(out)],
+        [sys.executable, "-m", "study", "compare", "--quick", "--out", str(out)],
         capture_output=True,
         text=True,
         timeout=600,

@@ -32,12 +32,10 @@ def pdf_pages(data: bytes) -> int:
     return sum(len(re.findall(rb"/Type\s*/Page(?!s)", c)) for c in chunks)
 
 
-@pytest.fixture(scope="module")
-def quick_run(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("compare") / "out"
-    proc = study("compare", "--quick", "--out", str(out))
-    assert proc.returncode == 0, proc.stderr
-    return out
+@pytest.fixture
+def quick_run(compare_run) -> Path:
+    """The session's ``compare --quick`` output (``conftest.compare_run``)."""
+    return compare_run
 
 
 def test_compare_quick_writes_the_schema(quick_run):

@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from reports.plotting import plt
+from reports.plotting import Figure, plt
 from reports.snapshots import ANIMATION_FRAMES
 from reports.style import coincident, styles
 from reports.timing import REPLAN, phases
@@ -203,16 +203,30 @@ def test_sweep_heatmap_and_lines_label_their_units(tmp_path, monkeypatch):
             assert re.search(r"\[[^\]]+\]", ax["xlabel"]) and re.search(r"\[[^\]]+\]", ax["ylabel"])
 
 
-def test_figures_drawn_on_two_processes_are_the_same_figures(compare_run, tmp_path):
-    """make_figures(jobs=2) draws the scenarios in parallel: the same figures, in the same
-    order, with the same captions, as one process."""
-    from reports.figures import make_figures
+def _stand_in_drawer(results, scenario, out):
+    """A scenario's 'figures': one file naming the process that drew it."""
+    import os
+
+    path = out / f"{scenario}.txt"
+    path.write_text(str(os.getpid()))
+    return [Figure(scenario, f"drawn for {scenario}", path, scenario)]
+
+
+def test_figures_drawn_on_two_processes_are_the_same_figures(compare_run, tmp_path, monkeypatch):
+    """make_figures(jobs=2) draws each scenario in a worker process: the same figures, in
+    the scenarios' order, as one process (a stand-in drawer records which process drew)."""
+    import os
+
+    import reports.figures as figures
     from reports.results import load_results
 
+    monkeypatch.setattr(figures, "_scenario_figures", _stand_in_drawer)  # the fork has it
     results = load_results(compare_run)
-    one = make_figures(results, tmp_path / "one", jobs=1)
-    two = make_figures(results, tmp_path / "two", jobs=2)
-    assert [(f.key, f.scenario, f.caption, f.path.name) for f in one] == [
-        (f.key, f.scenario, f.caption, f.path.name) for f in two
-    ]
-    assert all(f.path.is_file() for f in two)
+    one = figures.make_figures(results, tmp_path / "one", jobs=1)
+    two = figures.make_figures(results, tmp_path / "two", jobs=2)
+    names = results.scenario_names()
+    keys = [(f.key, f.caption) for f in one if f.key in names]
+    assert keys == [(f.key, f.caption) for f in two if f.key in names]
+    assert [k for k, _ in keys] == names
+    pids = {f.path.read_text() for f in two if f.key in names}
+    assert str(os.getpid()) not in pids  # drawn in the workers
