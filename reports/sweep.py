@@ -35,6 +35,7 @@ import numpy as np
 import pandas as pd
 
 from common.files import write_atomic, write_atomic_with
+from common.reasons import cause, clauses
 from reports.claims import claim_list
 from reports.columns import csv_header, format_value, header, trace
 from reports.errors import ReportError
@@ -387,17 +388,6 @@ def rates(df: pd.DataFrame) -> Table:
     return table
 
 
-def cause(reason: str) -> str:
-    """The cause of one failure clause: the event name before ``:``, else the clause with
-    its numbers replaced by ``#`` (``pitch error 0.051 rad > 0.05`` -> ``pitch error # rad >
-    #``)."""
-    clause = reason.strip()
-    head, sep, _ = clause.partition(":")
-    if sep and head and " " not in head.strip():
-        return head.strip()
-    return re.sub(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?", "#", clause)
-
-
 def failure_causes(df: pd.DataFrame) -> Table:
     """Failed trials grouped by cause and cell (a trial missing two bounds counts under
     both), with one example reason each."""
@@ -405,8 +395,8 @@ def failure_causes(df: pd.DataFrame) -> Table:
     counts: dict[tuple[str, str], list[str]] = {}
     for _, r in failed.iterrows():
         text = str(r["failure_reason"] or r["error"] or "no reason recorded")
-        for clause in (c for c in text.split(";") if c.strip()):
-            counts.setdefault((cause(clause), str(r["cell"])), []).append(clause.strip())
+        for clause in clauses(text):
+            counts.setdefault((cause(clause), str(r["cell"])), []).append(clause)
     table = Table(
         "reasons",
         "Failure reasons",

@@ -24,7 +24,7 @@ success_ci_low, success_ci_high     Wilson score interval of the fraction [-]
                                     ``pitch_error_at_liftoff`` [rad], ``peak_shank_force``
                                     [N], ``peak_hip_torque`` [N m]
 min_friction_margin_min             smallest friction margin over the case [N]
-failure_reasons                     ``cause (count)`` (:func:`reports.sweep.cause` of each
+failure_reasons                     ``cause (count)`` (:func:`common.reasons.cause` of each
                                     clause of the failure reasons), most frequent first,
                                     ``; ``-joined
 ==================================  ====================================================
@@ -33,7 +33,6 @@ failure_reasons                     ``cause (count)`` (:func:`reports.sweep.caus
 from __future__ import annotations
 
 import math
-import re
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from typing import Any
@@ -41,13 +40,10 @@ from typing import Any
 import numpy as np
 from scipy.stats import binomtest
 
-from reports.sweep import cause
+from common.reasons import cause, clauses
 
 __all__ = ["CASE_COLUMNS", "CASE_KEY", "CONFIDENCE", "case_rows", "success_interval"]
 
-#: Where a failure reason splits into its clauses: "; " outside parentheses (a clause may
-#: hold its own, e.g. "(134 inaccurate, 0 fell back; allowed: 5%)").
-_CLAUSES = re.compile(r";\s*(?![^()]*\))")
 #: The columns that identify a case.
 CASE_KEY = ("scenario", "backend", "solver", "variant")
 #: Confidence level of the success-fraction interval.
@@ -116,8 +112,7 @@ def _case(rows: list[Mapping[str, Any]]) -> dict[str, Any]:
         cause(clause)
         for r in rows
         if not r.get("success")
-        for clause in _CLAUSES.split(str(r.get("failure_reason") or ""))
-        if clause.strip()
+        for clause in clauses(str(r.get("failure_reason") or ""))
     )
     out["failure_reasons"] = "; ".join(f"{why} ({n})" for why, n in reasons.most_common())
     return out

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from reports.sweep import cause
+from common.reasons import cause
 from study.cases import case_rows, success_interval
 from study.config import load_config
 from study.errors import ConfigError
