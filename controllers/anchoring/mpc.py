@@ -372,16 +372,6 @@ class _Stages(NamedTuple):
     drift: np.ndarray
 
 
-def _fast_path_takes(stages: _Stages) -> bool:
-    """Whether the fast path takes a re-plan: no passive drift and no equality row (a
-    passive joint: lower = upper). Its active set takes inequality rows only and starts from
-    zero force, feasible only without drift; the other re-plans (the hopper's spring leg)
-    go to the condensed QP with daqp."""
-    rows = stages.rows
-    equality = rows is not None and bool(np.any(rows.lower == rows.upper))
-    return not equality and not stages.drift.any()
-
-
 class _QP(NamedTuple):
     """The QP of one re-plan in the decision variables of the form:
     min 1/2 x^T H x + f^T x s.t. ``lower_x <= x`` (the cone bounds; None: none),
@@ -448,9 +438,9 @@ class MPCBackend(AnchoringBackend):
         self.friction, self.form, self.cone = opts.friction, opts.form, opts.cone
         self.mode_weights = {mode: opts.mode_weights(mode) for mode in WEIGHT_SETS[opts.weights]}
         self.model: FloatingTorsoModel | None = None
-        # every stored plan of the trial: (t, model, y0, toe forces incl. drift), for
+        # every stored plan of the trial: (t, model, y0, toe forces v, drift d), for
         # predicted_horizons (predicted on request, outside the timed re-plan)
-        self._plans: list[tuple[float, LinearModel, np.ndarray, np.ndarray]] = []
+        self._plans: list[tuple[float, LinearModel, np.ndarray, np.ndarray, np.ndarray]] = []
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, model: FloatingTorsoModel, task: AnchoringTask) -> None:
@@ -492,6 +482,15 @@ class MPCBackend(AnchoringBackend):
         self.limits = StanceLimits.of(peaks, no_load, True)
         self.limited, self.speed_limited = self.limits.limited, self.limits.speed_limited
         self.peak_bounds = np.array(self.limits.bounds())
+        # the fast path takes inequality rows only and starts its active set from zero
+        # force, feasible only without a drift: a stance with a passive joint (its equality
+        # row, peak 0) or passive forces (the hopper's spring leg) re-plans with the
+        # condensed QP and daqp instead
+        self.fast_path = (
+            self.options.solver == RICCATI.name
+            and not self.passive
+            and not np.any(self.limits.peaks == 0.0)
+        )
         self.peak_lists = self.peak_bounds.tolist()  # the per-step re-map's bounds, as floats
         self.row_lower, self.row_upper = (np.tile(b, self.N) for b in self.peak_bounds)
         self.knots = np.unique(np.r_[np.arange(0, self.N, GEOMETRY_STRIDE), self.N - 1])
@@ -813,7 +812,7 @@ class MPCBackend(AnchoringBackend):
         self, start: float, t: float, lin, y0, ref, q, r, u_ref, stages: _Stages
     ) -> _Plan:
         """The stage-structured fast path (:mod:`controllers.anchoring.mpc_riccati`) of a
-        re-plan it takes (:func:`_fast_path_takes`: no drift)."""
+        stance it takes (``fast_path``: no drift, no equality row)."""
         if self.riccati is None:
             self.riccati = RiccatiPlanner(self.options.max_iter)
         mu = self.mu if self.friction else None
@@ -842,8 +841,8 @@ class MPCBackend(AnchoringBackend):
         ok = plan.status in (Status.OK, Status.INACCURATE) and np.all(np.isfinite(plan.forces))
         if ok:
             self.plan, self.drift = plan.forces, drift
-            if len(self._plans) < MAX_KEPT_PLANS:
-                self._plans.append((t, lin, y0, plan.forces + drift))
+            if len(self._plans) < MAX_KEPT_PLANS:  # predicted on request, not here
+                self._plans.append((t, lin, y0, plan.forces, drift))
             if self.limited.size or self.passive:  # the next re-plan's stage geometry
                 self.predicted = predict(lin, y0, plan.forces + drift)
             self.t_plan = t
@@ -861,8 +860,8 @@ class MPCBackend(AnchoringBackend):
         own step ``dt`` from the re-plan time; the first :data:`MAX_KEPT_PLANS` plans."""
         steps = self.dt * np.arange(self.N + 1)
         return [
-            PredictedHorizon(t, t + steps, predict(lin, y0, forces))
-            for t, lin, y0, forces in self._plans
+            PredictedHorizon(t, t + steps, predict(lin, y0, forces + drift))
+            for t, lin, y0, forces, drift in self._plans
         ]
 
     def _active_rows(self, forces: np.ndarray, stages: _Stages) -> tuple[float, float]:
@@ -897,7 +896,7 @@ class MPCBackend(AnchoringBackend):
         u_ref = self._reference_forces(ref, toes, stages.drift)
         if self.options.solver == CVXPY.name:
             plan = self._plan_reference(start, lin, y0, ref, q, r, u_ref, stages)
-        elif self.options.solver == RICCATI.name and _fast_path_takes(stages):
+        elif self.fast_path:
             plan = self._plan_riccati(start, t, lin, y0, ref, q, r, u_ref, stages)
         else:
             plan = self._plan_condensed(start, lin, y0, ref, q, r, u_ref, mode, stages)
