@@ -567,9 +567,9 @@ def _rows(config: StudyConfig, rec: Recording, runs: _Replays) -> list[TimingRow
 def _measured_delay(config: StudyConfig, trial: Trial) -> bool:
     """Whether ``trial`` ran with a measured compute delay (its applied commands depend on
     the compute times of that run, so no replay reproduces them)."""
-    spec = get_scenario(trial.scenario)
-    mode = spec.variant(trial.variant or None).compute_delay
-    return (mode or config.section(trial.scenario).compute_delay) == "measured"
+    variant = get_scenario(trial.scenario).variant(trial.variant or None)
+    delay = config.section(trial.scenario).compute_delay_model(variant.compute_delay)
+    return delay is not None and delay.mode == "measured"
 
 
 def _check(rec: Recording, runs: _Replays) -> ReplayCheck:
