@@ -14,7 +14,7 @@ import numpy as np
 
 from reports.columns import axis_label
 from reports.plotting import Figure, figure_path, plain, plt, save_figure
-from reports.results import Results, row_draw
+from reports.results import Results
 from reports.style import mark_events, styles
 from reports.trials import ran, trials
 
@@ -29,10 +29,7 @@ def horizon_figures(results: Results, scenario: str, out: Path) -> list[Figure]:
     """One figure per trial of ``scenario`` that has a horizons file."""
     made = []
     for trial in trials(results, ran(results, scenario)):
-        row = trial.row
-        plan = results.horizon(
-            scenario, trial.backend, row.get("solver", ""), row.get("variant", ""), row_draw(row)
-        )
+        plan = results.of_row("horizons", trial.row)
         if plan is None or not {"t_plan", "t"} <= set(plan.columns):
             continue
         states = [s for s in _STATES if s in plan and s in trial.traj][:4]
@@ -63,7 +60,7 @@ def horizon_figures(results: Results, scenario: str, out: Path) -> list[Figure]:
                 "trajectory (black).",
                 save_figure(fig, figure_path(out, scenario, key)),
                 scenario,
-                str(row.get("variant", "")),
+                str(trial.row.get("variant", "")),
             )
         )
     return made

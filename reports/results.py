@@ -60,27 +60,23 @@ class Results:
     trajectories: dict[str, pd.DataFrame | None] = field(default_factory=dict)
 
     def trajectory(
-        self,
-        scenario: str,
-        backend: str,
-        solver: str = "",
-        variant: str = "",
-        draw: int | None = None,
+        self, scenario: str, backend: str, solver: str = "", variant: str = ""
     ) -> pd.DataFrame | None:
-        """The trajectory table of one row (``draw``: its drawn starting condition, None
-        without one), or None if it was not run."""
-        return self._table("trajectories", trial_name(scenario, backend, solver, variant, draw))
+        """The trajectory table of a trial without a drawn starting condition, or None if
+        it was not run (:meth:`of_row` for any summary row)."""
+        return self._table("trajectories", trial_name(scenario, backend, solver, variant))
 
-    def horizon(
-        self,
-        scenario: str,
-        backend: str,
-        solver: str = "",
-        variant: str = "",
-        draw: int | None = None,
-    ) -> pd.DataFrame | None:
-        """The predicted horizons of one row (``horizons/<trial>.csv``), or None."""
-        return self._table("horizons", trial_name(scenario, backend, solver, variant, draw))
+    def of_row(self, folder: str, row: Any) -> pd.DataFrame | None:
+        """The ``folder/<trial>.csv`` table (``trajectories``, ``horizons``) of a summary
+        row, its drawn starting condition included (:func:`row_draw`), or None."""
+        name = trial_name(
+            row["scenario"],
+            row["backend"],
+            row.get("solver", ""),
+            row.get("variant", ""),
+            row_draw(row),
+        )
+        return self._table(folder, name)
 
     def _table(self, folder: str, name: str) -> pd.DataFrame | None:
         key = f"{folder}/{name}"

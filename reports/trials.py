@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from reports.columns import is_missing
-from reports.results import Results, row_draw
+from reports.results import Results
 
 __all__ = [
     "Actuator",
@@ -131,13 +131,7 @@ def trials(results: Results, rows: pd.DataFrame) -> list[Trial]:
     """The :class:`Trial` of every row whose trajectory file exists."""
     out = []
     for _, row in rows.iterrows():
-        traj = results.trajectory(
-            row["scenario"],
-            row["backend"],
-            row.get("solver", ""),
-            row.get("variant", ""),
-            row_draw(row),
-        )
+        traj = results.of_row("trajectories", row)
         if traj is not None and "t" in traj and len(traj):
             out.append(Trial(row, traj))
     return out
