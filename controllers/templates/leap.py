@@ -541,16 +541,15 @@ class ImprovedLeap(CFALeap):
         and phidot = 0 after the plan's end). Semi-implicit Euler with the backend's step
         (:func:`~controllers.templates.leap_kernel.rollout_python`, compiled when the
         compiled paths are on)."""
-        toe = np.array(self._toe, dtype=float)
-        g, mass, kappa = self._gravity, self._mass, self.kappa
-
-        params = np.array(
-            [toe[0], toe[1], kappa, g, mass, self.phi_target, self.k_v, self.rho_lo,
-             plan.switch_time]
-        )  # fmt: skip
         step = rollout_kernel if compiled() else rollout_python
 
         def rollout(y0: np.ndarray, n: int, dt: float) -> np.ndarray:
+            # built when a horizon backend re-plans, not at every step that asks for it
+            toe, kappa = np.array(self._toe, dtype=float), self.kappa
+            params = np.array(
+                [toe[0], toe[1], kappa, self._gravity, self._mass, self.phi_target,
+                 self.k_v, self.rho_lo, plan.switch_time]
+            )  # fmt: skip
             rho, psi, rhodot, orbital = _polar(y0, toe)
             state = np.array([rho, psi, rhodot, orbital + kappa * float(y0[5])])
             times = t0 + dt * np.arange(n + 1)
