@@ -4,6 +4,7 @@ later (:mod:`report_data`)."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -13,6 +14,27 @@ import pytest
 from report_data import describe, enrich
 
 ROOT = Path(__file__).resolve().parents[1]
+#: The session fixtures that run a whole study; with pytest-xdist (``-n``, in ``addopts``)
+#: every test using one goes to the same worker (``--dist loadgroup``), so each runs once.
+SESSION_RUNS = ("compare_run", "rich_run", "quick_run")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Group the tests of one session study on one xdist worker (:data:`SESSION_RUNS`)."""
+    for item in items:
+        if any(name in getattr(item, "fixturenames", ()) for name in SESSION_RUNS):
+            item.add_marker(pytest.mark.xdist_group("compare_run"))
+
+
+@pytest.fixture
+def record_property(record_property):
+    """pytest's ``record_property`` with numpy values stored as plain Python (lists, floats):
+    xdist sends a test's properties to the controller, and its serializer takes no numpy."""
+
+    def record(name: str, value: object) -> None:
+        record_property(name, json.loads(json.dumps(value, default=lambda v: v.tolist())))
+
+    return record
 
 
 @pytest.fixture(scope="session")
@@ -38,7 +60,6 @@ def rich_run(compare_run, tmp_path_factory) -> Path:
     """A copy of :func:`compare_run` with everything the study may add later
     (:func:`report_data.enrich`), rendered (HTML only); what every figure drew (labels,
     ticks, legends: :func:`report_data.describe`) is kept in ``drawn.json`` beside it."""
-    import json
     import shutil
 
     import matplotlib.pyplot as plt
