@@ -39,13 +39,19 @@ oracle's regularization), subject to rho(T) = rho_LO and pdot(T) = pdot*_LO and,
 node of its RK4 rollout (:data:`STEPS` steps): each effort inside (1 - effort_margin) times
 its actuator's torque-speed region (:mod:`plants.actuators`: |tau| <= tau_max and
 |tau / tau_max + qdot / qdot_0| <= 1, exact for the motoring line), |f_x| <= mu_ctrl f_z with
-mu_ctrl = (1 - friction_margin) mu, f_z >= 0 and rho <= rho_LO. IPOPT (CasADi) solves it; if
-the target cannot be met within the limits (or IPOPT fails), the least-squares version
-(terminal errors in the objective, the same limits) gives the best plan, which says so
-(``converged`` False). Cost: 9 decision variables, 3 + 7 x 21 constraint rows; the Fig. 4
-touchdown takes ~15 IPOPT iterations, ~17 ms on one idle core (about 7 ms of it CasADi's
-function and derivative evaluations), an unreachable target ~50 iterations (both solves);
-the problem is built once per process (~1 s).
+mu_ctrl = (1 - friction_margin) mu, f_z >= 0 and rho <= rho_LO; if the target cannot be
+met within the limits, the least-squares version (terminal errors in the objective, the
+same limits) gives the best plan, which says so (``converged`` False). 9 decision
+variables, 3 + 7 x 21 constraint rows.
+
+Two solvers (:data:`PLANNERS`, the default :data:`PLANNER`): ``sqp``, the Gauss-Newton SQP
+of :mod:`controllers.templates.push_solver` on the compiled rollout and its exact
+derivatives (:mod:`controllers.templates.push_kernel`), ~12 QP iterations and ~2.5 ms on
+the Fig. 4 touchdown (shared machine, tests/test_push_solver.py checks its plans are
+IPOPT's), and ``ipopt``, IPOPT on the CasADi problem (the reference; ~15 iterations,
+~17 ms; an unreachable target ~50 iterations in both solves; the problem is built once
+per process, ~1 s). Where the SQP cannot vouch for its answer (:func:`_plan_sqp`) IPOPT
+plans, so either solver's plan is a KKT point of the same problem.
 """
 
 from __future__ import annotations
@@ -60,13 +66,19 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from common.errors import ParameterError
 from controllers.errors import ControllerError
+from controllers.templates.push_kernel import PARAMETERS
+from controllers.templates.push_solver import PushProblem
+from controllers.templates.push_solver import solve as solve_sqp
 from plants import FloatingTorsoModel, RPLeg
 
 __all__ = [
     "DURATION_RANGE",
     "FORCE_DEGREE",
     "PITCH_DEGREE",
+    "PLANNER",
+    "PLANNERS",
     "STEPS",
     "TARGET_TOL",
     "PaperPlan",
@@ -113,13 +125,15 @@ FORCE_POINT_RANGE = (0.0, 20.0)
 #: Bounds of the free pitch control points [rad].
 PITCH_POINT_RANGE = (-2 * math.pi, 2 * math.pi)
 
-#: Parameters of the problem, in the order of its parameter vector.
-_PARAMETERS = (
-    "rho0", "rhodot0", "psi0", "ell0", "e0", "edot0",
-    "g", "kappa", "m", "i_b", "d_x", "d_z", "phi_t", "mu",
-    "lim_s", "lim_h", "inv_q0_s", "inv_q0_h", "scale_s", "scale_h",
-    "rho_lo", "vx_t", "vz_t",
-)  # fmt: skip
+#: The solvers of the plan: ``sqp``, the Gauss-Newton SQP of
+#: :mod:`controllers.templates.push_solver` on the compiled rollout, and ``ipopt``, IPOPT on
+#: the CasADi problem (the reference; tests/test_push_solver.py checks both give the same plan).
+PLANNERS = ("sqp", "ipopt")
+#: The planner :func:`plan_push` uses when none is named.
+PLANNER = "sqp"
+
+#: Parameters of the problem, in the order of its parameter vector (the compiled rollout's).
+_PARAMETERS = PARAMETERS
 #: Index of the first free pitch control point in the decision vector (T, c_0..c_n, q...).
 _PITCH_START = 2 + FORCE_DEGREE
 
@@ -417,7 +431,7 @@ def _node_upper(speed_line: bool, frictionless: bool) -> tuple[float, ...]:
 
 
 @lru_cache(maxsize=4)
-def _solvers(speed_line: bool, frictionless: bool):
+def _ipopt_solvers(speed_line: bool, frictionless: bool):
     """IPOPT solvers of the plan (equality-constrained, least-squares fallback) and the node
     evaluation, built once per row layout (:func:`_node_upper`)."""
     import casadi as ca
@@ -549,9 +563,9 @@ class PushPlan:
     violation : float
         Largest scaled constraint violation over the nodes [-] (0 if none).
     iterations : int
-        IPOPT iterations (both solves).
+        Solver iterations (both solves; SQP: QP solves).
     status : str
-        IPOPT's return status of the plan kept.
+        The solver's return status of the plan kept.
     solve_time : float
         Wall time of :func:`plan_push` [s].
     """
@@ -659,7 +673,26 @@ def initial_guess(s0: np.ndarray, task: PushTask) -> np.ndarray:
     return np.concatenate(([duration], [push] * (FORCE_DEGREE + 1), pitch))
 
 
-def plan_push(s0: np.ndarray, task: PushTask, guess: np.ndarray | None = None) -> PushPlan:
+def _solvers(speed_line: bool, frictionless: bool) -> None:
+    """Make the planner of :data:`PLANNER` ready for the row layout (:func:`_node_upper`)
+    outside the control loop: build the IPOPT problem (~1 s), or run the compiled rollout
+    once (its first call loads it from numba's disk cache or compiles it)."""
+    if PLANNER == "ipopt":
+        _ipopt_solvers(speed_line, frictionless)
+        return
+    task = PushTask(
+        gravity=9.81, kappa=0.01, mass=3.0, inertia=0.03, hip_offset=(0.0, 0.0),
+        phi_target=0.0, friction=0.9, limits=(150.0, 12.0), inverse_no_load=(0.0, 0.0),
+        scales=(150.0, 12.0), rho_liftoff=0.4, target_velocity=(-2.0, 2.0),
+    )  # fmt: skip
+    s0 = np.array([0.3, -0.5, 1.2, 0.4, 0.0, 0.0])
+    problem = _sqp_problem(task.parameters(s0), (speed_line, frictionless))
+    problem.evaluate(initial_guess(s0, task), True)
+
+
+def plan_push(
+    s0: np.ndarray, task: PushTask, guess: np.ndarray | None = None, planner: str | None = None
+) -> PushPlan:
     """Plan the push from the stance state ``s0`` (module docstring).
 
     Parameters
@@ -672,49 +705,132 @@ def plan_push(s0: np.ndarray, task: PushTask, guess: np.ndarray | None = None) -
     guess : ndarray, optional
         Initial decision vector (T [s], c_0..c_4 [m_b g], q_2..q_4 [rad]); None:
         :func:`initial_guess`.
+    planner : {"sqp", "ipopt"}, optional
+        The solver (:data:`PLANNERS`); None: :data:`PLANNER`.
+
+    Raises
+    ------
+    ParameterError
+        If ``planner`` is not one of :data:`PLANNERS`.
     """
     start = time.perf_counter()
+    planner = PLANNER if planner is None else planner
+    if planner not in PLANNERS:
+        raise ParameterError(f"planner must be one of {PLANNERS}; got {planner!r}")
     layout = (task.speed_line, task.frictionless)
-    hard, soft, nodes = _solvers(*layout)
     params = task.parameters(s0)
     lower, upper = _bounds()
     z0 = np.clip(initial_guess(s0, task) if guess is None else guess, lower, upper)
-    row_upper = list(_node_upper(*layout)) * (STEPS + 1)
-    row_lower = [-math.inf] * len(row_upper)
-    bounds = {"lbx": lower, "ubx": upper}
-    sol = hard(x0=z0, p=params, lbg=[0.0] * 3 + row_lower, ubg=[0.0] * 3 + row_upper, **bounds)
-    stats = hard.stats()
-    iterations = int(stats["iter_count"])
-    best = _Candidate(
-        np.asarray(sol["x"]).ravel(), str(stats["return_status"]), nodes, params, row_upper
-    )
-    if not (stats["success"] and best.met):
-        sol = soft(x0=z0, p=params, lbg=row_lower, ubg=row_upper, **bounds)
-        stats = soft.stats()
-        iterations += int(stats["iter_count"])
-        fallback = _Candidate(
-            np.asarray(sol["x"]).ravel(), str(stats["return_status"]), nodes, params, row_upper
-        )
+    if planner == "sqp":
+        found = _plan_sqp(params, layout, z0)
+        if found is not None:
+            return found[0].plan(task, found[1], time.perf_counter() - start)
+    best, iterations = _solve_ipopt(params, layout, z0, False)
+    if not (best.success and best.met):
+        fallback, more = _solve_ipopt(params, layout, z0, True)
+        iterations += more
         if fallback.rank < best.rank:
             best = fallback
     return best.plan(task, iterations, time.perf_counter() - start)
 
 
+def _plan_sqp(
+    params: np.ndarray, layout: tuple[bool, bool], z0: np.ndarray
+) -> tuple[_Candidate, int] | None:
+    """The plan by the SQP when it can vouch for it, else None (IPOPT then plans).
+
+    The hard problem from z0; if it does not converge, the least-squares fallback from z0
+    and the hard problem again from the fallback's plan (near the solution when the target
+    is within reach). Vouched for: a converged hard solve that meets the target, or a
+    converged fallback with a hard solve that ended at a stationary point of its
+    infeasibility (status ``infeasible``: no nearby plan meets the target within the
+    limits), the SQP's counterpart of the reference's hard-then-fallback rule."""
+    hard, iterations = _solve_sqp(params, layout, z0, False)
+    if hard.success and hard.met:
+        return hard, iterations
+    fallback, more = _solve_sqp(params, layout, z0, True)
+    again, more_again = _solve_sqp(params, layout, fallback.z, False)
+    iterations += more + more_again
+    if again.success and again.met:
+        return again, iterations
+    out_of_reach = "infeasible" in (hard.status, again.status)
+    return (fallback, iterations) if fallback.success and out_of_reach else None
+
+
+def _sqp_problem(params: np.ndarray, layout: tuple[bool, bool]) -> PushProblem:
+    lower, upper = _bounds()
+    row_upper = np.array(_node_upper(*layout) * (STEPS + 1))
+    return PushProblem(
+        params, *layout, np.array(lower), np.array(upper), row_upper, FALLBACK_WEIGHT
+    )
+
+
+def _solve_sqp(
+    params: np.ndarray, layout: tuple[bool, bool], z0: np.ndarray, soft: bool
+) -> tuple[_Candidate, int]:
+    """The hard problem or (``soft``) its least-squares fallback by the Gauss-Newton SQP
+    (:mod:`controllers.templates.push_solver`)."""
+    problem = _sqp_problem(params, layout)
+    result = solve_sqp(problem, z0, soft)
+    problem.evaluate(result.z, False)
+    nodes = problem.nodes
+    candidate = _Candidate(
+        result.z, result.status, result.converged, problem.terminal, problem.rows,
+        nodes[:4], nodes[4:], params, problem.row_upper,
+    )  # fmt: skip
+    return candidate, result.iterations
+
+
+def _solve_ipopt(
+    params: np.ndarray, layout: tuple[bool, bool], z0: np.ndarray, soft: bool
+) -> tuple[_Candidate, int]:
+    """The hard problem or (``soft``) its least-squares fallback by IPOPT (the reference)."""
+    hard, fallback, nodes = _ipopt_solvers(*layout)
+    row_upper = np.array(_node_upper(*layout) * (STEPS + 1))
+    row_lower = [-math.inf] * row_upper.size
+    lower, upper = _bounds()
+    bounds = {"lbx": lower, "ubx": upper}
+    if soft:
+        solver = fallback
+        sol = solver(x0=z0, p=params, lbg=row_lower, ubg=list(row_upper), **bounds)
+    else:
+        solver = hard
+        rows = {"lbg": [0.0] * 3 + row_lower, "ubg": [0.0] * 3 + list(row_upper)}
+        sol = solver(x0=z0, p=params, **rows, **bounds)
+    stats = solver.stats()
+    z = np.asarray(sol["x"]).ravel()
+    terminal, rows_at, states, forces = (np.asarray(a) for a in nodes(z, params))
+    candidate = _Candidate(
+        z, str(stats["return_status"]), bool(stats["success"]), terminal.ravel(),
+        rows_at.ravel(), states, forces, params, row_upper,
+    )  # fmt: skip
+    return candidate, int(stats["iter_count"])
+
+
 class _Candidate:
-    """One IPOPT solution evaluated on the plan's nodes."""
+    """One solution evaluated on the plan's nodes: its terminal errors, limit rows, states
+    (rho, rhodot, psi, ell) and forces (f_x, f_z, tau_s, tau_h), (4, STEPS + 1) each."""
 
     def __init__(
-        self, z: np.ndarray, status: str, nodes, params: np.ndarray, row_upper: list[float]
+        self,
+        z: np.ndarray,
+        status: str,
+        success: bool,
+        terminal: np.ndarray,
+        rows: np.ndarray,
+        states: np.ndarray,
+        forces: np.ndarray,
+        params: np.ndarray,
+        row_upper: np.ndarray,
     ) -> None:
-        terminal, rows, states, forces = (np.asarray(a) for a in nodes(z, params))
-        self.z, self.status = z, status
+        self.z, self.status, self.success = z, status, success
         e0, edot0 = float(params[4]), float(params[5])
         duration = float(z[0])
         free = [float(q) for q in z[_PITCH_START:]]
         self.pitch_points = (e0, e0 + edot0 * duration / PITCH_DEGREE, *free, 0.0)
-        self.states, self.forces = states, forces  # (4, STEPS + 1) each
+        self.states, self.forces = states.copy(), forces.copy()
         self.residual = float(np.max(np.abs(terminal)))
-        self.violation = float(max(0.0, np.max(rows.ravel() - np.array(row_upper))))
+        self.violation = float(max(0.0, np.max(rows - row_upper)))
         self.met = self.residual < TARGET_TOL and self.violation <= FEASIBILITY_TOL
 
     @property
