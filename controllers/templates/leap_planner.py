@@ -758,11 +758,22 @@ def _plan_sqp(
 
 
 def _sqp_problem(params: np.ndarray, layout: tuple[bool, bool]) -> PushProblem:
+    """The SQP's problem for the row layout, its buffers made once per process and layout
+    (a plan's solves run one after the other; each candidate takes what it keeps)."""
+    problem = _sqp_buffers(*layout)
+    problem.params[:] = params
+    return problem
+
+
+@lru_cache(maxsize=4)
+def _sqp_buffers(speed_line: bool, frictionless: bool) -> PushProblem:
     lower, upper = _bounds()
-    row_upper = np.array(_node_upper(*layout) * (STEPS + 1))
+    row_upper = np.array(_node_upper(speed_line, frictionless) * (STEPS + 1))
+    params = np.zeros(len(_PARAMETERS))
     return PushProblem(
-        params, *layout, np.array(lower), np.array(upper), row_upper, FALLBACK_WEIGHT
-    )
+        params, speed_line, frictionless, np.array(lower), np.array(upper), row_upper,
+        FALLBACK_WEIGHT,
+    )  # fmt: skip
 
 
 def _solve_sqp(
