@@ -228,6 +228,34 @@ def _limit_rows(
 
 
 @njit
+def _rk4_step(
+    x: np.ndarray, dx: np.ndarray, prof: np.ndarray, duration: float, p: np.ndarray,
+    xs: np.ndarray, dxs: np.ndarray, ks: np.ndarray, dks: np.ndarray, tangents: bool,
+) -> None:  # fmt: skip
+    """One RK4 step of h = 1 / STEPS in s on x (and its tangent dx) in place, the profiles
+    at s, s + h/2, s + h in prof[0..2]; xs, dxs, ks, dks are work arrays."""
+    h = 1.0 / _STEPS
+    n = dx.shape[1]
+    for stage in range(4):  # RK4: k1 at x, k2, k3 at x + h/2 k, k4 at x + h k3
+        step = 0.0 if stage == 0 else (h if stage == 3 else 0.5 * h)
+        for i in range(4):
+            xs[i] = x[i] + step * ks[stage - 1, i] if stage else x[i]
+            if tangents:
+                for j in range(n):
+                    prev = dks[stage - 1, i, j] if stage else 0.0
+                    dxs[i, j] = dx[i, j] + step * prev
+        at = 0 if stage == 0 else (2 if stage == 3 else 1)
+        _rhs(xs, dxs, prof[at], duration, p, ks[stage], dks[stage], tangents)
+    for i in range(4):
+        x[i] += (h / 6.0) * (ks[0, i] + 2.0 * ks[1, i] + 2.0 * ks[2, i] + ks[3, i])
+        if tangents:
+            for j in range(n):
+                dx[i, j] += (h / 6.0) * (
+                    dks[0, i, j] + 2.0 * dks[1, i, j] + 2.0 * dks[2, i, j] + dks[3, i, j]
+                )
+
+
+@njit
 def push_rollout(
     z: np.ndarray,
     p: np.ndarray,
@@ -293,23 +321,7 @@ def push_rollout(
             break
         _profiles(basis, 2 * k + 1, z, p, prof[1])
         _profiles(basis, 2 * k + 2, z, p, prof[2])
-        for stage in range(4):  # RK4: k1 at x, k2, k3 at x + h/2 k, k4 at x + h k3
-            step = 0.0 if stage == 0 else (h if stage == 3 else 0.5 * h)
-            for i in range(4):
-                xs[i] = x[i] + step * ks[stage - 1, i] if stage else x[i]
-                if tangents:
-                    for j in range(n):
-                        prev = dks[stage - 1, i, j] if stage else 0.0
-                        dxs[i, j] = dx[i, j] + step * prev
-            at = 0 if stage == 0 else (2 if stage == 3 else 1)
-            _rhs(xs, dxs, prof[at], duration, p, ks[stage], dks[stage], tangents)
-        for i in range(4):
-            x[i] += (h / 6.0) * (ks[0, i] + 2.0 * ks[1, i] + 2.0 * ks[2, i] + ks[3, i])
-            if tangents:
-                for j in range(n):
-                    dx[i, j] += (h / 6.0) * (
-                        dks[0, i, j] + 2.0 * dks[1, i, j] + 2.0 * dks[2, i, j] + dks[3, i, j]
-                    )
+        _rk4_step(x, dx, prof, duration, p, xs, dxs, ks, dks, tangents)
         prof[0, :, :] = prof[2]
     # the terminal velocity with edot(1) = -5 q_4 / T
     kappa = p[7]
