@@ -156,8 +156,10 @@ class PushProblem:
         self.weight = fallback_weight
         n, n_rows = N_VARIABLES, self.row_upper.size
         n_nodes = n_rows // node_rows(speed_line, frictionless)
-        self.terminal, self.dterminal = np.empty(3), np.empty((3, n))
-        self.rows, self.drows = np.empty(n_rows), np.empty((n_rows, n))
+        # (c, g) and (C, G) stacked: the hard problem's QP rows are these buffers as they are
+        self.values, self.jacobian = np.empty(3 + n_rows), np.empty((3 + n_rows, n))
+        self.terminal, self.dterminal = self.values[:3], self.jacobian[:3]
+        self.rows, self.drows = self.values[3:], self.jacobian[3:]
         self.residuals, self.dresiduals = np.empty(2 * n_nodes), np.empty((2 * n_nodes, n))
         self.nodes = np.empty((8, n_nodes))
         self._rollout = (
@@ -240,30 +242,32 @@ def _qp(
     terminal, rows = (problem.terminal, problem.rows) if shift is None else shift
     room = problem.row_upper - rows
     n_terminal = 0 if soft else 3
-    violated = np.flatnonzero(room < 0.0) if nu > 0 else np.zeros(0, dtype=int)
-    n_slack = 2 * n_terminal + violated.size if nu > 0 else 0
-    size = n + n_slack
-    big = np.zeros((size, size))
-    big[:n, :n] = hessian
-    diagonal = np.arange(n, size)
-    big[diagonal, diagonal] = SLACK_CURVATURE * float(np.max(np.diag(hessian)))
-    cost = np.concatenate([grad, np.full(n_slack, nu)])
-    a = np.zeros((n_terminal + rows.size, size))
-    a[:n_terminal, :n] = problem.dterminal[:n_terminal]
-    a[n_terminal:, :n] = problem.drows
-    if n_slack:
+    jacobian = problem.drows if soft else problem.jacobian
+    upper = [problem.upper - z, -terminal[:n_terminal], room]
+    lower = [problem.lower - z, -terminal[:n_terminal], np.full(rows.size, -_INF)]
+    if nu > 0:  # slacks s+, s- of the terminal conditions, t of the violated rows
+        violated = np.flatnonzero(room < 0.0)
+        n_slack = 2 * n_terminal + violated.size
+        size = n + n_slack
+        big = np.zeros((size, size))
+        big[:n, :n] = hessian
+        diagonal = np.arange(n, size)
+        big[diagonal, diagonal] = SLACK_CURVATURE * float(np.max(np.diag(hessian)))
+        hessian, grad = big, np.concatenate([grad, np.full(n_slack, nu)])
+        a = np.zeros((jacobian.shape[0], size))
+        a[:, :n] = jacobian
         a[:n_terminal, n : n + n_terminal] = -np.eye(n_terminal)
         a[:n_terminal, n + n_terminal : n + 2 * n_terminal] = np.eye(n_terminal)
         a[n_terminal + violated, n + 2 * n_terminal + np.arange(violated.size)] = -1.0
-    upper = np.concatenate(
-        [problem.upper - z, np.full(n_slack, _INF), -terminal[:n_terminal], room]
-    )
-    lower = np.concatenate(
-        [problem.lower - z, np.zeros(n_slack), -terminal[:n_terminal], np.full(rows.size, -_INF)]
-    )
-    sense = np.zeros(upper.size, dtype=np.int32)
+        jacobian = a
+        upper.insert(1, np.full(n_slack, _INF))
+        lower.insert(1, np.zeros(n_slack))
+    size = jacobian.shape[1]
+    sense = np.zeros(size + jacobian.shape[0], dtype=np.int32)
     sense[size : size + n_terminal] = _EQUALITY
-    x, _, flag, info = daqp.solve(big, cost, a, upper, lower, sense)
+    x, _, flag, info = daqp.solve(
+        hessian, grad, jacobian, np.concatenate(upper), np.concatenate(lower), sense
+    )
     if flag < 1:
         return None
     lam = np.asarray(info["lam"])
