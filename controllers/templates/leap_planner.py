@@ -46,12 +46,13 @@ variables, 3 + 7 x 21 constraint rows.
 
 Two solvers (:data:`PLANNERS`, the default :data:`PLANNER`): ``sqp``, the Gauss-Newton SQP
 of :mod:`controllers.templates.push_solver` on the compiled rollout and its exact
-derivatives (:mod:`controllers.templates.push_kernel`), ~12 QP iterations and ~2.5 ms on
-the Fig. 4 touchdown (shared machine, tests/test_push_solver.py checks its plans are
-IPOPT's), and ``ipopt``, IPOPT on the CasADi problem (the reference; ~15 iterations,
-~17 ms; an unreachable target ~50 iterations in both solves; the problem is built once
-per process, ~1 s). Where the SQP cannot vouch for its answer (:func:`_plan_sqp`) IPOPT
-plans, so either solver's plan is a KKT point of the same problem.
+derivatives (:mod:`controllers.templates.push_kernel`), and ``ipopt``, IPOPT on the CasADi
+problem (the reference; built once per process, ~1 s); tests/test_push_solver.py checks
+the SQP's plans are IPOPT's. On the Fig. 4 touchdown the SQP takes 12 QP iterations and
+~2.3 ms, IPOPT ~15 iterations and ~16 ms; with the target out of reach (half the actuator
+peaks) ~20 iterations and ~8 ms against ~80 and ~96 ms (both solves). Where the SQP
+cannot vouch for its answer (:func:`_plan_sqp`) IPOPT plans, so either solver's plan is a
+KKT point of the same problem.
 """
 
 from __future__ import annotations
