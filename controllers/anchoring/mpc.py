@@ -114,6 +114,7 @@ from controllers.anchoring.mpc_reference import CVXPY, solve_reference
 from controllers.anchoring.mpc_riccati import (
     RICCATI,
     RiccatiPlanner,
+    StageBuilder,
     problem_size,
     stage_problem,
 )
@@ -147,6 +148,7 @@ from controllers.tolerances import (
     REPLAN_DUE_RTOL,
 )
 from plants import FloatingTorsoModel, HybridState
+from plants.kernels import compiled
 
 __all__ = [
     "GEOMETRY_STRIDE",
@@ -348,8 +350,9 @@ class MPCOptions:
 
 class _Plan(NamedTuple):
     """One re-plan's outcome: forces (N, 2) [N], status, iterations, build and solve times
-    [s], problem size, the QP path taken, a solver error message ('' if none) and the
-    path's own diagnostics (the fast path's operation counts)."""
+    [s], problem size, the QP path taken, a solver error message ('' if none), the
+    path's own diagnostics (the fast path's operation counts) and the states the plan
+    predicts (N + 1, 6) when the solver has them (the fast path's), else None."""
 
     forces: np.ndarray
     status: Status
@@ -360,6 +363,7 @@ class _Plan(NamedTuple):
     path: str
     error: str = ""
     extras: dict[str, float] | None = None
+    states: np.ndarray | None = None
 
 
 class _Stages(NamedTuple):
@@ -504,6 +508,7 @@ class MPCBackend(AnchoringBackend):
         self.cone_rows = np.kron(np.eye(k), [[-1.0, -self.mu], [1.0, -self.mu]])  # T
         self.plan: np.ndarray | None = None  # (N, 2k) toe forces v (less the drift)
         self.drift = np.zeros((self.N, self.nf))  # the stored plan's d_k
+        self.no_plan_drift = self.drift  # d_k = 0 of every fast-path plan (never written)
         self.predicted: np.ndarray | None = None  # (N + 1, 6) states the plan predicts
         self.t_plan = -math.inf
         self.t_start: float | None = None  # the stance's first re-plan [s]
@@ -513,6 +518,18 @@ class MPCBackend(AnchoringBackend):
         self.box: DaqpBoxSolver | None = None
         self.projectors: dict[int, DaqpSolver] = {}  # per leg
         self.riccati: RiccatiPlanner | None = None  # the fast path's warm start
+        # the fast path's compiled stage assembly (the Python one is its reference, and runs
+        # with the compiled paths off or a leg kinematics without a kernel)
+        self.builder: StageBuilder | None = None
+        legs_table = self.model.kernel_legs
+        if self.fast_path and compiled() and legs_table is not None:
+            mu = self.mu if self.friction else None
+            body = (*self.params, self.dt)
+            self.builder = StageBuilder(self.N, body, mu, legs_table, self.limits, self.knots)
+            self.stage_weights = {
+                mode: np.concatenate((np.diag(q), np.diag(r)[: self.nf]))
+                for mode, (q, r) in self.weights.items()
+            }
         self.size: ProblemSize | None = None
         self.sizes: dict[str, ProblemSize] = {}
 
@@ -812,13 +829,35 @@ class MPCBackend(AnchoringBackend):
         self, start: float, t: float, lin, y0, ref, q, r, u_ref, stages: _Stages
     ) -> _Plan:
         """The stage-structured fast path (:mod:`controllers.anchoring.mpc_riccati`) of a
-        stance it takes (``fast_path``: no drift, no equality row)."""
-        if self.riccati is None:
-            self.riccati = RiccatiPlanner(self.options.max_iter)
+        stance it takes (``fast_path``: no drift, no equality row), its stage problem
+        assembled in Python (the compiled :meth:`_plan_built`'s reference)."""
         mu = self.mu if self.friction else None
         qp = stage_problem(lin, y0, ref, q, r, mu, stages.rows, u_ref, self.k)
+        return self._solve_stages(start, t, qp, check=True)
+
+    def _plan_built(
+        self, start: float, t: float, y0: np.ndarray, ups0: np.ndarray, toes, ref, mode: str
+    ) -> _Plan | None:
+        """The fast path with its stage problem assembled by the compiled
+        :class:`~controllers.anchoring.mpc_riccati.StageBuilder`; None when the builder
+        declines (a singular leg at a knot, a non-nilpotent model): the Python assembly
+        then runs (and raises the exact error)."""
+        assert self.builder is not None
+        pred = self.predicted
+        shift = max(0, round((t - self.t_plan) / self.dt)) if pred is not None else -1
+        rollout = self.options.reference == "rollout"
+        weights = self.stage_weights[mode]
+        if self.builder.build(y0, ups0, toes, ref, weights, rollout, pred, shift):
+            return None
+        return self._solve_stages(start, t, self.builder.qp, check=False)
+
+    def _solve_stages(self, start: float, t: float, qp, check: bool) -> _Plan:
+        """Solve a stage problem with the warm-started planner; a failure (or an exception,
+        as in :meth:`_plan_condensed`) falls back and starts cold next time."""
+        if self.riccati is None:
+            self.riccati = RiccatiPlanner(self.options.max_iter)
         try:
-            res = self.riccati.plan(t, self.dt, qp)
+            res = self.riccati.plan(t, self.dt, qp, check)
         except Exception as err:  # as _plan_condensed: fall back, start cold next time
             self.riccati = None
             reason = " ".join(f"{type(err).__name__}: {err}".split())
@@ -830,7 +869,7 @@ class MPCBackend(AnchoringBackend):
         extras = {"riccati_passes": float(sol.eqp_solves), "riccati_flops": float(sol.flops)}
         return _Plan(
             sol.u, sol.status, sol.iterations, build, res.solve_time_s, res.size, "riccati",
-            sol.error, extras,
+            sol.error, extras, sol.y,
         )  # fmt: skip
 
     def _store(
@@ -844,7 +883,8 @@ class MPCBackend(AnchoringBackend):
             if len(self._plans) < MAX_KEPT_PLANS:  # predicted on request, not here
                 self._plans.append((t, lin, y0, plan.forces, drift))
             if self.limited.size or self.passive:  # the next re-plan's stage geometry
-                self.predicted = predict(lin, y0, plan.forces + drift)
+                states = plan.states
+                self.predicted = predict(lin, y0, plan.forces + drift) if states is None else states
             self.t_plan = t
             return ""
         fallback = "previous plan" if self.plan is not None else "zero toe force"
@@ -884,26 +924,36 @@ class MPCBackend(AnchoringBackend):
         y0 = np.concatenate((state.x, state.xdot))
         toes = state.toes[self.legs]
         previous = self.plan if self.options.relinearize_upsilon else None
-        ups0 = previous[0] + self.drift[0] if previous is not None else np.zeros(self.nf)
-        lin = discretize(linearize(y0, ups0, toes, self.params), self.dt)
+        ups0 = previous[0] + self.drift[0] if previous is not None else self.no_drift
         mode = command.mode if command.mode in self.weights else "push"
         q, r = self.weights[mode]
         if self.t_start is None:
             self.t_start = t
         self._rotation = round((t - self.t_start) / self.dt) % self.N  # absolute stage order
         ref = self._reference(command, y0)
-        stages = self._stage_data(t, y0, toes)
-        u_ref = self._reference_forces(ref, toes, stages.drift)
-        if self.options.solver == CVXPY.name:
-            plan = self._plan_reference(start, lin, y0, ref, q, r, u_ref, stages)
-        elif self.fast_path:
-            plan = self._plan_riccati(start, t, lin, y0, ref, q, r, u_ref, stages)
+        built = None
+        if self.builder is not None:
+            built = self._plan_built(start, t, y0, ups0, toes, ref, mode)
+        if built is not None:
+            plan, stages = built, _Stages(None, self.no_plan_drift)
+            qp = self.builder.qp  # type: ignore[union-attr]
+            lin = LinearModel(qp.A.copy(), np.column_stack((qp.B, qp.c)))
         else:
-            plan = self._plan_condensed(start, lin, y0, ref, q, r, u_ref, mode, stages)
+            lin = discretize(linearize(y0, ups0, toes, self.params), self.dt)
+            stages = self._stage_data(t, y0, toes)
+            u_ref = self._reference_forces(ref, toes, stages.drift)
+            if self.options.solver == CVXPY.name:
+                plan = self._plan_reference(start, lin, y0, ref, q, r, u_ref, stages)
+            elif self.fast_path:
+                plan = self._plan_riccati(start, t, lin, y0, ref, q, r, u_ref, stages)
+            else:
+                plan = self._plan_condensed(start, lin, y0, ref, q, r, u_ref, mode, stages)
         fallback = self._store(t, plan, lin, y0, stages.drift)
         self.size = plan.size
         fric, lim = (math.nan, math.nan)
-        if not fallback:
+        if not fallback and built is not None:
+            fric, lim = self.builder.counts(plan.forces)  # type: ignore[union-attr]
+        elif not fallback:
             fric, lim = self._active_rows(plan.forces, stages)
         return ControlResult(
             tau=np.zeros(0),

@@ -190,30 +190,34 @@ class RiccatiActiveSet:
         self.shape: tuple[int, ...] = ()
         self.active = np.zeros((0, 0), dtype=np.bool_)
         self.previous = np.zeros((0, 0))
+        self.flop_table: dict[tuple[int, int, int], np.ndarray] = {}
 
-    def _prepare(self, qp: StageQP, shift: int) -> np.ndarray:
-        """The warm working set and the previous solution shifted by ``shift`` stages (the
-        new tail stages repeat the last stage's rows and input); an empty set and no start
-        (NaN) when the size changed or nothing overlaps."""
+    def _reserve(self, qp: StageQP) -> int:
+        """The warm-start shift to use: -1 (cold, with a fresh workspace, an empty working
+        set and no previous solution) when the problem's size changed."""
         nh, nc, m = qp.G.shape
         shape = (nh, nc, m, qp.A.shape[0])
-        start = np.full((nh, m), np.nan)
-        if shape != self.shape:
-            self.shape, self.work = shape, Workspace.of(qp).arrays
-            self.active = np.zeros((nh, nc), dtype=np.bool_)
-            self.previous = start.copy()
-            return start
-        keep = max(0, nh - shift)
-        active = np.zeros((nh, nc), dtype=np.bool_)
-        if 0 <= shift < nh:  # the new tail repeats the last stage (a push stays on its rows)
-            active[:keep] = self.active[shift:]
-            active[keep:] = self.active[-1]
-            start[:keep] = self.previous[shift:]
-            start[keep:] = self.previous[-1]
-        self.active = active
-        return start
+        if shape == self.shape:
+            return 0
+        self.shape, self.work = shape, Workspace.of(qp).arrays
+        self.active = np.zeros((nh, nc), dtype=np.bool_)
+        self.previous = np.full((nh, m), np.nan)
+        self.stats = np.zeros(2 + m + 1, dtype=np.int64)
+        return -1
 
-    def solve(self, qp: StageQP, anchor: np.ndarray, shift: int) -> StageQPSolution:
+    def _flops(self, qp: StageQP, stats: np.ndarray) -> int:
+        """Floating-point operations of a solve from its tallies (:class:`StageQPSolution`)."""
+        nh, nc, m = qp.G.shape
+        n = len(qp.y0)
+        key = (n, m, int(np.count_nonzero(qp.A)))
+        table = self.flop_table.get(key)
+        if table is None:
+            table = self.flop_table[key] = np.array([stage_flops(n, m, f, key[2]) for f in range(m + 1)])
+        return int(stats[2:] @ table) + 4 * m * nh * nc * int(stats[1])
+
+    def solve(
+        self, qp: StageQP, anchor: np.ndarray, shift: int, check: bool = True
+    ) -> StageQPSolution:
         """Solve ``qp``, warm-started from the previous solve ``shift`` stages earlier.
 
         Parameters
@@ -224,36 +228,38 @@ class RiccatiActiveSet:
             An input per stage known to meet its rows (the feasible start of step 3).
         shift : int
             Stages between the previous solve's first stage and this one's (>= N or < 0:
-            no warm start).
+            no warm start; the working set and solution are shifted by it, the new tail
+            stages repeating the last stage's rows and input, a push staying on its rows).
+        check : bool
+            Check the shapes and dtypes (:func:`~controllers.solvers.riccati.check_shapes`);
+            False for a caller whose arrays were checked once (a problem filled in place).
         """
         begin = time.perf_counter()
-        check_shapes(qp, anchor=anchor)
-        start = self._prepare(qp, shift)
+        if check:
+            check_shapes(qp, anchor=anchor)
+        if self._reserve(qp) < 0:
+            shift = -1
         nh, nc, m = qp.G.shape
         limit = self.max_iter or default_iteration_limit(nh, m)
         u = np.empty((nh, m))
         y = np.empty((nh + 1, len(qp.y0)))
-        nu = np.zeros((nh, nc))
-        stats = np.zeros(2 + m + 1, dtype=np.int64)
-        code = active_set_kernel(*qp, self.active, start, anchor, limit, self.work, u, y, nu, stats)
+        nu = np.empty((nh, nc))
+        stats = self.stats
+        code = active_set_kernel(
+            *qp, self.active, self.previous, shift, anchor, limit, self.work, u, y, nu, stats
+        )
         status = STATUS[code]
-        if status is Status.OK:
-            self.previous = u.copy()
-        else:
+        if status is not Status.OK:
             self.shape = ()  # start cold next time
             u[:] = np.nan
-        n = len(qp.y0)
-        nnz_a = int(np.count_nonzero(qp.A))
-        flops = sum(c * stage_flops(n, m, free, nnz_a) for free, c in enumerate(stats[2:].tolist()))
-        flops += 4 * m * nh * nc * int(stats[1])
         return StageQPSolution(
             u,
             y,
             status,
             int(stats[0]),
             int(stats[1]),
-            int(self.active.sum()),
-            flops,
+            int(np.count_nonzero(self.active)),
+            self._flops(qp, stats),
             time.perf_counter() - begin,
             REASONS.get(code, ""),
         )
@@ -368,34 +374,30 @@ def _count(counts, stats, top):
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def active_set_kernel(
-    a, b, c, qs, qt, rw, q, r, y0, g, h, active, start, anchor, limit, work, u, y, nu, stats
-):
-    """The method of the module docstring; writes the solution into u, y (and the final
-    multipliers into nu), the working set into ``active``, and [iterations, EQP passes,
-    stages by free inputs 0..m] into ``stats``; returns a code (0: optimal)."""
-    nh, nc, m = g.shape
-    counts = work[7]
-    code = eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, nh - 1)
-    if code != EQP_OK:
-        return code
-    _count(counts, stats, nh - 1)
-    for _ in range(GUESS_SWEEPS):  # step 2: primal-dual working-set guesses
-        top = _guess(g, h, active, work, u, nu)
-        if top == -1:
-            return EQP_OK
-        if top == -2:
-            break
-        if stats[0] >= limit:
-            return AS_ITERATION_LIMIT
-        stats[0] += 1
-        code = eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
-        if code != EQP_OK:
-            return code
-        _count(counts, stats, top)
-    x = u.copy()
-    top = -1  # highest stage whose working rows changed since the last pass
-    for k in range(nh):
+def _warm_start(active, previous, shift):
+    """Shift the previous working set and solution by ``shift`` stages in place (the new
+    tail repeats the last stage); no warm start (empty set, no solution: NaN) when shift < 0
+    or >= N."""
+    nh, nc = active.shape
+    if not 0 <= shift < nh:
+        active[:] = False
+        previous[:] = np.nan
+        return
+    for k in range(nh - shift):
+        active[k] = active[k + shift]
+        previous[k] = previous[k + shift]
+    for k in range(nh - shift, nh):
+        active[k] = active[nh - 1]
+        previous[k] = previous[nh - 1]
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _feasible_start(g, h, u, x, start, anchor, active, work):
+    """Step 3 into x; returns the highest stage whose working rows changed (-1: none), or
+    -2 when a stage's anchor violates its rows."""
+    top = -1
+    for k in range(u.shape[0]):
+        x[k] = u[k]
         if not _stage_feasible(g, h, k, u[k], PRIMAL_TOL):
             top = k
             if np.isfinite(start[k, 0]) and _stage_feasible(g, h, k, start[k], PRIMAL_TOL):
@@ -403,8 +405,73 @@ def active_set_kernel(
             elif _stage_feasible(g, h, k, anchor[k], PRIMAL_TOL):
                 base = anchor[k]
             else:
-                return AS_ANCHOR_INFEASIBLE
+                return -2
             x[k, :] = _start_stage(g, h, k, u[k], base, active, work, PRIMAL_TOL)
+    return top
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _primal_step(g, h, active, u, x, nu):
+    """Step 4 after an EQP solve (u, nu): the ratio test from x toward u, x moved. Returns
+    (stage, row, add): the blocking row to add (add True), the row with the most negative
+    multiplier to drop (add False), or stage -1 at the optimum."""
+    nh, nc, m = g.shape
+    alpha, bk, bi = 1.0, -1, -1
+    for k in range(nh):  # ratio test over the rows outside W
+        pn = 0.0
+        for j in range(m):
+            pn = max(pn, abs(u[k, j] - x[k, j]))
+        if pn == 0.0:
+            continue
+        for i in range(nc):
+            if active[k, i]:
+                continue
+            gp, gx, gn = 0.0, 0.0, 0.0
+            for j in range(m):
+                gp += g[k, i, j] * (u[k, j] - x[k, j])
+                gx += g[k, i, j] * x[k, j]
+                gn += abs(g[k, i, j])
+            if gp > PIVOT_RTOL * gn * pn:
+                step = max(0.0, h[k, i] - gx) / gp
+                if step < alpha:
+                    alpha, bk, bi = step, k, i
+    if bk >= 0:
+        for k in range(nh):
+            for j in range(m):
+                x[k, j] += alpha * (u[k, j] - x[k, j])
+        return bk, bi, True
+    for k in range(nh):
+        for j in range(m):
+            x[k, j] = u[k, j]
+    worst, wk, wi, big = 0.0, -1, -1, 0.0
+    for k in range(nh):
+        for i in range(nc):
+            if active[k, i]:
+                big = max(big, abs(nu[k, i]))
+                if nu[k, i] < worst:
+                    worst, wk, wi = nu[k, i], k, i
+    if wk < 0 or worst >= -DUAL_RTOL * (1.0 + big):
+        return -1, -1, False
+    return wk, wi, False
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def active_set_kernel(
+    a, b, c, qs, qt, rw, q, r, y0, g, h, active, previous, shift, anchor, limit, work, u, y,
+    nu, stats
+):  # fmt: skip
+    """The method of the module docstring, warm-started from ``active`` and ``previous``
+    (the last solve's working set and solution, shifted here by ``shift`` stages,
+    :func:`_warm_start`); writes the solution into u, y (and the final multipliers into
+    nu), the working set into ``active``, the solution into ``previous`` when optimal, and
+    [iterations, EQP passes, stages by free inputs 0..m] into ``stats``; returns a code
+    (0: optimal). One EQP call site (the kernel is compiled once into this function)."""
+    nh, nc, m = g.shape
+    counts = work[7]
+    stats[:] = 0
+    _warm_start(active, previous, shift)
+    x = np.empty((0, m))
+    top, sweeps, primal = nh - 1, 0, False
     while True:
         if top >= 0:  # u: the EQP solution of the working set
             code = eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
@@ -412,48 +479,26 @@ def active_set_kernel(
                 return code
             _count(counts, stats, top)
             top = -1
-        alpha, bk, bi = 1.0, -1, -1
-        for k in range(nh):  # ratio test over the rows outside W
-            pn = 0.0
-            for j in range(m):
-                pn = max(pn, abs(u[k, j] - x[k, j]))
-            if pn == 0.0:
+        if not primal:
+            if sweeps < GUESS_SWEEPS:  # the check of step 1, then the guesses of step 2
+                top = _guess(g, h, active, work, u, nu)
+                if top == -1:
+                    break
+            if top < 0:  # guesses stuck or spent: the feasible start of step 3
+                primal, x = True, np.empty((nh, m))
+                top = _feasible_start(g, h, u, x, previous, anchor, active, work)
+                if top == -2:
+                    return AS_ANCHOR_INFEASIBLE
                 continue
-            for i in range(nc):
-                if active[k, i]:
-                    continue
-                gp, gx, gn = 0.0, 0.0, 0.0
-                for j in range(m):
-                    gp += g[k, i, j] * (u[k, j] - x[k, j])
-                    gx += g[k, i, j] * x[k, j]
-                    gn += abs(g[k, i, j])
-                if gp > PIVOT_RTOL * gn * pn:
-                    step = max(0.0, h[k, i] - gx) / gp
-                    if step < alpha:
-                        alpha, bk, bi = step, k, i
-        if bk >= 0:
-            for k in range(nh):
-                for j in range(m):
-                    x[k, j] += alpha * (u[k, j] - x[k, j])
+            sweeps += 1
         else:
-            for k in range(nh):
-                for j in range(m):
-                    x[k, j] = u[k, j]
-            worst, wk, wi, big = 0.0, -1, -1, 0.0
-            for k in range(nh):
-                for i in range(nc):
-                    if active[k, i]:
-                        big = max(big, abs(nu[k, i]))
-                        if nu[k, i] < worst:
-                            worst, wk, wi = nu[k, i], k, i
-            if wk < 0 or worst >= -DUAL_RTOL * (1.0 + big):
-                return EQP_OK
+            bk, bi, add = _primal_step(g, h, active, u, x, nu)
+            if bk < 0:
+                break
+            active[bk, bi] = add
+            top = bk
         if stats[0] >= limit:
             return AS_ITERATION_LIMIT
         stats[0] += 1
-        if bk >= 0:
-            active[bk, bi] = True
-            top = bk
-        else:
-            active[wk, wi] = False
-            top = wk
+    previous[:] = u
+    return EQP_OK
