@@ -180,6 +180,76 @@ def test_compiled_and_reference_recursions_agree(recorded):
             assert np.abs(rows).max(initial=0.0) <= RTOL_ROUNDOFF * np.abs(qp.h).max()
 
 
+# ------------------------------------------------------------------ compiled stage assembly
+@pytest.mark.parametrize(
+    ("scenario", "variant", "options"),
+    [
+        ("monoped_leap", "paper", {}),
+        ("monoped_leap", "improved", {"relinearize_upsilon": True}),
+        ("monoped_leap", "paper", {"reference": "constant"}),
+        ("monoped_leap", "improved", {"friction": False}),
+        ("biped_leap", "unlevel", {}),
+    ],
+    ids=["limits", "Upsilon0!=0", "constant", "no-friction", "two-toes"],
+)
+def test_compiled_stage_assembly_equals_the_python_one(monkeypatch, scenario, variant, options):
+    """At every closed-loop re-plan the compiled StageBuilder's problem (linearization,
+    ZOH, cost terms, friction and effort rows on the predicted geometry) equals the Python
+    assembly's (the backend's linearize, discretize, _stage_data, _reference_forces and
+    stage_problem) to round-off, and its active-row counts equal _active_rows's: one toe
+    and two, a nonzero linearization force, the constant target, no friction rows."""
+    from controllers.anchoring.mpc_model import discretize, linearize
+
+    checked = []
+    built = MPCBackend._plan_built
+
+    def compare(self, start, t, y0, ups0, toes, ref, mode):
+        pred = self.predicted  # the Python geometry reads it as the builder does
+        plan = built(self, start, t, y0, ups0, toes, ref, mode)
+        self.predicted, prediction = pred, self.predicted
+        lin = discretize(linearize(y0, ups0, toes, self.params), self.dt)
+        stages = self._stage_data(t, y0, toes)
+        u_ref = self._reference_forces(ref, toes, stages.drift)
+        q, r = self.weights[mode]
+        mu = self.mu if self.friction else None
+        qp = stage_problem(lin, y0, ref, q, r, mu, stages.rows, u_ref, self.k)
+        for name, got, want in zip(qp._fields, self.builder.qp, qp):
+            assert got.shape == want.shape, name
+            scale = max(np.abs(want).max(), 1.0)
+            assert np.abs(got - want).max() <= RTOL_ROUNDOFF * scale, (name, t)
+        if plan is not None and plan.status is Status.OK:
+            assert self.builder.counts(plan.forces) == self._active_rows(plan.forces, stages)
+        self.predicted = prediction
+        checked.append(t)
+        return plan
+
+    monkeypatch.setattr(MPCBackend, "_plan_built", compare)
+    solver = {"solver": "riccati"}
+    get_scenario(scenario).run(backend="mpc", variant=variant, backend_options=options | solver)
+    assert len(checked) >= 3
+
+
+def test_python_assembly_plans_like_the_compiled_one():
+    """With the compiled paths off the fast path assembles its stage problem in Python (the
+    reference) and plans the binding hard push as with them on, to round-off."""
+    from plants.kernels import use_compiled
+
+    model, state, _ = standard_case("CFA")
+    command = TemplateCommand("push", -0.6, "CFA", reference=TemplateReference(np.array(HARD_PUSH)))
+    plans = {}
+    for flag in (True, False):
+        previous = use_compiled(flag)
+        try:
+            b = make_backend("mpc", solver="riccati")
+            b.reset(model, standard_task(state.stance_legs))
+            assert (b.builder is not None) is flag
+            assert b.replan(0.0, state, command).status is Status.OK
+        finally:
+            use_compiled(previous)
+        plans[flag] = b.plan.copy()
+    assert rel_err(plans[True], plans[False]) <= RTOL_ROUNDOFF
+
+
 # ------------------------------------------------------------------ hand-checkable LQ
 def _double_integrator(n_stages: int, terminal: np.ndarray, rows: int = 0) -> StageQP:
     """x_{k+1} = [[1, dt], [0, 1]] x + [dt^2 / 2, dt] u, Q = I, R = 1, no drift."""
@@ -220,14 +290,14 @@ def test_dare_terminal_weight_gives_the_lqr_law(solve):
 
 def test_an_unconstrained_solve_is_one_full_pass_and_its_flop_count():
     """No rows: the check of step 1 is the optimum, one Riccati pass over all N stages,
-    with N stage_flops(n, m, m, nnz(A)) operations (the double integrator's A has 3
-    nonzeros), and the plan is the reference recursion's."""
+    with N stage_flops(n, m, m, nnz(A - I)) operations (the double integrator's A - I has
+    one nonzero, dt), and the plan is the reference recursion's."""
     from controllers.solvers.riccati import stage_flops
 
     qp = _double_integrator(40, np.eye(2))
     res = RiccatiActiveSet().solve(qp, np.zeros((40, 1)), -1)
     assert res.status is Status.OK and (res.iterations, res.eqp_solves) == (0, 1)
-    assert res.flops == 40 * stage_flops(2, 1, 1, 3)
+    assert res.flops == 40 * stage_flops(2, 1, 1, 1)
     ref = eqp_reference(qp, np.zeros((40, 0), dtype=bool))
     assert rel_err(res.u, ref.u) <= RTOL_ROUNDOFF
 
@@ -446,12 +516,12 @@ def test_an_exception_in_the_fast_path_falls_back(monkeypatch):
     real = Solver.solve
     calls = {"n": 0}
 
-    def solve(self, qp, anchor, shift):
+    def solve(self, qp, anchor, shift, check=True):
         if qp.G.shape[0] > 2:  # not the kernels' warm-up problem
             calls["n"] += 1
             if calls["n"] % 2 == 0:
                 raise MemoryError("no room for the workspace")
-        return real(self, qp, anchor, shift)
+        return real(self, qp, anchor, shift, check)
 
     monkeypatch.setattr(Solver, "solve", solve)
     run = get_scenario("monoped_leap").run(backend="mpc", solver="riccati", variant="paper")

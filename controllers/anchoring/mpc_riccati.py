@@ -179,24 +179,30 @@ def _linear_model(y0, ups0, toes, body, qp):
         for j in range(nb - 1):
             t -= b_c[i, j] * ups0[j]
         b_c[i, nb - 1] = t
-    a_d = np.eye(6)
-    s_d = np.eye(6) * dt
-    term, nxt = np.eye(6), np.empty((6, 6))
+    a_d, s_d = np.zeros((6, 6)), np.zeros((6, 6))
+    term, nxt = np.zeros((6, 6)), np.empty((6, 6))
+    for i in range(6):  # (element loops: array expressions compile helper kernels)
+        a_d[i, i], s_d[i, i], term[i, i] = 1.0, dt, 1.0
     nilpotent, fact = False, 1.0
     for p in range(1, 7):
+        nonzero = False
         for i in range(6):  # term <- term A_c
             for j in range(6):
                 t = 0.0
                 for o in range(6):
                     t += term[i, o] * a_c[o, j]
                 nxt[i, j] = t
+                nonzero = nonzero or t != 0.0
         term, nxt = nxt, term
-        if not np.any(term):
+        if not nonzero:
             nilpotent = True
             break
         fact *= p
-        a_d += term * (dt**p / fact)
-        s_d += term * (dt ** (p + 1) / (fact * (p + 1)))
+        wa, ws = dt**p / fact, dt ** (p + 1) / (fact * (p + 1))
+        for i in range(6):
+            for j in range(6):
+                a_d[i, j] += term[i, j] * wa
+                s_d[i, j] += term[i, j] * ws
     if not nilpotent:
         return False
     for i in range(6):  # B_d = (sum A^i dt^(i+1) / (i+1)!) B_c
@@ -218,14 +224,14 @@ def _reference_force(ref, s, toes, body, out, scratch):
     """u*_s of the rollout reference into ``out`` (2k): the backend's
     ``_reference_forces`` at stage s (the total -m_b (a*_s + g e_z), on two toes its
     minimum-norm pitch-neutral split, Prop. 2), by the 3 x 3 Cholesky of the split's Gram
-    matrix (``scratch`` (2, 3, 4))."""
+    matrix (``scratch`` (3, 3, 4), zeros at first)."""
     mass, gravity, dt = body[0], body[2], body[3]
     tx = -mass * ((ref[s + 1, 3] - ref[s, 3]) / dt + 0.0)
     tz = -mass * ((ref[s + 1, 4] - ref[s, 4]) / dt + gravity)
     if toes.shape[0] == 1:
         out[0], out[1] = tx, tz
         return
-    rows, gram = scratch[0], scratch[1, :, :3]  # sum_j Upsilon_j = F, sum_j c_j . Upsilon_j = 0
+    rows, gram = scratch[0], scratch[1, :, :3]  # sum_j Upsilon_j = F, sum_j c_j Upsilon_j = 0
     for j in range(2):
         rows[0, 2 * j] = rows[1, 2 * j + 1] = 1.0
         rows[2, 2 * j] = -(toes[j, 1] - ref[s, 1])
@@ -235,7 +241,8 @@ def _reference_force(ref, s, toes, body, out, scratch):
             gram[i, j] = 0.0
             for o in range(4):
                 gram[i, j] += rows[i, o] * rows[j, o]
-    z = np.array([tx, tz, 0.0])
+    z = scratch[2, 0, :3]  # the Gram system's right-hand side, then its solution
+    z[0], z[1], z[2] = tx, tz, 0.0
     for i in range(3):  # gram z = (F, 0) by Cholesky (gram > 0: the rows are independent)
         for j in range(i):
             gram[i, i] -= gram[i, j] * gram[i, j]
@@ -285,7 +292,9 @@ def _effort_knots(y0, toes, body, legs, limits, limited, knots, pred, shift, jac
     kinematic singularity (the Python path then raises the exact error)."""
     ys = np.empty(6)
     speeds = np.empty(2 * toes.shape[0])
-    speed_limited = np.any(np.isfinite(limits[1]))
+    speed_limited = False
+    for o in range(limited.shape[0]):
+        speed_limited = speed_limited or math.isfinite(limits[1, o])
     for i in range(knots.shape[0]):
         _geometry(y0, pred, shift, knots[i], body[3], ys)
         c, s = math.cos(ys[2]), math.sin(ys[2])
@@ -349,7 +358,7 @@ def stage_kernel(qp, nfric, y0, ups0, toes, ref, weights, use_uref, body, legs, 
         for i in range(6):
             lin_q[s, i] = -ref[s, i] * weights[i]
     u_ref = np.zeros(nf)
-    scratch = np.zeros((2, 3, 4))
+    scratch = np.zeros((3, 3, 4))
     for s in range(nh):  # r_k = -R u*_k
         if use_uref:
             _reference_force(ref, s, toes, body, u_ref, scratch)
@@ -387,7 +396,7 @@ def active_counts(g, h, u, cone, nfric, atol):
     """(friction rows, effort rows) of the plan u within ``atol`` of a bound, as the
     backend's ``_active_rows``: the friction rows flagged in ``cone`` (nc,) (the slanted
     rows of T), and each limited joint-stage once when its upper or lower row is."""
-    nh, nc, m = g.shape
+    nh, nc = h.shape
     nr = (nc - nfric) // 2
     fric = lim = 0
     for s in range(nh):
@@ -437,7 +446,7 @@ class StageBuilder:
         fric = friction_block(mu, k) if mu is not None else np.zeros((0, nf))
         self.nfric = len(fric)
         #: friction rows counted as active rows: the slanted ones (not f_z <= 0 at mu = 0)
-        self.cone = (np.abs(fric[:, 0]) > 0).astype(np.int64)
+        self.cone = np.any(fric[:, 0::2] != 0, axis=1).astype(np.int64)  # an f_x entry
         nc = self.nfric + 2 * nr
         g = np.zeros((horizon, nc, nf))
         g[:, : self.nfric] = fric
@@ -477,6 +486,19 @@ class StageBuilder:
             )
         )  # fmt: skip
 
+    @classmethod
+    def warm_up(cls) -> None:
+        """Run the kernels once on a two-stage, one-toe problem (an RP leg below the body,
+        one speed-limited joint) with the dtypes every stance has, so that numba compiles or
+        loads them before any timed re-plan."""
+        legs = np.zeros((1, 12))
+        limits = StanceLimits(np.array([1]), np.array([10.0]), np.array([5.0]))
+        builder = cls(2, (10.0, 1.0, 9.81, 1e-3), 0.5, legs, limits, np.array([0, 1]))
+        y0 = np.array([0.0, 1.0, 0.0, 0.1, 0.0, 0.0])
+        ref = np.tile(y0, (3, 1))
+        builder.build(y0, np.zeros(2), np.zeros((1, 2)), ref, np.ones(8), True, ref, 1)
+        builder.counts(np.zeros((2, 2)))
+
     def counts(self, u: np.ndarray) -> tuple[float, float]:
         """(friction rows, effort rows) of the plan u near a bound (:func:`active_counts`)."""
         fric, lim = active_counts(self.qp.G, self.qp.h, u, self.cone, self.nfric, ACTIVE_ROW_ATOL)
@@ -503,11 +525,15 @@ class RiccatiPlanner:
 
     @staticmethod
     def prepare() -> float:
-        """Compile the kernels, or load them from numba's disk cache, now (once per
-        process, outside any control loop); returns the time it took [s]."""
+        """Compile the kernels (solver and stage assembly), or load them from numba's disk
+        cache, now (once per process, outside any control loop); returns the time it took
+        [s]."""
         from controllers.solvers.riccati_active_set import prepare_kernels
 
-        return prepare_kernels()
+        begin = time.perf_counter()
+        prepare_kernels()
+        StageBuilder.warm_up()
+        return time.perf_counter() - begin
 
     def plan(self, t: float, dt: float, qp: StageQP, check: bool = True) -> RiccatiPlan:
         """Solve the re-plan at time t [s] (horizon step dt [s]) warm-started from the last

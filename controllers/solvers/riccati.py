@@ -147,33 +147,41 @@ def check_shapes(qp: StageQP, **extra: np.ndarray) -> None:
             raise ControllerError(f"{name} has dtype {value.dtype}; allowed: float64")
 
 
-def stage_flops(n: int, m: int, free: int, nnz_a: int) -> int:
+def stage_flops(n: int, m: int, free: int, nnz_e: int) -> int:
     """Floating-point operations the compiled kernel spends on one stage of one EQP pass,
     counted from its loops (a multiply-add is 2), with ``free`` = m - (working rows) reduced
-    inputs and ``nnz_a`` nonzeros of A (the products with A run over them): backward,
-    P A and A^T (P A) (2 nnz n each), Hvy = (P B Z)^T A (2 nnz free), A^T w (2 nnz), B Z and
-    c + B ubar (2 n m (free + 1)), P B Z and w (2 n^2 (free + 1)), Hvv (2 free^2 (n + m) +
-    2 m^2 free), gv (2 free (n + m)), the Cholesky and its solves (free^3 / 3 +
-    2 free^2 (n + 1)), Hvy^T K and p_k (n (n + 1) free + 2 n free); forward, the input
-    (2 free (n + m)) and the state (2 n m + 2 nnz); the multipliers of a stage with working
-    rows (2 n^2 + 2 m (n + m) + m^2, with the QR of its rows, ~4 m^3)."""
+    inputs and ``nnz_e`` nonzeros of E = A - I (the products with A run as the identity
+    plus E). Backward: P A = P + P E (2 nnz n), P B Z and w (2 n^2 (free + 1) + n), Hvv
+    (2 n free^2 + free^2), Hvy = (P B Z)^T A (2 nnz free), gv (2 n free + free), the
+    Cholesky and its solves (free^3 / 3 + 2 free^2 (n + 1)), P_k = Q + A^T P A (n^2 +
+    2 nnz n), its symmetric rank-free update (n (n + 1) (1 + free)), p_k (2 n + 2 nnz +
+    2 n free); a stage with working rows also forms Z and ubar (2 m (n + m + free)
+    (free + 1) + rows^2 + 2 m rows) and the QR of its rows (~4 m^3). Forward: the input
+    (2 free (n + m)) and the state (2 n m + 2 nnz + 2 n); the multipliers of a stage with
+    working rows (2 n^2 + 2 m (n + m) + m^2)."""
     rows = m - free
     backward = (
-        4 * nnz_a * n
-        + 2 * nnz_a * free
-        + 2 * nnz_a
-        + 2 * n * m * (free + 1)
+        2 * nnz_e * n
         + 2 * n * n * (free + 1)
-        + 2 * free * free * (n + m)
-        + 2 * m * m * free
-        + 2 * free * (n + m)
+        + n
+        + 2 * n * free * free
+        + free * free
+        + 2 * nnz_e * free
+        + 2 * n * free
+        + free
         + free**3 // 3
         + 2 * free * free * (n + 1)
-        + n * (n + 1) * free
+        + n * n
+        + 2 * nnz_e * n
+        + n * (n + 1) * (1 + free)
+        + 2 * n
+        + 2 * nnz_e
         + 2 * n * free
     )
-    forward = 2 * free * (n + m) + 2 * n * m + 2 * nnz_a
-    multipliers = (2 * n * n + 2 * m * (n + m) + m * m + 4 * m**3) if rows else 0
+    if rows:
+        backward += 2 * m * (n + m + free) * (free + 1) + rows * rows + 2 * m * rows + 4 * m**3
+    forward = 2 * free * (n + m) + 2 * n * m + 2 * nnz_e + 2 * n
+    multipliers = (2 * n * n + 2 * m * (n + m) + m * m) if rows else 0
     return backward + forward + multipliers
 
 
@@ -355,8 +363,8 @@ def _cholesky_solve(hmat, size, rhs, ncols):
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _nonzeros(a):
-    """(rows, columns, values, count) of the nonzeros of ``a``: the products with A run
-    over them (App. D's A = I + E has 9 of 36 at Upsilon0 = 0)."""
+    """(rows, columns, values, count) of the nonzeros of E = A - I: the products with A
+    run as the identity plus E (App. D's A = I + E has 3 of 36 at Upsilon0 = 0, 5 else)."""
     n = a.shape[0]
     rows = np.empty(n * n, dtype=np.int64)
     cols = np.empty(n * n, dtype=np.int64)
@@ -364,8 +372,9 @@ def _nonzeros(a):
     nnz = 0
     for i in range(n):
         for j in range(n):
-            if a[i, j] != 0.0:
-                rows[nnz], cols[nnz], vals[nnz] = i, j, a[i, j]
+            e = a[i, j] - 1.0 if i == j else a[i, j]
+            if e != 0.0:
+                rows[nnz], cols[nnz], vals[nnz] = i, j, e
                 nnz += 1
     return rows, cols, vals, nnz
 
@@ -381,7 +390,7 @@ def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
     qfac, rfac, ubar, gain, feed, pm, pv, counts, rows = work
     nh, nc, m = g.shape
     n = a.shape[0]
-    a_row, a_col, a_val, nnz = _nonzeros(a)
+    a_row, a_col, a_val, nnz = _nonzeros(a)  # of E = A - I
     for i in range(n):
         pv[nh, i] = q[nh, i]
         for j in range(n):
@@ -398,6 +407,9 @@ def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
     rhs = np.empty((m, n + 1))
     s = np.empty(m)
     rz = np.empty((m, m))
+    zr = np.empty((m, m))
+    zg = np.empty(m)
+    ru = np.empty(m)
     pn = np.empty((n, n))  # P_{k+1}, copied: a 2-d local indexes faster than pm[k + 1]
     for k in range(top, -1, -1):
         for i in range(n):
@@ -419,30 +431,60 @@ def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
                     qfac[k, i, j] = 1.0 if i == j else 0.0
         elif not householder_qr(dt_mat, cnt, qfac[k], rfac[k], hh_work, hh_v):
             return EQP_DEPENDENT_ROWS
-        for i in range(cnt):  # s = R1^{-T} d (forward substitution), ubar = Y s
-            t = h[k, rows[k, i]]
-            for j in range(i):
-                t -= rfac[k, j, i] * s[j]
-            s[i] = t / rfac[k, i, i]
-        for j in range(m):
-            t = 0.0
-            for i in range(cnt):
-                t += qfac[k, j, i] * s[i]
-            ubar[k, j] = t
         free = m - cnt
-        for i in range(n):  # bz = B Z, cb = c + B ubar
-            t = c[i]
-            for j in range(m):
-                t += b[i, j] * ubar[k, j]
-            cb[i] = t
-            for col in range(free):
-                t = 0.0
+        if cnt == 0:  # Z = I, ubar = 0
+            for i in range(n):
+                cb[i] = c[i]
                 for j in range(m):
-                    t += b[i, j] * qfac[k, j, cnt + col]
-                bz[i, col] = t
-        for i in range(n):  # pa = P A (A sparse), pbz = P B Z, w = P cb + p
+                    bz[i, j] = b[i, j]
+            for i in range(m):
+                zg[i] = r[k, i]
+                ubar[k, i] = 0.0
+                for j in range(m):
+                    zr[i, j] = rw[i, j]
+        else:
+            for i in range(cnt):  # s = R1^{-T} d (forward substitution), ubar = Y s
+                t = h[k, rows[k, i]]
+                for j in range(i):
+                    t -= rfac[k, j, i] * s[j]
+                s[i] = t / rfac[k, i, i]
+            for j in range(m):
+                t = 0.0
+                for i in range(cnt):
+                    t += qfac[k, j, i] * s[i]
+                ubar[k, j] = t
+            for i in range(n):  # bz = B Z, cb = c + B ubar
+                t = c[i]
+                for j in range(m):
+                    t += b[i, j] * ubar[k, j]
+                cb[i] = t
+                for col in range(free):
+                    t = 0.0
+                    for j in range(m):
+                        t += b[i, j] * qfac[k, j, cnt + col]
+                    bz[i, col] = t
+            for ll in range(m):  # rz = R Z, ru = R ubar + r
+                ru[ll] = r[k, ll]
+                for o in range(m):
+                    ru[ll] += rw[ll, o] * ubar[k, o]
+                for j in range(free):
+                    t = 0.0
+                    for o in range(m):
+                        t += rw[ll, o] * qfac[k, o, cnt + j]
+                    rz[ll, j] = t
+            for i in range(free):  # zr = Z^T R Z, zg = Z^T ru
+                t = 0.0
+                for ll in range(m):
+                    t += qfac[k, ll, cnt + i] * ru[ll]
+                zg[i] = t
+                for j in range(free):
+                    t = 0.0
+                    for ll in range(m):
+                        t += qfac[k, ll, cnt + i] * rz[ll, j]
+                    zr[i, j] = t
+        for i in range(n):  # pa = P A = P + P E (E = A - I sparse), pbz = P B Z, w = P cb + p
             for j in range(n):
-                pa[i, j] = 0.0
+                pa[i, j] = pn[i, j]
         for e in range(nnz):
             ll, j, val = a_row[e], a_col[e], a_val[e]
             for i in range(n):
@@ -457,31 +499,17 @@ def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
             for ll in range(n):
                 t += pn[i, ll] * cb[ll]
             w[i] = t
-        for ll in range(m):  # rz = R Z
-            for j in range(free):
-                t = 0.0
-                for o in range(m):
-                    t += rw[ll, o] * qfac[k, o, cnt + j]
-                rz[ll, j] = t
         for i in range(free):  # Hvv, Hvy (rhs[:, :n]) and gv (rhs[:, n])
-            zi = cnt + i
             for j in range(free):
-                t = 0.0
-                for ll in range(m):
-                    t += qfac[k, ll, zi] * rz[ll, j]
+                t = zr[i, j]
                 for ll in range(n):
                     t += bz[ll, i] * pbz[ll, j]
                 hvv[i, j] = t
-            for j in range(n):
-                rhs[i, j] = 0.0
-            for e in range(nnz):  # Hvy = (P B Z)^T A
+            for j in range(n):  # Hvy = (P B Z)^T A = pbz^T + pbz^T E
+                rhs[i, j] = pbz[j, i]
+            for e in range(nnz):
                 rhs[i, a_col[e]] += pbz[a_row[e], i] * a_val[e]
-            t = 0.0
-            for ll in range(m):
-                ru = r[k, ll]
-                for o in range(m):
-                    ru += rw[ll, o] * ubar[k, o]
-                t += qfac[k, ll, zi] * ru
+            t = zg[i]
             for ll in range(n):
                 t += bz[ll, i] * w[ll]
             rhs[i, n] = t
@@ -491,10 +519,10 @@ def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
             feed[k, i] = rhs[i, n]
         if not _cholesky_solve(hvv, free, rhs, n + 1):
             return EQP_SINGULAR
-        for i in range(n):  # P_k = Q + A^T P A + Hvy^T K, with K = -rhs[:, :n]
-            pv[k, i] = q[k, i]
+        for i in range(n):  # P_k = Q + A^T P A + Hvy^T K, K = -rhs[:, :n]; A^T pa = pa + E^T pa
+            pv[k, i] = q[k, i] + w[i]
             for j in range(n):
-                pm[k, i, j] = qs[i, j]
+                pm[k, i, j] = qs[i, j] + pa[i, j]
         for e in range(nnz):
             ll, i, val = a_row[e], a_col[e], a_val[e]
             for j in range(n):
@@ -535,7 +563,7 @@ def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
                 t += qfac[k, j, cnt + i] * v[i]
             u[k, j] = t
         for i in range(n):
-            t = c[i]
+            t = c[i] + y[k, i]
             for j in range(m):
                 t += b[i, j] * u[k, j]
             y[k + 1, i] = t

@@ -209,10 +209,12 @@ class RiccatiActiveSet:
         """Floating-point operations of a solve from its tallies (:class:`StageQPSolution`)."""
         nh, nc, m = qp.G.shape
         n = len(qp.y0)
-        key = (n, m, int(np.count_nonzero(qp.A)))
+        key = (n, m, int(np.count_nonzero(qp.A - np.eye(n))))
         table = self.flop_table.get(key)
         if table is None:
-            table = self.flop_table[key] = np.array([stage_flops(n, m, f, key[2]) for f in range(m + 1)])
+            table = self.flop_table[key] = np.array(
+                [stage_flops(n, m, f, key[2]) for f in range(m + 1)]
+            )
         return int(stats[2:] @ table) + 4 * m * nh * nc * int(stats[1])
 
     def solve(
@@ -301,9 +303,9 @@ def _try_add(g, k, i, active, work):
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _start_stage(g, h, k, target, base, active, work, tol):
+def _start_stage(g, h, k, target, base, active, work, tol, x):
     """Step 3 for stage k: the point of the segment base -> target furthest along that
-    meets the rows (base meets them); returns it, with the active rows there (an
+    meets the rows (base meets them) into x (m), with the active rows there (an
     independent subset, by the QR check) as the stage's working rows."""
     nc, m = g.shape[1], g.shape[2]
     theta = 1.0
@@ -314,7 +316,6 @@ def _start_stage(g, h, k, target, base, active, work, tol):
             gd += g[k, i, j] * (target[j] - base[j])
         if gd > 0.0 and gb + gd > h[k, i]:
             theta = min(theta, max(0.0, (h[k, i] - gb) / gd))
-    x = np.empty(m)
     for j in range(m):
         x[j] = base[j] + theta * (target[j] - base[j])
     for i in range(nc):
@@ -325,7 +326,6 @@ def _start_stage(g, h, k, target, base, active, work, tol):
             t += g[k, i, j] * x[j]
         if abs(t - h[k, i]) <= tol:
             _try_add(g, k, i, active, work)
-    return x
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -356,7 +356,7 @@ def _guess(g, h, active, work, u, nu):
             if t > worst:
                 worst, wi = t, i
         if wi >= 0:
-            if _try_add(g, k, wi, active, work):
+            if _try_add(g, k, np.int64(wi), active, work):  # (not specialized on wi = -1)
                 top = k
             else:
                 stuck = True
@@ -379,16 +379,14 @@ def _warm_start(active, previous, shift):
     tail repeats the last stage); no warm start (empty set, no solution: NaN) when shift < 0
     or >= N."""
     nh, nc = active.shape
-    if not 0 <= shift < nh:
-        active[:] = False
-        previous[:] = np.nan
-        return
-    for k in range(nh - shift):
-        active[k] = active[k + shift]
-        previous[k] = previous[k + shift]
-    for k in range(nh - shift, nh):
-        active[k] = active[nh - 1]
-        previous[k] = previous[nh - 1]
+    m = previous.shape[1]
+    cold = not 0 <= shift < nh
+    for k in range(nh):  # (element loops: an array assignment compiles a shape check)
+        src = min(k + shift, nh - 1)
+        for i in range(nc):
+            active[k, i] = False if cold else active[src, i]
+        for j in range(m):
+            previous[k, j] = np.nan if cold else previous[src, j]
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -397,7 +395,8 @@ def _feasible_start(g, h, u, x, start, anchor, active, work):
     -2 when a stage's anchor violates its rows."""
     top = -1
     for k in range(u.shape[0]):
-        x[k] = u[k]
+        for j in range(u.shape[1]):
+            x[k, j] = u[k, j]
         if not _stage_feasible(g, h, k, u[k], PRIMAL_TOL):
             top = k
             if np.isfinite(start[k, 0]) and _stage_feasible(g, h, k, start[k], PRIMAL_TOL):
@@ -406,7 +405,7 @@ def _feasible_start(g, h, u, x, start, anchor, active, work):
                 base = anchor[k]
             else:
                 return -2
-            x[k, :] = _start_stage(g, h, k, u[k], base, active, work, PRIMAL_TOL)
+            _start_stage(g, h, k, u[k], base, active, work, PRIMAL_TOL, x[k])
     return top
 
 
@@ -466,9 +465,10 @@ def active_set_kernel(
     nu), the working set into ``active``, the solution into ``previous`` when optimal, and
     [iterations, EQP passes, stages by free inputs 0..m] into ``stats``; returns a code
     (0: optimal). One EQP call site (the kernel is compiled once into this function)."""
-    nh, nc, m = g.shape
+    nh, m = u.shape
     counts = work[7]
-    stats[:] = 0
+    for i in range(stats.shape[0]):
+        stats[i] = 0
     _warm_start(active, previous, shift)
     x = np.empty((0, m))
     top, sweeps, primal = nh - 1, 0, False
@@ -500,5 +500,7 @@ def active_set_kernel(
         if stats[0] >= limit:
             return AS_ITERATION_LIMIT
         stats[0] += 1
-    previous[:] = u
+    for k in range(nh):
+        for j in range(m):
+            previous[k, j] = u[k, j]
     return EQP_OK
