@@ -44,7 +44,7 @@ def _prepare_seconds(env: dict[str, str]) -> float | None:
 
 def jit_times(compile_too: bool = True) -> dict[str, float | None]:
     """Seconds to compile the fast path's kernels into an empty numba cache (``compile_s``;
-    None when not measured: ~30 s, skipped by ``bench --quick``) and to load them from the
+    None when not measured: ~15 s, skipped by ``bench --quick``) and to load them from the
     cache (``cache_load_s``), each in a fresh process (numba's own import excluded)."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
     if not compile_too:  # the project's own cache (written by any earlier run)

@@ -24,7 +24,8 @@ the affine term has -Gamma0 x0, a sign slip of App. D). With Upsilon0 = 0 the mo
 double integrators. K has one nonzero row whose nonzero columns are p's, so K^2 = 0 and A_c is
 nilpotent, A_c^4 = 0 (A_c^2 = 0 when Upsilon0 = 0): the ZOH discretization
 [A_d B_d; 0 I] = expm([A_c B_c; 0 0] dt) is the finite series
-A_d = sum_{i<4} (A_c dt)^i / i!, B_d = sum_{i<4} A_c^i dt^{i+1} / (i+1)! B_c (:func:`discretize`).
+A_d = sum_{i<4} (A_c dt)^i / i!, B_d = sum_{i<4} A_c^i dt^{i+1} / (i+1)! B_c (:func:`discretize`;
+the fast path's compiled stage assembly repeats both, :mod:`controllers.anchoring.mpc_riccati`).
 
 Batch form (43): Ybar = S_y y0 + S_u Ubar with S_y = [I_6; A; ...; A^N] (App. D prints I_3)
 and S_u block lower-triangular Toeplitz of A^i B. The cost

@@ -24,7 +24,12 @@ disk. :class:`StageBuilder` fills the stage data of a re-plan in one compiled ca
 once at reset), the readable reference being the backend's Python assembly
 (:func:`~controllers.anchoring.mpc_model.linearize`,
 :func:`~controllers.anchoring.mpc_model.discretize`, the effort rows of the backend's
-``_stage_data`` and :func:`stage_problem`), which the tests hold it equal to.
+``_stage_data`` and :func:`stage_problem`), which the tests hold it equal to to round-off;
+the Python assembly runs instead with the compiled paths off (:func:`plants.kernels.compiled`)
+or a leg kinematics without a kernel. The plan's predicted states (the next re-plan's
+geometry) are the solver's states, and the active-row counts are compiled
+(:func:`active_counts`): nothing of a re-plan but the reference rollout and the bookkeeping of
+the result is left in Python.
 """
 
 from __future__ import annotations
