@@ -921,6 +921,7 @@ class MPCBackend(AnchoringBackend):
     def replan(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         """Relinearize, condense, solve; store the plan. Returns the timing/status record."""
         start = time.perf_counter()
+        t = float(t)
         y0 = np.concatenate((state.x, state.xdot))
         toes = state.toes[self.legs]
         previous = self.plan if self.options.relinearize_upsilon else None
@@ -1086,6 +1087,7 @@ class MPCBackend(AnchoringBackend):
 
     def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         start = time.perf_counter()
+        t = float(t)  # a numpy scalar rounds ~10x slower (round() below, every step)
         if self.model is None:
             raise ControllerError("mpc: compute() called before reset()")
         if not math.isfinite(command.phi_target):

@@ -88,6 +88,9 @@ PIVOT_RTOL = 1e-10
 #: method would take one row per pass; the guesses usually find the set in a few passes,
 #: and the primal method, started from the last guess, guarantees the end.
 GUESS_SWEEPS = 10
+#: Leading entries of the kernel's tallies before the stage counts (iterations, EQP passes,
+#: final working rows, nonzeros of A - I).
+STATS_HEAD = 4
 #: Codes of the active-set kernel beyond the EQP's (0 = optimal).
 AS_ITERATION_LIMIT, AS_ANCHOR_INFEASIBLE = 3, 4
 #: Kernel code -> status.
@@ -202,20 +205,19 @@ class RiccatiActiveSet:
         self.shape, self.work = shape, Workspace.of(qp).arrays
         self.active = np.zeros((nh, nc), dtype=np.bool_)
         self.previous = np.full((nh, m), np.nan)
-        self.stats = np.zeros(2 + m + 1, dtype=np.int64)
+        self.stats = np.zeros(STATS_HEAD + m + 1, dtype=np.int64)
         return -1
 
-    def _flops(self, qp: StageQP, stats: np.ndarray) -> int:
-        """Floating-point operations of a solve from its tallies (:class:`StageQPSolution`)."""
+    def _flops(self, qp: StageQP, tallies: list[int]) -> int:
+        """Floating-point operations of a solve from the kernel's tallies (``stats``)."""
         nh, nc, m = qp.G.shape
         n = len(qp.y0)
-        key = (n, m, int(np.count_nonzero(qp.A - np.eye(n))))
+        key = (n, m, tallies[3])
         table = self.flop_table.get(key)
         if table is None:
-            table = self.flop_table[key] = np.array(
-                [stage_flops(n, m, f, key[2]) for f in range(m + 1)]
-            )
-        return int(stats[2:] @ table) + 4 * m * nh * nc * int(stats[1])
+            table = self.flop_table[key] = [stage_flops(n, m, f, key[2]) for f in range(m + 1)]
+        stages = tallies[STATS_HEAD:]
+        return sum(c * f for c, f in zip(stages, table)) + 4 * m * nh * nc * tallies[1]
 
     def solve(
         self, qp: StageQP, anchor: np.ndarray, shift: int, check: bool = True
@@ -254,14 +256,15 @@ class RiccatiActiveSet:
         if status is not Status.OK:
             self.shape = ()  # start cold next time
             u[:] = np.nan
+        tallies = stats.tolist()
         return StageQPSolution(
             u,
             y,
             status,
-            int(stats[0]),
-            int(stats[1]),
-            int(np.count_nonzero(self.active)),
-            self._flops(qp, stats),
+            tallies[0],
+            tallies[1],
+            tallies[2],
+            self._flops(qp, tallies),
             time.perf_counter() - begin,
             REASONS.get(code, ""),
         )
@@ -368,9 +371,9 @@ def _count(counts, stats, top):
     """Tally one EQP pass over stages top..0: passes and the recomputed stages by free
     inputs (for the flop count)."""
     stats[1] += 1
-    m = stats.shape[0] - 3
+    m = stats.shape[0] - STATS_HEAD - 1
     for k in range(top + 1):
-        stats[2 + m - counts[k]] += 1
+        stats[STATS_HEAD + m - counts[k]] += 1
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -463,12 +466,16 @@ def active_set_kernel(
     (the last solve's working set and solution, shifted here by ``shift`` stages,
     :func:`_warm_start`); writes the solution into u, y (and the final multipliers into
     nu), the working set into ``active``, the solution into ``previous`` when optimal, and
-    [iterations, EQP passes, stages by free inputs 0..m] into ``stats``; returns a code
+    [iterations, EQP passes, final working rows, nonzeros of A - I, stages by free inputs
+    0..m] into ``stats``; returns a code
     (0: optimal). One EQP call site (the kernel is compiled once into this function)."""
     nh, m = u.shape
     counts = work[7]
     for i in range(stats.shape[0]):
         stats[i] = 0
+    for i in range(a.shape[0]):  # nonzeros of E = A - I (the flop count's)
+        for j in range(a.shape[1]):
+            stats[3] += (a[i, j] - 1.0 if i == j else a[i, j]) != 0.0
     _warm_start(active, previous, shift)
     x = np.empty((0, m))
     top, sweeps, primal = nh - 1, 0, False
@@ -503,4 +510,6 @@ def active_set_kernel(
     for k in range(nh):
         for j in range(m):
             previous[k, j] = u[k, j]
+        for i in range(active.shape[1]):
+            stats[2] += active[k, i]
     return EQP_OK
