@@ -193,7 +193,7 @@ class RiccatiActiveSet:
         self.shape: tuple[int, ...] = ()
         self.active = np.zeros((0, 0), dtype=np.bool_)
         self.previous = np.zeros((0, 0))
-        self.flop_table: dict[tuple[int, int, int], np.ndarray] = {}
+        self.flop_table: dict[tuple[int, int, int], list[int]] = {}
 
     def _reserve(self, qp: StageQP) -> int:
         """The warm-start shift to use: -1 (cold, with a fresh workspace, an empty working
