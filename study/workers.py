@@ -96,16 +96,31 @@ def stop_pool(pool: ProcessPoolExecutor) -> None:
 
 @contextmanager
 def uninterrupted() -> Iterator[None]:
-    """Block SIGINT and SIGTERM while the block runs (in the main thread, where Python
-    handles signals); one that arrives meanwhile is handled when the block ends."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(
-        signal, "pthread_sigmask"
-    ):
+    """Hold SIGINT and SIGTERM while the block runs (in the main thread, where Python runs
+    signal handlers); one that arrives meanwhile is raised again when the block ends, to the
+    handler that was in place.
+
+    The hold is at Python's level, not ``pthread_sigmask``: a mask covers only the calling
+    thread, and the kernel hands a signal sent to the process to any thread that does not
+    block it (a process pool's manager and feeder threads), whose C handler then has the
+    main thread run the Python handler inside the block.
+    """
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    held = {signal.SIGINT, signal.SIGTERM}
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    caught: list[int] = []
+
+    def hold(signum: int, _frame: object) -> None:
+        caught.append(signum)
+
+    held = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.getsignal(s) for s in held}
+    for s in held:
+        signal.signal(s, hold)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        for s in dict.fromkeys(caught):
+            signal.raise_signal(s)

@@ -217,3 +217,34 @@ def test_a_scheduler_that_is_not_dask_honours_the_timeout(tmp_path):
     assert "no answer within 1 s" in one_line_error(proc.returncode, proc.stderr)
     assert time.time() - started < 30
     assert not (tmp_path / "o").exists()
+
+
+_HOLD = """
+import signal, sys, threading, time
+from study.workers import uninterrupted
+
+def handled(signum, frame):
+    print("handled", flush=True)
+    sys.exit(3)
+
+signal.signal(signal.SIGTERM, handled)
+threading.Thread(target=lambda: time.sleep(30), daemon=True).start()  # as a pool's threads
+with uninterrupted():
+    print("ready", flush=True)
+    time.sleep(1.0)
+    print("recorded", flush=True)
+time.sleep(5)
+"""
+
+
+def test_a_signal_to_the_process_waits_for_the_held_block_with_other_threads_running():
+    """The kernel hands a process-directed SIGTERM to a thread that does not block it; the
+    held block still ends before the handler runs (regression: a pthread_sigmask hold let
+    the handler run inside the block when a pool's threads were alive)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _HOLD], cwd=ROOT, env=ENV, stdout=subprocess.PIPE, text=True
+    )
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+    os.kill(proc.pid, signal.SIGTERM)
+    out, _ = proc.communicate(timeout=30)
+    assert out.split() == ["recorded", "handled"] and proc.returncode == 3
