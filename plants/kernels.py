@@ -40,6 +40,7 @@ __all__ = [
     "NOTE",
     "available",
     "compiled",
+    "leg_forward",
     "leg_jacobian",
     "leg_joints",
     "leg_table",
@@ -155,6 +156,15 @@ def leg_joints(p: np.ndarray, gx: float, gz: float) -> tuple[float, float, float
     t2 = p[3] * math.acos(c2)
     t1 = math.atan2(-gx, -gz) - math.atan2(l2 * math.sin(t2), l1 + l2 * math.cos(t2))
     return t1, t2, abs(math.sin(t2)) * min(l1, l2)
+
+
+@njit
+def leg_forward(p: np.ndarray, t0: float, t1: float) -> tuple[float, float]:
+    """g(theta) [m] of one leg (a :func:`leg_table` row): ``LegKinematics.forward_xy``."""
+    if p[0] == _KIND_RP:
+        return -t0 * math.sin(t1), -t0 * math.cos(t1)
+    l1, l2, t01 = p[1], p[2], t0 + t1
+    return -(l1 * math.sin(t0) + l2 * math.sin(t01)), -(l1 * math.cos(t0) + l2 * math.cos(t01))
 
 
 @njit

@@ -10,7 +10,12 @@ classical fourth-order Runge-Kutta with h = control_period / substeps has global
 (``tests/test_simulator.py`` measures the order). Flight is ballistic, a quadratic in t that
 RK4 integrates exactly. With the compiled paths on (:func:`plants.kernels.compiled`) one RK4
 step and (11) at its end are one call of :func:`plants.kernels.rk4_kernel`; the Python
-``_Mode.rk4_python`` is the reference (``tests/test_compiled.py``).
+``_Mode.rk4_python`` is the reference (``tests/test_compiled.py``). A control period is then
+one call of :func:`plants.period_kernel.period_kernel` as well (limits, the guard check at
+the instant, the log row, the substeps and their events up to the next control instant or
+to a located event); ``_Loop`` in Python is its readable reference
+(``tests/test_period_kernel.py``), and it keeps the reset maps, the events' records and
+every case the kernel hands back.
 
 Events
 ------
@@ -31,17 +36,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Collection
 from dataclasses import dataclass
-from typing import NoReturn
+from typing import NamedTuple, NoReturn
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from common.errors import ParameterError, check_array, check_range
-from plants import kernels
+from plants import kernels, period_kernel
 from plants.actuators import effort_bounds, saturate
 from plants.contact import ContactModel, Guard, contact_witnesses
 from plants.errors import PlantError, SingularConfiguration
-from plants.model import FloatingTorsoModel, StanceSolution, rotation
+from plants.model import FloatingTorsoModel, StanceSolution
 from plants.trajectory import Trajectory
 from plants.trial import (
     Actuation,
@@ -80,7 +85,9 @@ class SimulationOptions:
     Attributes
     ----------
     t_final : float
-        Simulated duration [s], > 0.
+        Simulated duration [s], > 0, rounded to a whole number of control periods: a run
+        has :attr:`periods` = round(t_final * control_rate) periods (at least one) and ends at
+        periods / control_rate (e.g. t_final = 0.0104 s at 1 kHz runs 10 periods, 0.010 s).
     control_rate : float
         Control (ZOH) rate [Hz], > 0; 1 kHz by default as in the paper.
     substeps : int
@@ -113,6 +120,11 @@ class SimulationOptions:
     def __post_init__(self) -> None:
         check_range("t_final", self.t_final, low=0.0, unit="s")
         check_range("control_rate", self.control_rate, low=0.0, unit="Hz")
+        if not math.isfinite(self.t_final * self.control_rate):
+            raise ParameterError(
+                f"t_final * control_rate = {self.t_final:g} s * {self.control_rate:g} Hz is not "
+                "a finite number of control periods; allowed: a finite product"
+            )
         if not isinstance(self.substeps, int) or self.substeps < 1:
             raise ParameterError(f"substeps = {self.substeps!r}; allowed: an integer >= 1")
         try:
@@ -127,6 +139,28 @@ class SimulationOptions:
         check_range("fall_pitch", self.fall_pitch, low=0.0, unit="rad")
         check_range("event_tol", self.event_tol, low=0.0, high=1e-6, unit="s")
 
+    @property
+    def periods(self) -> int:
+        """Control periods of a run: round(t_final * control_rate), at least 1."""
+        return max(1, round(self.t_final * self.control_rate))
+
+
+class _KernelMode(NamedTuple):
+    """A contact mode's arrays for :func:`plants.period_kernel.period_kernel` (its docs)."""
+
+    legs: np.ndarray
+    actuators: np.ndarray
+    stance: np.ndarray
+    flight: np.ndarray
+    guards: np.ndarray
+    sides: np.ndarray
+
+
+def _slot(code: int, leg: int, k: int) -> int:
+    """A guard's fixed index in the loop's guard state: 3 j + code for leg j's touchdown (0),
+    normal force (1) and friction margin (2) witnesses, 3 k and 3 k + 1 for the falls."""
+    return 3 * leg + code if code <= 2 else 3 * k + code - 3
+
 
 @dataclass(frozen=True)
 class _ModeSpec:
@@ -139,9 +173,13 @@ class _ModeSpec:
     actuators: np.ndarray | None
     guards: tuple[Guard, ...]
     kernel: np.ndarray | None
-    #: per guard: its key (witness, leg), and (witness code, leg or index in ``legs``)
-    keys: tuple[tuple[str, int | None], ...] = ()
-    witness_codes: tuple[tuple[int, int], ...] = ()
+    #: per guard: its slot (:func:`_slot`), and (witness code, leg or index in ``legs``)
+    slots: tuple[int, ...]
+    witness_codes: tuple[tuple[int, int], ...]
+    #: per slot, whether one of this mode's guards has it
+    live: np.ndarray
+    #: the compiled period's arrays (None on the Python path)
+    kernel_mode: _KernelMode | None
 
     @classmethod
     def build(
@@ -159,21 +197,37 @@ class _ModeSpec:
         guards.append(Guard("fall", None, "falling", True, "height"))
         guards.append(Guard("fall", None, "rising", True, "pitch"))
         sub = model.restrict(legs) if legs else None
+        actuators = model.actuator_slice(legs) if legs else None
         kernel = sub.kernel_legs if sub is not None else np.zeros((0, len(kernels.LEG_FIELDS)))
         codes = tuple(
             (_WITNESS_CODES[g.witness], legs.index(g.leg) if g.leg in legs else (g.leg or 0))
             for g in guards
         )
+        slots = tuple(_slot(_WITNESS_CODES[g.witness], g.leg or 0, model.k) for g in guards)
+        live = np.zeros(3 * model.k + 2, dtype=bool)
+        live[list(slots)] = True
+        kernel_mode = None
+        if kernels.compiled() and kernel is not None:
+            kernel_mode = _KernelMode(
+                kernel,
+                np.zeros(0, dtype=np.int64) if actuators is None else actuators.astype(np.int64),
+                np.array(legs, dtype=np.int64),
+                np.array(flight, dtype=np.int64),
+                np.array([(*c, slot) for c, slot in zip(codes, slots)], dtype=np.int64),
+                np.array([(1.0 if g.direction == "falling" else -1.0, g.band) for g in guards]),
+            )
         return cls(
             contact,
             legs,
             flight,
             sub,
-            model.actuator_slice(legs) if legs else None,
+            actuators,
             tuple(guards),
             kernel if kernels.compiled() else None,
-            tuple((g.witness, g.leg) for g in guards),
+            slots,
             codes,
+            live,
+            kernel_mode,
         )
 
 
@@ -208,12 +262,12 @@ class _Mode:
         self.kernel = spec.kernel
         self.body = model._body
         self.out_size = 3 + 10 * len(self.legs)
-        # toe positions of flight legs in the body frame (hip offset + commanded pose)
-        self.flight_body = {
-            j: np.asarray(model.legs[j].hip_offset)
-            + model.legs[j].kinematics.forward(flight_joints[j])
-            for j in self.flight
-        }
+        # toe positions of flight legs in the body frame (hip offset + commanded pose) [m]
+        self.flight_body = {}
+        for j in self.flight:
+            (hx, hz), leg = model.legs[j].hip_offset, model.legs[j]
+            gx, gz = leg.kinematics.forward_xy(*flight_joints[j].tolist())
+            self.flight_body[j] = (hx + gx, hz + gz)
 
     def solve(self, y: np.ndarray) -> StanceSolution | None:
         """The stance solution of (5)/(11) at ``y``; None in flight."""
@@ -265,8 +319,11 @@ class _Mode:
         k4 = self.rhs(y + h * k3)
         return y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
-    def flight_toe(self, y: np.ndarray, j: int) -> np.ndarray:
-        return y[:2] + rotation(y[2]) @ self.flight_body[j]
+    def flight_toe(self, y: np.ndarray, j: int) -> tuple[float, float]:
+        """World toe of flight leg ``j`` at ``y``: p + R(phi)(d_j + g_j) [m]."""
+        bx, bz = self.flight_body[j]
+        c, s = math.cos(y[2]), math.sin(y[2])
+        return float(y[0]) + (c * bx - s * bz), float(y[1]) + (s * bx + c * bz)
 
     def check_branch(self, before: StanceSolution | None, after: StanceSolution | None) -> None:
         """Raise if a stance leg's inverse kinematics jumped branch between two samples.
@@ -299,7 +356,7 @@ class _Mode:
         out = []
         for code, i in self.spec.witness_codes:  # (code, flight leg or index in self.legs)
             if code == 0:
-                out.append(float(self.flight_toe(y, i)[1]) - self.ground)
+                out.append(self.flight_toe(y, i)[1] - self.ground)
             elif code <= 2:
                 fx, fz = forces[i]
                 lift, slip = contact_witnesses(fx, fz, self.mu, self.weight)
@@ -371,20 +428,11 @@ def _locate(
     for _ in range(200):
         if hi - lo <= tol:
             break
-        s = hi - f_hi * (hi - lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
-        if not lo + 0.1 * tol < s < hi - 0.1 * tol:
-            s = 0.5 * (lo + hi)
+        s = period_kernel.illinois_point(lo, hi, f_lo, f_hi, tol)
         fs = f(s)
-        if guard.past(fs):
-            hi, f_hi = s, fs
-            if side == -1:
-                f_lo *= 0.5
-            side = -1
-        else:
-            lo, f_lo = s, fs
-            if side == 1:
-                f_hi *= 0.5
-            side = 1
+        lo, hi, f_lo, f_hi, side = period_kernel.illinois_bracket(
+            lo, hi, f_lo, f_hi, side, s, fs, guard.past(fs)
+        )
     return hi
 
 
@@ -420,28 +468,60 @@ def simulate(
     return _Loop(model, state, controller, options or SimulationOptions(), observe).run()
 
 
+#: Status of a period in ``_Loop.period`` beside the kernel's: the reference holds the
+#: stance solution and witnesses at (t, y) and the next substep may go to the kernel.
+_READY = 3
+
+
 class _Loop:
-    """One simulation run; holds the mutable hybrid state and the log."""
+    """One simulation run; holds the mutable hybrid state and the log.
+
+    The guard state is kept per slot (:func:`_slot`): the last witness value, whether there is
+    one (a guard that has none yet is new) and whether the guard is disarmed.
+    """
 
     def __init__(self, model, state, controller, options, observe) -> None:
         self.model, self.controller, self.opt, self.observe = model, controller, options, observe
-        self.y = np.concatenate((state.x, state.xdot))
+        self.y = np.concatenate((state.x, state.xdot)).astype(float)
         self.contact = tuple(state.contact)
-        self.toes = state.toes.copy()
-        self.flight_joints = state.flight_joints.copy()
+        self.toes = np.array(state.toes, dtype=float)
+        self.flight_joints = np.array(state.flight_joints, dtype=float)
         self.t = float(state.t)
         self.t0 = float(state.t)
-        self.record = TrialLog(model, options.stop_on)
-        # witness values at the end of the last interval, keyed to survive mode changes
-        self.last_w: dict[tuple[str, int | None], float] = {}
-        self.disarmed: set[tuple[str, int | None]] = set()
+        self.record = TrialLog(model, options.stop_on, options.periods)
+        slots = 3 * model.k + 2
+        self.last_w = np.zeros(slots)
+        self.known = np.zeros(slots, dtype=bool)
+        self.disarmed = np.zeros(slots, dtype=bool)
         self.specs: dict[tuple[bool, ...], _ModeSpec] = {}
+        self.mode: _Mode | None = None
+        self.fired = -1  # the guard the kernel located last (its index in the mode's order)
         peaks, no_load = model.effort_limits, model.no_load_speeds
         self.flat_limits = (
             None
             if np.any(np.isfinite(peaks) & np.isfinite(no_load))
             else effort_bounds(peaks, no_load, np.zeros(model.m))
         )
+        self.fused = kernels.compiled() and model.kernel_legs is not None
+        if self.fused:  # the compiled period's per-trial arrays (plants.period_kernel)
+            self.tau = np.empty(model.m)
+            self.limits = np.array([peaks, no_load]).reshape(2, model.m)
+            self.work = np.empty(period_kernel.work_size(model.k, model.m))
+            self.params = np.array(
+                [
+                    model.mass,
+                    model.inertia,
+                    model.gravity,
+                    1.0 / (options.control_rate * options.substeps),
+                    options.event_tol,
+                    options.ground_height,
+                    model.friction,
+                    model.mass * model.gravity,
+                    options.fall_height,
+                    options.fall_pitch,
+                    float(self.flat_limits is None),
+                ]
+            )
 
     def hybrid_state(self) -> HybridState:
         """A copy of the current hybrid state (what a controller is shown)."""
@@ -497,6 +577,7 @@ class _Loop:
 
     def reset(self, g: Guard) -> None:
         """Apply guard ``g``'s reset map (or record it) at the current (t, y)."""
+        assert self.mode is not None
         leg = -1 if g.leg is None else g.leg  # whole-body guards (fall) carry no leg
         if g.name == "touchdown":
             self.toes[leg] = self.mode.flight_toe(self.y, leg)
@@ -524,48 +605,47 @@ class _Loop:
         beyond the arming band on the far side. New guards inside the band are disarmed.
         """
         for _ in range(4 * len(self.model.legs) + 4):
-            self.mode = self.new_mode(tau)
-            sol = self.mode.solve(self.y)
-            w = self.mode.witnesses(self.y, sol)
+            mode = self.mode = self.new_mode(tau)
+            sol = mode.solve(self.y)
+            w = mode.witnesses(self.y, sol)
             fired = None
-            for g, wi in zip(self.mode.guards, w):
-                key = (g.witness, g.leg)
-                if key in self.disarmed:
+            for i, (g, slot) in enumerate(zip(mode.guards, mode.spec.slots)):
+                if self.disarmed[slot]:
                     continue
-                before = self.last_w.get(key)
-                if before is None:
-                    if g.past(wi) and abs(wi) > g.band:
-                        fired = g
+                if not self.known[slot]:
+                    if g.past(w[i]) and abs(w[i]) > g.band:
+                        fired = i
                         break
-                elif g.crossed(before, wi):
-                    fired = g
+                elif g.crossed(self.last_w[slot], w[i]):
+                    fired = i
                     break
             if fired is None:
                 break
-            self.last_w[(fired.witness, fired.leg)] = w[self.mode.guards.index(fired)]
-            self.reset(fired)
-        for g, wi in zip(self.mode.guards, w):
-            key = (g.witness, g.leg)
-            if key not in self.last_w and abs(wi) <= g.band:
-                self.disarmed.add(key)
+            self.last_w[mode.spec.slots[fired]] = w[fired]
+            self.known[mode.spec.slots[fired]] = True
+            self.reset(mode.guards[fired])
+        for g, slot, wi in zip(mode.guards, mode.spec.slots, w):
+            if not self.known[slot] and abs(wi) <= g.band:
+                self.disarmed[slot] = True
         self.remember(w, sol)
         return sol, w
 
     def remember(self, w: list[float], sol: StanceSolution | None) -> None:
         """Store witness values of the current mode; re-arm guards that left the band; update
-        the realized contact extremes from the stance solution ``sol`` of the same state."""
+        the realized contact extremes from the stance solution ``sol`` of the same state;
+        forget the slots of guards no longer live."""
+        assert self.mode is not None
         if sol is not None:
             for (fx, fz), j in zip(sol.toe_forces.tolist(), self.mode.legs):
                 self.record.contact_sample(j, fx, fz)
-        keys = self.mode.spec.keys
-        for g, key, wi in zip(self.mode.guards, keys, w):
-            self.last_w[key] = wi
-            if key in self.disarmed and g.clear_of_band(wi):
-                self.disarmed.discard(key)
-        if len(self.last_w) != len(keys):  # the mode changed: forget guards no longer live
-            self.last_w = {k: v for k, v in self.last_w.items() if k in keys}
-        if self.disarmed:
-            self.disarmed &= set(keys)
+        spec = self.mode.spec
+        for g, slot, wi in zip(spec.guards, spec.slots, w):
+            self.last_w[slot] = wi
+            self.known[slot] = True
+            if self.disarmed[slot] and g.clear_of_band(wi):
+                self.disarmed[slot] = False
+        self.known &= spec.live
+        self.disarmed &= spec.live
 
     # -------------------------------------------------------------- one control period
     def log(
@@ -576,6 +656,7 @@ class _Loop:
         act: Actuation,
         elapsed: float,
     ) -> None:
+        assert self.mode is not None
         mode, k = self.mode, self.model.k
         theta = self.flight_joints.copy()
         theta_dot = np.zeros((k, 2))
@@ -589,13 +670,13 @@ class _Loop:
             self.toes[j] = mode.flight_toe(self.y, j)
         self.record.row(
             self.t,
-            self.y.copy(),
-            theta.ravel(),
-            theta_dot.ravel(),
-            tau.copy(),
+            self.y,
+            theta,
+            theta_dot,
+            tau,
             tau_cmd,
             f_all,
-            self.toes.copy(),
+            self.toes,
             self.contact,
             act.diagnostics,
             elapsed,
@@ -616,56 +697,136 @@ class _Loop:
             for j in range(model.k):
                 if not self.contact[j]:
                     self.flight_joints[j] = act.flight_joints[j]
-        return act, np.array(act.tau, dtype=float), elapsed
+        tau = act.tau  # validated: finite, shape (m,); read, never kept past this period
+        if not (
+            type(tau) is np.ndarray
+            and tau.dtype == np.float64
+            and tau.flags.c_contiguous
+            and tau.flags.writeable
+        ):
+            tau = np.array(tau, dtype=float)
+        return act, tau, elapsed
+
+    def kernel_ready(self) -> bool:
+        """Whether the compiled period can go on from here: it is on and the current mode is
+        the one the last ``settle`` built (a commanded release changes it)."""
+        return self.fused and self.mode is not None and self.mode.spec.contact == self.contact
+
+    def run_kernel(self, tau_cmd: np.ndarray, tau: np.ndarray, t_end: float, start: bool) -> int:
+        """:func:`plants.period_kernel.period_kernel` from (t, y) in the current mode."""
+        mode = self.mode
+        assert mode is not None and mode.spec.kernel_mode is not None
+        km, record = mode.spec.kernel_mode, self.record
+        status, self.t, self.fired = period_kernel.period_kernel(
+            km.legs,
+            mode.sub_toes,
+            km.actuators,
+            km.stance,
+            km.flight,
+            self.model.kernel_legs,
+            km.guards,
+            km.sides,
+            self.flight_joints,
+            self.toes,
+            tau_cmd,
+            tau,
+            self.limits,
+            self.last_w,
+            self.known,
+            self.disarmed,
+            record.extremes,
+            record.data,
+            record.n,
+            self.params,
+            self.y,
+            self.t,
+            t_end,
+            start,
+            self.work,
+        )
+        return status
 
     def period(self, step: int) -> None:
-        opt = self.opt
+        """One control period: the controller's actuation held to the next control instant,
+        on the compiled period while it can go on, else on the reference below."""
         act, tau_cmd, elapsed = self.actuate()
-        tau = self.limit(tau_cmd) if self.model.has_effort_limits else tau_cmd
-        sol, w = self.settle(tau)
-        self.log(tau, tau_cmd, sol, act, elapsed)
-        t_end = self.t0 + (step + 1) / opt.control_rate
-        h = 1.0 / (opt.control_rate * opt.substeps)
-        while t_end - self.t > 1e-12:
-            mode = self.mode
-            dt = min(h, t_end - self.t)
-            y1, sol1 = mode.step(self.y, dt)
-            if not all(map(math.isfinite, y1.tolist())):
-                self.event("invalid_input", None, "the state became non-finite", True)
-            mode.check_branch(sol, sol1)
-            w1 = mode.witnesses(y1, sol1)
-            crossed = [
-                i
-                for i, g in enumerate(mode.guards)
-                if (g.witness, g.leg) not in self.disarmed and g.crossed(w[i], w1[i])
-            ]
-            if not crossed:
-                self.y, self.t, w, sol = y1, self.t + dt, w1, sol1
-                self.remember(w, sol)
-                continue
-            y0 = self.y
-            times = {}
-            for i in crossed:
-
-                def f(s: float, i: int = i, mode: _Mode = mode, y0: np.ndarray = y0) -> float:
-                    return mode.witnesses(mode.rk4(y0, s))[i]
-
-                times[i] = _locate(f, mode.guards[i], w[i], w1[i], dt, opt.event_tol)
-            first = min(times.values())
-            # guards crossing together (a toe unloading zeroes f_z and the friction margin at
-            # once): the earliest in guard order wins, so liftoff beats slip
-            best_i = min(i for i, s in times.items() if s <= first + 2 * opt.event_tol)
-            self.y = mode.rk4(y0, times[best_i])
-            self.t += times[best_i]
-            self.last_w[(mode.guards[best_i].witness, mode.guards[best_i].leg)] = w1[best_i]
-            self.reset(mode.guards[best_i])
+        t_end = self.t0 + (step + 1) / self.opt.control_rate
+        status = period_kernel.START_DEFERRED
+        if self.kernel_ready():
+            tau = self.tau
+            status = self.run_kernel(tau_cmd, tau, t_end, True)
+        sol: StanceSolution | None = None
+        w: list[float] = []
+        if status == period_kernel.START_DEFERRED:
+            tau = self.limit(tau_cmd) if self.model.has_effort_limits else tau_cmd
             sol, w = self.settle(tau)
+            self.log(tau, tau_cmd, sol, act, elapsed)
+            status = _READY
+        else:
+            self.record.close_row(act.diagnostics, elapsed)
+        while status != period_kernel.DONE and t_end - self.t > 1e-12:
+            if status == period_kernel.EVENT:
+                mode = self.mode = self.new_mode(tau)  # the kernel's mode, flight poses of now
+                self.reset(mode.guards[self.fired])
+                sol, w = self.settle(tau)
+                status = _READY
+            elif status == _READY and self.kernel_ready():
+                status = self.run_kernel(tau_cmd, tau, t_end, False)
+            else:
+                if status == period_kernel.STEP_DEFERRED:  # the reference takes this substep
+                    mode = self.mode = self.new_mode(tau)
+                    sol = mode.solve(self.y)
+                    w = mode.witnesses(self.y, sol)
+                sol, w = self.substep(tau, t_end, sol, w)
+                status = _READY
         self.t = t_end
 
+    def substep(
+        self, tau: np.ndarray, t_end: float, sol: StanceSolution | None, w: list[float]
+    ) -> tuple[StanceSolution | None, list[float]]:
+        """One RK4 substep towards ``t_end`` from (t, y), whose stance solution and witnesses
+        are ``sol`` and ``w``; a crossing is located, its reset applied and the new mode
+        settled. Returns the solution and witnesses at the new (t, y)."""
+        opt, mode = self.opt, self.mode
+        assert mode is not None
+        h = 1.0 / (opt.control_rate * opt.substeps)
+        dt = min(h, t_end - self.t)
+        y1, sol1 = mode.step(self.y, dt)
+        if not all(map(math.isfinite, y1.tolist())):
+            self.event("invalid_input", None, "the state became non-finite", True)
+        mode.check_branch(sol, sol1)
+        w1 = mode.witnesses(y1, sol1)
+        crossed = [
+            i
+            for i, (g, slot) in enumerate(zip(mode.guards, mode.spec.slots))
+            if not self.disarmed[slot] and g.crossed(w[i], w1[i])
+        ]
+        if not crossed:
+            self.y, self.t = y1, self.t + dt
+            self.remember(w1, sol1)
+            return sol1, w1
+        y0 = self.y
+        times = {}
+        for i in crossed:
+
+            def f(s: float, i: int = i, mode: _Mode = mode, y0: np.ndarray = y0) -> float:
+                return mode.witnesses(mode.rk4(y0, s))[i]
+
+            times[i] = _locate(f, mode.guards[i], w[i], w1[i], dt, opt.event_tol)
+        first = min(times.values())
+        # guards crossing together (a toe unloading zeroes f_z and the friction margin at
+        # once): the earliest in guard order wins, so liftoff beats slip
+        best_i = min(i for i, s in times.items() if s <= first + 2 * opt.event_tol)
+        self.y = mode.rk4(y0, times[best_i])
+        self.t += times[best_i]
+        self.last_w[mode.spec.slots[best_i]] = w1[best_i]
+        self.known[mode.spec.slots[best_i]] = True
+        self.reset(mode.guards[best_i])
+        return self.settle(tau)
+
     def run(self) -> Trajectory:
-        n_steps = max(1, round(self.opt.t_final * self.opt.control_rate))
         try:
-            for step in range(n_steps):
+            for step in range(self.opt.periods):
                 self.period(step)
         except StopTrial:
             pass

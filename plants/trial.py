@@ -32,6 +32,7 @@ __all__ = [
     "StopTrial",
     "TrialLog",
     "call_controller",
+    "row_columns",
     "validated_actuation",
 ]
 
@@ -161,8 +162,35 @@ def call_controller(
     return act, elapsed
 
 
+def row_columns(k: int, m: int) -> dict[str, slice]:
+    """Columns of one :class:`TrialLog` row for ``k`` legs and ``m`` actuators: ``t`` [s],
+    ``y`` = (x, xdot), ``theta`` and ``theta_dot`` (2 k), ``tau`` and ``tau_cmd`` (m), the
+    toe forces ``f`` and positions ``toes`` (2 k, leg after leg), ``contact`` flags (k, 1.0 in
+    stance). :func:`plants.period_kernel.period_kernel` writes rows in this order."""
+    sizes = {"t": 1, "y": 6, "theta": 2 * k, "theta_dot": 2 * k, "tau": m, "tau_cmd": m}
+    sizes.update({"f": 2 * k, "toes": 2 * k, "contact": k})
+    columns, start = {}, 0
+    for name, size in sizes.items():
+        columns[name] = slice(start, start + size)
+        start += size
+    return columns
+
+
+class _Diagnostics(NamedTuple):
+    """Consecutive rows whose diagnostics had the same keys in the same order."""
+
+    start: int
+    keys: tuple[str, ...]
+    rows: list[list[float]]
+
+
 class TrialLog:
     """Events, one row per control step, diagnostics and contact extremes of one trial.
+
+    Rows are stored in one preallocated array (:func:`row_columns`); a controller's
+    diagnostics are kept as runs of rows with the same keys (a mode's diagnostics have the
+    same keys every step) and become columns, NaN where a row did not report a key, when the
+    :class:`~plants.trajectory.Trajectory` is assembled.
 
     Parameters
     ----------
@@ -170,19 +198,23 @@ class TrialLog:
         The simulated plant (sizes, friction, joint names).
     stop_on : collection of str
         Event names that end the trial (:class:`StopTrial` is raised after recording them).
+    steps : int
+        Most rows the trial logs (its number of control periods), >= 1.
     """
 
-    def __init__(self, model: FloatingTorsoModel, stop_on: Collection[str]) -> None:
+    def __init__(self, model: FloatingTorsoModel, stop_on: Collection[str], steps: int) -> None:
         self.model, self.stop_on = model, stop_on
         self.events: list[Event] = []
         self.termination = "t_final"
-        self.rows: dict[str, list] = {
-            k: []
-            for k in ("t", "y", "theta", "theta_dot", "tau", "tau_cmd", "f", "toes", "c", "mode")
-        }
-        self.min_normal = np.full(model.k, math.inf)  # realized extremes over stance [N]
-        self.min_margin = np.full(model.k, math.inf)
-        self.diag: dict[str, list[float]] = {}
+        self.columns = row_columns(model.k, model.m)
+        self.data = np.empty((steps, self.columns["contact"].stop))
+        #: rows logged so far (the next row's index)
+        self.n = 0
+        #: realized extremes over stance [N]: smallest normal force, smallest friction margin
+        self.extremes = np.full((2, model.k), math.inf)
+        self.min_normal, self.min_margin = self.extremes
+        self._diagnostics: list[_Diagnostics] = []
+        self._keys: tuple[str, ...] | None = None
 
     def event(
         self,
@@ -232,51 +264,67 @@ class TrialLog:
         diagnostics: Mapping[str, float],
         elapsed: float,
     ) -> None:
-        """Append one control step (arrays are stored as given: pass copies).
+        """Log one control step (the arrays are copied) and :meth:`close_row` it."""
+        out, c = self.data[self.n], self.columns
+        out[0] = t
+        out[c["y"]] = y
+        out[c["theta"]] = theta.ravel()
+        out[c["theta_dot"]] = theta_dot.ravel()
+        out[c["tau"]] = tau
+        out[c["tau_cmd"]] = tau_cmd
+        out[c["f"]] = forces.ravel()
+        out[c["toes"]] = toes.ravel()
+        out[c["contact"]] = contact
+        self.close_row(diagnostics, elapsed)
 
-        ``diagnostics`` are the controller's scalars; ``elapsed`` [s] is logged as
-        ``controller_time_s``. A key missing in some rows is NaN there.
-        """
-        r = self.rows
-        r["t"].append(t)
-        r["y"].append(y)
-        r["theta"].append(theta)
-        r["theta_dot"].append(theta_dot)
-        r["tau"].append(tau)
-        r["tau_cmd"].append(tau_cmd)
-        r["f"].append(forces)
-        r["toes"].append(toes)
-        r["c"].append(contact)
-        r["mode"].append(mode_name(contact))
-        n = len(r["t"])
-        values = dict(diagnostics)
-        values["controller_time_s"] = elapsed
-        for key in self.diag.keys() | values.keys():
-            column = self.diag.setdefault(key, [math.nan] * (n - 1))
-            column.append(float(values.get(key, math.nan)))
+    def close_row(self, diagnostics: Mapping[str, float], elapsed: float) -> None:
+        """Complete row :attr:`n` (its numbers already in :attr:`data`) with the controller's
+        scalars ``diagnostics`` and ``elapsed`` [s], logged as ``controller_time_s``."""
+        keys = tuple(diagnostics)
+        if keys != self._keys:
+            self._keys = keys
+            self._diagnostics.append(_Diagnostics(self.n, keys, []))
+        self._diagnostics[-1].rows.append([*diagnostics.values(), elapsed])
+        self.n += 1
+
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        """The diagnostics of the rows so far as columns (NaN where a row had no such key)."""
+        columns: dict[str, np.ndarray] = {}
+        for start, keys, rows in self._diagnostics:
+            block = np.array(rows, dtype=float).reshape(len(rows), len(keys) + 1)
+            for i, key in enumerate((*keys, "controller_time_s")):  # the measured time wins
+                if key not in columns:
+                    columns[key] = np.full(self.n, math.nan)
+                columns[key][start : start + len(rows)] = block[:, i]
+        return columns
 
     def trajectory(self, final_state: HybridState) -> Trajectory:
         """The :class:`~plants.trajectory.Trajectory` of the rows and events so far."""
-        model, r = self.model, self.rows
-        n, k = len(r["t"]), model.k
-        ys = np.array(r["y"]).reshape(n, 6)
+        model, c, k, n = self.model, self.columns, self.model.k, self.n
+        data = self.data[:n]
+        contact = data[:, c["contact"]] > 0.5
+        codes = contact @ (1 << np.arange(k))  # one integer per contact set
+        modes = {
+            code: mode_name(tuple(bool(code >> j & 1) for j in range(k)))
+            for code in set(codes.tolist())
+        }
         names = [
             f"theta{j}_{q}" for j, leg in enumerate(model.legs) for q in leg.kinematics.joint_names
         ]
         return Trajectory(
-            t=np.array(r["t"]),
-            x=ys[:, :3],
-            xdot=ys[:, 3:],
-            theta=np.array(r["theta"]).reshape(n, model.n),
-            theta_dot=np.array(r["theta_dot"]).reshape(n, model.n),
-            tau=np.array(r["tau"]).reshape(n, model.m),
-            tau_commanded=np.array(r["tau_cmd"]).reshape(n, model.m),
-            toe_forces=np.array(r["f"]).reshape(n, k, 2),
-            toes=np.array(r["toes"]).reshape(n, k, 2),
-            contact=np.array(r["c"], dtype=bool).reshape(n, k),
-            mode=r["mode"],
+            t=data[:, 0].copy(),
+            x=data[:, 1:4].copy(),
+            xdot=data[:, 4:7].copy(),
+            theta=data[:, c["theta"]].copy(),
+            theta_dot=data[:, c["theta_dot"]].copy(),
+            tau=data[:, c["tau"]].copy(),
+            tau_commanded=data[:, c["tau_cmd"]].copy(),
+            toe_forces=data[:, c["f"]].reshape(n, k, 2).copy(),
+            toes=data[:, c["toes"]].reshape(n, k, 2).copy(),
+            contact=contact,
+            mode=[modes[code] for code in codes.tolist()],
             events=self.events,
-            diagnostics={key: np.array(v) for key, v in self.diag.items()},
+            diagnostics=self.diagnostics(),
             joint_names=names,
             termination=self.termination,
             contact_extremes=ContactExtremes(self.min_normal.copy(), self.min_margin.copy()),

@@ -717,6 +717,39 @@ def test_to_dataframe_columns_and_rows():
     assert (df["controller_time_s"] >= 0).all()
 
 
+def test_diagnostics_columns_when_keys_change():
+    """A controller's diagnostics are logged per key, NaN in rows without it, whatever the
+    keys' order; ``controller_time_s`` is the measured call time even if a controller
+    reports a key of that name."""
+    model, x0, toes, tau0 = balanced_monoped()
+    state = plants.initial_state(model, x0, np.zeros(3), toes=toes)
+
+    def controller(s):
+        step = round(s.t * 1000)
+        diag = [{"a": step}, {"a": step, "b": -step}, {"b": -step, "a": step}, {}][step // 5]
+        return Actuation(tau=tau0, diagnostics={**diag, "controller_time_s": -1.0})
+
+    traj = plants.simulate(model, state, controller, SimulationOptions(t_final=0.02))
+    steps = np.arange(20.0)
+    a, b = traj.diagnostics["a"], traj.diagnostics["b"]
+    np.testing.assert_array_equal(a[:15], steps[:15])
+    np.testing.assert_array_equal(b[5:15], -steps[5:15])
+    assert np.isnan(a[15:]).all() and np.isnan(b[:5]).all() and np.isnan(b[15:]).all()
+    assert (traj.diagnostics["controller_time_s"] >= 0).all()
+
+
+@pytest.mark.parametrize(("t_final", "periods"), [(0.0104, 10), (0.0106, 11), (1e-6, 1)])
+def test_t_final_rounds_to_whole_control_periods(t_final, periods):
+    """As documented in SimulationOptions: round(t_final * control_rate) periods, at least
+    one; the run ends at periods / control_rate."""
+    model, x0, toes, tau0 = balanced_monoped()
+    state = plants.initial_state(model, x0, np.zeros(3), toes=toes)
+    opts = SimulationOptions(t_final=t_final)
+    traj = plants.simulate(model, state, const(tau0), opts)
+    assert opts.periods == len(traj) == periods
+    assert traj.final_state.t == pytest.approx(periods / 1000, abs=1e-15)
+
+
 # ---------------------------------------------------------------------- 13. bad input
 @pytest.mark.parametrize(
     ("kwargs", "field", "value"),
@@ -727,6 +760,7 @@ def test_to_dataframe_columns_and_rows():
         ({"substeps": 2.0}, "substeps", "2.0"),
         ({"contact_model": "sticky"}, "contact_model", "'sticky'"),
         ({"event_tol": 1e-3}, "event_tol", "0.001"),
+        ({"t_final": 1e306}, "t_final * control_rate", "1e+306 s * 1000 Hz"),
     ],
 )
 def test_bad_options_rejected(kwargs, field, value):

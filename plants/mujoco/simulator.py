@@ -261,7 +261,7 @@ class _Loop:
             int(getattr(mj.mjtWarning, w)) for w in ("mjWARN_BADQPOS", "mjWARN_BADQVEL")
         ] + [int(mj.mjtWarning.mjWARN_BADQACC)]
         self.delta = CONTACT_TOLERANCE * model.mass * model.gravity  # [N]
-        self.record = TrialLog(model, options.stop_on)
+        self.record = TrialLog(model, options.stop_on, options.periods)
         self.t0 = self.t = float(state.t)
         self.contact = tuple(bool(c) for c in state.contact)
         self.flight_joints = np.array(state.flight_joints, dtype=float)
@@ -511,7 +511,7 @@ class _Loop:
                 )
 
     def run(self) -> Trajectory:
-        n_steps = max(1, round(self.opt.t_final * self.opt.control_rate))
+        n_steps = self.opt.periods
         try:
             for step in range(n_steps):
                 self.period(step)
