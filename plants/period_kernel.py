@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 
 from plants.contact import CONTACT_TOLERANCE
 from plants.kernels import _KIND_RP, available, leg_forward, njit, rk4_kernel, stance_kernel
@@ -84,6 +83,13 @@ def work_size(k: int, m: int) -> int:
 
 
 @njit
+def _copy(src, dst):
+    """dst[:] = src as a loop (numba's slice assignment costs seconds of compilation)."""
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@njit
 def _flight_toe(ctx, j, y):
     """World toe (x, z) [m] of flight leg j at its commanded pose: p + R(phi)(d_j + g_j)."""
     all_legs, flight_joints = ctx[1], ctx[2]
@@ -123,7 +129,7 @@ def _witnesses(ctx, y, sol, ks, w):
 @njit
 def _remember(guards, sides, w, sol, stance, params, last_w, known, disarmed, extremes):
     """``_Loop.remember``: fold the stance forces into the extremes, store the witnesses,
-    re-arm guards that left their band, forget the slots of guards no longer live."""
+    re-arm guards that left their band."""
     ks = stance.shape[0]
     for i in range(ks):
         j = stance[i]
@@ -134,17 +140,11 @@ def _remember(guards, sides, w, sol, stance, params, last_w, known, disarmed, ex
         margin = params[6] * fz - abs(fx)
         if margin < extremes[1, j]:
             extremes[1, j] = margin
-    live = np.zeros(last_w.shape[0], dtype=np.bool_)
     for g in range(guards.shape[0]):
         slot = guards[g, 2]
-        live[slot] = True
         last_w[slot] = w[g]
         known[slot] = True
         if disarmed[slot] and sides[g, 0] * w[g] > sides[g, 1]:
-            disarmed[slot] = False
-    for slot in range(last_w.shape[0]):
-        if not live[slot]:
-            known[slot] = False
             disarmed[slot] = False
 
 
@@ -157,7 +157,7 @@ def _log_row(log, row, t, y, sol, stance, flight, ctx, toes, tau, tau_cmd):
     n = 2 * k
     out = log[row]
     out[0] = t
-    out[1:7] = y
+    _copy(y, out[1:7])
     o_theta, o_rate, o_tau = 7, 7 + n, 7 + 2 * n
     o_force = o_tau + 2 * m
     o_toes, o_contact = o_force + n, o_force + 2 * n
@@ -297,9 +297,9 @@ def period_kernel(
     plant, ctx = (legs, body, toes_s, sub_tau), (guards, all_legs, flight_joints, params)
     if start:
         # the actuator limits at this instant (_Loop.limit): joint speeds from (2)
-        speeds[:] = 0.0
+        speeds.fill(0.0)
         if params[10] != 0.0 and ks > 0:
-            sub_tau[:] = 0.0
+            sub_tau.fill(0.0)
             if stance_kernel(legs, body, y, toes_s, sub_tau, sol):
                 return START_DEFERRED, t, -1
             for i in range(ks):
@@ -354,10 +354,10 @@ def period_kernel(
                 return STEP_DEFERRED, t, -1
             first = min(first, times[g])
         if first == math.inf:
-            y[:] = y1
+            _copy(y1, y)
             t = t + dt
-            w[:] = w1
-            sol[:] = sol1
+            _copy(w1, w)
+            _copy(sol1, sol)
             _remember(guards, sides, w, sol, stance, params, last_w, known, disarmed, extremes)
             continue
         # guards crossing together: the earliest in guard order wins (liftoff over slip)
@@ -366,7 +366,7 @@ def period_kernel(
             best += 1
         if rk4_kernel(legs, body, y, toes_s, sub_tau, times[best], yt, st):
             return STEP_DEFERRED, t, -1
-        y[:] = yt
+        _copy(yt, y)
         slot = guards[best, 2]
         last_w[slot] = w1[best]
         known[slot] = True

@@ -484,8 +484,8 @@ class _Loop:
         self.model, self.controller, self.opt, self.observe = model, controller, options, observe
         self.y = np.concatenate((state.x, state.xdot)).astype(float)
         self.contact = tuple(state.contact)
-        self.toes = np.array(state.toes, dtype=float)
-        self.flight_joints = np.array(state.flight_joints, dtype=float)
+        self.toes = np.array(state.toes, dtype=float, order="C")
+        self.flight_joints = np.array(state.flight_joints, dtype=float, order="C")
         self.t = float(state.t)
         self.t0 = float(state.t)
         self.record = TrialLog(model, options.stop_on, options.periods)
@@ -628,12 +628,13 @@ class _Loop:
             if not self.known[slot] and abs(wi) <= g.band:
                 self.disarmed[slot] = True
         self.remember(w, sol)
+        self.known &= mode.spec.live  # forget the guards of the modes left behind
+        self.disarmed &= mode.spec.live
         return sol, w
 
     def remember(self, w: list[float], sol: StanceSolution | None) -> None:
         """Store witness values of the current mode; re-arm guards that left the band; update
-        the realized contact extremes from the stance solution ``sol`` of the same state;
-        forget the slots of guards no longer live."""
+        the realized contact extremes from the stance solution ``sol`` of the same state."""
         assert self.mode is not None
         if sol is not None:
             for (fx, fz), j in zip(sol.toe_forces.tolist(), self.mode.legs):
@@ -644,8 +645,6 @@ class _Loop:
             self.known[slot] = True
             if self.disarmed[slot] and g.clear_of_band(wi):
                 self.disarmed[slot] = False
-        self.known &= spec.live
-        self.disarmed &= spec.live
 
     # -------------------------------------------------------------- one control period
     def log(

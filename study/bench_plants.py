@@ -2,8 +2,10 @@
 
 * ``stance_acceleration``: one call of (11) for the one-leg offset monoped, public API with
   input validation.
-* ``stance_0.2s``: a whole 0.2 s pinned stance at 1 kHz (200 control steps, RK4, guards,
-  logging) with the zero-torque controller, wall time per run.
+* ``plants.simulate 0.2 s stance @ 1 kHz``: a whole 0.2 s pinned stance at 1 kHz (200
+  control steps, RK4, guards, logging) with the zero-torque controller, wall time per run;
+  with the compiled paths on, each control period is the controller call in Python and one
+  call of :func:`plants.period_kernel.period_kernel`.
 """
 
 from __future__ import annotations
