@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import math
 
-
 from plants.contact import CONTACT_TOLERANCE
 from plants.kernels import _KIND_RP, available, leg_forward, njit, rk4_kernel, stance_kernel
 
