@@ -763,12 +763,14 @@ class _Loop:
             status = _READY
         else:
             self.record.close_row(act.diagnostics, elapsed)
-        while status != period_kernel.DONE and t_end - self.t > 1e-12:
-            if status == period_kernel.EVENT:
+        while status != period_kernel.DONE:
+            if status == period_kernel.EVENT:  # (located up to the period's very end)
                 mode = self.mode = self.new_mode(tau)  # the kernel's mode, flight poses of now
                 self.reset(mode.guards[self.fired])
                 sol, w = self.settle(tau)
                 status = _READY
+            elif t_end - self.t <= 1e-12:
+                break
             elif status == _READY and self.kernel_ready():
                 status = self.run_kernel(tau_cmd, tau, t_end, False)
             else:

@@ -220,3 +220,24 @@ def test_deferred_steps_end_the_trial_as_the_reference(z0, monkeypatch):
     assert runs["compiled"].termination == "singular"
     assert period_kernel.STEP_DEFERRED in statuses
     assert_same_trial(runs["compiled"], runs["python"])
+
+
+@pytest.mark.parametrize("early", [2e-10, 0.0, -2e-10])
+def test_event_within_event_tol_of_a_control_instant(early):
+    """A hopper dropped from rest so that its toe reaches the ground ``early`` [s] before
+    the control instant t* = 10 ms (t* = sqrt(2 (z0 - rho0) / g)): the touchdown is located
+    within event_tol of the period's end (or just after it) and must be applied all the
+    same, on both paths, at t* to event_tol."""
+    model = plants.raibert_hopper()
+    t_star = 0.01 - early
+    z0 = model.legs[0].rest_length + 0.5 * model.gravity * t_star**2
+    state = plants.initial_state(model, [0.0, z0, 0.0], np.zeros(3))
+    opts = SimulationOptions(t_final=0.02, contact_model="unilateral")
+    runs = {}
+    for name in ("compiled", "python"):
+        with path(name):
+            runs[name] = plants.simulate(model, state, plants.hold_pose(model), opts)
+    touchdown = runs["compiled"].events_named("touchdown")
+    assert len(touchdown) == 1 and abs(touchdown[0].t - t_star) <= opts.event_tol + 1e-15
+    assert runs["compiled"].contact[-1, 0]
+    assert_same_trial(runs["compiled"], runs["python"])
