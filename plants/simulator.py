@@ -461,9 +461,11 @@ def simulate(
 
     Notes
     -----
-    A singular configuration (:class:`~plants.errors.SingularConfiguration`), invalid
-    actuation or a non-finite state ends the trial with a terminal event that records the
-    reason; the exception is not propagated. Other exceptions (programming errors) are.
+    The run has ``options.periods`` control periods: ``t_final`` is rounded to a whole
+    number of them (:class:`SimulationOptions`). A singular configuration
+    (:class:`~plants.errors.SingularConfiguration`), invalid actuation or a non-finite state
+    ends the trial with a terminal event that records the reason; the exception is not
+    propagated. Other exceptions (programming errors) are.
     """
     return _Loop(model, state, controller, options or SimulationOptions(), observe).run()
 
