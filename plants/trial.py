@@ -279,7 +279,11 @@ class TrialLog:
 
     def close_row(self, diagnostics: Mapping[str, float], elapsed: float) -> None:
         """Complete row :attr:`n` (its numbers already in :attr:`data`) with the controller's
-        scalars ``diagnostics`` and ``elapsed`` [s], logged as ``controller_time_s``."""
+        scalars ``diagnostics`` and ``elapsed`` [s], logged as ``controller_time_s``.
+
+        The values are kept as given (floats, :class:`Actuation`'s contract) and converted
+        to float when :meth:`diagnostics` is called.
+        """
         keys = tuple(diagnostics)
         if keys != self._keys:
             self._keys = keys
