@@ -1,7 +1,7 @@
 """Compiled kernels of the stance dynamics (5)/(11) and the RK4 step, and the compiled switch.
 
 The readable reference is :meth:`plants.model.FloatingTorsoModel.solve_stance` and
-:meth:`plants.simulator._Mode.rk4`; the kernels here repeat the same formulas, in the same
+:meth:`plants.modes.Mode.rk4`; the kernels here repeat the same formulas, in the same
 order, on flat float arrays so that numba (``@njit(cache=True)``, PyPI wheels, no compiler
 needed; compiled code is cached on disk next to this module) can run them without Python
 objects. ``tests/test_compiled.py`` checks both paths equal to 1e-12.
@@ -255,7 +255,7 @@ def _rhs(legs, body, y, toes, tau, k, work) -> int:
 @njit
 def rk4_kernel(legs, body, y, toes, tau, h: float, y1: np.ndarray, out: np.ndarray) -> int:
     """One classical RK4 step of length h [s] from y under the held ``tau`` into ``y1``
-    (as ``_Mode.rk4``; no legs: flight), then :func:`stance_kernel` at ``y1`` into ``out``.
+    (as ``Mode.rk4``; no legs: flight), then :func:`stance_kernel` at ``y1`` into ``out``.
     Returns the status (module docstring)."""
     work = np.empty(30)  # one allocation (numba allocations cost ~0.1 us each)
     k1, k2, k3, k4, z = work[:6], work[6:12], work[12:18], work[18:24], work[24:]

@@ -187,7 +187,7 @@ def _log_row(log, row, t, y, sol, stance, flight, ctx, toes, tau, tau_cmd):
 @njit
 def _branch_jump(legs, before, after):
     """Whether a stance leg's revolute coordinate jumped by more than pi/2 between two
-    solutions (``_Mode.check_branch``: the leg passed through its singularity)."""
+    solutions (``Mode.check_branch``: the leg passed through its singularity)."""
     for i in range(legs.shape[0]):
         for q in range(2):
             if q == 0 and legs[i, 0] == _KIND_RP:

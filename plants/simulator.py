@@ -10,12 +10,13 @@ classical fourth-order Runge-Kutta with h = control_period / substeps has global
 (``tests/test_simulator.py`` measures the order). Flight is ballistic, a quadratic in t that
 RK4 integrates exactly. With the compiled paths on (:func:`plants.kernels.compiled`) one RK4
 step and (11) at its end are one call of :func:`plants.kernels.rk4_kernel`; the Python
-``_Mode.rk4_python`` is the reference (``tests/test_compiled.py``). A control period is then
-one call of :func:`plants.period_kernel.period_kernel` as well (limits, the guard check at
-the instant, the log row, the substeps and their events up to the next control instant or
-to a located event); ``_Loop`` in Python is its readable reference
+:meth:`plants.modes.Mode.rk4_python` is the reference (``tests/test_compiled.py``). A control
+period is then one call of :func:`plants.period_kernel.period_kernel` as well (limits, the
+guard check at the instant, the log row, the substeps and their events up to the next
+control instant or to a located event); ``_Loop`` in Python is its readable reference
 (``tests/test_period_kernel.py``), and it keeps the reset maps, the events' records and
-every case the kernel hands back.
+every case the kernel hands back. The contact modes (guards, vector field, witnesses) are
+:mod:`plants.modes`.
 
 Events
 ------
@@ -36,7 +37,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Collection
 from dataclasses import dataclass
-from typing import NamedTuple, NoReturn
+from typing import NoReturn
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -44,9 +45,10 @@ from numpy.typing import ArrayLike
 from common.errors import ParameterError, check_array, check_range
 from plants import kernels, period_kernel
 from plants.actuators import effort_bounds, saturate
-from plants.contact import ContactModel, Guard, contact_witnesses
-from plants.errors import PlantError, SingularConfiguration
+from plants.contact import ContactModel, Guard
+from plants.errors import PlantError
 from plants.model import FloatingTorsoModel, StanceSolution
+from plants.modes import Mode, ModeSpec
 from plants.trajectory import Trajectory
 from plants.trial import (
     Actuation,
@@ -143,229 +145,6 @@ class SimulationOptions:
     def periods(self) -> int:
         """Control periods of a run: round(t_final * control_rate), at least 1."""
         return max(1, round(self.t_final * self.control_rate))
-
-
-class _KernelMode(NamedTuple):
-    """A contact mode's arrays for :func:`plants.period_kernel.period_kernel` (its docs)."""
-
-    legs: np.ndarray
-    actuators: np.ndarray
-    stance: np.ndarray
-    flight: np.ndarray
-    guards: np.ndarray
-    sides: np.ndarray
-
-
-def _slot(code: int, leg: int, k: int) -> int:
-    """A guard's fixed index in the loop's guard state: 3 j + code for leg j's touchdown (0),
-    normal force (1) and friction margin (2) witnesses, 3 k and 3 k + 1 for the falls."""
-    return 3 * leg + code if code <= 2 else 3 * k + code - 3
-
-
-@dataclass(frozen=True)
-class _ModeSpec:
-    """What depends only on the contact set: stance sub-model, actuator slice, guards."""
-
-    contact: tuple[bool, ...]
-    legs: tuple[int, ...]
-    flight: tuple[int, ...]
-    sub: FloatingTorsoModel | None
-    actuators: np.ndarray | None
-    guards: tuple[Guard, ...]
-    kernel: np.ndarray | None
-    #: per guard: its slot (:func:`_slot`), and (witness code, leg or index in ``legs``)
-    slots: tuple[int, ...]
-    witness_codes: tuple[tuple[int, int], ...]
-    #: per slot, whether one of this mode's guards has it
-    live: np.ndarray
-    #: the compiled period's arrays (None on the Python path)
-    kernel_mode: _KernelMode | None
-
-    @classmethod
-    def build(
-        cls, model: FloatingTorsoModel, contact: tuple[bool, ...], unilateral: bool
-    ) -> _ModeSpec:
-        legs = tuple(j for j, c in enumerate(contact) if c)
-        flight = tuple(j for j, c in enumerate(contact) if not c)
-        guards = [Guard("touchdown", j, "falling", False, "toe_height") for j in flight]
-        force_band = 1e-6 * max(model.mass * model.gravity, 1.0)  # [N]
-        for j in legs:
-            lift = "liftoff" if unilateral else "unilateral_violation"
-            slip = "slip" if unilateral else "cone_violation"
-            guards.append(Guard(lift, j, "falling", False, "normal_force", force_band))
-            guards.append(Guard(slip, j, "falling", unilateral, "friction_margin", force_band))
-        guards.append(Guard("fall", None, "falling", True, "height"))
-        guards.append(Guard("fall", None, "rising", True, "pitch"))
-        sub = model.restrict(legs) if legs else None
-        actuators = model.actuator_slice(legs) if legs else None
-        kernel = sub.kernel_legs if sub is not None else np.zeros((0, len(kernels.LEG_FIELDS)))
-        codes = tuple(
-            (_WITNESS_CODES[g.witness], legs.index(g.leg) if g.leg in legs else (g.leg or 0))
-            for g in guards
-        )
-        slots = tuple(_slot(_WITNESS_CODES[g.witness], g.leg or 0, model.k) for g in guards)
-        live = np.zeros(3 * model.k + 2, dtype=bool)
-        live[list(slots)] = True
-        kernel_mode = None
-        if kernels.compiled() and kernel is not None:
-            kernel_mode = _KernelMode(
-                kernel,
-                np.zeros(0, dtype=np.int64) if actuators is None else actuators.astype(np.int64),
-                np.array(legs, dtype=np.int64),
-                np.array(flight, dtype=np.int64),
-                np.array([(*c, slot) for c, slot in zip(codes, slots)], dtype=np.int64),
-                np.array([(1.0 if g.direction == "falling" else -1.0, g.band) for g in guards]),
-            )
-        return cls(
-            contact,
-            legs,
-            flight,
-            sub,
-            actuators,
-            tuple(guards),
-            kernel if kernels.compiled() else None,
-            slots,
-            codes,
-            live,
-            kernel_mode,
-        )
-
-
-#: Codes of the guard witnesses in :meth:`_Mode.witnesses`.
-_WITNESS_CODES = {"toe_height": 0, "normal_force": 1, "friction_margin": 2, "height": 3, "pitch": 4}
-
-
-class _Mode:
-    """The vector field and witnesses of one contact mode under one held actuation."""
-
-    def __init__(
-        self,
-        spec: _ModeSpec,
-        model: FloatingTorsoModel,
-        options: SimulationOptions,
-        toes: np.ndarray,
-        flight_joints: np.ndarray,
-        tau: np.ndarray,
-    ) -> None:
-        self.spec, self.model = spec, model
-        self.legs, self.flight = spec.legs, spec.flight
-        self.guards, self.sub = spec.guards, spec.sub
-        self.sub_toes = toes[list(self.legs)] if self.legs else np.zeros((0, 2))
-        self.sub_tau = tau[spec.actuators] if spec.actuators is not None else np.zeros(0)
-        self.ground = options.ground_height
-        self.mu = model.friction
-        self.weight = model.mass * model.gravity  # [N]
-        self.fall_height = options.fall_height
-        self.fall_pitch = options.fall_pitch
-        self.gravity = model.gravity
-        # the compiled path (plants.kernels): the stance legs' table (empty in flight)
-        self.kernel = spec.kernel
-        self.body = model._body
-        self.out_size = 3 + 10 * len(self.legs)
-        # toe positions of flight legs in the body frame (hip offset + commanded pose) [m]
-        self.flight_body = {}
-        for j in self.flight:
-            (hx, hz), leg = model.legs[j].hip_offset, model.legs[j]
-            gx, gz = leg.kinematics.forward_xy(*flight_joints[j].tolist())
-            self.flight_body[j] = (hx + gx, hz + gz)
-
-    def solve(self, y: np.ndarray) -> StanceSolution | None:
-        """The stance solution of (5)/(11) at ``y``; None in flight."""
-        if self.sub is None:
-            return None
-        return self.sub.solve_stance(y[:3], y[3:], self.sub_toes, self.sub_tau, checked=True)
-
-    def step(self, y: np.ndarray, h: float) -> tuple[np.ndarray, StanceSolution | None]:
-        """:meth:`rk4` from ``y`` over ``h`` [s] and :meth:`solve` at its end, in one call of
-        :func:`plants.kernels.rk4_kernel` when the compiled path is on."""
-        if self.kernel is not None:
-            y1, out = np.empty(6), np.empty(self.out_size)
-            if not kernels.rk4_kernel(
-                self.kernel, self.body, y, self.sub_toes, self.sub_tau, h, y1, out
-            ):
-                sol = None if self.sub is None else self.sub._stance_solution(out, True)
-                return y1, sol
-        y1 = self.rk4_python(y, h)
-        if not all(map(math.isfinite, y1.tolist())):
-            return y1, None  # the caller ends the trial (no solution at a non-finite state)
-        return y1, self.solve(y1)
-
-    def rk4(self, y: np.ndarray, h: float) -> np.ndarray:
-        """One RK4 step of length ``h`` [s] from ``y`` (the compiled kernel when on)."""
-        if self.kernel is not None:
-            y1, out = np.empty(6), np.empty(self.out_size)
-            if not kernels.rk4_kernel(
-                self.kernel, self.body, y, self.sub_toes, self.sub_tau, h, y1, out
-            ):
-                return y1
-        return self.rk4_python(y, h)
-
-    def rhs(self, y: np.ndarray) -> np.ndarray:
-        out = np.empty(6)
-        out[:3] = y[3:]
-        if self.sub is None:
-            out[3:] = (0.0, -self.gravity, 0.0)
-        else:
-            out[3:] = self.sub.solve_stance(
-                y[:3], y[3:], self.sub_toes, self.sub_tau, checked=True, full=False
-            )
-        return out
-
-    def rk4_python(self, y: np.ndarray, h: float) -> np.ndarray:
-        """Classical RK4 in Python (the reference of :func:`plants.kernels.rk4_kernel`)."""
-        k1 = self.rhs(y)
-        k2 = self.rhs(y + 0.5 * h * k1)
-        k3 = self.rhs(y + 0.5 * h * k2)
-        k4 = self.rhs(y + h * k3)
-        return y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-    def flight_toe(self, y: np.ndarray, j: int) -> tuple[float, float]:
-        """World toe of flight leg ``j`` at ``y``: p + R(phi)(d_j + g_j) [m]."""
-        bx, bz = self.flight_body[j]
-        c, s = math.cos(y[2]), math.sin(y[2])
-        return float(y[0]) + (c * bx - s * bz), float(y[1]) + (s * bx + c * bz)
-
-    def check_branch(self, before: StanceSolution | None, after: StanceSolution | None) -> None:
-        """Raise if a stance leg's inverse kinematics jumped branch between two samples.
-
-        A leg that passes through its kinematic singularity between two RK4 samples (e.g. an
-        RP shank length through 0) shows up as a jump of a revolute coordinate by ~pi.
-        """
-        if before is None or after is None:
-            return
-        for i, j in enumerate(self.legs):
-            kin = self.model.legs[j].kinematics
-            for q, unit in enumerate(kin.joint_units):
-                if unit != "rad":
-                    continue
-                jump = after.theta[2 * i + q] - before.theta[2 * i + q]
-                jump = (jump + math.pi) % (2 * math.pi) - math.pi
-                if abs(jump) > 0.5 * math.pi:
-                    raise SingularConfiguration(
-                        f"leg {j}: passed through its kinematic singularity within one step "
-                        f"({kin.joint_names[q]} angle jumped by {jump:.3g} rad; Assumption 1.2)"
-                    )
-
-    def witnesses(self, y: np.ndarray, sol: StanceSolution | None = None) -> list[float]:
-        """Witness value of every guard, in ``self.guards`` order (``sol``: solve(y) if known)."""
-        forces: list[list[float]] = []
-        if self.legs:
-            stance = sol if sol is not None else self.solve(y)
-            assert stance is not None  # there are stance legs
-            forces = stance.toe_forces.tolist()
-        out = []
-        for code, i in self.spec.witness_codes:  # (code, flight leg or index in self.legs)
-            if code == 0:
-                out.append(self.flight_toe(y, i)[1] - self.ground)
-            elif code <= 2:
-                fx, fz = forces[i]
-                lift, slip = contact_witnesses(fx, fz, self.mu, self.weight)
-                out.append(lift if code == 1 else slip)
-            elif code == 3:
-                out.append(float(y[1]) - self.fall_height)
-            else:
-                out.append(abs(float(y[2])) - self.fall_pitch)
-        return out
 
 
 def initial_state(
@@ -478,8 +257,9 @@ _READY = 3
 class _Loop:
     """One simulation run; holds the mutable hybrid state and the log.
 
-    The guard state is kept per slot (:func:`_slot`): the last witness value, whether there is
-    one (a guard that has none yet is new) and whether the guard is disarmed.
+    The guard state is kept per slot (:func:`plants.modes.guard_slot`): the last witness
+    value, whether there is one (a guard that has none yet is new) and whether the guard is
+    disarmed.
     """
 
     def __init__(self, model, state, controller, options, observe) -> None:
@@ -495,8 +275,8 @@ class _Loop:
         self.last_w = np.zeros(slots)
         self.known = np.zeros(slots, dtype=bool)
         self.disarmed = np.zeros(slots, dtype=bool)
-        self.specs: dict[tuple[bool, ...], _ModeSpec] = {}
-        self.mode: _Mode | None = None
+        self.specs: dict[tuple[bool, ...], ModeSpec] = {}
+        self.mode: Mode | None = None
         self.fired = -1  # the guard the kernel located last (its index in the mode's order)
         peaks, no_load = model.effort_limits, model.no_load_speeds
         self.flat_limits = (
@@ -544,16 +324,16 @@ class _Loop:
         """Record a terminal event now and end the trial."""
         self.record.fail(name, self.t, cause, self.y)
 
-    def spec(self) -> _ModeSpec:
+    def spec(self) -> ModeSpec:
         """The (cached) description of the current contact mode."""
         spec = self.specs.get(self.contact)
         if spec is None:
             unilateral = self.opt.contact_model is ContactModel.UNILATERAL
-            spec = self.specs[self.contact] = _ModeSpec.build(self.model, self.contact, unilateral)
+            spec = self.specs[self.contact] = ModeSpec.build(self.model, self.contact, unilateral)
         return spec
 
-    def new_mode(self, tau: np.ndarray) -> _Mode:
-        return _Mode(self.spec(), self.model, self.opt, self.toes, self.flight_joints, tau)
+    def new_mode(self, tau: np.ndarray) -> Mode:
+        return Mode(self.spec(), self.model, self.opt, self.toes, self.flight_joints, tau)
 
     def limit(self, tau: np.ndarray) -> np.ndarray:
         """The plant's actuator limits (:mod:`plants.actuators`) applied to the command.
@@ -812,7 +592,7 @@ class _Loop:
         times = {}
         for i in crossed:
 
-            def f(s: float, i: int = i, mode: _Mode = mode, y0: np.ndarray = y0) -> float:
+            def f(s: float, i: int = i, mode: Mode = mode, y0: np.ndarray = y0) -> float:
                 return mode.witnesses(mode.rk4(y0, s))[i]
 
             times[i] = _locate(f, mode.guards[i], w[i], w1[i], dt, opt.event_tol)

@@ -104,8 +104,9 @@ def test_stance_kernel_equals_python(name, legs):
 
 @pytest.mark.parametrize(("name", "legs"), CASES)
 def test_rk4_kernel_equals_python(name, legs):
-    """One RK4 step (:class:`plants.simulator._Mode`) and the solution at its end."""
-    from plants.simulator import SimulationOptions, _Mode, _ModeSpec
+    """One RK4 step (:class:`plants.modes.Mode`) and the solution at its end."""
+    from plants.modes import Mode, ModeSpec
+    from plants.simulator import SimulationOptions
 
     rng = np.random.default_rng(RNG_SEED + 1)
     for _ in range(SAMPLES // 4):
@@ -115,8 +116,8 @@ def test_rk4_kernel_equals_python(name, legs):
         modes = {}
         for flag in (False, True):
             with switch(flag):
-                spec = _ModeSpec.build(model, state.contact, unilateral=True)
-                modes[flag] = _Mode(
+                spec = ModeSpec.build(model, state.contact, unilateral=True)
+                modes[flag] = Mode(
                     spec, model, SimulationOptions(), state.toes, state.flight_joints, tau
                 )
         assert modes[False].kernel is None and modes[True].kernel is not None
