@@ -30,11 +30,15 @@ from controllers.errors import ControllerError, check_option_range
 from plants import FloatingTorsoModel, HybridState
 
 __all__ = [
+    "BACKEND_POINTWISE",
+    "BACKEND_TRACTION_QP",
     "PROBLEM_COLUMNS",
+    "TEMPLATE_IMPROVED_LEAP",
     "AnchoringBackend",
     "AnchoringTask",
     "Capabilities",
     "ControlResult",
+    "FusedPart",
     "PredictedHorizon",
     "ProblemSize",
     "Status",
@@ -227,6 +231,47 @@ class ControlResult(NamedTuple):
     iterations: int = 0
     fallback: str = ""
     extras: Mapping[str, float] = _EMPTY
+
+
+#: ``FusedPart.code`` of the template laws and the backends the fused step runs
+#: (:mod:`controllers.fused`).
+TEMPLATE_IMPROVED_LEAP = 1
+BACKEND_POINTWISE, BACKEND_TRACTION_QP = 1, 2
+
+
+class FusedPart(NamedTuple):
+    """One layer's share of the fused control step (:mod:`controllers.fused`, which
+    describes the capability): what a template controller
+    (:meth:`TemplateController.fused_stance`) or a backend
+    (:meth:`AnchoringBackend.fused_anchoring`) hands the stack for one stance.
+
+    Attributes
+    ----------
+    code : int
+        Which law the fused kernel runs for this layer (:data:`TEMPLATE_IMPROVED_LEAP`,
+        :data:`BACKEND_POINTWISE`, ...).
+    params : ndarray
+        The layer's per-stance constants, packed flat (a template's block also carries its
+        mutable per-stance memory, which the kernel updates in place).
+    keys : tuple of str
+        Diagnostics the kernel writes every step, in the kernel's order.
+    constants : mapping of str to float
+        Diagnostics constant over the stance.
+    sync : callable, optional
+        A template's: ``sync(params)`` writes the memory the kernel updated back onto the
+        controller (before its Python path takes over mid-stance).
+    qp : (QPSolver, ndarray, ndarray), optional
+        A solver-based backend's (solver, f, A): the persistent solver the fused step calls
+        between its two kernels (``update(f=f, A=A)``, ``solve()``), set up with the linear
+        term ``f`` and the constraint matrix ``A`` the first kernel writes in place.
+    """
+
+    code: int
+    params: np.ndarray
+    keys: tuple[str, ...]
+    constants: Mapping[str, float] = _EMPTY
+    sync: Callable[[np.ndarray], None] | None = None
+    qp: tuple[Any, np.ndarray, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -433,6 +478,12 @@ class AnchoringBackend(ABC):
     def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         """Efforts for the whole model (entries of flight legs are zero) and diagnostics."""
 
+    def fused_anchoring(self) -> FusedPart | None:
+        """This stance's share of the fused control step (:mod:`controllers.fused`), asked
+        after :meth:`reset` and the stance's first :meth:`compute`; None (the default): the
+        stack calls :meth:`compute` every step."""
+        return None
+
     def predicted_horizons(self) -> list[PredictedHorizon]:
         """What the backend predicted at each re-plan since it was built, oldest first (a
         horizon backend's; [] for a pointwise one)."""
@@ -517,3 +568,12 @@ class TemplateController(ABC):
         reference: bool = False,
     ) -> TemplateCommand:
         """Command for one stance step; with ``reference`` it carries the horizon reference."""
+
+    def fused_stance(
+        self, model: FloatingTorsoModel, state: HybridState, coordinates: str, method: str
+    ) -> FusedPart | None:
+        """This stance's share of the fused control step (:mod:`controllers.fused`), asked
+        after the stance's first :meth:`stance` for the template state in ``coordinates``
+        ("virtual" or "physical") computed with the virtual-CoM ``method``; None (the
+        default): the stack calls :meth:`stance` every step."""
+        return None

@@ -25,6 +25,7 @@ import numpy as np
 from common.errors import check_array, check_range
 from common.suggest import unknown_choice
 from controllers.errors import ControllerError
+from controllers.fused import FusedStep
 from controllers.interface import (
     AnchoringBackend,
     AnchoringTask,
@@ -101,8 +102,16 @@ class ControlStack:
         self._legs: tuple[int, ...] = ()
         self._zero = np.zeros(model.m)
         self.task: AnchoringTask | None = None
+        self._fused: FusedStep | None = None
 
     def __call__(self, state: HybridState) -> Actuation:
+        fused = self._fused
+        if fused is not None:  # the stance's fused step (controllers.fused)
+            if state.contact == fused.contact:
+                act = fused(state)
+                if act is not None:
+                    return act
+            self._fused = None  # another stance, or the composed path takes over
         legs = state.stance_legs
         if not legs:
             self._legs = ()
@@ -118,7 +127,8 @@ class ControlStack:
             self.series_order,
             legs,
         )
-        if legs != self._legs:
+        touchdown = legs != self._legs
+        if touchdown:
             self._legs = legs
             self.task = AnchoringTask(legs, self.control_period, self.pitch_gains)
             self.backend.reset(self.model, self.task)
@@ -145,4 +155,19 @@ class ControlStack:
         if res.extras:
             diag.update(res.extras)
         release = tuple(cmd.release and c for c in state.contact) if cmd.release else None
+        if touchdown and not self._horizon:
+            self._fused = self._fuse(state, legs)
         return Actuation(tau=res.tau, release=release, diagnostics=diag)
+
+    def _fuse(self, state: HybridState, legs: tuple[int, ...]) -> FusedStep | None:
+        """The fused step of the rest of this stance when the template and the backend both
+        provide their part (:mod:`controllers.fused`), else None."""
+        backend = self.backend.fused_anchoring()
+        if backend is None:
+            return None
+        template = self.template.fused_stance(
+            self.model, state, self.coordinates, self.virtual_method
+        )
+        if template is None:
+            return None
+        return FusedStep(template, backend, state.contact, legs, self.model.m)

@@ -317,3 +317,80 @@ def test_the_benchmarks_first_calls_run_every_kernel():
     times = first_calls()
     assert {"plants.stance_kernel", "templates.servo_scale_kernel"} <= set(times)
     assert all(t >= 0 for t in times.values())
+
+
+#: Diagnostics that are wall times (differ from run to run, not compared).
+TIMES = ("build_time_s", "solve_time_s", "backend_time_s", "controller_time_s")
+#: The control steps of the fused path (:mod:`controllers.fused`): the scenario, its
+#: variant, the backends with their options; a trial of each is compared.
+FUSED_CASES = [
+    ("monoped_leap", "improved", "decoupled", {}),
+    ("monoped_leap", "improved", "feedback_linearizing", {}),
+    ("monoped_leap", "improved", "traction_qp", {"solver": "daqp"}),
+]
+
+
+def close_diagnostics(got, want, what: str) -> None:
+    """The same keys, and every value but the wall times equal to STEP_RTOL."""
+    assert got.keys() == want.keys(), what
+    for key in want.keys() - set(TIMES):
+        close(got[key], want[key], f"{what}: {key}")
+
+
+def recorded_stance(scenario: str, variant: str):
+    """The controller's model and the stance states of the scenario's decoupled trial."""
+    spec = get_scenario(scenario)
+    run = spec.run(backend="decoupled", variant=variant)
+    tr = run.trajectory
+    states = [
+        plants.HybridState(t, x, xd, tuple(c), toes, np.zeros_like(toes))
+        for t, x, xd, c, toes in zip(tr.t, tr.x, tr.xdot, tr.contact, tr.toes)
+        if c.any()
+    ]
+    return run.controller_model, states
+
+
+@pytest.mark.parametrize(("scenario", "variant", "backend", "options"), FUSED_CASES)
+def test_fused_step_equals_the_composed_python_path(scenario, variant, backend, options):
+    """Replaying a recorded stance: the fused step (compiled switch on) and the composed
+    Python path (off) give the same efforts, release and diagnostics at every step, and the
+    fused kernel ran every step after touchdown (no deferral)."""
+    if backend == "traction_qp":
+        pytest.importorskip("daqp")
+    spec = get_scenario(scenario)
+    cfg = spec.default_config()
+    model, states = recorded_stance(scenario, variant)
+    stacks = {}
+    for flag in (False, True):
+        with switch(flag):
+            stacks[flag] = spec.control_stack(cfg, spec.variant(variant), model, backend, options)
+    for i, state in enumerate(states):
+        want = stacks[False](state)
+        got = stacks[True](state)
+        assert stacks[True]._fused is not None, i  # set at touchdown, no deferral
+        close(got.tau, want.tau, f"tau at step {i}")
+        assert got.release == want.release, i
+        close_diagnostics(got.diagnostics, want.diagnostics, f"step {i}")
+
+
+@pytest.mark.parametrize(("scenario", "variant", "backend", "options"), FUSED_CASES)
+def test_fused_whole_trial_equals_the_composed_python_path(scenario, variant, backend, options):
+    """A whole closed-loop trial with the fused step equals the Python trial: the same events,
+    the states to TRIAL_ATOL, every logged diagnostic but the wall times to TRIAL_ATOL of
+    its scale."""
+    if backend == "traction_qp":
+        pytest.importorskip("daqp")
+    spec = get_scenario(scenario)
+    runs = {}
+    for flag in (False, True):
+        with switch(flag):
+            runs[flag] = spec.run(backend=backend, variant=variant, backend_options=options)
+    want, got = runs[False].trajectory, runs[True].trajectory
+    assert [e.name for e in got.events] == [e.name for e in want.events]
+    assert_allclose(got.x, want.x, rtol=0, atol=TRIAL_ATOL)
+    assert_allclose(got.xdot, want.xdot, rtol=0, atol=TRIAL_ATOL)
+    assert got.diagnostics.keys() == want.diagnostics.keys()
+    for key in want.diagnostics.keys() - set(TIMES):
+        w = np.asarray(want.diagnostics[key], dtype=float)
+        scale = max(1.0, float(np.nanmax(np.abs(w)))) if np.isfinite(w).any() else 1.0
+        assert_allclose(got.diagnostics[key], w, rtol=0, atol=TRIAL_ATOL * scale, err_msg=key)

@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from controllers.tolerances import (
+    ACTIVE_ROW_ATOL,
     BASIS_RANK_RTOL,
     PASSIVE_EFFORT_RTOL,
     PROP3_MIN_RTOL,
@@ -49,11 +50,19 @@ __all__ = [
     "DECOUPLED",
     "FEEDBACK_LINEARIZING",
     "OUT_HEAD",
+    "POINTWISE_FUSED_KEYS",
+    "TRACTION_FUSED_KEYS",
+    "TRACTION_SCRATCH",
     "available",
+    "fused_parameters",
     "kernel_parameters",
     "kernel_structure",
+    "pointwise_fused_step",
     "pointwise_kernel",
     "traction_build_kernel",
+    "traction_fused_build",
+    "traction_fused_finish",
+    "traction_fused_parameters",
 ]
 
 #: ``law`` codes of :func:`pointwise_kernel`.
@@ -392,3 +401,125 @@ def traction_build_kernel(
         a[row + i, 2] = col1
     out[0], out[1], out[2], out[3] = 0.0, rx, rz, c_sq
     out[4], out[5], out[6], out[7], out[8] = a00, a01, a10, a11, u_des
+
+
+#: The diagnostics :func:`pointwise_fused_step` writes every step, in its order.
+POINTWISE_FUSED_KEYS = ("u_phi", "status", "saturated", "template_scale", "pitch_scale")
+#: ``status`` diagnostics of a step within the limits and of a saturated one (the index of
+#: OK and INFEASIBLE in :class:`~controllers.interface.Status`).
+_STATUS_OK, _STATUS_INFEASIBLE = 0.0, 2.0
+
+
+def fused_parameters(params: np.ndarray, legs: np.ndarray, actuators: np.ndarray) -> np.ndarray:
+    """A pointwise or traction backend's block of the fused step: the length of
+    ``params`` (:func:`kernel_parameters` or the traction build's), ``params``, the stance
+    legs' table (k, 12) and the indices of the stance actuators in the whole model."""
+    return np.concatenate(((params.size,), params, legs.ravel(), actuators))
+
+
+@njit
+def _fused_blocks(p, k: int):
+    """(params, legs (k, 12), offset of the actuator map) of a :func:`fused_parameters`
+    block."""
+    n = int(p[0])
+    legs = p[1 + n : 1 + n + 12 * k].reshape(k, 12)
+    return p[1 : 1 + n], legs, 1 + n + 12 * k
+
+
+@njit
+def _full_tau(p, o: int, stance, tau) -> None:
+    """The stance actuators' efforts into the whole model's ``tau`` (zeros on the legs in
+    flight), through the actuator map of a :func:`fused_parameters` block at ``o``."""
+    for i in range(tau.shape[0]):
+        tau[i] = 0.0
+    for q in range(stance.shape[0]):
+        tau[int(p[o + q])] = stance[q]
+
+
+@njit
+def pointwise_fused_step(p, x, xdot, toes, force, phi_target, diag, tau) -> int:
+    """:func:`pointwise_kernel` inside the fused control step (:mod:`controllers.fused`):
+    ``p`` is the :func:`fused_parameters` block, ``diag`` receives
+    :data:`POINTWISE_FUSED_KEYS`, ``tau`` the whole model's efforts. Returns the kernel's
+    status (0, or nonzero when the reference path must run)."""
+    params, legs, o = _fused_blocks(p, toes.shape[0])
+    m = int(params[7])
+    work = np.empty(OUT_HEAD + m + 4 * toes.shape[0])
+    pointwise_kernel(params, legs, x, xdot, toes, force, phi_target, work)
+    if work[0] != 0.0:
+        return int(work[0])
+    exceeded = work[4]
+    diag[0], diag[1] = work[1], _STATUS_INFEASIBLE if exceeded else _STATUS_OK
+    diag[2], diag[3], diag[4] = exceeded, work[2], work[3]
+    _full_tau(p, o, work[OUT_HEAD : OUT_HEAD + m], tau)
+    return 0
+
+
+#: Entries of the scratch :func:`traction_fused_build` leaves for
+#: :func:`traction_fused_finish` (the build kernel's ``out``).
+TRACTION_SCRATCH = 9
+#: The diagnostics :func:`traction_fused_finish` writes every step, in its order (the
+#: solver's status, iterations and times are the caller's).
+TRACTION_FUSED_KEYS = (
+    "u_phi", "u_phi_des", "active_friction_rows", "active_limit_rows", "limit_roundoff"
+)  # fmt: skip
+
+
+def traction_fused_parameters(
+    build: np.ndarray, limited: np.ndarray, lower: np.ndarray, upper: np.ndarray
+) -> np.ndarray:
+    """The one-leg traction QP's ``params`` of :func:`fused_parameters`: the build
+    kernel's 8 parameters (:func:`traction_build_kernel`), then the limited actuators (their
+    count, stance indices, joints = the same for one fully actuated leg, lower and upper
+    efforts)."""
+    return np.concatenate((build, (limited.size,), limited, lower, upper))
+
+
+@njit
+def traction_fused_build(p, x, xdot, toes, force, phi_target, f, a, scratch) -> int:
+    """:func:`traction_build_kernel` inside the fused control step: f and A of the QP in
+    place, the leg's scalars into ``scratch`` (:data:`TRACTION_SCRATCH`). Returns the
+    status (0, or nonzero when the reference path must run)."""
+    params, legs, _ = _fused_blocks(p, 1)
+    n = int(params[8])
+    traction_build_kernel(
+        legs, x, xdot, toes, force, phi_target, params[:8], params[9 : 9 + n], f, a, scratch
+    )
+    return int(scratch[0])
+
+
+@njit
+def traction_fused_finish(p, solution, solved: bool, scratch, diag, tau) -> None:
+    """The one-leg traction QP's result (``TractionQPBackend._compute_single``, the
+    reference) from the solver's ``solution`` (u_phi, v~) when ``solved`` (else the
+    zero-toe-force fallback): the commanded lambda, the active friction rows, the efforts
+    clipped to their bounds exactly; ``diag`` receives :data:`TRACTION_FUSED_KEYS`,
+    ``tau`` the whole model's efforts."""
+    params, _, o = _fused_blocks(p, 1)
+    rx, rz, c_sq = scratch[1], scratch[2], scratch[3]
+    a00, a01, a10, a11, u_des = scratch[4], scratch[5], scratch[6], scratch[7], scratch[8]
+    u_phi = vx = vz = 0.0
+    if solved:
+        u_phi, vx, vz = solution[0], solution[1], solution[2]
+    k = u_phi / c_sq
+    lx, lz = -rz * k + vx, rx * k + vz  # c = J (a - p)
+    fric = math.nan
+    if params[4] != 0.0 and solved:  # rows F(mu) f <= 0, f = -lambda
+        mu, tol = params[5], -ACTIVE_ROW_ATOL
+        fric = (1.0 if mu * lz - lx >= tol else 0.0) + (1.0 if lx + mu * lz >= tol else 0.0)
+        if mu == 0:
+            fric += 1.0 if lz >= tol else 0.0
+    stance = np.empty(2)
+    stance[0], stance[1] = a00 * lx + a10 * lz, a01 * lx + a11 * lz
+    n = int(params[8])
+    change = active = 0.0
+    for q in range(n):
+        i = int(params[9 + q])
+        lo, hi, got = params[9 + n + q], params[9 + 2 * n + q], stance[i]
+        stance[i] = lo if got < lo else hi if got > hi else got
+        change = max(change, abs(stance[i] - got))
+        if got >= hi - ACTIVE_ROW_ATOL or got <= lo + ACTIVE_ROW_ATOL:
+            active += 1.0
+    diag[0], diag[1], diag[2] = u_phi, u_des, fric
+    diag[3], diag[4] = active if solved else math.nan, change
+    _full_tau(p, o, stance, tau)

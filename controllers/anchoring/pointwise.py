@@ -51,9 +51,11 @@ import numpy as np
 from controllers.anchoring import kernels
 from controllers.errors import ControllerError, UnsupportedPairing, check_option_bool
 from controllers.interface import (
+    BACKEND_POINTWISE,
     AnchoringBackend,
     AnchoringTask,
     ControlResult,
+    FusedPart,
     Status,
     TemplateCommand,
 )
@@ -73,6 +75,8 @@ __all__ = [
 
 #: ``extras`` of a step within the limits (module docstring).
 UNSATURATED = MappingProxyType({"saturated": 0.0, "template_scale": 1.0, "pitch_scale": 1.0})
+#: The stack's diagnostics of a step without a solver.
+NO_SOLVER = MappingProxyType({"build_time_s": 0.0, "solve_time_s": 0.0, "iterations": 0.0})
 
 
 class Saturation(NamedTuple):
@@ -278,6 +282,19 @@ class PointwiseBackend(AnchoringBackend):
         )
         self._toes_shape = (k, 2)
         self._out_size = kernels.OUT_HEAD + model.m + 4 * k
+
+    def fused_anchoring(self) -> FusedPart | None:
+        """The law as the fused step's backend part
+        (:func:`~controllers.anchoring.kernels.pointwise_fused_step`) when its kernel is on."""
+        legs = self.model.kernel_legs
+        if not self.compiled or legs is None:
+            return None
+        params = kernels.fused_parameters(self._kernel_params, legs, self.actuator_indices())
+        return FusedPart(BACKEND_POINTWISE, params, kernels.POINTWISE_FUSED_KEYS, NO_SOLVER)
+
+    def actuator_indices(self) -> np.ndarray:
+        """Indices of the stance actuators in the whole model's efforts."""
+        return np.arange(self.full_model.m)[self.actuators]
 
     def single_leg(self, state: HybridState) -> SingleLeg:
         """Scalar geometry of the one stance leg (fast path; inputs validated here)."""

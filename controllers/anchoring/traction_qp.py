@@ -66,12 +66,15 @@ from controllers.errors import (
     check_option_range,
 )
 from controllers.interface import (
+    BACKEND_TRACTION_QP,
     AnchoringTask,
     Capabilities,
     ControlResult,
+    FusedPart,
     ProblemSize,
     Status,
     TemplateCommand,
+    problem_columns,
 )
 from controllers.solvers import QPSolution, QPSolver, make_solver, solver_class
 from controllers.tolerances import ACTIVE_ROW_ATOL, FRICTION_MARGIN
@@ -195,6 +198,27 @@ class TractionQPBackend(PointwiseBackend):
             nnz_objective=nnz_h,
             nnz_constraints=int(self.pattern.sum()),
             nnz_paper=nnz_h + 2 * k,
+        )
+
+    def fused_anchoring(self) -> FusedPart | None:
+        """The one-leg problem build and result as the fused step's backend part
+        (:func:`~controllers.anchoring.kernels.traction_fused_build` and
+        ``traction_fused_finish`` around this stance's solver), when the build kernel is on,
+        the effort bounds are constant (no torque-speed line) and the solver is set up."""
+        legs = self.model.kernel_legs
+        if not self.compiled_build or self.speed_limited or self.solver is None or legs is None:
+            return None
+        params = kernels.traction_fused_parameters(
+            self._build_params, self.limited.astype(float), self.tau_lo, self.tau_hi
+        )
+        block = kernels.fused_parameters(params, legs, self.actuator_indices())
+        constants = problem_columns(self.size)
+        return FusedPart(
+            BACKEND_TRACTION_QP,
+            block,
+            kernels.TRACTION_FUSED_KEYS,
+            constants,
+            qp=(self.solver, self.f, self.A),
         )
 
     def _stance_limits(self, model: FloatingTorsoModel) -> None:

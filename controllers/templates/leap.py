@@ -42,13 +42,17 @@ import numpy as np
 from common.errors import check_array, check_range
 from controllers.errors import ControllerError
 from controllers.interface import (
+    TEMPLATE_IMPROVED_LEAP,
+    FusedPart,
     TemplateCommand,
     TemplateController,
     TemplateReference,
     TemplateState,
 )
 from controllers.templates.leap_kernel import (
+    LEAP_FUSED_KEYS,
     LEAP_OUT,
+    leap_fused_params,
     leap_stance_kernel,
     plan_arrays,
     rollout_kernel,
@@ -509,6 +513,29 @@ class ImprovedLeap(CFALeap):
             rollout=self._rollout_function(plan, t) if reference else None,
             diagnostics={**self._plan_diagnostics, "u_c_plan": u_plan, "phi_reference": phi_ref},
         )
+
+    def fused_stance(
+        self, model: FloatingTorsoModel, state: HybridState, coordinates: str, method: str
+    ) -> FusedPart | None:
+        """The stance law as the fused step's template part
+        (:func:`~controllers.templates.leap_kernel.leap_fused_step`), when the compiled
+        stance step is on and the plan stays in force (no ``replan_period``)."""
+        if not self._compiled or self.replan_period > 0:
+            return None
+        params = leap_fused_params(
+            (self.pushing, self.final),
+            REPLAN_CLOCK_SLACK,
+            self.t_plan,
+            (self._plan_table, self._plan_speeds),
+            self._leap_params,
+        )
+        return FusedPart(
+            TEMPLATE_IMPROVED_LEAP, params, LEAP_FUSED_KEYS, self._plan_diagnostics, self._sync
+        )
+
+    def _sync(self, params: np.ndarray) -> None:
+        """The memory of the fused step (pushing, final) back onto the controller."""
+        self.pushing, self.final = bool(params[0]), bool(params[1])
 
     def _radial_law(
         self, plan: PushPlan, t: float, ts: TemplateState

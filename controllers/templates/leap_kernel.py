@@ -19,7 +19,17 @@ import numpy as np
 from controllers.templates.leap_planner import STEPS, PushPlan
 from plants.kernels import njit
 
-__all__ = ["LEAP_OUT", "leap_stance_kernel", "plan_arrays", "rollout_kernel", "rollout_python"]
+__all__ = [
+    "LEAP_FUSED_HEAD",
+    "LEAP_FUSED_KEYS",
+    "LEAP_OUT",
+    "leap_fused_params",
+    "leap_fused_step",
+    "leap_stance_kernel",
+    "plan_arrays",
+    "rollout_kernel",
+    "rollout_python",
+]
 
 #: Entries of the kernel's output: u_c [N], u_plan [N], phi_ref [rad], pushing, release,
 #: final (0/1).
@@ -51,26 +61,9 @@ def _clip_s(t: float, duration: float) -> float:
 
 
 @njit
-def leap_stance_kernel(
-    table: np.ndarray,
-    speeds: np.ndarray,
-    params: np.ndarray,
-    state: np.ndarray,
-    out: np.ndarray,
-) -> None:
-    """One stance step of the improved leap (module docstring) into ``out`` (:data:`LEAP_OUT`).
-
-    Parameters
-    ----------
-    table, speeds : ndarray
-        :func:`plan_arrays` of the plan in force.
-    params : ndarray, shape (11,)
-        Plan duration T [s], switch time [s], h/2 [s], k_v [N s/m], rho_LO [m], m_b [kg],
-        g [m/s^2], i_b [kg m^2], k_d, k_p of (15), phi* [rad].
-    state : ndarray, shape (7,)
-        Time since the plan's start [s], rho [m], rhodot [m/s], psi [rad] of the physical
-        CoM about the toe, pushing and final flags (0/1), the clock slack [s].
-    """
+def _leap_law(table, speeds, params, t, rho, rhodot, psi, pushing, final, slack):
+    """The law of :func:`leap_stance_kernel` on scalars: (u_c [N], u_plan [N], phi_ref
+    [rad], pushing, release, final)."""
     duration, switch, half, k_v, rho_lo = params[0], params[1], params[2], params[3], params[4]
     mass, gravity, inertia, kd, kp, phi_target = (
         params[5],
@@ -80,9 +73,7 @@ def leap_stance_kernel(
         params[9],
         params[10],
     )
-    t, rho, rhodot, psi = state[0], state[1], state[2], state[3]
-    pushing, final = state[4] != 0.0, state[5] != 0.0
-    if not pushing and t >= switch - state[6]:
+    if not pushing and t >= switch - slack:
         pushing = True
     release = pushing and (rho >= rho_lo or final)
     u_plan = _horner(table, 0, _clip_s(t + half, duration))
@@ -103,11 +94,91 @@ def leap_stance_kernel(
         e, edot = _horner(table, 1, s), _horner(table, 2, s)
     if t + half < duration:
         eddot = _horner(table, 3, _clip_s(t + half, duration))
-    out[0], out[1] = u_c, u_plan
-    out[2] = phi_target + e + (inertia * eddot + kd * edot) / kp
+    phi_ref = phi_target + e + (inertia * eddot + kd * edot) / kp
+    return u_c, u_plan, phi_ref, pushing, release, final
+
+
+@njit
+def leap_stance_kernel(
+    table: np.ndarray,
+    speeds: np.ndarray,
+    params: np.ndarray,
+    state: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """One stance step of the improved leap (module docstring) into ``out`` (:data:`LEAP_OUT`).
+
+    Parameters
+    ----------
+    table, speeds : ndarray
+        :func:`plan_arrays` of the plan in force.
+    params : ndarray, shape (11,)
+        Plan duration T [s], switch time [s], h/2 [s], k_v [N s/m], rho_LO [m], m_b [kg],
+        g [m/s^2], i_b [kg m^2], k_d, k_p of (15), phi* [rad].
+    state : ndarray, shape (7,)
+        Time since the plan's start [s], rho [m], rhodot [m/s], psi [rad] of the physical
+        CoM about the toe, pushing and final flags (0/1), the clock slack [s].
+    """
+    u_c, u_plan, phi_ref, pushing, release, final = _leap_law(
+        table, speeds, params, state[0], state[1], state[2], state[3],
+        state[4] != 0.0, state[5] != 0.0, state[6],
+    )  # fmt: skip
+    out[0], out[1], out[2] = u_c, u_plan, phi_ref
     out[3] = 1.0 if pushing else 0.0
     out[4] = 1.0 if release else 0.0
     out[5] = 1.0 if final else 0.0
+
+
+#: Leading entries of :func:`leap_fused_step`'s ``params``: the memory (pushing, final),
+#: the clock slack [s], the plan's start time [s] and the polynomials' length W.
+LEAP_FUSED_HEAD = 5
+#: The diagnostics :func:`leap_fused_step` writes every step, in its order.
+LEAP_FUSED_KEYS = (
+    "template_mode", "u_c", "chi", "force_x", "force_z", "u_c_plan", "phi_reference"
+)  # fmt: skip
+
+
+def leap_fused_params(
+    memory: tuple[bool, bool],
+    slack: float,
+    t_plan: float,
+    plan: tuple[np.ndarray, np.ndarray],
+    params: np.ndarray,
+) -> np.ndarray:
+    """The improved leap's block of the fused step (:func:`leap_fused_step`): the head
+    (:data:`LEAP_FUSED_HEAD`), the 11 ``params`` of :func:`leap_stance_kernel`, the plan
+    table and its radial speeds (:func:`plan_arrays`)."""
+    table, speeds = plan
+    head = (float(memory[0]), float(memory[1]), slack, t_plan, table.shape[1])
+    return np.concatenate((head, params, table.ravel(), speeds))
+
+
+@njit
+def leap_fused_step(p, x, xdot, toes, t, force, diag) -> tuple[bool, float]:
+    """The improved leap's stance step inside the fused control step
+    (:mod:`controllers.fused`): the template state of the physical CoM about the one toe
+    (:func:`controllers.templates.state.template_state`), :func:`_leap_law`, the template
+    force F_T = u_c (cos psi, sin psi) along p - a into ``force`` and the step's
+    diagnostics (:data:`LEAP_FUSED_KEYS`) into ``diag``; updates the memory in ``p``
+    (:func:`leap_fused_params`). Returns (release, phi_ref [rad])."""
+    dx, dz = x[0] - toes[0, 0], x[1] - toes[0, 1]  # p - a
+    rho = math.hypot(dx, dz)
+    rhodot = (dx * xdot[0] + dz * xdot[1]) / rho
+    psi = math.atan2(dz, dx)
+    w = int(p[4])
+    o = LEAP_FUSED_HEAD + 11
+    table = p[o : o + 4 * w].reshape(4, w)
+    u_c, u_plan, phi_ref, pushing, release, final = _leap_law(
+        table, p[o + 4 * w :], p[LEAP_FUSED_HEAD:o], t - p[3], rho, rhodot, psi,
+        p[0] != 0.0, p[1] != 0.0, p[2],
+    )  # fmt: skip
+    p[0] = 1.0 if pushing else 0.0
+    p[1] = 1.0 if final else 0.0
+    force[0], force[1] = u_c * math.cos(psi), u_c * math.sin(psi)
+    diag[0] = 2.0 if pushing else 1.0  # MODE_CODES of push and wait
+    diag[1], diag[2], diag[3], diag[4] = u_c, p[0], force[0], force[1]
+    diag[5], diag[6] = u_plan, phi_ref
+    return release, phi_ref
 
 
 def rollout_python(

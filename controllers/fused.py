@@ -1,0 +1,254 @@
+"""The fused control step: a stance step's template law and anchoring in one compiled call.
+
+The capability (described here, once)
+-------------------------------------
+A template controller may offer its per-step stance work, and an anchoring backend its
+per-step anchoring, as *parts* of one compiled kernel: after a stance's first step (the
+touchdown: :meth:`~controllers.interface.AnchoringBackend.reset`, the plan, one ordinary
+step) :class:`~controllers.stack.ControlStack` asks
+:meth:`~controllers.interface.TemplateController.fused_stance` and
+:meth:`~controllers.interface.AnchoringBackend.fused_anchoring` for a
+:class:`~controllers.interface.FusedPart` each (both default to None). When both answer,
+the remaining steps of the stance are one :class:`FusedStep` call: one numba call
+(:func:`fused_step`; a solver-based backend: :func:`fused_qp_build`, its solver, and
+:func:`fused_qp_finish`) on flat arrays packed at touchdown, and a lean Python shell that
+builds the :class:`plants.Actuation` with the same diagnostics as the composed path (fixed
+keys; ``backend_time_s`` is the fused call's time, template included, and a solver-based
+step's ``build_time_s`` the first kernel's). Backends and templates stay what they are
+(:class:`~controllers.interface.AnchoringBackend`, ``TemplateController``): the composed
+path (``stance`` then ``compute``) is the readable reference, it runs whenever either part
+is missing, the compiled switch (:func:`plants.kernels.compiled`) is off, or the kernel
+defers (a non-finite input, a singular leg, a law the state does not admit: the composed
+path then runs the step and the rest of the stance, and raises the exact error).
+``tests/test_compiled.py`` checks both paths equal to 1e-12, diagnostics included.
+
+Parts (``FusedPart.code``): templates :data:`~controllers.interface.TEMPLATE_IMPROVED_LEAP`
+(:func:`~controllers.templates.leap_kernel.leap_fused_step`); backends
+:data:`~controllers.interface.BACKEND_POINTWISE` (``decoupled``, ``feedback_linearizing``:
+:func:`~controllers.anchoring.kernels.pointwise_fused_step`) and
+:data:`~controllers.interface.BACKEND_TRACTION_QP` (the one-leg QP's build and result around
+its solver).
+
+Packed arrays: ``params`` = :data:`HEAD` entries (template code, backend code, offset of the
+backend block, number of template and backend diagnostics, k stance legs) and the stance
+legs' indices, then the template's block, then the backend's. ``out`` = status (0, or
+nonzero: the composed path must run), release (0/1), the template force F_T (2) [N], the
+template's then the backend's diagnostics, the whole model's efforts (m) [N or N m], then the
+QP's scratch.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from controllers.anchoring.kernels import (
+    TRACTION_SCRATCH,
+    pointwise_fused_step,
+    traction_fused_build,
+    traction_fused_finish,
+)
+from controllers.interface import (
+    BACKEND_POINTWISE,
+    BACKEND_TRACTION_QP,
+    TEMPLATE_IMPROVED_LEAP,
+    FusedPart,
+    Status,
+)
+from controllers.templates.leap_kernel import leap_fused_step
+from plants import Actuation, HybridState
+from plants.kernels import njit
+
+__all__ = ["HEAD", "FusedStep", "fused_qp_build", "fused_qp_finish", "fused_step"]
+
+#: Entries of ``params`` before the stance legs' indices (module docstring).
+HEAD = 6
+#: Entries of ``out`` before the diagnostics: status, release, F_T.
+_OUT_DIAG = 4
+#: Memory entries at the start of a template block, restored when the backend defers.
+_MEMORY = 2
+_STATUS_CODES = {s: float(i) for i, s in enumerate(Status)}
+
+
+@njit
+def _template_step(params, x, xdot, toes, t, out) -> float:
+    """The template part: ``out``'s release, F_T and template diagnostics; returns the
+    pitch target of (15) [rad] (NaN: unknown code)."""
+    k = toes.shape[0]
+    o, nt = HEAD + k, int(params[3])
+    block = params[o : int(params[2])]
+    if params[0] == TEMPLATE_IMPROVED_LEAP:
+        release, phi_ref = leap_fused_step(
+            block, x, xdot, toes, t, out[2:4], out[_OUT_DIAG : _OUT_DIAG + nt]
+        )
+        out[1] = 1.0 if release else 0.0
+        return phi_ref
+    return math.nan
+
+
+@njit
+def _prologue(params, x, xdot, toes_all, t, out):
+    """Finite inputs, the stance toes, the template part with its memory saved; returns
+    (stance toes (k, 2), pitch target, saved memory) or sets the status."""
+    k = int(params[5])
+    toes = np.empty((k, 2))
+    ok = math.isfinite(t)
+    for i in range(3):
+        ok = ok and math.isfinite(x[i]) and math.isfinite(xdot[i])
+    for j in range(k):
+        leg = int(params[HEAD + j])
+        toes[j, 0], toes[j, 1] = toes_all[leg, 0], toes_all[leg, 1]
+        ok = ok and math.isfinite(toes[j, 0] + toes[j, 1])
+    memory = np.empty(_MEMORY)
+    o = HEAD + k
+    for i in range(_MEMORY):
+        memory[i] = params[o + i]
+    out[0] = 0.0 if ok else 1.0
+    phi_ref = _template_step(params, x, xdot, toes, t, out) if ok else math.nan
+    if ok and not math.isfinite(phi_ref):
+        out[0] = 2.0
+    return toes, phi_ref, memory
+
+
+@njit
+def _defer(params, memory, out, status: float) -> None:
+    """Set the status and restore the template's memory (the composed path runs the step)."""
+    o = HEAD + int(params[5])
+    for i in range(_MEMORY):
+        params[o + i] = memory[i]
+    out[0] = status
+
+
+@njit
+def fused_step(params, x, xdot, toes_all, t: float, out) -> None:
+    """One fused control step of a pointwise backend (module docstring) into ``out``."""
+    toes, phi_ref, memory = _prologue(params, x, xdot, toes_all, t, out)
+    if out[0] != 0.0:
+        _defer(params, memory, out, out[0])
+        return
+    nt, nb, b = int(params[3]), int(params[4]), int(params[2])
+    d = _OUT_DIAG + nt
+    status = 3.0
+    if params[1] == BACKEND_POINTWISE:
+        m = out.shape[0] - d - nb
+        status = 10.0 + pointwise_fused_step(
+            params[b:], x, xdot, toes, out[2:4], phi_ref, out[d : d + nb], out[d + nb : d + nb + m]
+        )
+    if status != 10.0:
+        _defer(params, memory, out, status)
+
+
+@njit
+def fused_qp_build(params, x, xdot, toes_all, t: float, out, f, a) -> None:
+    """The first kernel of a solver-based fused step: the template part and the QP's f
+    and A in place (module docstring)."""
+    toes, phi_ref, memory = _prologue(params, x, xdot, toes_all, t, out)
+    if out[0] != 0.0:
+        _defer(params, memory, out, out[0])
+        return
+    scratch = out[out.shape[0] - TRACTION_SCRATCH :]
+    status = 3.0
+    if params[1] == BACKEND_TRACTION_QP:
+        b = int(params[2])
+        status = 10.0 + traction_fused_build(
+            params[b:], x, xdot, toes, out[2:4], phi_ref, f, a, scratch
+        )
+    if status != 10.0:
+        _defer(params, memory, out, status)
+
+
+@njit
+def fused_qp_finish(params, solution, solved: bool, out) -> None:
+    """The second kernel: the backend's result from the solver's ``solution``."""
+    nt, nb, b = int(params[3]), int(params[4]), int(params[2])
+    d = _OUT_DIAG + nt
+    end = out.shape[0] - TRACTION_SCRATCH
+    scratch = out[end:]
+    traction_fused_finish(params[b:], solution, solved, scratch, out[d : d + nb], out[d + nb : end])
+
+
+class FusedStep:
+    """The stack's fused stance step (module docstring): the packed arrays of one stance and
+    the shell that calls the kernel(s) and builds the :class:`~plants.Actuation`.
+
+    Parameters
+    ----------
+    template, backend : FusedPart
+        The two parts.
+    contact : tuple of bool
+        The contact of the stance (a step with another contact is not this stance's).
+    legs : tuple of int
+        The stance legs.
+    m : int
+        Actuators of the whole model.
+    """
+
+    def __init__(
+        self,
+        template: FusedPart,
+        backend: FusedPart,
+        contact: tuple[bool, ...],
+        legs: tuple[int, ...],
+        m: int,
+    ) -> None:
+        k = len(legs)
+        t_end = HEAD + k + template.params.size
+        head = (template.code, backend.code, t_end, len(template.keys), len(backend.keys), k)
+        self.params = np.concatenate((head, legs, template.params, backend.params))
+        self.keys = template.keys + backend.keys
+        self.base = {**template.constants, **backend.constants}
+        self.contact, self.release = contact, tuple(contact)
+        self._template_slice = slice(HEAD + k, t_end)
+        self._sync = template.sync
+        self._diag = slice(_OUT_DIAG, _OUT_DIAG + len(self.keys))
+        self._tau = slice(self._diag.stop, self._diag.stop + m)
+        self._qp = backend.qp
+        self.size = self._tau.stop + (TRACTION_SCRATCH if backend.qp else 0)
+        self._shapes = ((3,), (3,), (len(contact), 2))
+
+    def __call__(self, state: HybridState) -> Actuation | None:
+        """The step's actuation; None when the composed path must run it (the template's
+        memory is then synced back onto the controller)."""
+        x, xdot, toes = state.x, state.xdot, state.toes
+        if (x.shape, xdot.shape, toes.shape) == self._shapes:
+            act = self._step(state.t, x, xdot, toes)
+            if act is not None:
+                return act
+        sync: Callable[[np.ndarray], None] | None = self._sync
+        if sync is not None:
+            sync(self.params[self._template_slice])
+        return None
+
+    def _step(
+        self, t: float, x: np.ndarray, xdot: np.ndarray, toes: np.ndarray
+    ) -> Actuation | None:
+        out = np.empty(self.size)
+        clock = time.perf_counter
+        start = clock()
+        qp = self._qp
+        if qp is None:
+            fused_step(self.params, x, xdot, toes, t, out)
+            if out[0]:
+                return None
+            diag = self.base.copy()
+            diag["backend_time_s"] = clock() - start
+        else:
+            solver, f, a = qp
+            fused_qp_build(self.params, x, xdot, toes, t, out, f, a)
+            if out[0]:
+                return None
+            build = clock() - start
+            solver.update(f=f, A=a)
+            sol = solver.solve()
+            status = sol.status
+            solved = status is Status.OK or status is Status.INACCURATE
+            fused_qp_finish(self.params, sol.x, solved, out)
+            diag = self.base.copy()
+            diag["backend_time_s"] = clock() - start
+            diag["build_time_s"], diag["solve_time_s"] = build, sol.solve_time_s
+            diag["status"], diag["iterations"] = _STATUS_CODES[status], float(sol.iterations)
+        diag.update(zip(self.keys, out[self._diag].tolist()))
+        return Actuation(out[self._tau], None, self.release if out[1] else None, diag)
