@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 
 import numpy as np
 
@@ -54,11 +53,14 @@ from controllers.anchoring.kernels import (
 from controllers.interface import (
     BACKEND_POINTWISE,
     BACKEND_TRACTION_QP,
+    TEMPLATE_FA_SERVO,
     TEMPLATE_IMPROVED_LEAP,
+    TEMPLATE_PAPER_LEAP,
     FusedPart,
     Status,
 )
-from controllers.templates.leap_kernel import leap_fused_step
+from controllers.templates.leap_kernel import leap_fused_step, paper_fused_step
+from controllers.templates.servo_kernel import servo_fused_step
 from plants import Actuation, HybridState
 from plants.kernels import njit
 
@@ -71,6 +73,7 @@ _OUT_DIAG = 4
 #: Memory entries at the start of a template block, restored when the backend defers.
 _MEMORY = 2
 _STATUS_CODES = {s: float(i) for i, s in enumerate(Status)}
+_new = tuple.__new__
 
 
 @njit
@@ -80,28 +83,34 @@ def _template_step(params, x, xdot, toes, t, out) -> float:
     k = toes.shape[0]
     o, nt = HEAD + k, int(params[3])
     block = params[o : int(params[2])]
+    force, diag = out[2:4], out[_OUT_DIAG : _OUT_DIAG + nt]
     if params[0] == TEMPLATE_IMPROVED_LEAP:
-        release, phi_ref = leap_fused_step(
-            block, x, xdot, toes, t, out[2:4], out[_OUT_DIAG : _OUT_DIAG + nt]
-        )
-        out[1] = 1.0 if release else 0.0
-        return phi_ref
-    return math.nan
+        release, phi_ref = leap_fused_step(block, x, xdot, toes, t, force, diag)
+    elif params[0] == TEMPLATE_PAPER_LEAP:
+        release, phi_ref = paper_fused_step(block, x, xdot, toes, t, force, diag)
+    elif params[0] == TEMPLATE_FA_SERVO:
+        release, phi_ref = servo_fused_step(block, x, xdot, toes, t, force, diag)
+    else:
+        return math.nan
+    out[1] = 1.0 if release else 0.0
+    return phi_ref
 
 
 @njit
 def _prologue(params, x, xdot, toes_all, t, out):
-    """Finite inputs, the stance toes, the template part with its memory saved; returns
-    (stance toes (k, 2), pitch target, saved memory) or sets the status."""
+    """Finite inputs of the right sizes, the stance toes, the template part with its memory
+    saved; returns (stance toes (k, 2), pitch target, saved memory) or sets the status."""
     k = int(params[5])
     toes = np.empty((k, 2))
-    ok = math.isfinite(t)
+    ok = x.shape[0] == 3 and xdot.shape[0] == 3 and toes_all.shape[1] == 2 and math.isfinite(t)
     for i in range(3):
         ok = ok and math.isfinite(x[i]) and math.isfinite(xdot[i])
     for j in range(k):
         leg = int(params[HEAD + j])
-        toes[j, 0], toes[j, 1] = toes_all[leg, 0], toes_all[leg, 1]
-        ok = ok and math.isfinite(toes[j, 0] + toes[j, 1])
+        ok = ok and leg < toes_all.shape[0]
+        if ok:
+            toes[j, 0], toes[j, 1] = toes_all[leg, 0], toes_all[leg, 1]
+            ok = math.isfinite(toes[j, 0] + toes[j, 1])
     memory = np.empty(_MEMORY)
     o = HEAD + k
     for i in range(_MEMORY):
@@ -207,20 +216,14 @@ class FusedStep:
         self._tau = slice(self._diag.stop, self._diag.stop + m)
         self._qp = backend.qp
         self.size = self._tau.stop + (TRACTION_SCRATCH if backend.qp else 0)
-        self._shapes = ((3,), (3,), (len(contact), 2))
 
     def __call__(self, state: HybridState) -> Actuation | None:
         """The step's actuation; None when the composed path must run it (the template's
         memory is then synced back onto the controller)."""
-        x, xdot, toes = state.x, state.xdot, state.toes
-        if (x.shape, xdot.shape, toes.shape) == self._shapes:
-            act = self._step(state.t, x, xdot, toes)
-            if act is not None:
-                return act
-        sync: Callable[[np.ndarray], None] | None = self._sync
-        if sync is not None:
-            sync(self.params[self._template_slice])
-        return None
+        act = self._step(state.t, state.x, state.xdot, state.toes)
+        if act is None and self._sync is not None:
+            self._sync(self.params[self._template_slice])
+        return act
 
     def _step(
         self, t: float, x: np.ndarray, xdot: np.ndarray, toes: np.ndarray
@@ -229,26 +232,35 @@ class FusedStep:
         clock = time.perf_counter
         start = clock()
         qp = self._qp
+        try:
+            if qp is None:
+                fused_step(self.params, x, xdot, toes, t, out)
+            else:
+                fused_qp_build(self.params, x, xdot, toes, t, out, qp[1], qp[2])
+        except Exception:  # inputs of a type numba cannot take: the composed path says why
+            return None
         if qp is None:
-            fused_step(self.params, x, xdot, toes, t, out)
-            if out[0]:
+            values = out.tolist()
+            if values[0]:
                 return None
             diag = self.base.copy()
             diag["backend_time_s"] = clock() - start
         else:
-            solver, f, a = qp
-            fused_qp_build(self.params, x, xdot, toes, t, out, f, a)
             if out[0]:
                 return None
             build = clock() - start
+            solver, f, a = qp
             solver.update(f=f, A=a)
             sol = solver.solve()
             status = sol.status
             solved = status is Status.OK or status is Status.INACCURATE
             fused_qp_finish(self.params, sol.x, solved, out)
+            values = out.tolist()
             diag = self.base.copy()
             diag["backend_time_s"] = clock() - start
             diag["build_time_s"], diag["solve_time_s"] = build, sol.solve_time_s
             diag["status"], diag["iterations"] = _STATUS_CODES[status], float(sol.iterations)
-        diag.update(zip(self.keys, out[self._diag].tolist()))
-        return Actuation(out[self._tau], None, self.release if out[1] else None, diag)
+        diag.update(zip(self.keys, values[self._diag]))
+        release = self.release if values[1] else None
+        # tuple.__new__: the NamedTuple's own __new__ is a Python function (~0.3 us)
+        return _new(Actuation, (out[self._tau], None, release, diag))

@@ -33,7 +33,9 @@ __all__ = [
     "BACKEND_POINTWISE",
     "BACKEND_TRACTION_QP",
     "PROBLEM_COLUMNS",
+    "TEMPLATE_FA_SERVO",
     "TEMPLATE_IMPROVED_LEAP",
+    "TEMPLATE_PAPER_LEAP",
     "AnchoringBackend",
     "AnchoringTask",
     "Capabilities",
@@ -235,7 +237,7 @@ class ControlResult(NamedTuple):
 
 #: ``FusedPart.code`` of the template laws and the backends the fused step runs
 #: (:mod:`controllers.fused`).
-TEMPLATE_IMPROVED_LEAP = 1
+TEMPLATE_IMPROVED_LEAP, TEMPLATE_PAPER_LEAP, TEMPLATE_FA_SERVO = 1, 2, 3
 BACKEND_POINTWISE, BACKEND_TRACTION_QP = 1, 2
 
 

@@ -327,6 +327,11 @@ FUSED_CASES = [
     ("monoped_leap", "improved", "decoupled", {}),
     ("monoped_leap", "improved", "feedback_linearizing", {}),
     ("monoped_leap", "improved", "traction_qp", {"solver": "daqp"}),
+    ("monoped_leap", "paper", "decoupled", {}),
+    ("monoped_leap", "paper_alpha", "feedback_linearizing", {}),
+    ("monoped_leap", "paper_alpha", "traction_qp", {"solver": "daqp"}),
+    ("biped_leap", None, "decoupled", {}),
+    ("biped_leap", None, "feedback_linearizing", {}),
 ]
 
 

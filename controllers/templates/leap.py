@@ -43,6 +43,7 @@ from common.errors import check_array, check_range
 from controllers.errors import ControllerError
 from controllers.interface import (
     TEMPLATE_IMPROVED_LEAP,
+    TEMPLATE_PAPER_LEAP,
     FusedPart,
     TemplateCommand,
     TemplateController,
@@ -52,6 +53,7 @@ from controllers.interface import (
 from controllers.templates.leap_kernel import (
     LEAP_FUSED_KEYS,
     LEAP_OUT,
+    PAPER_FUSED_KEYS,
     leap_fused_params,
     leap_stance_kernel,
     plan_arrays,
@@ -242,6 +244,7 @@ class PaperLeap(CFALeap):
         if momentum not in ("alpha", "total"):
             raise ControllerError(f"momentum = {momentum!r}; allowed: alpha, total")
         self.momentum = momentum
+        self._compiled = False  # the fused stance step (leap_kernel), set at touchdown
 
     def _momentum(self, ts: TemplateState) -> float:
         return ts.alpha if self.momentum == "alpha" else ts.ell
@@ -251,6 +254,31 @@ class PaperLeap(CFALeap):
         self.t_prev = state.t
         self.alpha_f = self._momentum(ts)
         self.rho_p = ts.rho
+        self._kappa, self._compiled = model.kappa, compiled()
+
+    def fused_stance(
+        self, model: FloatingTorsoModel, state: HybridState, coordinates: str, method: str
+    ) -> FusedPart | None:
+        """(30)-(34) as the fused step's template part
+        (:func:`~controllers.templates.leap_kernel.paper_fused_step`), when the compiled
+        paths are on, the stance has one toe and the template coordinates are physical or
+        the exact virtual CoM."""
+        if not self._compiled or len(state.stance_legs) != 1:
+            return None
+        if coordinates == "virtual" and method != "exact":
+            return None
+        params = np.array(
+            [
+                self.alpha_f, self.t_prev, self.alpha_tau, self.rho_p, self.rho_lo,
+                *self.target, self.sharpness, self.k_v, self._kappa, self.phi_target,
+                float(coordinates == "virtual"), float(self.momentum == "total"),
+            ]
+        )  # fmt: skip
+        return FusedPart(TEMPLATE_PAPER_LEAP, params, PAPER_FUSED_KEYS, sync=self._sync)
+
+    def _sync(self, params: np.ndarray) -> None:
+        """The memory of the fused step (alpha_f, t_prev) back onto the controller."""
+        self.alpha_f, self.t_prev = float(params[0]), float(params[1])
 
     def stance(
         self,

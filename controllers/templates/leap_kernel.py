@@ -17,15 +17,19 @@ import math
 import numpy as np
 
 from controllers.templates.leap_planner import STEPS, PushPlan
+from controllers.templates.state_kernel import template_coordinates
 from plants.kernels import njit
 
 __all__ = [
     "LEAP_FUSED_HEAD",
     "LEAP_FUSED_KEYS",
     "LEAP_OUT",
+    "PAPER_FUSED_KEYS",
     "leap_fused_params",
     "leap_fused_step",
     "leap_stance_kernel",
+    "paper_fused_step",
+    "paper_plan_kernel",
     "plan_arrays",
     "rollout_kernel",
     "rollout_python",
@@ -220,3 +224,80 @@ def rollout_python(
 
 #: :func:`rollout_python` compiled (numba, cached on disk).
 rollout_kernel = njit(rollout_python)
+
+
+@njit
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@njit
+def paper_plan_kernel(alpha: float, rho_p: float, rho_lo: float, vx: float, vz: float, psi_now):
+    """:func:`~controllers.templates.leap_planner.paper_plan` (its reference) on scalars:
+    (psi_LO, psi_p [rad], rhodot_p [m/s], feasible)."""
+    speed = math.hypot(vx, vz)
+    beta = math.atan2(-vx, vz)
+    cos_arg = alpha / (rho_lo * speed)
+    feasible = abs(cos_arg) <= 1.0
+    delta = math.acos(max(-1.0, min(1.0, cos_arg)))
+    sigma = 1.0 if alpha >= 0 else -1.0
+    roots = (_wrap(beta + delta), _wrap(beta - delta))
+    # the root above the ground (0 < psi < pi) ahead in the direction of travel, the
+    # nearest one of those that qualify (each filter dropped when nothing passes it)
+    above = (0.0 < roots[0] < math.pi, 0.0 < roots[1] < math.pi)
+    if not (above[0] or above[1]):
+        above = (True, True)
+    ahead = (
+        above[0] and sigma * (roots[0] - psi_now) > 0,
+        above[1] and sigma * (roots[1] - psi_now) > 0,
+    )
+    if not (ahead[0] or ahead[1]):
+        ahead = above
+    psi_lo = roots[0]
+    if not ahead[0] or (ahead[1] and abs(roots[1] - psi_now) < abs(roots[0] - psi_now)):
+        psi_lo = roots[1]
+    c, s = math.cos(psi_lo), math.sin(psi_lo)
+    rhodot_p = math.hypot(vx + (alpha / rho_lo) * s, vz - (alpha / rho_lo) * c)
+    psi_p = psi_lo - (alpha / rhodot_p) * (1.0 / rho_p - 1.0 / rho_lo)
+    return psi_lo, psi_p, rhodot_p, feasible
+
+
+#: The diagnostics :func:`paper_fused_step` writes every step, in its order.
+PAPER_FUSED_KEYS = (
+    "template_mode", "u_c", "chi", "force_x", "force_z",
+    "alpha_filtered", "psi_p", "rhodot_p", "psi_lo", "plan_feasible",
+)  # fmt: skip
+
+
+@njit
+def paper_fused_step(p, x, xdot, toes, t, force, diag) -> tuple[bool, float]:
+    """:class:`~controllers.templates.leap.PaperLeap`'s stance step inside the fused control
+    step (its ``stance`` is the reference): the template coordinates
+    (:func:`~controllers.templates.state_kernel.template_coordinates`), the filtered
+    momentum, (32)-(34) and the switch chi_p of (30); F_T into ``force``, the diagnostics
+    (:data:`PAPER_FUSED_KEYS`) into ``diag``. ``p`` = memory (alpha_f [m^2/s], t_prev [s]),
+    then alpha_filter [s], rho_p [m], rho_LO [m], rdot*_LO (2) [m/s], k [1/rad], k_v
+    [N s/m], kappa [m^2], phi* [rad], virtual coordinates (0/1), momentum "total" (0/1).
+    Returns (release, phi* [rad])."""
+    tau_f, rho_p, rho_lo, kappa, phi_target = p[2], p[3], p[4], p[9], p[10]
+    ts = template_coordinates(x, xdot, toes, kappa, phi_target, p[11] != 0.0)
+    rx, rz, rho, rho_dot, psi = ts[0], ts[1], ts[4], ts[5], ts[6]
+    alpha = ts[8] if p[12] != 0.0 else ts[7]
+    dt = t - p[1]
+    p[1] = t
+    if tau_f > 0 and dt > 0:
+        p[0] += (dt / (tau_f + dt)) * (alpha - p[0])
+    elif tau_f == 0:
+        p[0] = alpha
+    alpha_f = p[0]
+    psi_lo, psi_p, rhodot_p, feasible = paper_plan_kernel(alpha_f, rho_p, rho_lo, p[5], p[6], psi)
+    sigma = 1.0 if alpha_f >= 0 else -1.0
+    chi = 0.5 + math.atan(p[7] * sigma * (psi - psi_p)) / math.pi
+    k_v = p[8]
+    u_c = (1 - chi) * k_v * (0.0 - rho_dot) + chi * k_v * (rhodot_p - rho_dot)
+    force[0], force[1] = u_c * rx / rho, u_c * rz / rho
+    diag[0] = 2.0 if chi >= 0.5 else 1.0  # MODE_CODES of push and wait
+    diag[1], diag[2], diag[3], diag[4] = u_c, chi, force[0], force[1]
+    diag[5], diag[6], diag[7], diag[8] = alpha_f, psi_p, rhodot_p, psi_lo
+    diag[9] = 1.0 if feasible else 0.0
+    return chi >= 0.5 and rho >= rho_lo, phi_target

@@ -9,13 +9,18 @@ import numpy as np
 from common.errors import check_array, check_range
 from controllers.errors import ControllerError
 from controllers.interface import (
+    TEMPLATE_FA_SERVO,
+    FusedPart,
     TemplateCommand,
     TemplateController,
     TemplateReference,
     TemplateState,
 )
 from controllers.templates.rollouts import servo_rollout, slip_rollout
-from controllers.templates.servo_kernel import servo_scale_kernel
+from controllers.templates.servo_kernel import (
+    SERVO_FUSED_KEYS,
+    servo_scale_kernel,
+)
 from plants import FloatingTorsoModel, HybridState, effort_bounds, place_toe
 from plants.kernels import compiled
 
@@ -189,6 +194,33 @@ class FAServo(TemplateController):
         limits = np.column_stack((sub.effort_limits, sub.no_load_speeds)).ravel()
         gains = (self.kp, self.kd, self.phi_target, 1.0 - self.effort_margin, mu)
         self._kernel_params = np.array([*gains, *limits])
+
+    def fused_stance(
+        self, model: FloatingTorsoModel, state: HybridState, coordinates: str, method: str
+    ) -> FusedPart | None:
+        """The servo as the fused step's template part
+        (:func:`~controllers.templates.servo_kernel.servo_fused_step`), when its compiled
+        scale is on and the template coordinates are physical or the exact virtual CoM."""
+        sub = self._sub
+        if not self._compiled or sub.kernel_legs is None:
+            return None
+        if coordinates == "virtual" and method != "exact":
+            return None
+        target = self.target.tolist()
+        head = [0.0, 0.0, self.k_v, model.mass, model.gravity, self.tolerance, self.max_length]
+        head += [self.phi_target, *target, model.kappa, float(coordinates == "virtual")]
+        hips = [leg.hip_offset for leg in sub.legs]
+        params = np.concatenate(
+            (
+                head,
+                (self._kernel_params.size,),
+                sub._body,
+                self._kernel_params,
+                np.ravel(hips),
+                sub.kernel_legs.ravel(),
+            )
+        )
+        return FusedPart(TEMPLATE_FA_SERVO, params, SERVO_FUSED_KEYS)
 
     def servo_scale(self, state: HybridState, support: np.ndarray, servo: np.ndarray) -> float:
         """The largest feasible sigma in [0, 1] for F_T = support + sigma servo [N] (class

@@ -17,9 +17,10 @@ import math
 
 import numpy as np
 
+from controllers.templates.state_kernel import template_coordinates
 from plants.kernels import available, njit, stance_kernel
 
-__all__ = ["servo_scale_kernel"]
+__all__ = ["SERVO_FUSED_HEAD", "SERVO_FUSED_KEYS", "servo_fused_step", "servo_scale_kernel"]
 
 
 @njit
@@ -113,3 +114,54 @@ def servo_scale_kernel(legs, body, x, xdot, toes, support, servo, params, out) -
         out[1] = min(hi, hi_c)
     else:
         out[1] = max(hi, 0.0)  # no sigma meets every row: the actuators' rows win
+
+
+#: The diagnostics :func:`servo_fused_step` writes every step, in its order.
+SERVO_FUSED_KEYS = (
+    "template_mode", "u_c", "chi", "force_x", "force_z",
+    "velocity_error", "max_leg_length", "servo_scale",
+)  # fmt: skip
+#: Entries of :func:`servo_fused_step`'s ``params`` before the variable-length blocks.
+SERVO_FUSED_HEAD = 16
+
+
+@njit
+def servo_fused_step(p, x, xdot, toes, t, force, diag) -> tuple[bool, float]:
+    """:class:`~controllers.templates.servo.FAServo`'s stance step inside the fused control
+    step (its ``stance`` is the reference): the template velocity
+    (:func:`~controllers.templates.state_kernel.template_coordinates`), the servo scale
+    (:func:`servo_scale_kernel`), F_T = m_b g e_z + sigma m_b k_v (v* - rdot) into
+    ``force``, the release test, the diagnostics (:data:`SERVO_FUSED_KEYS`) into ``diag``.
+    ``p`` = two unused memory entries, k_v [1/s], m_b [kg], g [m/s^2], tolerance [m/s],
+    max_leg_length [m], phi* [rad], v* (2) [m/s], kappa [m^2], virtual coordinates (0/1),
+    the servo kernel's parameter count, then (m_b, i_b, g), its parameters, the hip offsets
+    (k, 2) [m] and the stance legs' table (k, 12). Returns (release, phi* [rad]); a NaN
+    pitch target when the servo kernel defers."""
+    k_v, mass, gravity, tol, max_len, phi_target = p[2], p[3], p[4], p[5], p[6], p[7]
+    ts = template_coordinates(x, xdot, toes, p[10], phi_target, p[11] != 0.0)
+    ex, ez = p[8] - ts[2], p[9] - ts[3]
+    k = toes.shape[0]
+    n = int(p[12])
+    o = SERVO_FUSED_HEAD
+    body, params = p[o - 3 : o], p[o : o + n]
+    hips = p[o + n : o + n + 2 * k]
+    legs = p[o + n + 2 * k : o + n + 14 * k].reshape(k, 12)
+    support, servo, out = np.empty(2), np.empty(2), np.empty(2)
+    support[0], support[1] = 0.0, mass * gravity
+    servo[0], servo[1] = mass * k_v * ex, mass * k_v * ez
+    servo_scale_kernel(legs, body, x, xdot, toes, support, servo, params, out)
+    if out[0] != 0.0:
+        return False, math.nan
+    sigma = out[1]
+    force[0], force[1] = support[0] + sigma * servo[0], support[1] + sigma * servo[1]
+    c, s = math.cos(x[2]), math.sin(x[2])
+    longest = 0.0
+    for j in range(k):  # g_j = R^T (a_j - p) - d_j
+        rx, rz = toes[j, 0] - x[0], toes[j, 1] - x[1]
+        longest = max(
+            longest, math.hypot(c * rx + s * rz - hips[2 * j], -s * rx + c * rz - hips[2 * j + 1])
+        )
+    error = math.hypot(ex, ez)
+    diag[0], diag[1], diag[2] = 3.0, math.nan, math.nan  # MODE_CODES of servo; no u_c, chi
+    diag[3], diag[4], diag[5], diag[6], diag[7] = force[0], force[1], error, longest, sigma
+    return error < tol or longest >= max_len, phi_target
