@@ -193,6 +193,15 @@ class FusedStep:
         The stance legs.
     m : int
         Actuators of the whole model.
+
+    Attributes
+    ----------
+    params : ndarray
+        The packed parameters of the stance (module docstring).
+    size : int
+        Entries of the step's ``out``.
+    diag_slice, tau_slice : slice
+        Where ``out`` holds the step's diagnostics (:attr:`keys`) and the efforts.
     """
 
     def __init__(
@@ -212,10 +221,10 @@ class FusedStep:
         self.contact, self.release = contact, tuple(contact)
         self._template_slice = slice(HEAD + k, t_end)
         self._sync = template.sync
-        self._diag = slice(_OUT_DIAG, _OUT_DIAG + len(self.keys))
-        self._tau = slice(self._diag.stop, self._diag.stop + m)
+        self.diag_slice = slice(_OUT_DIAG, _OUT_DIAG + len(self.keys))
+        self.tau_slice = slice(self.diag_slice.stop, self.diag_slice.stop + m)
         self._qp = backend.qp
-        self.size = self._tau.stop + (TRACTION_SCRATCH if backend.qp else 0)
+        self.size = self.tau_slice.stop + (TRACTION_SCRATCH if backend.qp else 0)
 
     def __call__(self, state: HybridState) -> Actuation | None:
         """The step's actuation; None when the composed path must run it (the template's
@@ -260,7 +269,7 @@ class FusedStep:
             diag["backend_time_s"] = clock() - start
             diag["build_time_s"], diag["solve_time_s"] = build, sol.solve_time_s
             diag["status"], diag["iterations"] = _STATUS_CODES[status], float(sol.iterations)
-        diag.update(zip(self.keys, values[self._diag]))
+        diag.update(zip(self.keys, values[self.diag_slice]))
         release = self.release if values[1] else None
         # tuple.__new__: the NamedTuple's own __new__ is a Python function (~0.3 us)
-        return _new(Actuation, (out[self._tau], None, release, diag))
+        return _new(Actuation, (out[self.tau_slice], None, release, diag))

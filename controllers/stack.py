@@ -69,6 +69,10 @@ class ControlStack:
     ----------
     task : AnchoringTask or None
         The task of the current (or last) stance.
+
+    The steps of a stance after its first run as one fused compiled call when the template
+    and the backend both provide their part (:mod:`controllers.fused`); otherwise, and as
+    the readable reference, the composed path above.
     """
 
     def __init__(
@@ -103,6 +107,12 @@ class ControlStack:
         self._zero = np.zeros(model.m)
         self.task: AnchoringTask | None = None
         self._fused: FusedStep | None = None
+
+    @property
+    def fused_step(self) -> FusedStep | None:
+        """The fused step of the current stance (:mod:`controllers.fused`), None when the
+        composed path runs it."""
+        return self._fused
 
     def __call__(self, state: HybridState) -> Actuation:
         fused = self._fused

@@ -6,6 +6,11 @@
   registered backend without a horizon that anchors CFA, with each of its study solvers;
   backends are interleaved state by state so they see the same machine load.
   ``qp.<solver>``: the solver time inside those steps.
+* ``step.fused_kernel.decoupled``, ``step.fused_kernel_compute.decoupled``, ``step.floor``:
+  the fused control step's kernel (:mod:`controllers.fused`) alone, called from Python and
+  inside compiled code, and the floor of any step called from Python (a compiled no-op on
+  the same arguments plus the :class:`~plants.Actuation` and its diagnostics;
+  :func:`study.bench_compiled.fused_step_benchmarks`).
 * ``loop.<backend>[.<solver>]``: the same steps inside whole closed-loop trials (one
   controller between simulator steps, as in a real loop; the interleaved replay keeps ten
   controllers' code and data competing for the caches).
@@ -137,6 +142,26 @@ def _step_benchmarks(passes: int) -> list[Distribution]:
     return out
 
 
+def _fused_benchmarks(passes: int) -> list[Distribution]:
+    """The fused step's kernel alone and the floor of a step called from Python
+    (:func:`study.bench_compiled.fused_step_benchmarks`), on the decoupled stack's replayed
+    stance (none with the compiled paths off)."""
+    from study.bench_compiled import fused_step_benchmarks
+
+    if not kernels.compiled():
+        return []
+    spec = get_scenario(SCENARIO)
+    model, states = _stance_states()
+    stack = spec.control_stack(
+        spec.default_config(), spec.variant(STEP_VARIANT), model, REFERENCE, {}
+    )
+    stack(states[0])  # touchdown: reset, plan, the fused step packed
+    step = stack.fused_step
+    if step is None:
+        return []
+    return fused_step_benchmarks(step, states[1:], passes, REFERENCE)
+
+
 def _loop_benchmarks(runs: int) -> list[Distribution]:
     """``loop.<backend>[.<solver>]``: the control steps of whole closed-loop trials
     (``controller_time_s`` of the stance steps after touchdown), one controller between
@@ -224,6 +249,7 @@ def run_benchmarks(repeats: int = 2000, quick: bool = False) -> dict[str, Any]:
     passes, runs, stance = (1, 1, 3) if quick else (6, 5, 20)
     results = _plant_benchmarks(repeats if not quick else 200, stance)
     results += _step_benchmarks(passes)
+    results += _fused_benchmarks(passes)
     results += _loop_benchmarks(runs)
     operations: dict[str, list[float]] = {}
     horizon = _horizon_benchmarks(runs, operations)

@@ -2,9 +2,11 @@
 
 * :func:`jit_compile_times`: the first call of every kernel (``plants.kernels``,
   ``controllers.anchoring.kernels``, ``controllers.templates.leap_kernel`` and
-  ``servo_kernel``) in a fresh
+  ``servo_kernel``, the fused control step of ``controllers.fused``) in a fresh
   process, with an empty numba cache (``cold``: JIT compilation) and again with the cache
   that run left on disk (``warm``: loading the machine code), import time apart.
+* :func:`fused_step_benchmarks`: the fused control step's kernel alone (called from Python
+  and inside compiled code) and the floor of any step called from Python.
 * :func:`operation_counts`: floating-point operations of one control step (``flops``: add,
   mul, div, sqrt; the transcendental calls and comparisons apart), counted by hand
   from the kernels' source (:data:`KERNEL_COUNTS`, line by line: every +, -, *, / on floats,
@@ -20,11 +22,25 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
-__all__ = ["CORTEX_M4", "KERNEL_COUNTS", "first_calls", "jit_compile_times", "operation_counts"]
+from controllers.fused import FusedStep, fused_step
+from plants import Actuation, HybridState
+from plants.kernels import njit
+from study.timing import Distribution
+
+__all__ = [
+    "CORTEX_M4",
+    "KERNEL_COUNTS",
+    "first_calls",
+    "fused_step_benchmarks",
+    "jit_compile_times",
+    "operation_counts",
+]
 
 #: Operations of one kernel call, by hand from the source: add (+ and -), mul, div, sqrt
 #: (hypot counted as 2 mul, 1 add, 1 sqrt), trig (sin, cos, atan2), cmp (comparisons and
@@ -100,8 +116,6 @@ def operation_counts(horner_width: int) -> dict[str, Any]:
 def first_calls() -> dict[str, float]:
     """Wall time [s] of the first call of each kernel in this process, on the argument types
     of the 1 kHz loop (prints nothing; :func:`jit_compile_times` runs it in a subprocess)."""
-    import time
-
     from controllers.anchoring import kernels as anchoring
     from controllers.templates.leap_kernel import LEAP_OUT, leap_stance_kernel
     from controllers.templates.servo_kernel import servo_scale_kernel
@@ -120,7 +134,7 @@ def first_calls() -> dict[str, float]:
         np.array([150.0, 12.0]),
         np.array([np.inf, np.inf]),
     )
-    calls = {
+    calls: dict[str, Callable[[], object]] = {
         "plants.stance_kernel": lambda: kernels.stance_kernel(
             legs, body, y, toes, tau, np.empty(13)
         ),
@@ -158,12 +172,59 @@ def first_calls() -> dict[str, float]:
             np.empty(9),
         ),
     }
+    calls.update(_fused_calls(legs, x, xdot, toes, params))
     out = {}
     for name, call in calls.items():
         t0 = time.perf_counter()
         call()
         out[name] = time.perf_counter() - t0
     return out
+
+
+def _fused_calls(legs, x, xdot, toes, params) -> dict[str, Callable[[], object]]:
+    """The fused control step's kernels (:mod:`controllers.fused`; every template and
+    backend part compiles with them) on one-leg arguments of the loop's types."""
+    from controllers import fused
+    from controllers.anchoring import kernels as anchoring
+    from controllers.interface import (
+        BACKEND_POINTWISE,
+        BACKEND_TRACTION_QP,
+        TEMPLATE_IMPROVED_LEAP,
+        FusedPart,
+    )
+    from controllers.templates.leap_kernel import leap_fused_params
+
+    plan = (np.zeros((4, 8)), np.zeros(21))
+    leap = leap_fused_params((False, False), 0.0, 0.0, plan, np.ones(11))
+    template = FusedPart(TEMPLATE_IMPROVED_LEAP, leap, ("u_c",) * 7)
+    actuators = np.array([0.0, 1.0])
+    pointwise = FusedPart(
+        BACKEND_POINTWISE, anchoring.fused_parameters(params, legs, actuators), ("u_phi",) * 5
+    )
+    step = fused.FusedStep(template, pointwise, (True,), (0,), 2)
+    qp_params = anchoring.traction_fused_parameters(
+        np.ones(8), np.array([0.0, 1.0]), -np.ones(2), np.ones(2)
+    )
+    traction = FusedPart(
+        BACKEND_TRACTION_QP,
+        anchoring.fused_parameters(qp_params, legs, actuators),
+        ("u_phi",) * 5,
+        qp=(None, np.zeros(3), np.zeros((5, 3))),
+    )
+    qp = fused.FusedStep(template, traction, (True,), (0,), 2)
+    f, a = np.zeros(3), np.zeros((5, 3))
+
+    def qp_step() -> None:
+        out = np.empty(qp.size)
+        fused.fused_qp_build(qp.params, x, xdot, toes, 0.0, out, f, a)
+        fused.fused_qp_finish(qp.params, np.zeros(3), True, out)
+
+    return {
+        "fused.fused_step": lambda: fused.fused_step(
+            step.params, x, xdot, toes, 0.0, np.empty(step.size)
+        ),
+        "fused.fused_qp_build+finish": qp_step,
+    }
 
 
 def _first_calls_in_subprocess(cache_dir: str) -> dict[str, float]:
@@ -200,3 +261,69 @@ def jit_compile_times(measure: bool = True) -> dict[str, Any]:
         "(JIT compilation), warm: the cache the cold run wrote (numba's default cache lives "
         "in __pycache__ next to the modules)",
     }
+
+
+@njit
+def _no_op(params, x, xdot, toes, t, out) -> None:
+    """A kernel that does nothing, with the fused step's argument types (the call's floor)."""
+    return None
+
+
+@njit
+def _replay(params, xs, xdots, toes, times, out) -> None:
+    """The fused step (:func:`controllers.fused.fused_step`) on every recorded state in
+    order, inside compiled code (its compute time without the call from Python)."""
+    for j in range(xs.shape[0]):
+        fused_step(params, xs[j], xdots[j], toes[j], times[j], out)
+
+
+def fused_step_benchmarks(
+    step: FusedStep, states: Sequence[HybridState], passes: int, label: str
+) -> list[Distribution]:
+    """What the fused control step of one stance costs apart from its shell, replaying
+    ``states`` (the steps after touchdown) ``passes`` times from the stance's packed
+    ``step.params``:
+
+    * ``step.fused_kernel.<label>``: the call of :func:`~controllers.fused.fused_step` from
+      Python, one sample per state;
+    * ``step.fused_kernel_compute.<label>``: the same steps inside compiled code
+      (:func:`_replay`: one sample per pass, the mean over its states);
+    * ``step.floor``: the least any such step can cost from Python: a compiled call that
+      does nothing on the same arguments, its output array and the
+      :class:`~plants.Actuation` with the step's diagnostics dict built as the shell
+      builds it (:class:`~controllers.fused.FusedStep`).
+    """
+    clock = time.perf_counter
+    kernel, floor, compute = [], [], []
+    xs = np.array([s.x for s in states])
+    xdots = np.array([s.xdot for s in states])
+    toes = np.array([s.toes for s in states])
+    times = np.array([s.t for s in states])
+    keys = step.keys
+    for _ in range(passes):
+        params = step.params.copy()
+        for s in states:
+            out = np.empty(step.size)
+            t0 = clock()
+            fused_step(params, s.x, s.xdot, s.toes, s.t, out)
+            kernel.append(clock() - t0)
+        for s in states:
+            t0 = clock()
+            out = np.empty(step.size)
+            _no_op(params, s.x, s.xdot, s.toes, s.t, out)
+            diag = step.base.copy()
+            diag["backend_time_s"] = clock()
+            diag.update(zip(keys, out.tolist()[step.diag_slice]))
+            Actuation(out[step.tau_slice], None, None, diag)
+            floor.append(clock() - t0)
+        params = step.params.copy()
+        _replay(params, xs, xdots, toes, times, np.empty(step.size))  # compiled, warm
+        params = step.params.copy()
+        t0 = clock()
+        _replay(params, xs, xdots, toes, times, np.empty(step.size))
+        compute.append((clock() - t0) / len(states))
+    return [
+        Distribution.of(f"step.fused_kernel.{label}", np.array(kernel)),
+        Distribution.of(f"step.fused_kernel_compute.{label}", np.array(compute)),
+        Distribution.of("step.floor", np.array(floor)),
+    ]

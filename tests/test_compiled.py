@@ -10,6 +10,7 @@ the loop's sensitivity over 0.5 s: TRIAL_ATOL = 1e-10 [m, rad and per s].
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 import subprocess
@@ -367,12 +368,14 @@ def test_fused_step_equals_the_composed_python_path(scenario, variant, backend, 
     model, states = recorded_stance(scenario, variant)
     stacks = {}
     for flag in (False, True):
-        with switch(flag):
-            stacks[flag] = spec.control_stack(cfg, spec.variant(variant), model, backend, options)
+        stacks[flag] = spec.control_stack(cfg, spec.variant(variant), model, backend, options)
     for i, state in enumerate(states):
-        want = stacks[False](state)
-        got = stacks[True](state)
-        assert stacks[True]._fused is not None, i  # set at touchdown, no deferral
+        with switch(False):  # components read the switch at reset and touchdown
+            want = stacks[False](state)
+        with switch(True):
+            got = stacks[True](state)
+        assert stacks[False].fused_step is None
+        assert stacks[True].fused_step is not None, i  # set at touchdown, no deferral
         close(got.tau, want.tau, f"tau at step {i}")
         assert got.release == want.release, i
         close_diagnostics(got.diagnostics, want.diagnostics, f"step {i}")
@@ -399,3 +402,59 @@ def test_fused_whole_trial_equals_the_composed_python_path(scenario, variant, ba
         w = np.asarray(want.diagnostics[key], dtype=float)
         scale = max(1.0, float(np.nanmax(np.abs(w)))) if np.isfinite(w).any() else 1.0
         assert_allclose(got.diagnostics[key], w, rtol=0, atol=TRIAL_ATOL * scale, err_msg=key)
+
+
+def test_fused_step_defers_to_the_composed_path_with_the_same_error():
+    """A non-finite state mid-stance: the fused kernel defers, the composed path raises what
+    the Python path raises, and the stance goes on on the composed path, equal to Python."""
+    spec = get_scenario("monoped_leap")
+    cfg = spec.default_config()
+    model, states = recorded_stance("monoped_leap", "improved")
+    stacks = {}
+    for flag in (False, True):
+        stacks[flag] = spec.control_stack(cfg, spec.variant("improved"), model, "decoupled", {})
+    half = len(states) // 2
+    for state in states[:half]:
+        for flag, stack in stacks.items():
+            with switch(flag):  # components read the switch at reset and touchdown
+                stack(state)
+    assert stacks[False].fused_step is None and stacks[True].fused_step is not None
+    bad = states[half]._replace(x=np.array([math.nan, 0.3, 0.0]))
+    errors = {}
+    for flag, stack in stacks.items():
+        with pytest.raises(plants.ParameterError) as err:
+            stack(bad)
+        errors[flag] = str(err.value)
+    assert errors[True] == errors[False]
+    assert stacks[True].fused_step is None
+    assert stacks[True].template.pushing == stacks[False].template.pushing  # type: ignore[attr-defined]
+    for state in states[half + 1 :]:
+        want, got = stacks[False](state), stacks[True](state)
+        close(got.tau, want.tau, f"tau at {state.t}")
+        close_diagnostics(got.diagnostics, want.diagnostics, f"t = {state.t}")
+
+
+def test_the_fused_step_needs_both_parts():
+    """A template or a backend without a part keeps the composed path (the wait/push
+    template (35); the MPC)."""
+    from controllers import ControlStack
+    from controllers.templates.waitpush import WaitPush
+
+    spec = get_scenario("monoped_leap")
+    cfg = spec.default_config()
+    model, states = recorded_stance("monoped_leap", "improved")
+    stacks = [
+        ControlStack(
+            model,
+            WaitPush(),
+            make_backend("decoupled"),
+            control_period=1e-3,
+            pitch_gains=cfg.pitch_gains,
+        )
+    ]
+    if importlib.util.find_spec("casadi"):
+        stacks.append(spec.control_stack(cfg, spec.variant("improved"), model, "mpc", {}))
+    for stack in stacks:
+        with switch(True):
+            stack(states[0])
+        assert stack.fused_step is None, type(stack.template).__name__
