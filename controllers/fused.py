@@ -245,7 +245,7 @@ class FusedStep:
             if qp is None:
                 fused_step(self.params, x, xdot, toes, t, out)
             else:
-                fused_qp_build(self.params, x, xdot, toes, t, out, qp[1], qp[2])
+                fused_qp_build(self.params, x, xdot, toes, t, out, qp[2], qp[3])
         except Exception:  # inputs of a type numba cannot take: the composed path says why
             return None
         if qp is None:
@@ -258,9 +258,8 @@ class FusedStep:
             if out[0]:
                 return None
             build = clock() - start
-            solver, f, a = qp
-            solver.update(f=f, A=a)
-            sol = solver.solve()
+            qp[0]()  # the solver's update of f and A
+            sol = qp[1]()
             status = sol.status
             solved = status is Status.OK or status is Status.INACCURATE
             fused_qp_finish(self.params, sol.x, solved, out)

@@ -262,10 +262,11 @@ class FusedPart(NamedTuple):
     sync : callable, optional
         A template's: ``sync(params)`` writes the memory the kernel updated back onto the
         controller (before its Python path takes over mid-stance).
-    qp : (QPSolver, ndarray, ndarray), optional
-        A solver-based backend's (solver, f, A): the persistent solver the fused step calls
-        between its two kernels (``update(f=f, A=A)``, ``solve()``), set up with the linear
-        term ``f`` and the constraint matrix ``A`` the first kernel writes in place.
+    qp : (callable, callable, ndarray, ndarray), optional
+        A solver-based backend's (update, solve, f, A): what the fused step calls between
+        its two kernels, ``update()`` (hands the solver the linear term ``f`` and the
+        constraint matrix ``A`` the first kernel wrote in place) and ``solve()`` (a
+        :class:`~controllers.solvers.QPSolution`).
     """
 
     code: int
@@ -273,7 +274,7 @@ class FusedPart(NamedTuple):
     keys: tuple[str, ...]
     constants: Mapping[str, float] = _EMPTY
     sync: Callable[[np.ndarray], None] | None = None
-    qp: tuple[Any, np.ndarray, np.ndarray] | None = None
+    qp: tuple[Callable[[], None], Callable[[], Any], np.ndarray, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)

@@ -209,7 +209,7 @@ def _fused_calls(legs, x, xdot, toes, params) -> dict[str, Callable[[], object]]
         BACKEND_TRACTION_QP,
         anchoring.fused_parameters(qp_params, legs, actuators),
         ("u_phi",) * 5,
-        qp=(None, np.zeros(3), np.zeros((5, 3))),
+        qp=(lambda: None, lambda: None, np.zeros(3), np.zeros((5, 3))),
     )
     qp = fused.FusedStep(template, traction, (True,), (0,), 2)
     f, a = np.zeros(3), np.zeros((5, 3))

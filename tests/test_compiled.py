@@ -404,31 +404,47 @@ def test_fused_whole_trial_equals_the_composed_python_path(scenario, variant, ba
         assert_allclose(got.diagnostics[key], w, rtol=0, atol=TRIAL_ATOL * scale, err_msg=key)
 
 
-def test_fused_step_defers_to_the_composed_path_with_the_same_error():
-    """A non-finite state mid-stance: the fused kernel defers, the composed path raises what
-    the Python path raises, and the stance goes on on the composed path, equal to Python."""
+def _non_finite(model, state):
+    return state._replace(x=np.array([math.nan, *state.x[1:]])), plants.ParameterError
+
+
+def _singular(model, state):
+    """The toe at the hip: the leg's kinematic singularity (the backend's part defers after
+    the template's ran)."""
+    c, s = math.cos(state.x[2]), math.sin(state.x[2])
+    dx, dz = model.legs[0].hip_offset
+    hip = state.x[:2] + np.array([c * dx - s * dz, s * dx + c * dz])
+    return state._replace(toes=hip.reshape(1, 2)), plants.SingularConfiguration
+
+
+@pytest.mark.parametrize("spoil", [_non_finite, _singular])
+def test_fused_step_defers_to_the_composed_path_with_the_same_error(spoil):
+    """A bad state late in the stance: the fused kernel defers (its template memory left as
+    before the step), the composed path raises what the Python path raises, and the stance
+    goes on on the composed path, equal to Python."""
     spec = get_scenario("monoped_leap")
     cfg = spec.default_config()
     model, states = recorded_stance("monoped_leap", "improved")
     stacks = {}
     for flag in (False, True):
         stacks[flag] = spec.control_stack(cfg, spec.variant("improved"), model, "decoupled", {})
-    half = len(states) // 2
-    for state in states[:half]:
+    late = 3 * len(states) // 4  # pushing
+    for state in states[:late]:
         for flag, stack in stacks.items():
             with switch(flag):  # components read the switch at reset and touchdown
                 stack(state)
     assert stacks[False].fused_step is None and stacks[True].fused_step is not None
-    bad = states[half]._replace(x=np.array([math.nan, 0.3, 0.0]))
+    bad, error = spoil(model, states[late])
     errors = {}
     for flag, stack in stacks.items():
-        with pytest.raises(plants.ParameterError) as err:
+        with pytest.raises(error) as err:
             stack(bad)
         errors[flag] = str(err.value)
     assert errors[True] == errors[False]
     assert stacks[True].fused_step is None
-    assert stacks[True].template.pushing == stacks[False].template.pushing  # type: ignore[attr-defined]
-    for state in states[half + 1 :]:
+    memory = [(s.template.pushing, s.template.final) for s in stacks.values()]  # type: ignore[attr-defined]
+    assert memory[0] == memory[1]
+    for state in states[late + 1 :]:
         want, got = stacks[False](state), stacks[True](state)
         close(got.tau, want.tau, f"tau at {state.t}")
         close_diagnostics(got.diagnostics, want.diagnostics, f"t = {state.t}")

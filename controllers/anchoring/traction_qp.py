@@ -45,6 +45,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -77,6 +78,7 @@ from controllers.interface import (
     problem_columns,
 )
 from controllers.solvers import QPSolution, QPSolver, make_solver, solver_class
+from controllers.solvers.daqp_ import DaqpSolver
 from controllers.tolerances import ACTIVE_ROW_ATOL, FRICTION_MARGIN
 from plants import FloatingTorsoModel, HybridState
 from plants.kernels import compiled
@@ -218,8 +220,18 @@ class TractionQPBackend(PointwiseBackend):
             block,
             kernels.TRACTION_FUSED_KEYS,
             constants,
-            qp=(self.solver, self.f, self.A),
+            qp=(self._fused_update(), self.solver.solve, self.f, self.A),
         )
+
+    def _fused_update(self) -> Callable[[], None]:
+        """The fused step's write of f and A into the solver (``QPSolver.update(f=, A=)``);
+        for daqp, whose adapter keeps the arrays it was set up with (so ``update`` only
+        forwards them), the persistent ``daqp.Model``'s own update, without the adapter's
+        per-call bookkeeping (~0.8 us)."""
+        solver = self.solver
+        if isinstance(solver, DaqpSolver) and solver.f is self.f and solver.A is self.A:
+            return partial(solver.model.update, f=self.f, A=self.A)
+        return partial(solver.update, f=self.f, A=self.A)  # type: ignore[union-attr]
 
     def _stance_limits(self, model: FloatingTorsoModel) -> None:
         """The limited actuators of the stance legs (:class:`StanceLimits`), their joints
