@@ -4,7 +4,8 @@
 * ``step.<backend>[.<solver>]``: one 1 kHz control step (template + anchoring, one leg) of the
   improved CFA leap, replaying the states of a recorded ``monoped_leap`` stance, for every
   registered backend without a horizon that anchors CFA, with each of its study solvers;
-  backends are interleaved state by state so they see the same machine load.
+  backends are interleaved state by state so they see the same machine load, the order
+  rotated by one cell each state.
   ``qp.<solver>``: the solver time inside those steps.
 * ``step.fused_kernel.decoupled``, ``step.fused_kernel_compute.decoupled``, ``step.floor``:
   the fused control step's kernel (:mod:`controllers.fused`) alone, called from Python and
@@ -126,8 +127,12 @@ def _step_benchmarks(passes: int) -> list[Distribution]:
                 stack(states[0])  # touchdown: reset + plan (not a steady 1 kHz step)
                 kernels.use_compiled(previous)
                 stacks[(backend, solver, flag)] = stack
-        for state in states[1:]:
-            for (backend, solver, flag), stack in stacks.items():
+        cells_in_order = list(stacks.items())
+        for i, state in enumerate(states[1:]):
+            # each state starts with the next cell: no cell always follows the same one
+            # (the first after the slowest Python cell found its code evicted every time)
+            shift = i % len(cells_in_order)
+            for (backend, solver, flag), stack in cells_in_order[shift:] + cells_in_order[:shift]:
                 t0 = clock()
                 act = stack(state)
                 dt = clock() - t0
