@@ -384,8 +384,10 @@ def test_fused_step_equals_the_composed_python_path(scenario, variant, backend, 
 @pytest.mark.parametrize(("scenario", "variant", "backend", "options"), FUSED_CASES)
 def test_fused_whole_trial_equals_the_composed_python_path(scenario, variant, backend, options):
     """A whole closed-loop trial with the fused step equals the Python trial: the same events,
-    the states to TRIAL_ATOL, every logged diagnostic but the wall times to TRIAL_ATOL of
-    its scale."""
+    the states and every logged diagnostic but the wall times to STEP_RTOL of their scale
+    (the fused step evaluates the composed path's formulas in its order, so the trials
+    differ by round-off that the stable loop does not grow: ~1e-15 here, far inside
+    TRIAL_ATOL)."""
     if backend == "traction_qp":
         pytest.importorskip("daqp")
     spec = get_scenario(scenario)
@@ -395,13 +397,13 @@ def test_fused_whole_trial_equals_the_composed_python_path(scenario, variant, ba
             runs[flag] = spec.run(backend=backend, variant=variant, backend_options=options)
     want, got = runs[False].trajectory, runs[True].trajectory
     assert [e.name for e in got.events] == [e.name for e in want.events]
-    assert_allclose(got.x, want.x, rtol=0, atol=TRIAL_ATOL)
-    assert_allclose(got.xdot, want.xdot, rtol=0, atol=TRIAL_ATOL)
+    close(got.x, want.x, "x")
+    close(got.xdot, want.xdot, "xdot")
     assert got.diagnostics.keys() == want.diagnostics.keys()
     for key in want.diagnostics.keys() - set(TIMES):
         w = np.asarray(want.diagnostics[key], dtype=float)
         scale = max(1.0, float(np.nanmax(np.abs(w)))) if np.isfinite(w).any() else 1.0
-        assert_allclose(got.diagnostics[key], w, rtol=0, atol=TRIAL_ATOL * scale, err_msg=key)
+        assert_allclose(got.diagnostics[key], w, rtol=0, atol=STEP_RTOL * scale, err_msg=key)
 
 
 def _non_finite(model, state):
