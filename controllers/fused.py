@@ -19,11 +19,17 @@ step's ``build_time_s`` the first kernel's). Backends and templates stay what th
 path (``stance`` then ``compute``) is the readable reference, it runs whenever either part
 is missing, the compiled switch (:func:`plants.kernels.compiled`) is off, or the kernel
 defers (a non-finite input, a singular leg, a law the state does not admit: the composed
-path then runs the step and the rest of the stance, and raises the exact error).
+path then runs the step and the rest of the stance, and raises the exact error). A
+template's per-stance memory (the leap's push flags, the paper leap's filter) lives in the
+packed parameters during the fused steps and is written back onto the controller
+(``FusedPart.sync``) when the composed path takes over and when the stance ends.
 ``tests/test_compiled.py`` checks both paths equal to 1e-12, diagnostics included.
 
 Parts (``FusedPart.code``): templates :data:`~controllers.interface.TEMPLATE_IMPROVED_LEAP`
-(:func:`~controllers.templates.leap_kernel.leap_fused_step`); backends
+(:func:`~controllers.templates.leap_kernel.leap_fused_step`),
+:data:`~controllers.interface.TEMPLATE_PAPER_LEAP` (``paper_fused_step``, one toe, physical
+or exact virtual CoM) and :data:`~controllers.interface.TEMPLATE_FA_SERVO`
+(:func:`~controllers.templates.servo_kernel.servo_fused_step`, double stance); backends
 :data:`~controllers.interface.BACKEND_POINTWISE` (``decoupled``, ``feedback_linearizing``:
 :func:`~controllers.anchoring.kernels.pointwise_fused_step`) and
 :data:`~controllers.interface.BACKEND_TRACTION_QP` (the one-leg QP's build and result around
@@ -230,9 +236,16 @@ class FusedStep:
         """The step's actuation; None when the composed path must run it (the template's
         memory is then synced back onto the controller)."""
         act = self._step(state.t, state.x, state.xdot, state.toes)
-        if act is None and self._sync is not None:
-            self._sync(self.params[self._template_slice])
+        if act is None:
+            self.sync()
         return act
+
+    def sync(self) -> None:
+        """Write the template's memory (it lives in :attr:`params` during the fused steps)
+        back onto the template controller: before its Python path takes over, and when the
+        stance ends."""
+        if self._sync is not None:
+            self._sync(self.params[self._template_slice])
 
     def _step(
         self, t: float, x: np.ndarray, xdot: np.ndarray, toes: np.ndarray

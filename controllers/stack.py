@@ -121,6 +121,8 @@ class ControlStack:
                 act = fused(state)
                 if act is not None:
                     return act
+            else:
+                fused.sync()  # the stance ended: the template's memory back onto it
             self._fused = None  # another stance, or the composed path takes over
         legs = state.stance_legs
         if not legs:

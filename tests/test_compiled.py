@@ -379,6 +379,12 @@ def test_fused_step_equals_the_composed_python_path(scenario, variant, backend, 
         close(got.tau, want.tau, f"tau at step {i}")
         assert got.release == want.release, i
         close_diagnostics(got.diagnostics, want.diagnostics, f"step {i}")
+    flight = states[-1]._replace(contact=(False,) * len(states[-1].contact))
+    for stack in stacks.values():
+        stack(flight)  # the stance ends: the fused step's memory back onto the template
+    for name in ("pushing", "final", "alpha_f", "t_prev"):
+        if hasattr(stacks[False].template, name):
+            assert getattr(stacks[True].template, name) == getattr(stacks[False].template, name)
 
 
 @pytest.mark.parametrize(("scenario", "variant", "backend", "options"), FUSED_CASES)
