@@ -413,7 +413,9 @@ class AnchoringBackend(ABC):
     """Turns (state, template command) into efforts, from the controller's *own* model.
 
     Lifecycle: construct with options (``cls(cls.Options(...))``), :meth:`reset` once per
-    stance with an :class:`AnchoringTask`, :meth:`compute` each control step.
+    stance with an :class:`AnchoringTask`, :meth:`compute` each control step (optionally a
+    compiled part of the stack's fused step instead after the stance's first step:
+    :meth:`fused_anchoring`, :mod:`controllers.fused`).
 
     Class attributes every backend declares
     ---------------------------------------
@@ -534,7 +536,8 @@ class TemplateController(ABC):
 
     Lifecycle (driven by :class:`~controllers.stack.ControlStack`): :meth:`flight` every
     flight step; on the first step of every stance :meth:`touchdown`, then :meth:`stance`
-    every stance step.
+    every stance step (optionally a compiled part of the stack's fused step instead after
+    the stance's first step: :meth:`fused_stance`, :mod:`controllers.fused`).
 
     Horizon reference: a backend that tracks ``TemplateCommand.reference`` over a horizon
     (``Capabilities.horizon``) needs the template's y*, which costs time to build and that

@@ -56,8 +56,8 @@ KERNEL_COUNTS: dict[str, dict[str, int]] = {
     "decoupled_2leg": {"add": 50, "mul": 63, "div": 7, "sqrt": 0, "trig": 0, "cmp": 30},
     # leap_stance_kernel without its Horner evaluations (4 of them, W mul + W add each)
     "leap_step": {"add": 13, "mul": 8, "div": 5, "sqrt": 0, "trig": 0, "cmp": 20},
-    # template_state (physical coordinates) and F_T = u_c (cos psi, sin psi) of the leap:
-    # scalar Python, not compiled, counted the same way
+    # template_state (physical coordinates) and F_T = u_c (cos psi, sin psi) of the leap,
+    # counted on the Python reference (the fused step's leap_fused_step computes a subset)
     "template_state": {"add": 10, "mul": 17, "div": 3, "sqrt": 2, "trig": 4, "cmp": 0},
 }
 
