@@ -76,37 +76,19 @@ __all__ = ["HEAD", "FusedStep", "fused_qp_build", "fused_qp_finish", "fused_step
 HEAD = 6
 #: Entries of ``out`` before the diagnostics: status, release, F_T.
 _OUT_DIAG = 4
-#: Memory entries at the start of a template block, restored when the backend defers.
-_MEMORY = 2
+#: A template block starts with two memory entries, restored when the backend defers.
 _STATUS_CODES = {s: float(i) for i, s in enumerate(Status)}
 _new = tuple.__new__
 
 
 @njit
-def _template_step(params, x, xdot, toes, t, out) -> float:
-    """The template part: ``out``'s release, F_T and template diagnostics; returns the
-    pitch target of (15) [rad] (NaN: unknown code)."""
-    k = toes.shape[0]
-    o, nt = HEAD + k, int(params[3])
-    block = params[o : int(params[2])]
-    force, diag = out[2:4], out[_OUT_DIAG : _OUT_DIAG + nt]
-    if params[0] == TEMPLATE_IMPROVED_LEAP:
-        release, phi_ref = leap_fused_step(block, x, xdot, toes, t, force, diag)
-    elif params[0] == TEMPLATE_PAPER_LEAP:
-        release, phi_ref = paper_fused_step(block, x, xdot, toes, t, force, diag)
-    elif params[0] == TEMPLATE_FA_SERVO:
-        release, phi_ref = servo_fused_step(block, x, xdot, toes, t, force, diag)
-    else:
-        return math.nan
-    out[1] = 1.0 if release else 0.0
-    return phi_ref
-
-
-@njit
 def _prologue(params, x, xdot, toes_all, t, out):
-    """Finite inputs of the right sizes, the stance toes, the template part with its memory
-    saved; returns (stance toes (k, 2), pitch target, saved memory) or sets the status."""
+    """Finite inputs of the right sizes, the stance toes, the template part (``out``'s
+    release, F_T and template diagnostics) with its memory saved; returns (stance toes
+    (k, 2), pitch target of (15) [rad], the two saved memory entries) or sets the status."""
     k = int(params[5])
+    o = HEAD + k
+    memory0, memory1 = params[o], params[o + 1]
     toes = np.empty((k, 2))
     ok = x.shape[0] == 3 and xdot.shape[0] == 3 and toes_all.shape[1] == 2 and math.isfinite(t)
     for i in range(3):
@@ -117,32 +99,39 @@ def _prologue(params, x, xdot, toes_all, t, out):
         if ok:
             toes[j, 0], toes[j, 1] = toes_all[leg, 0], toes_all[leg, 1]
             ok = math.isfinite(toes[j, 0] + toes[j, 1])
-    memory = np.empty(_MEMORY)
-    o = HEAD + k
-    for i in range(_MEMORY):
-        memory[i] = params[o + i]
-    out[0] = 0.0 if ok else 1.0
-    phi_ref = _template_step(params, x, xdot, toes, t, out) if ok else math.nan
-    if ok and not math.isfinite(phi_ref):
-        out[0] = 2.0
-    return toes, phi_ref, memory
+    if not ok:
+        out[0] = 1.0
+        return toes, math.nan, memory0, memory1
+    block = params[o : int(params[2])]
+    force, diag = out[2:4], out[_OUT_DIAG : _OUT_DIAG + int(params[3])]
+    code = params[0]
+    if code == TEMPLATE_IMPROVED_LEAP:
+        release, phi_ref = leap_fused_step(block, x, xdot, toes, t, force, diag)
+    elif code == TEMPLATE_PAPER_LEAP:
+        release, phi_ref = paper_fused_step(block, x, xdot, toes, t, force, diag)
+    elif code == TEMPLATE_FA_SERVO:
+        release, phi_ref = servo_fused_step(block, x, xdot, toes, t, force, diag)
+    else:
+        release, phi_ref = False, math.nan
+    out[0] = 0.0 if math.isfinite(phi_ref) else 2.0
+    out[1] = 1.0 if release else 0.0
+    return toes, phi_ref, memory0, memory1
 
 
 @njit
-def _defer(params, memory, out, status: float) -> None:
+def _defer(params, memory0: float, memory1: float, out, status: float) -> None:
     """Set the status and restore the template's memory (the composed path runs the step)."""
     o = HEAD + int(params[5])
-    for i in range(_MEMORY):
-        params[o + i] = memory[i]
+    params[o], params[o + 1] = memory0, memory1
     out[0] = status
 
 
 @njit
 def fused_step(params, x, xdot, toes_all, t: float, out) -> None:
     """One fused control step of a pointwise backend (module docstring) into ``out``."""
-    toes, phi_ref, memory = _prologue(params, x, xdot, toes_all, t, out)
+    toes, phi_ref, memory0, memory1 = _prologue(params, x, xdot, toes_all, t, out)
     if out[0] != 0.0:
-        _defer(params, memory, out, out[0])
+        _defer(params, memory0, memory1, out, out[0])
         return
     nt, nb, b = int(params[3]), int(params[4]), int(params[2])
     d = _OUT_DIAG + nt
@@ -153,16 +142,16 @@ def fused_step(params, x, xdot, toes_all, t: float, out) -> None:
             params[b:], x, xdot, toes, out[2:4], phi_ref, out[d : d + nb], out[d + nb : d + nb + m]
         )
     if status != 10.0:
-        _defer(params, memory, out, status)
+        _defer(params, memory0, memory1, out, status)
 
 
 @njit
 def fused_qp_build(params, x, xdot, toes_all, t: float, out, f, a) -> None:
     """The first kernel of a solver-based fused step: the template part and the QP's f
     and A in place (module docstring)."""
-    toes, phi_ref, memory = _prologue(params, x, xdot, toes_all, t, out)
+    toes, phi_ref, memory0, memory1 = _prologue(params, x, xdot, toes_all, t, out)
     if out[0] != 0.0:
-        _defer(params, memory, out, out[0])
+        _defer(params, memory0, memory1, out, out[0])
         return
     scratch = out[out.shape[0] - TRACTION_SCRATCH :]
     status = 3.0
@@ -172,7 +161,7 @@ def fused_qp_build(params, x, xdot, toes_all, t: float, out, f, a) -> None:
             params[b:], x, xdot, toes, out[2:4], phi_ref, f, a, scratch
         )
     if status != 10.0:
-        _defer(params, memory, out, status)
+        _defer(params, memory0, memory1, out, status)
 
 
 @njit
