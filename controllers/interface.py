@@ -30,11 +30,17 @@ from controllers.errors import ControllerError, check_option_range
 from plants import FloatingTorsoModel, HybridState
 
 __all__ = [
+    "BACKEND_POINTWISE",
+    "BACKEND_TRACTION_QP",
     "PROBLEM_COLUMNS",
+    "TEMPLATE_FA_SERVO",
+    "TEMPLATE_IMPROVED_LEAP",
+    "TEMPLATE_PAPER_LEAP",
     "AnchoringBackend",
     "AnchoringTask",
     "Capabilities",
     "ControlResult",
+    "FusedPart",
     "PredictedHorizon",
     "ProblemSize",
     "Status",
@@ -229,6 +235,48 @@ class ControlResult(NamedTuple):
     extras: Mapping[str, float] = _EMPTY
 
 
+#: ``FusedPart.code`` of the template laws and the backends the fused step runs
+#: (:mod:`controllers.fused`).
+TEMPLATE_IMPROVED_LEAP, TEMPLATE_PAPER_LEAP, TEMPLATE_FA_SERVO = 1, 2, 3
+BACKEND_POINTWISE, BACKEND_TRACTION_QP = 1, 2
+
+
+class FusedPart(NamedTuple):
+    """One layer's share of the fused control step (:mod:`controllers.fused`, which
+    describes the capability): what a template controller
+    (:meth:`TemplateController.fused_stance`) or a backend
+    (:meth:`AnchoringBackend.fused_anchoring`) hands the stack for one stance.
+
+    Attributes
+    ----------
+    code : int
+        Which law the fused kernel runs for this layer (:data:`TEMPLATE_IMPROVED_LEAP`,
+        :data:`BACKEND_POINTWISE`, ...).
+    params : ndarray
+        The layer's per-stance constants, packed flat (a template's block also carries its
+        mutable per-stance memory, which the kernel updates in place).
+    keys : tuple of str
+        Diagnostics the kernel writes every step, in the kernel's order.
+    constants : mapping of str to float
+        Diagnostics constant over the stance.
+    sync : callable, optional
+        A template's: ``sync(params)`` writes the memory the kernel updated back onto the
+        controller (before its Python path takes over mid-stance).
+    qp : (callable, callable, ndarray, ndarray), optional
+        A solver-based backend's (update, solve, f, A): what the fused step calls between
+        its two kernels, ``update()`` (hands the solver the linear term ``f`` and the
+        constraint matrix ``A`` the first kernel wrote in place) and ``solve()`` (a
+        :class:`~controllers.solvers.QPSolution`).
+    """
+
+    code: int
+    params: np.ndarray
+    keys: tuple[str, ...]
+    constants: Mapping[str, float] = _EMPTY
+    sync: Callable[[np.ndarray], None] | None = None
+    qp: tuple[Callable[[], None], Callable[[], Any], np.ndarray, np.ndarray] | None = None
+
+
 @dataclass(frozen=True)
 class AnchoringTask:
     """What a backend is told at the start of every stance (:meth:`AnchoringBackend.reset`).
@@ -365,7 +413,9 @@ class AnchoringBackend(ABC):
     """Turns (state, template command) into efforts, from the controller's *own* model.
 
     Lifecycle: construct with options (``cls(cls.Options(...))``), :meth:`reset` once per
-    stance with an :class:`AnchoringTask`, :meth:`compute` each control step.
+    stance with an :class:`AnchoringTask`, :meth:`compute` each control step (optionally a
+    compiled part of the stack's fused step instead after the stance's first step:
+    :meth:`fused_anchoring`, :mod:`controllers.fused`).
 
     Class attributes every backend declares
     ---------------------------------------
@@ -433,6 +483,12 @@ class AnchoringBackend(ABC):
     def compute(self, t: float, state: HybridState, command: TemplateCommand) -> ControlResult:
         """Efforts for the whole model (entries of flight legs are zero) and diagnostics."""
 
+    def fused_anchoring(self) -> FusedPart | None:
+        """This stance's share of the fused control step (:mod:`controllers.fused`), asked
+        after :meth:`reset` and the stance's first :meth:`compute`; None (the default): the
+        stack calls :meth:`compute` every step."""
+        return None
+
     def predicted_horizons(self) -> list[PredictedHorizon]:
         """What the backend predicted at each re-plan since it was built, oldest first (a
         horizon backend's; [] for a pointwise one)."""
@@ -480,7 +536,8 @@ class TemplateController(ABC):
 
     Lifecycle (driven by :class:`~controllers.stack.ControlStack`): :meth:`flight` every
     flight step; on the first step of every stance :meth:`touchdown`, then :meth:`stance`
-    every stance step.
+    every stance step (optionally a compiled part of the stack's fused step instead after
+    the stance's first step: :meth:`fused_stance`, :mod:`controllers.fused`).
 
     Horizon reference: a backend that tracks ``TemplateCommand.reference`` over a horizon
     (``Capabilities.horizon``) needs the template's y*, which costs time to build and that
@@ -517,3 +574,12 @@ class TemplateController(ABC):
         reference: bool = False,
     ) -> TemplateCommand:
         """Command for one stance step; with ``reference`` it carries the horizon reference."""
+
+    def fused_stance(
+        self, model: FloatingTorsoModel, state: HybridState, coordinates: str, method: str
+    ) -> FusedPart | None:
+        """This stance's share of the fused control step (:mod:`controllers.fused`), asked
+        after the stance's first :meth:`stance` for the template state in ``coordinates``
+        ("virtual" or "physical") computed with the virtual-CoM ``method``; None (the
+        default): the stack calls :meth:`stance` every step."""
+        return None

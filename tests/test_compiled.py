@@ -10,6 +10,7 @@ the loop's sensitivity over 0.5 s: TRIAL_ATOL = 1e-10 [m, rad and per s].
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 import subprocess
@@ -318,3 +319,167 @@ def test_the_benchmarks_first_calls_run_every_kernel():
     times = first_calls()
     assert {"plants.stance_kernel", "templates.servo_scale_kernel"} <= set(times)
     assert all(t >= 0 for t in times.values())
+
+
+#: Diagnostics that are wall times (differ from run to run, not compared).
+TIMES = ("build_time_s", "solve_time_s", "backend_time_s", "controller_time_s")
+#: The control steps of the fused path (:mod:`controllers.fused`): the scenario, its
+#: variant, the backends with their options; a trial of each is compared.
+FUSED_CASES = [
+    ("monoped_leap", "improved", "decoupled", {}),
+    ("monoped_leap", "improved", "feedback_linearizing", {}),
+    ("monoped_leap", "improved", "traction_qp", {"solver": "daqp"}),
+    ("monoped_leap", "paper", "decoupled", {}),
+    ("monoped_leap", "paper_alpha", "feedback_linearizing", {}),
+    ("monoped_leap", "paper_alpha", "traction_qp", {"solver": "daqp"}),
+    ("biped_leap", None, "decoupled", {}),
+    ("biped_leap", None, "feedback_linearizing", {}),
+]
+
+
+def close_diagnostics(got, want, what: str) -> None:
+    """The same keys, and every value but the wall times equal to STEP_RTOL."""
+    assert got.keys() == want.keys(), what
+    for key in want.keys() - set(TIMES):
+        close(got[key], want[key], f"{what}: {key}")
+
+
+def recorded_stance(scenario: str, variant: str):
+    """The controller's model and the stance states of the scenario's decoupled trial."""
+    spec = get_scenario(scenario)
+    run = spec.run(backend="decoupled", variant=variant)
+    tr = run.trajectory
+    states = [
+        plants.HybridState(t, x, xd, tuple(c), toes, np.zeros_like(toes))
+        for t, x, xd, c, toes in zip(tr.t, tr.x, tr.xdot, tr.contact, tr.toes)
+        if c.any()
+    ]
+    return run.controller_model, states
+
+
+@pytest.mark.parametrize(("scenario", "variant", "backend", "options"), FUSED_CASES)
+def test_fused_step_equals_the_composed_python_path(scenario, variant, backend, options):
+    """Replaying a recorded stance: the fused step (compiled switch on) and the composed
+    Python path (off) give the same efforts, release and diagnostics at every step, and the
+    fused kernel ran every step after touchdown (no deferral)."""
+    if backend == "traction_qp":
+        pytest.importorskip("daqp")
+    spec = get_scenario(scenario)
+    cfg = spec.default_config()
+    model, states = recorded_stance(scenario, variant)
+    stacks = {}
+    for flag in (False, True):
+        stacks[flag] = spec.control_stack(cfg, spec.variant(variant), model, backend, options)
+    for i, state in enumerate(states):
+        with switch(False):  # components read the switch at reset and touchdown
+            want = stacks[False](state)
+        with switch(True):
+            got = stacks[True](state)
+        assert stacks[False].fused_step is None
+        assert stacks[True].fused_step is not None, i  # set at touchdown, no deferral
+        close(got.tau, want.tau, f"tau at step {i}")
+        assert got.release == want.release, i
+        close_diagnostics(got.diagnostics, want.diagnostics, f"step {i}")
+    flight = states[-1]._replace(contact=(False,) * len(states[-1].contact))
+    for stack in stacks.values():
+        stack(flight)  # the stance ends: the fused step's memory back onto the template
+    for name in ("pushing", "final", "alpha_f", "t_prev"):
+        if hasattr(stacks[False].template, name):
+            assert getattr(stacks[True].template, name) == getattr(stacks[False].template, name)
+
+
+@pytest.mark.parametrize(("scenario", "variant", "backend", "options"), FUSED_CASES)
+def test_fused_whole_trial_equals_the_composed_python_path(scenario, variant, backend, options):
+    """A whole closed-loop trial with the fused step equals the Python trial: the same events,
+    the states and every logged diagnostic but the wall times to STEP_RTOL of their scale
+    (the fused step evaluates the composed path's formulas in its order, so the trials
+    differ by round-off that the stable loop does not grow: ~1e-15 here, far inside
+    TRIAL_ATOL)."""
+    if backend == "traction_qp":
+        pytest.importorskip("daqp")
+    spec = get_scenario(scenario)
+    runs = {}
+    for flag in (False, True):
+        with switch(flag):
+            runs[flag] = spec.run(backend=backend, variant=variant, backend_options=options)
+    want, got = runs[False].trajectory, runs[True].trajectory
+    assert [e.name for e in got.events] == [e.name for e in want.events]
+    close(got.x, want.x, "x")
+    close(got.xdot, want.xdot, "xdot")
+    assert got.diagnostics.keys() == want.diagnostics.keys()
+    for key in want.diagnostics.keys() - set(TIMES):
+        w = np.asarray(want.diagnostics[key], dtype=float)
+        scale = max(1.0, float(np.nanmax(np.abs(w)))) if np.isfinite(w).any() else 1.0
+        assert_allclose(got.diagnostics[key], w, rtol=0, atol=STEP_RTOL * scale, err_msg=key)
+
+
+def _non_finite(model, state):
+    return state._replace(x=np.array([math.nan, *state.x[1:]])), plants.ParameterError
+
+
+def _singular(model, state):
+    """The toe at the hip: the leg's kinematic singularity (the backend's part defers after
+    the template's ran)."""
+    c, s = math.cos(state.x[2]), math.sin(state.x[2])
+    dx, dz = model.legs[0].hip_offset
+    hip = state.x[:2] + np.array([c * dx - s * dz, s * dx + c * dz])
+    return state._replace(toes=hip.reshape(1, 2)), plants.SingularConfiguration
+
+
+@pytest.mark.parametrize("spoil", [_non_finite, _singular])
+def test_fused_step_defers_to_the_composed_path_with_the_same_error(spoil):
+    """A bad state late in the stance: the fused kernel defers (its template memory left as
+    before the step), the composed path raises what the Python path raises, and the stance
+    goes on on the composed path, equal to Python."""
+    spec = get_scenario("monoped_leap")
+    cfg = spec.default_config()
+    model, states = recorded_stance("monoped_leap", "improved")
+    stacks = {}
+    for flag in (False, True):
+        stacks[flag] = spec.control_stack(cfg, spec.variant("improved"), model, "decoupled", {})
+    late = 3 * len(states) // 4  # pushing
+    for state in states[:late]:
+        for flag, stack in stacks.items():
+            with switch(flag):  # components read the switch at reset and touchdown
+                stack(state)
+    assert stacks[False].fused_step is None and stacks[True].fused_step is not None
+    bad, error = spoil(model, states[late])
+    errors = {}
+    for flag, stack in stacks.items():
+        with pytest.raises(error) as err:
+            stack(bad)
+        errors[flag] = str(err.value)
+    assert errors[True] == errors[False]
+    assert stacks[True].fused_step is None
+    memory = [(s.template.pushing, s.template.final) for s in stacks.values()]  # type: ignore[attr-defined]
+    assert memory[0] == memory[1]
+    for state in states[late + 1 :]:
+        want, got = stacks[False](state), stacks[True](state)
+        close(got.tau, want.tau, f"tau at {state.t}")
+        close_diagnostics(got.diagnostics, want.diagnostics, f"t = {state.t}")
+
+
+def test_the_fused_step_needs_both_parts():
+    """A template or a backend without a part keeps the composed path (the wait/push
+    template (35); the MPC)."""
+    from controllers import ControlStack
+    from controllers.templates.waitpush import WaitPush
+
+    spec = get_scenario("monoped_leap")
+    cfg = spec.default_config()
+    model, states = recorded_stance("monoped_leap", "improved")
+    stacks = [
+        ControlStack(
+            model,
+            WaitPush(),
+            make_backend("decoupled"),
+            control_period=1e-3,
+            pitch_gains=cfg.pitch_gains,
+        )
+    ]
+    if importlib.util.find_spec("casadi"):
+        stacks.append(spec.control_stack(cfg, spec.variant("improved"), model, "mpc", {}))
+    for stack in stacks:
+        with switch(True):
+            stack(states[0])
+        assert stack.fused_step is None, type(stack.template).__name__

@@ -45,6 +45,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -66,14 +67,18 @@ from controllers.errors import (
     check_option_range,
 )
 from controllers.interface import (
+    BACKEND_TRACTION_QP,
     AnchoringTask,
     Capabilities,
     ControlResult,
+    FusedPart,
     ProblemSize,
     Status,
     TemplateCommand,
+    problem_columns,
 )
 from controllers.solvers import QPSolution, QPSolver, make_solver, solver_class
+from controllers.solvers.daqp_ import DaqpSolver
 from controllers.tolerances import ACTIVE_ROW_ATOL, FRICTION_MARGIN
 from plants import FloatingTorsoModel, HybridState
 from plants.kernels import compiled
@@ -196,6 +201,37 @@ class TractionQPBackend(PointwiseBackend):
             nnz_constraints=int(self.pattern.sum()),
             nnz_paper=nnz_h + 2 * k,
         )
+
+    def fused_anchoring(self) -> FusedPart | None:
+        """The one-leg problem build and result as the fused step's backend part
+        (:func:`~controllers.anchoring.kernels.traction_fused_build` and
+        ``traction_fused_finish`` around this stance's solver), when the build kernel is on,
+        the effort bounds are constant (no torque-speed line) and the solver is set up."""
+        legs = self.model.kernel_legs
+        if not self.compiled_build or self.speed_limited or self.solver is None or legs is None:
+            return None
+        params = kernels.traction_fused_parameters(
+            self._build_params, self.limited.astype(float), self.tau_lo, self.tau_hi
+        )
+        block = kernels.fused_parameters(params, legs, self.actuator_indices())
+        constants = problem_columns(self.size)
+        return FusedPart(
+            BACKEND_TRACTION_QP,
+            block,
+            kernels.TRACTION_FUSED_KEYS,
+            constants,
+            qp=(self._fused_update(), self.solver.solve, self.f, self.A),
+        )
+
+    def _fused_update(self) -> Callable[[], None]:
+        """The fused step's write of f and A into the solver (``QPSolver.update(f=, A=)``);
+        for daqp, whose adapter keeps the arrays it was set up with (so ``update`` only
+        forwards them), the persistent ``daqp.Model``'s own update, without the adapter's
+        per-call bookkeeping (~0.8 us)."""
+        solver = self.solver
+        if isinstance(solver, DaqpSolver) and solver.f is self.f and solver.A is self.A:
+            return partial(solver.model.update, f=self.f, A=self.A)
+        return partial(solver.update, f=self.f, A=self.A)  # type: ignore[union-attr]
 
     def _stance_limits(self, model: FloatingTorsoModel) -> None:
         """The limited actuators of the stance legs (:class:`StanceLimits`), their joints

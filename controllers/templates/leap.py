@@ -42,13 +42,19 @@ import numpy as np
 from common.errors import check_array, check_range
 from controllers.errors import ControllerError
 from controllers.interface import (
+    TEMPLATE_IMPROVED_LEAP,
+    TEMPLATE_PAPER_LEAP,
+    FusedPart,
     TemplateCommand,
     TemplateController,
     TemplateReference,
     TemplateState,
 )
 from controllers.templates.leap_kernel import (
+    LEAP_FUSED_KEYS,
     LEAP_OUT,
+    PAPER_FUSED_KEYS,
+    leap_fused_params,
     leap_stance_kernel,
     plan_arrays,
     rollout_kernel,
@@ -238,6 +244,7 @@ class PaperLeap(CFALeap):
         if momentum not in ("alpha", "total"):
             raise ControllerError(f"momentum = {momentum!r}; allowed: alpha, total")
         self.momentum = momentum
+        self._compiled = False  # the fused stance step (leap_kernel), set at touchdown
 
     def _momentum(self, ts: TemplateState) -> float:
         return ts.alpha if self.momentum == "alpha" else ts.ell
@@ -247,6 +254,31 @@ class PaperLeap(CFALeap):
         self.t_prev = state.t
         self.alpha_f = self._momentum(ts)
         self.rho_p = ts.rho
+        self._kappa, self._compiled = model.kappa, compiled()
+
+    def fused_stance(
+        self, model: FloatingTorsoModel, state: HybridState, coordinates: str, method: str
+    ) -> FusedPart | None:
+        """(30)-(34) as the fused step's template part
+        (:func:`~controllers.templates.leap_kernel.paper_fused_step`), when the compiled
+        paths are on, the stance has one toe and the template coordinates are physical or
+        the exact virtual CoM."""
+        if not self._compiled or len(state.stance_legs) != 1:
+            return None
+        if coordinates == "virtual" and method != "exact":
+            return None
+        params = np.array(
+            [
+                self.alpha_f, self.t_prev, self.alpha_tau, self.rho_p, self.rho_lo,
+                *self.target, self.sharpness, self.k_v, self._kappa, self.phi_target,
+                float(coordinates == "virtual"), float(self.momentum == "total"),
+            ]
+        )  # fmt: skip
+        return FusedPart(TEMPLATE_PAPER_LEAP, params, PAPER_FUSED_KEYS, sync=self._sync)
+
+    def _sync(self, params: np.ndarray) -> None:
+        """The memory of the fused step (alpha_f, t_prev) back onto the controller."""
+        self.alpha_f, self.t_prev = float(params[0]), float(params[1])
 
     def stance(
         self,
@@ -509,6 +541,29 @@ class ImprovedLeap(CFALeap):
             rollout=self._rollout_function(plan, t) if reference else None,
             diagnostics={**self._plan_diagnostics, "u_c_plan": u_plan, "phi_reference": phi_ref},
         )
+
+    def fused_stance(
+        self, model: FloatingTorsoModel, state: HybridState, coordinates: str, method: str
+    ) -> FusedPart | None:
+        """The stance law as the fused step's template part
+        (:func:`~controllers.templates.leap_kernel.leap_fused_step`), when the compiled
+        stance step is on and the plan stays in force (no ``replan_period``)."""
+        if not self._compiled or self.replan_period > 0:
+            return None
+        params = leap_fused_params(
+            (self.pushing, self.final),
+            REPLAN_CLOCK_SLACK,
+            self.t_plan,
+            (self._plan_table, self._plan_speeds),
+            self._leap_params,
+        )
+        return FusedPart(
+            TEMPLATE_IMPROVED_LEAP, params, LEAP_FUSED_KEYS, self._plan_diagnostics, self._sync
+        )
+
+    def _sync(self, params: np.ndarray) -> None:
+        """The memory of the fused step (pushing, final) back onto the controller."""
+        self.pushing, self.final = bool(params[0]), bool(params[1])
 
     def _radial_law(
         self, plan: PushPlan, t: float, ts: TemplateState
