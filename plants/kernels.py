@@ -33,6 +33,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from plants.compile_lock import locked
 from plants.kinematics import RPLeg, TwoLinkLeg
 
 __all__ = [
@@ -68,9 +69,11 @@ if HAVE_NUMBA and not _enabled:
 
 
 def njit(func: F) -> F:
-    """``numba.njit(cache=True)`` when numba imports, else ``func`` itself."""
+    """``numba.njit(cache=True)`` when numba imports, compiled by one process of the machine
+    at a time (:func:`plants.compile_lock.locked`), else ``func`` itself."""
     if HAVE_NUMBA:
-        return _numba_njit(cache=True)(func)  # type: ignore[return-value]
+        dispatcher = _numba_njit(cache=True)(func)
+        return locked(dispatcher, f"{func.__module__}.{func.__qualname__}")  # type: ignore[no-any-return]
     return func
 
 

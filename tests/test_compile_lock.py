@@ -1,0 +1,74 @@
+"""A kernel is compiled by one process of the machine at a time (plants.compile_lock): a
+process that needs a kernel another is compiling waits, then loads the other's machine code
+from numba's disk cache instead of compiling it again."""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+from helpers import ROOT
+
+pytest.importorskip("numba")
+
+MODULE = textwrap.dedent(
+    """
+    from plants.kernels import njit
+
+    @njit
+    def twice(x):
+        return 2.0 * x
+    """
+)
+CALL = (
+    "import kmod; v = kmod.twice(2.0); "
+    "print(v, sum(kmod.twice.stats.cache_hits.values()), "
+    "sum(kmod.twice.stats.cache_misses.values()))"
+)
+
+
+def _env(tmp_path, lock_tmp) -> dict[str, str]:
+    return {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join((str(tmp_path), str(ROOT))),
+        "NUMBA_CACHE_DIR": str(tmp_path / "cache"),
+        "TMPDIR": str(lock_tmp),
+    }
+
+
+def test_a_process_waits_for_the_compiling_one_and_loads_its_code(tmp_path):
+    (tmp_path / "kmod.py").write_text(MODULE)
+    locks = tmp_path / "locks"
+    locks.mkdir()
+    folder = locks / f"anchoring-study-numba-{os.getuid()}"
+    folder.mkdir()
+    with open(folder / "kmod.twice.lock", "a") as held:  # as a process compiling it
+        fcntl.flock(held, fcntl.LOCK_EX)
+        waiting = subprocess.Popen(
+            [sys.executable, "-c", CALL],
+            env=_env(tmp_path, locks),
+            cwd=tmp_path,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        time.sleep(1.5)
+        assert waiting.poll() is None, "compiled while another process held the lock"
+        # the "other process" compiles and fills the cache (its own lock folder: no wait)
+        other = tmp_path / "other-locks"
+        other.mkdir()
+        first = subprocess.run(
+            [sys.executable, "-c", CALL],
+            env=_env(tmp_path, other),
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert first.stdout.split() == ["4.0", "0", "1"], first.stderr
+    out, _ = waiting.communicate(timeout=120)
+    assert out.split() == ["4.0", "1", "0"]  # loaded from the cache, not compiled
