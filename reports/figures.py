@@ -35,7 +35,7 @@ from reports.timing import (
     bench_figure,
     problem_size,
     scenario_timing,
-    timing_pass_figures,
+    timing_pass_figure,
 )
 from reports.trials import Trial, contact, legs, ran, stance, trials
 
@@ -277,6 +277,7 @@ def _scenario_figures(results: Results, scenario: str, out: Path) -> list[Figure
         contact_figure,
         effort_figure,
         scenario_timing,
+        timing_pass_figure,
         horizon_figures,
     ]
     for draw in generic:
@@ -298,7 +299,6 @@ def make_figures(results: Results, out: Path, jobs: int = 1) -> list[Figure]:
     else:
         for scenario in scenarios:
             made += _scenario_figures(results, scenario, out)
-    made += timing_pass_figures(results, out)
     for draw in (problem_size, bench_figure):
         made += draw(results, out)
     return made

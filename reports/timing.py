@@ -35,7 +35,7 @@ __all__ = [
     "problem_size",
     "scenario_timing",
     "timed_what",
-    "timing_pass_figures",
+    "timing_pass_figure",
     "timing_pass_what",
 ]
 
@@ -241,77 +241,77 @@ def _interval(part: list[dict[str, Any]], stat: str) -> tuple[np.ndarray, np.nda
     return lo, hi
 
 
-def timing_pass_figures(results: Results, out: Path) -> list[Figure]:
-    """Per scenario of ``timing.json`` (never pooled): median (dot, with its interval across
-    repeats), p90 (|), p99 (triangle) and max (x) per trial, one panel per phase of
-    :data:`FIGURE_PHASES` the scenario has."""
-    made = []
+def timing_pass_figure(results: Results, scenario: str, out: Path) -> list[Figure]:
+    """``scenario``'s rows of ``timing.json`` (scenarios are never pooled): median (dot, with
+    its interval across repeats), p90 (|), p99 (triangle) and max (x) per trial, one panel
+    per phase of :data:`FIGURE_PHASES` the scenario has."""
     frame = by_case(pd.DataFrame(results.timing))
     if frame.empty or not {"scenario", "phase", "median_us"} <= set(frame.columns):
         return []
+    rows = frame[frame["scenario"].astype(str) == scenario]
+    if rows.empty:
+        return []
     limit = deadline_us(results)
-    for scenario, rows in frame.groupby("scenario", sort=False):
-        present = set(rows["phase"].astype(str))
-        phase_names = [p for p in FIGURE_PHASES if p in present] or sorted(present)
-        n = max(len(g) for _, g in rows.groupby("phase"))
-        cols = min(len(phase_names), 3)
-        grid = -(-len(phase_names) // cols)
-        fig, axes = plt.subplots(
-            grid,
-            cols,
-            figsize=(4.6 * cols + 2.5, (0.3 * n + 1.6) * grid + 0.8),
-            squeeze=False,
-            sharex=True,
-            layout="constrained",
+    present = set(rows["phase"].astype(str))
+    phase_names = [p for p in FIGURE_PHASES if p in present] or sorted(present)
+    n = max(len(g) for _, g in rows.groupby("phase"))
+    cols = min(len(phase_names), 3)
+    grid = -(-len(phase_names) // cols)
+    fig, axes = plt.subplots(
+        grid,
+        cols,
+        figsize=(4.6 * cols + 2.5, (0.3 * n + 1.6) * grid + 0.8),
+        squeeze=False,
+        sharex=True,
+        layout="constrained",
+    )
+    for ax in axes.ravel()[len(phase_names) :]:
+        ax.set_visible(False)
+    for ax, phase in zip(axes.ravel(), phase_names):
+        part = rows[rows["phase"].astype(str) == phase].to_dict("records")
+        labels = [
+            " / ".join(str(r[k]) for k in ("backend", "solver", "variant") if r.get(k))
+            for r in part
+        ]
+        y = np.arange(len(part))
+        med = np.array([_number(r, "median_us") for r in part])
+        lo, hi = _interval(part, "median")
+        ax.errorbar(
+            med,
+            y,
+            xerr=np.nan_to_num(np.abs(np.vstack([med - lo, hi - med]))),
+            fmt="o",
+            color="k",
+            capsize=3,
+            label="median (interval across repeats)",
         )
-        for ax in axes.ravel()[len(phase_names) :]:
-            ax.set_visible(False)
-        for ax, phase in zip(axes.ravel(), phase_names):
-            part = rows[rows["phase"].astype(str) == phase].to_dict("records")
-            labels = [
-                " / ".join(str(r[k]) for k in ("backend", "solver", "variant") if r.get(k))
-                for r in part
-            ]
-            y = np.arange(len(part))
-            med = np.array([_number(r, "median_us") for r in part])
-            lo, hi = _interval(part, "median")
-            ax.errorbar(
-                med,
-                y,
-                xerr=np.nan_to_num(np.abs(np.vstack([med - lo, hi - med]))),
-                fmt="o",
-                color="k",
-                capsize=3,
-                label="median (interval across repeats)",
-            )
-            for key, marker, name in (("p90_us", "|", "p90"), ("p99_us", "^", "p99")):
-                ax.plot([_number(r, key) for r in part], y, marker, color="tab:blue", label=name)
-            ax.plot([_number(r, "max_us") for r in part], y, "x", color="tab:red", label="max")
-            if limit:
-                ax.axvline(limit, color="tab:red", ls=":", label=f"deadline {limit:g} {US}")
-            ax.set_yticks(y, [plain(lab) for lab in labels], fontsize=8)
-            ax.set_ylim(-0.6, len(part) - 0.4)
-            ax.set_xscale("log")
-            ax.set(
-                xlabel=f"controller time per call [{US}]",
-                ylabel="trial (backend / solver / variant)",
-                title=plain(f"phase: {phase}"),
-            )
-        legend_below(fig, axes[0, 0])
-        made.append(
-            Figure(
-                "timing_pass",
-                f"{scenario} only (scenarios are never pooled): the timing pass (timing.json), "
-                f"per trial and phase (step: the whole control call; template / anchoring: "
-                f"their shares of the stance steps; mpc_replan: a whole re-plan; a case run "
-                f"from several drawn starting conditions is one row: the median of its draws' "
-                f"statistics, the largest maximum). "
-                f"{timing_pass_what(results)}. The dotted line is the control deadline.",
-                save_figure(fig, figure_path(out, str(scenario), "timing_pass")),
-                str(scenario),
-            )
+        for key, marker, name in (("p90_us", "|", "p90"), ("p99_us", "^", "p99")):
+            ax.plot([_number(r, key) for r in part], y, marker, color="tab:blue", label=name)
+        ax.plot([_number(r, "max_us") for r in part], y, "x", color="tab:red", label="max")
+        if limit:
+            ax.axvline(limit, color="tab:red", ls=":", label=f"deadline {limit:g} {US}")
+        ax.set_yticks(y, [plain(lab) for lab in labels], fontsize=8)
+        ax.set_ylim(-0.6, len(part) - 0.4)
+        ax.set_xscale("log")
+        ax.set(
+            xlabel=f"controller time per call [{US}]",
+            ylabel="trial (backend / solver / variant)",
+            title=plain(f"phase: {phase}"),
         )
-    return made
+    legend_below(fig, axes[0, 0])
+    return [
+        Figure(
+            "timing_pass",
+            f"{scenario} only (scenarios are never pooled): the timing pass (timing.json), "
+            f"per trial and phase (step: the whole control call; template / anchoring: "
+            f"their shares of the stance steps; mpc_replan: a whole re-plan; a case run "
+            f"from several drawn starting conditions is one row: the median of its draws' "
+            f"statistics, the largest maximum). "
+            f"{timing_pass_what(results)}. The dotted line is the control deadline.",
+            save_figure(fig, figure_path(out, scenario, "timing_pass")),
+            scenario,
+        )
+    ]
 
 
 def bench_figure(results: Results, out: Path) -> list[Figure]:

@@ -52,7 +52,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from importlib import metadata
 from typing import TYPE_CHECKING, Any
@@ -168,6 +168,13 @@ def _capped(args: argparse.Namespace, work: int) -> int:
     return workers
 
 
+def _phase_times(ends: dict[str, float]) -> str:
+    """``"trials 14.0 s, timing pass 9.1 s, ..."`` from the clock readings at the start and
+    at the end of each phase (in order)."""
+    names, times = list(ends), list(ends.values())
+    return ", ".join(f"{n} {b - a:.1f} s" for n, a, b in zip(names[1:], times, times[1:]))
+
+
 def _compare(args: argparse.Namespace) -> int:
     from reports import ReportError, check_pdf, render_report
     from study.runner import plan_trials, run_study
@@ -186,31 +193,36 @@ def _compare(args: argparse.Namespace) -> int:
             bar.total = total
             bar.update(done - bar.n)
 
-    start = time.perf_counter()
+    clock = time.perf_counter
+    phases = {"start": clock()}  # when each phase ended: the wall time line below
+
+    def timing_pass() -> Sequence[Mapping[str, Any]]:
+        phases["trials"] = clock()
+        timed = time_study(config, folder, args.timing_repeats)
+        phases["timing pass"] = clock()
+        return timed
+
     try:
         rows = run_study(
-            config,
-            folder,
-            jobs=jobs,
-            progress=progress,
-            argv=sys.argv,
-            timing=lambda: time_study(config, folder, args.timing_repeats),
+            config, folder, jobs=jobs, progress=progress, argv=sys.argv, timing=timing_pass
         )
     finally:
         if bar is not None:
             bar.close()
+    phases["claims"] = clock()
     folder.claim("report.html", *(("report.pdf",) if not args.no_pdf else ()))
     try:
         rendered = render_report(out, pdf=not args.no_pdf, jobs=jobs)
     except ReportError as err:
         raise UsageError(f"{err}; the results are kept in {out}") from None
+    phases["report"] = clock()
     folder.claim(*(str(p.relative_to(out)) for p in rendered.values()))
     counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "skipped", "failed", "error")}
     met = sum(bool(r["success"]) for r in rows if r["status"] == "ok")
     print(
         f"{len(rows)} trials: {counts['ok']} run, {counts['skipped']} skipped, "
         f"{counts['failed']} failed, {counts['error']} error; {met} met the task, "
-        f"in {time.perf_counter() - start:.1f} s"
+        f"in {phases['report'] - phases['start']:.1f} s ({_phase_times(phases)})"
     )
     print(
         f"wrote {out / 'summary.csv'}, {out / 'report.html'}"
