@@ -47,6 +47,7 @@ import pandas as pd
 from common.errors import StudyError
 from common.suggest import unknown_choice
 from controllers import available_backends, make_backend
+from controllers.registry import backend_class
 from plants import FloatingTorsoModel, HybridState
 from study.cases import CASE_COLUMNS, case_rows
 from study.claims import Claim, Comparison, build_claims, claims_json, fig3_values
@@ -389,6 +390,33 @@ def scenario_manifest(config: StudyConfig) -> dict[str, Any]:
     return out
 
 
+def submission_order(trials: Sequence[Trial]) -> list[int]:
+    """Plan indices in the order the worker processes get them: each backend's first trial
+    first (horizon backends leading: the MPC's solver kernels are the largest to compile),
+    then the plan's order.
+
+    On a cold numba cache the workers then compile *different* kernels at once (the MPC's
+    while another worker compiles the pointwise step's and the push planner's), and a kernel
+    another worker is compiling is waited for and loaded, not compiled twice
+    (:mod:`plants.compile_lock`); with a warm cache the order changes nothing but which
+    rows finish first (the summary is in plan order either way).
+    """
+    first: dict[str, int] = {}
+    for i, trial in enumerate(trials):
+        first.setdefault(trial.backend, i)
+
+    def horizon(name: str) -> bool:
+        try:
+            return bool(backend_class(name).capabilities.horizon)
+        except StudyError:
+            return False
+
+    leading = sorted(first, key=lambda name: not horizon(name))  # stable: plan order within
+    heads = [first[name] for name in leading]
+    chosen = set(heads)
+    return heads + [i for i in range(len(trials)) if i not in chosen]
+
+
 def _outcomes(
     config: StudyConfig, trials: list[Trial], jobs: int
 ) -> Generator[tuple[int, TrialOutcome], None, None]:
@@ -401,7 +429,7 @@ def _outcomes(
         return
     pool = process_pool(jobs)
     try:
-        futures = {pool.submit(execute, config, t): i for i, t in enumerate(trials)}
+        futures = {pool.submit(execute, config, trials[i]): i for i in submission_order(trials)}
         for future in as_completed(futures):
             yield futures.pop(future), future.result()
     except BaseException:  # an interruption, a write failure of the caller, a dead worker
