@@ -24,6 +24,14 @@ from reports.trials import Trial, actuators, best_rows, contact, friction, legs,
 __all__ = ["contact_figure", "effort_figure"]
 
 
+def _percentile(parts: list[np.ndarray], q: float) -> float:
+    """The ``q``-th percentile of the finite values of ``parts`` (nan when there is none: a
+    trial whose forces are all NaN, e.g. every solve failed)."""
+    values = np.concatenate(parts) if parts else np.empty(0)
+    values = values[np.isfinite(values)]
+    return float(np.percentile(values, q)) if values.size else float("nan")
+
+
 def _headline(results: Results, scenario: str) -> list[Trial]:
     return trials(results, best_rows(results, scenario))
 
@@ -77,13 +85,13 @@ def contact_figure(results: Results, scenario: str, out: Path) -> list[Figure]:
             ax[0].plot(mu * fz_line, fz_line, color="tab:green", lw=1)
         for a in (ax[0], ax[1]):
             a.axhline(0, color="tab:red", lw=1, ls="--")
-        bulk = np.nanpercentile(np.concatenate(spread), 98) * 1.3 if spread else np.nan
+        bulk = _percentile(spread, 98) * 1.3
         if np.isfinite(bulk) and 0 < bulk < top:  # impact spikes would squash the rest
             ax[0].set(xlim=(-bulk, bulk), ylim=(-0.1 * bulk, bulk))
         if mu is not None:
             ax[2].axhline(0, color="tab:red", lw=1, ls="--")
         else:  # |f_x| / f_z explodes as f_z -> 0: show the bulk, say where it is cut
-            bulk = np.nanpercentile(np.concatenate(ratios), 95) if ratios else np.nan
+            bulk = _percentile(ratios, 95)
             if np.isfinite(bulk) and bulk > 0:
                 ax[2].set_ylim(0, 3 * bulk)
         marks = mark_events([ax[1], ax[2]], trs, looks)
