@@ -1084,3 +1084,56 @@ def test_the_remap_projection_is_the_nearest_realizable_force(case):
         assert np.all(slack >= -1e-9 * (1 + np.abs(lam).max()))
         vertex += int(np.count_nonzero(slack <= 1e-6 * (1 + np.abs(lam).max())) >= 2)
     assert vertex >= 3
+
+
+@pytest.mark.parametrize(
+    ("scenario", "variant", "robot"),
+    [
+        ("monoped_leap", "paper", {}),
+        ("monoped_leap", "improved", {"no_load_speed": (6.0, 25.0)}),
+        ("biped_leap", "unlevel", {}),
+    ],
+    ids=["monoped", "torque-speed-line", "two-toes"],
+)
+def test_compiled_remap_equals_the_python_one(monkeypatch, scenario, variant, robot):
+    """At every control step of a closed-loop MPC trial the compiled re-map
+    (:mod:`controllers.anchoring.mpc_remap`) gives the applied forces, the efforts and the
+    correction of the reference ``_realizable`` to round-off (the same scalar formulas:
+    libm and the 2 x 2 solve of the joint speeds differ in the last bit), on steps that
+    re-map (the monoped's: most of the push) and steps that do not; the steps it hands back
+    (a vertex nearest) are the reference's own. One toe and two, flat limits and the
+    torque-speed line."""
+    pytest.importorskip("numba")
+    from controllers.anchoring.mpc_remap import REMAP_VERTEX
+    from plants import kernels
+
+    counts = {"compared": 0, "clipped": 0, "handed back": 0}
+    applied = MPCBackend._applied
+
+    def compare(self, row, state):
+        out = applied(self, row, state)
+        toes = state.toes[self.legs]
+        y = np.concatenate((state.x, state.xdot))
+        code, change = self.remapper.remap(y, toes, np.ascontiguousarray(row))
+        v, drift, tau, want_change = self._realizable(row, state, toes)
+        assert code in (0, REMAP_VERTEX) and not np.any(drift)  # no passive forces
+        if code == REMAP_VERTEX:
+            counts["handed back"] += 1
+            return out
+        scale = max(1.0, float(np.abs(v).max()))
+        assert np.abs(self.remapper.forces - v).max() <= RTOL_ROUNDOFF * scale
+        assert np.abs(self.remapper.tau - tau).max() <= RTOL_ROUNDOFF * scale
+        assert abs(change - want_change) <= RTOL_ROUNDOFF * scale
+        counts["compared"] += 1
+        counts["clipped"] += int(want_change > 0.0)
+        return out
+
+    monkeypatch.setattr(MPCBackend, "_applied", compare)
+    spec = get_scenario(scenario)
+    models = {"plant": spec.robot(**robot), "controller_model": spec.robot(**robot)}
+    previous = kernels.use_compiled(True)
+    try:
+        spec.run(backend="mpc", solver="riccati", variant=variant, **models)
+    finally:
+        kernels.use_compiled(previous)
+    assert counts["compared"] >= 50 and counts["clipped"] > 0, counts

@@ -451,3 +451,67 @@ def test_cfa_rollout_conserves_momentum_without_gravity():
     alpha = out.r[:, 0] * out.rdot[:, 1] - out.r[:, 1] * out.rdot[:, 0]
     assert np.ptp(alpha) < 1e-10 * abs(alpha[0])
     assert np.linalg.norm(out.r[-1]) > np.linalg.norm(out.r[0])  # the push extends the leg
+
+
+#: The paper variants whose reference the MPC re-plans on (PaperLeap's rollout).
+PAPER_VARIANTS = ("paper", "paper_alpha", "paper_tuned")
+#: Compiled vs Python rollout: the same semi-implicit Euler in the same operation order,
+#: so only libm's last bit may differ (the loop accumulates ~N eps over N = 100 steps).
+ROLLOUT_RTOL = 1e-12
+
+
+def _paper_mpc_trial(variant: str):
+    return MONOPED.run(backend="mpc", solver="riccati", variant=variant).trajectory
+
+
+def test_paper_rollout_kernel_equals_its_python_reference_on_recorded_replans(monkeypatch):
+    """Every re-plan's reference of the MPC trials of the paper variants (the template's
+    rollout from the measured state, (30) with the switch plan (32)-(34) frozen): the
+    compiled loop and its Python reference give the same horizon to round-off, on rollouts
+    that start in wait, cross the switch and reach the release (ballistic)."""
+    pytest.importorskip("numba")
+    import controllers.templates.leap as leap
+    from controllers.templates.leap_kernel import paper_rollout_kernel, paper_rollout_python
+    from plants import kernels
+
+    recorded = []
+
+    def recording(state, params, dt, out):
+        paper_rollout_kernel(state, params, dt, out)
+        recorded.append((state.copy(), params.copy(), dt, out.copy()))
+
+    monkeypatch.setattr(leap, "paper_rollout_kernel", recording)
+    previous = kernels.use_compiled(True)
+    try:
+        for variant in PAPER_VARIANTS:
+            _paper_mpc_trial(variant)
+    finally:
+        kernels.use_compiled(previous)
+    starts, released = set(), 0
+    for state, params, dt, got in recorded:
+        want = np.empty_like(got)
+        paper_rollout_python(state, params, dt, want)
+        assert_allclose(got, want, rtol=ROLLOUT_RTOL, atol=ROLLOUT_RTOL * np.abs(want).max())
+        starts.add(params[10])  # pushing at the start
+        toe = params[:2]
+        released += int(np.any(np.hypot(*(got[:, :2] - toe).T) >= params[6]))  # rho >= rho_LO
+    assert len(recorded) >= 3 * 10 and starts == {0.0, 1.0} and released > 0
+
+
+@pytest.mark.parametrize("variant", PAPER_VARIANTS)
+def test_paper_mpc_trials_equal_with_the_python_rollout(monkeypatch, variant):
+    """A whole MPC trial of a paper variant with the compiled rollout and with its Python
+    reference in its place: the same trajectory to round-off (the references agree to
+    ROLLOUT_RTOL, and the plans on them then agree as the QP's data do)."""
+    pytest.importorskip("numba")
+    import controllers.templates.leap as leap
+    from controllers.templates.leap_kernel import paper_rollout_python
+
+    fast = _paper_mpc_trial(variant)
+    monkeypatch.setattr(leap, "paper_rollout_kernel", paper_rollout_python)
+    python = _paper_mpc_trial(variant)
+    assert_allclose(python.t, fast.t, rtol=0, atol=0)
+    for name in ("x", "xdot", "tau", "toe_forces"):
+        want = getattr(python, name)
+        got = getattr(fast, name)
+        assert_allclose(got, want, rtol=0, atol=ROLLOUT_RTOL * np.abs(want).max(), err_msg=name)

@@ -111,6 +111,7 @@ from controllers.anchoring.mpc_model import (
     predict,
 )
 from controllers.anchoring.mpc_reference import CVXPY, solve_reference
+from controllers.anchoring.mpc_remap import Remapper
 from controllers.anchoring.mpc_riccati import (
     RICCATI,
     RiccatiPlanner,
@@ -522,6 +523,12 @@ class MPCBackend(AnchoringBackend):
         # with the compiled paths off or a leg kinematics without a kernel)
         self.builder: StageBuilder | None = None
         legs_table = self.model.kernel_legs
+        # the per-step re-map compiled (mpc_remap; _realizable is its reference, and runs
+        # with the compiled paths off, passive forces or a leg kinematics without a kernel)
+        self.remapper: Remapper | None = None
+        if compiled() and legs_table is not None and not self.passive:
+            self.remapper = Remapper(legs_table, self.limits, self.mu if self.friction else None)
+            Remapper.warm_up()  # compiled or loaded before the stance's first (timed) step
         if self.fast_path and compiled() and legs_table is not None:
             mu = self.mu if self.friction else None
             body = (*self.params, self.dt)
@@ -1036,6 +1043,21 @@ class MPCBackend(AnchoringBackend):
             tau[2 * j : 2 * j + 2] = t_j
         return forces, drift, tau, change
 
+    def _applied(self, row: np.ndarray, state: HybridState) -> tuple[np.ndarray, np.ndarray, float]:
+        """(Upsilon = v + d of every toe [N], efforts of the stance joints, |change| [N]) of
+        the planned forces ``row`` (2k,) at this step (:meth:`_realizable`): compiled
+        (:mod:`controllers.anchoring.mpc_remap`) where the stance has its kernel, the
+        reference for the steps the kernel hands back."""
+        toes = state.toes[self.legs]
+        remapper = self.remapper
+        if remapper is not None:
+            y = np.concatenate((state.x, state.xdot))
+            code, change = remapper.remap(y, toes, np.ascontiguousarray(row))
+            if not code:  # no drift: Upsilon = v
+                return remapper.forces.copy(), remapper.tau, change
+        v, drift, tau, change = self._realizable(row, state, toes)
+        return v + drift, tau, change
+
     def _project(
         self,
         leg: int,
@@ -1103,8 +1125,7 @@ class MPCBackend(AnchoringBackend):
         plan = self.plan
         assert plan is not None  # replan() always leaves a plan (the fallback is zero force)
         k = min(round((t - self.t_plan) / self.dt), self.N - 1)
-        v, drift, tau_joints, change = self._realizable(plan[k], state, state.toes[self.legs])
-        lam = v + drift  # Upsilon on the ground, every toe
+        lam, tau_joints, change = self._applied(plan[k], state)  # Upsilon on the ground
         tau = np.zeros(self.full_model.m)
         tau[self.actuators] = tau_joints[self.actuated_joints]  # B tau = A_theta^T v (Sec. II)
         total = time.perf_counter() - start

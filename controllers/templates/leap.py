@@ -56,6 +56,8 @@ from controllers.templates.leap_kernel import (
     PAPER_FUSED_KEYS,
     leap_fused_params,
     leap_stance_kernel,
+    paper_rollout_kernel,
+    paper_rollout_python,
     plan_arrays,
     rollout_kernel,
     rollout_python,
@@ -245,6 +247,8 @@ class PaperLeap(CFALeap):
             raise ControllerError(f"momentum = {momentum!r}; allowed: alpha, total")
         self.momentum = momentum
         self._compiled = False  # the fused stance step (leap_kernel), set at touchdown
+        if compiled():  # the rollout's kernel, loaded before a horizon backend's re-plan
+            paper_rollout_kernel(np.ones(4), np.ones(11), 1e-3, np.empty((1, 6)))
 
     def _momentum(self, ts: TemplateState) -> float:
         return ts.alpha if self.momentum == "alpha" else ts.ell
@@ -328,37 +332,20 @@ class PaperLeap(CFALeap):
         frozen: m (rhoddot - rho psidot^2) = u_c - m g sin(psi), rho psiddot + 2 rhodot
         psidot = -g cos(psi), u_c = k_v (rhodot_des - rhodot) with rhodot_des = 0 before the
         switch and rhodot_p after it, 0 once released (ballistic); phi* and phidot* = 0
-        throughout. Semi-implicit Euler with the backend's step."""
-        psi_switch, rhodot_p, sigma = switch
-        toe = np.array(self._toe, dtype=float)
-        g, mass = self._gravity, self._mass
+        throughout. Semi-implicit Euler with the backend's step
+        (:func:`~controllers.templates.leap_kernel.paper_rollout_python`, compiled when the
+        compiled paths are on)."""
+        step = paper_rollout_kernel if compiled() else paper_rollout_python
 
         def rollout(y0: np.ndarray, n: int, dt: float) -> np.ndarray:
-            rho, psi, rhodot, orbital = _polar(y0, toe)
-            psidot = orbital / (rho * rho)
-            push = pushing
+            # built when a horizon backend re-plans, not at every step that asks for it
+            toe = np.array(self._toe, dtype=float)
+            params = np.array(
+                [toe[0], toe[1], self._gravity, self._mass, self.phi_target, self.k_v,
+                 self.rho_lo, *switch, float(pushing)]
+            )  # fmt: skip
             out = np.empty((n + 1, 6))
-            for k in range(n + 1):
-                c, s = math.cos(psi), math.sin(psi)
-                out[k] = (
-                    toe[0] + rho * c,
-                    toe[1] + rho * s,
-                    self.phi_target,
-                    rhodot * c - rho * psidot * s,
-                    rhodot * s + rho * psidot * c,
-                    0.0,
-                )
-                if not push and sigma * (psi - psi_switch) >= 0:
-                    push = True
-                u_c = self.k_v * ((rhodot_p if push else 0.0) - rhodot)
-                if push and rho >= self.rho_lo:  # released: ballistic after liftoff
-                    u_c = 0.0
-                rhoddot = rho * psidot * psidot - g * s + u_c / mass
-                psiddot = (-2.0 * rhodot * psidot - g * c) / rho
-                rhodot += dt * rhoddot  # semi-implicit Euler
-                psidot += dt * psiddot
-                rho += dt * rhodot
-                psi += dt * psidot
+            step(np.array(_polar(y0, toe)), params, dt, out)
             return out
 
         return rollout

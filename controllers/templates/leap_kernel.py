@@ -30,6 +30,8 @@ __all__ = [
     "leap_stance_kernel",
     "paper_fused_step",
     "paper_plan_kernel",
+    "paper_rollout_kernel",
+    "paper_rollout_python",
     "plan_arrays",
     "rollout_kernel",
     "rollout_python",
@@ -224,6 +226,44 @@ def rollout_python(
 
 #: :func:`rollout_python` compiled (numba, cached on disk).
 rollout_kernel = njit(rollout_python)
+
+
+def paper_rollout_python(state: np.ndarray, params: np.ndarray, dt: float, out: np.ndarray) -> None:
+    """:class:`~controllers.templates.leap.PaperLeap`'s rollout into ``out`` (n + 1, 6): the
+    CFA point-mass template (30) with the switch plan (32)-(34) frozen, semi-implicit Euler
+    (the model: ``PaperLeap._rollout_function``'s docstring). ``state`` = (rho [m], psi
+    [rad], rhodot [m/s], (p - a) x pdot [m^2/s]) about the toe; ``params`` = (toe_x, toe_z
+    [m], g [m/s^2], m [kg], phi* [rad], k_v [N s/m], rho_LO [m], psi_p [rad], rhodot_p
+    [m/s], direction sign(alpha), pushing at the start (0/1)). The readable reference of
+    :func:`paper_rollout_kernel` (the same code, compiled)."""
+    rho, psi, rhodot = state[0], state[1], state[2]
+    psidot = state[3] / (rho * rho)
+    toe_x, toe_z, g, mass, phi_target = params[0], params[1], params[2], params[3], params[4]
+    k_v, rho_lo, psi_switch, rhodot_p, sigma = params[5], params[6], params[7], params[8], params[9]
+    push = params[10] != 0.0
+    for k in range(out.shape[0]):
+        c, s = math.cos(psi), math.sin(psi)
+        out[k, 0] = toe_x + rho * c
+        out[k, 1] = toe_z + rho * s
+        out[k, 2] = phi_target
+        out[k, 3] = rhodot * c - rho * psidot * s
+        out[k, 4] = rhodot * s + rho * psidot * c
+        out[k, 5] = 0.0
+        if not push and sigma * (psi - psi_switch) >= 0:
+            push = True  # chi_p of (30) past 1/2
+        u_c = k_v * ((rhodot_p if push else 0.0) - rhodot)  # (30)
+        if push and rho >= rho_lo:  # released: ballistic after liftoff
+            u_c = 0.0
+        rhoddot = rho * psidot * psidot - g * s + u_c / mass
+        psiddot = (-2.0 * rhodot * psidot - g * c) / rho
+        rhodot += dt * rhoddot  # semi-implicit Euler
+        psidot += dt * psiddot
+        rho += dt * rhodot
+        psi += dt * psidot
+
+
+#: :func:`paper_rollout_python` compiled (numba, cached on disk).
+paper_rollout_kernel = njit(paper_rollout_python)
 
 
 @njit
