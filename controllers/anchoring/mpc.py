@@ -509,7 +509,8 @@ class MPCBackend(AnchoringBackend):
         self.cone_rows = np.kron(np.eye(k), [[-1.0, -self.mu], [1.0, -self.mu]])  # T
         self.plan: np.ndarray | None = None  # (N, 2k) toe forces v (less the drift)
         self.drift = np.zeros((self.N, self.nf))  # the stored plan's d_k
-        self.no_plan_drift = self.drift  # d_k = 0 of every fast-path plan (never written)
+        # the stage data of a compiled fast-path plan: d_k = 0 (never written)
+        self.no_stages = _Stages(None, self.drift)
         self.predicted: np.ndarray | None = None  # (N + 1, 6) states the plan predicts
         self.t_plan = -math.inf
         self.t_start: float | None = None  # the stance's first re-plan [s]
@@ -884,7 +885,7 @@ class MPCBackend(AnchoringBackend):
     ) -> str:
         """Keep a successful plan and its predicted states; otherwise keep the previous one
         (or zero force) and return the fallback taken."""
-        ok = plan.status in (Status.OK, Status.INACCURATE) and np.all(np.isfinite(plan.forces))
+        ok = plan.status in (Status.OK, Status.INACCURATE) and np.isfinite(plan.forces).all()
         if ok:
             self.plan, self.drift = plan.forces, drift
             if len(self._plans) < MAX_KEPT_PLANS:  # predicted on request, not here
@@ -943,9 +944,10 @@ class MPCBackend(AnchoringBackend):
         if self.builder is not None:
             built = self._plan_built(start, t, y0, ups0, toes, ref, mode)
         if built is not None:
-            plan, stages = built, _Stages(None, self.no_plan_drift)
+            plan, stages = built, self.no_stages
             qp = self.builder.qp  # type: ignore[union-attr]
-            lin = LinearModel(qp.A.copy(), np.column_stack((qp.B, qp.c)))
+            ab = np.concatenate((qp.A, qp.B, qp.c[:, None]), axis=1)  # a copy: qp is reused
+            lin = LinearModel(ab[:, :6], ab[:, 6:])
         else:
             lin = discretize(linearize(y0, ups0, toes, self.params), self.dt)
             stages = self._stage_data(t, y0, toes)

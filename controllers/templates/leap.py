@@ -83,7 +83,7 @@ Rollout = Callable[[np.ndarray, int, float], np.ndarray]
 REPLAN_CLOCK_SLACK = 1e-12
 
 
-def _polar(y0: np.ndarray, toe: np.ndarray) -> tuple[float, float, float, float]:
+def _polar(y0: np.ndarray, toe: Sequence[float]) -> tuple[float, float, float, float]:
     """(rho [m], psi [rad], rhodot [m/s], (p - a) x pdot [m^2/s]) of the body state
     y0 = (p, phi, pdot, phidot) about the toe ``toe``."""
     dx, dz = float(y0[0]) - toe[0], float(y0[1]) - toe[1]
@@ -339,10 +339,10 @@ class PaperLeap(CFALeap):
 
         def rollout(y0: np.ndarray, n: int, dt: float) -> np.ndarray:
             # built when a horizon backend re-plans, not at every step that asks for it
-            toe = np.array(self._toe, dtype=float)
+            toe = self._toe.tolist()  # Python floats: the same IEEE arithmetic, less dispatch
             params = np.array(
-                [toe[0], toe[1], self._gravity, self._mass, self.phi_target, self.k_v,
-                 self.rho_lo, *switch, float(pushing)]
+                [*toe, self._gravity, self._mass, self.phi_target, self.k_v, self.rho_lo,
+                 *switch, float(pushing)]
             )  # fmt: skip
             out = np.empty((n + 1, 6))
             step(np.array(_polar(y0, toe)), params, dt, out)
