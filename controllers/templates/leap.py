@@ -83,7 +83,7 @@ Rollout = Callable[[np.ndarray, int, float], np.ndarray]
 REPLAN_CLOCK_SLACK = 1e-12
 
 
-def _polar(y0: np.ndarray, toe: Sequence[float]) -> tuple[float, float, float, float]:
+def _polar(y0: np.ndarray, toe: Sequence[float] | np.ndarray) -> tuple[float, float, float, float]:
     """(rho [m], psi [rad], rhodot [m/s], (p - a) x pdot [m^2/s]) of the body state
     y0 = (p, phi, pdot, phidot) about the toe ``toe``."""
     dx, dz = float(y0[0]) - toe[0], float(y0[1]) - toe[1]
