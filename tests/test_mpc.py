@@ -1087,15 +1087,15 @@ def test_the_remap_projection_is_the_nearest_realizable_force(case):
 
 
 @pytest.mark.parametrize(
-    ("scenario", "variant", "robot"),
+    ("scenario", "variant", "robot", "options"),
     [
-        ("monoped_leap", "paper", {}),
-        ("monoped_leap", "improved", {"no_load_speed": (6.0, 25.0)}),
-        ("biped_leap", "unlevel", {}),
+        ("monoped_leap", "paper", {}, {}),
+        ("monoped_leap", "improved", {"no_load_speed": (6.0, 25.0)}, {}),
+        ("biped_leap", "unlevel", {}, {}),
     ],
     ids=["monoped", "torque-speed-line", "two-toes"],
 )
-def test_compiled_remap_equals_the_python_one(monkeypatch, scenario, variant, robot):
+def test_compiled_remap_equals_the_python_one(monkeypatch, scenario, variant, robot, options):
     """At every control step of a closed-loop MPC trial the compiled re-map
     (:mod:`controllers.anchoring.mpc_remap`) gives the applied forces, the efforts and the
     correction of the reference ``_realizable`` to round-off (the same scalar formulas:
@@ -1133,7 +1133,61 @@ def test_compiled_remap_equals_the_python_one(monkeypatch, scenario, variant, ro
     models = {"plant": spec.robot(**robot), "controller_model": spec.robot(**robot)}
     previous = kernels.use_compiled(True)
     try:
-        spec.run(backend="mpc", solver="riccati", variant=variant, **models)
+        opts = options | {"solver": "riccati"}
+        spec.run(backend="mpc", variant=variant, backend_options=opts, **models)
     finally:
         kernels.use_compiled(previous)
     assert counts["compared"] >= 50 and counts["clipped"] > 0, counts
+
+
+@pytest.mark.parametrize(
+    "options", [{}, {"actuator_limits": False}, {"friction": False}], ids=["both", "cone", "limits"]
+)
+def test_compiled_remap_equals_the_python_one_on_scattered_forces(case, options):
+    """Planned forces scattered around the realizable polygon (inside, past one row, past a
+    vertex) at the standard stance state: the compiled re-map applies the reference's
+    force and efforts to round-off wherever it does not hand the step back, and hands back
+    only steps whose nearest realizable force is a vertex (the reference's daqp branch);
+    the cone and the effort rows each alone too."""
+    pytest.importorskip("numba")
+    from controllers.anchoring.mpc_remap import REMAP_VERTEX
+
+    model, state, *_ = case
+    b = backend(model, state, **options)
+    assert b.remapper is not None
+    toes = state.toes[b.legs]
+    y = np.concatenate((state.x, state.xdot))
+    rng = np.random.default_rng(7)
+    seen = set()
+    for row in rng.uniform(-300.0, 300.0, (200, 2)):
+        code, change = b.remapper.remap(y, toes, row)
+        v, _, tau, want_change = b._realizable(row, state, toes)
+        seen.add("vertex" if code == REMAP_VERTEX else "clipped" if want_change else "as planned")
+        if code == REMAP_VERTEX:
+            assert want_change > 0.0
+            continue
+        assert code == 0
+        scale = max(1.0, float(np.abs(v).max()))
+        assert np.abs(b.remapper.forces - v).max() <= RTOL_ROUNDOFF * scale
+        assert np.abs(b.remapper.tau - tau).max() <= RTOL_ROUNDOFF * scale
+        assert abs(change - want_change) <= RTOL_ROUNDOFF * scale
+    assert seen == {"vertex", "clipped", "as planned"}
+
+
+def test_the_compiled_remap_follows_the_compiled_paths_switch(case):
+    """The compiled re-map is set up at reset only with the compiled paths on (the
+    reference ``_realizable`` runs otherwise), and both apply the same force at a step."""
+    pytest.importorskip("numba")
+    from plants import kernels
+
+    model, state, command, *_ = case
+    applied = {}
+    for flag in (True, False):
+        previous = kernels.use_compiled(flag)
+        try:
+            b = backend(model, state)
+            assert (b.remapper is not None) is flag
+            applied[flag] = b.compute(0.0, state, command).u_T
+        finally:
+            kernels.use_compiled(previous)
+    assert_allclose(applied[True], applied[False], rtol=RTOL_ROUNDOFF, atol=0)

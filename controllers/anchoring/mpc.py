@@ -58,7 +58,10 @@ Friction and actuator limits (issue 10):
   replaced by the nearest realizable force (a two-variable QP: the cone rows and the two
   effort rows) and the step reports ``remap_clipped = 1`` and the change ``remap_correction``
   [N]. The efforts are then clipped to the bounds exactly (solver round-off), so the plant
-  never saturates a command of the MPC.
+  never saturates a command of the MPC. With the compiled paths on
+  (:func:`plants.kernels.compiled`) and no passive forces the re-map runs compiled
+  (:mod:`controllers.anchoring.mpc_remap`; ``_realizable`` is its reference, and takes the
+  steps whose nearest realizable force is a vertex).
 
 Mode weights Q = P and R for ``wait`` and ``push``: the named set ``weights`` (``"leap"``, this
 study's default, :data:`LEAP_WEIGHTS`; ``"paper"``, App. D's :data:`PAPER_WEIGHTS`), each
