@@ -102,15 +102,15 @@ def remap_kernel(y, toes, plan, legs, limits, limited, mu, friction, scratch, fo
         t0, t1 = a00 * fx + a10 * fz, a01 * fx + a11 * fz  # W^T v
         excess = -math.inf
         if friction:  # cone rows T v = (-ux - mu uz, ux - mu uz) >= 0
-            excess = max(excess, fx + mu * fz, mu * fz - fx)
+            excess = max(max(excess, fx + mu * fz), mu * fz - fx)
         for o in range(limited.shape[0]):
             if limited[o] // 2 == j:
                 t = t0 if limited[o] % 2 == 0 else t1
-                excess = max(excess, t - hi[o], lo[o] - t)
+                excess = max(max(excess, t - hi[o]), lo[o] - t)
         if excess > REMAP_ATOL:
             if not _project(w, j, fx, fz, lo, hi, limited, mu, friction, rows, out):
                 return REMAP_VERTEX, 0.0
-            change = max(change, math.sqrt((out[0] - fx) ** 2 + (out[1] - fz) ** 2))
+            change = max(change, math.hypot(out[0] - fx, out[1] - fz))
             fx, fz = out[0], out[1]
             t0, t1 = a00 * fx + a10 * fz, a01 * fx + a11 * fz
         for o in range(limited.shape[0]):
