@@ -58,7 +58,10 @@ Friction and actuator limits (issue 10):
   replaced by the nearest realizable force (a two-variable QP: the cone rows and the two
   effort rows) and the step reports ``remap_clipped = 1`` and the change ``remap_correction``
   [N]. The efforts are then clipped to the bounds exactly (solver round-off), so the plant
-  never saturates a command of the MPC.
+  never saturates a command of the MPC. With the compiled paths on
+  (:func:`plants.kernels.compiled`) and no passive forces the re-map runs compiled
+  (:mod:`controllers.anchoring.mpc_remap`; ``_realizable`` is its reference, and takes the
+  steps whose nearest realizable force is a vertex).
 
 Mode weights Q = P and R for ``wait`` and ``push``: the named set ``weights`` (``"leap"``, this
 study's default, :data:`LEAP_WEIGHTS`; ``"paper"``, App. D's :data:`PAPER_WEIGHTS`), each
@@ -111,6 +114,7 @@ from controllers.anchoring.mpc_model import (
     predict,
 )
 from controllers.anchoring.mpc_reference import CVXPY, solve_reference
+from controllers.anchoring.mpc_remap import Remapper
 from controllers.anchoring.mpc_riccati import (
     RICCATI,
     RiccatiPlanner,
@@ -508,7 +512,8 @@ class MPCBackend(AnchoringBackend):
         self.cone_rows = np.kron(np.eye(k), [[-1.0, -self.mu], [1.0, -self.mu]])  # T
         self.plan: np.ndarray | None = None  # (N, 2k) toe forces v (less the drift)
         self.drift = np.zeros((self.N, self.nf))  # the stored plan's d_k
-        self.no_plan_drift = self.drift  # d_k = 0 of every fast-path plan (never written)
+        # the stage data of a compiled fast-path plan: d_k = 0 (never written)
+        self.no_stages = _Stages(None, self.drift)
         self.predicted: np.ndarray | None = None  # (N + 1, 6) states the plan predicts
         self.t_plan = -math.inf
         self.t_start: float | None = None  # the stance's first re-plan [s]
@@ -522,6 +527,12 @@ class MPCBackend(AnchoringBackend):
         # with the compiled paths off or a leg kinematics without a kernel)
         self.builder: StageBuilder | None = None
         legs_table = self.model.kernel_legs
+        # the per-step re-map compiled (mpc_remap; _realizable is its reference, and runs
+        # with the compiled paths off, passive forces or a leg kinematics without a kernel)
+        self.remapper: Remapper | None = None
+        if compiled() and legs_table is not None and not self.passive:
+            self.remapper = Remapper(legs_table, self.limits, self.mu if self.friction else None)
+            Remapper.warm_up()  # compiled or loaded before the stance's first (timed) step
         if self.fast_path and compiled() and legs_table is not None:
             mu = self.mu if self.friction else None
             body = (*self.params, self.dt)
@@ -877,7 +888,7 @@ class MPCBackend(AnchoringBackend):
     ) -> str:
         """Keep a successful plan and its predicted states; otherwise keep the previous one
         (or zero force) and return the fallback taken."""
-        ok = plan.status in (Status.OK, Status.INACCURATE) and np.all(np.isfinite(plan.forces))
+        ok = plan.status in (Status.OK, Status.INACCURATE) and np.isfinite(plan.forces).all()
         if ok:
             self.plan, self.drift = plan.forces, drift
             if len(self._plans) < MAX_KEPT_PLANS:  # predicted on request, not here
@@ -936,9 +947,10 @@ class MPCBackend(AnchoringBackend):
         if self.builder is not None:
             built = self._plan_built(start, t, y0, ups0, toes, ref, mode)
         if built is not None:
-            plan, stages = built, _Stages(None, self.no_plan_drift)
+            plan, stages = built, self.no_stages
             qp = self.builder.qp  # type: ignore[union-attr]
-            lin = LinearModel(qp.A.copy(), np.column_stack((qp.B, qp.c)))
+            ab = np.concatenate((qp.A, qp.B, qp.c[:, None]), axis=1)  # a copy: qp is reused
+            lin = LinearModel(ab[:, :6], ab[:, 6:])
         else:
             lin = discretize(linearize(y0, ups0, toes, self.params), self.dt)
             stages = self._stage_data(t, y0, toes)
@@ -1036,6 +1048,21 @@ class MPCBackend(AnchoringBackend):
             tau[2 * j : 2 * j + 2] = t_j
         return forces, drift, tau, change
 
+    def _applied(self, row: np.ndarray, state: HybridState) -> tuple[np.ndarray, np.ndarray, float]:
+        """(Upsilon = v + d of every toe [N], efforts of the stance joints, |change| [N]) of
+        the planned forces ``row`` (2k,) at this step (:meth:`_realizable`): compiled
+        (:mod:`controllers.anchoring.mpc_remap`) where the stance has its kernel, the
+        reference for the steps the kernel hands back."""
+        toes = state.toes[self.legs]
+        remapper = self.remapper
+        if remapper is not None:
+            y = np.concatenate((state.x, state.xdot))
+            code, change = remapper.remap(y, toes, np.ascontiguousarray(row))
+            if not code:  # no drift: Upsilon = v
+                return remapper.forces.copy(), remapper.tau, change
+        v, drift, tau, change = self._realizable(row, state, toes)
+        return v + drift, tau, change
+
     def _project(
         self,
         leg: int,
@@ -1103,8 +1130,7 @@ class MPCBackend(AnchoringBackend):
         plan = self.plan
         assert plan is not None  # replan() always leaves a plan (the fallback is zero force)
         k = min(round((t - self.t_plan) / self.dt), self.N - 1)
-        v, drift, tau_joints, change = self._realizable(plan[k], state, state.toes[self.legs])
-        lam = v + drift  # Upsilon on the ground, every toe
+        lam, tau_joints, change = self._applied(plan[k], state)  # Upsilon on the ground
         tau = np.zeros(self.full_model.m)
         tau[self.actuators] = tau_joints[self.actuated_joints]  # B tau = A_theta^T v (Sec. II)
         total = time.perf_counter() - start
