@@ -26,16 +26,18 @@ from helpers import ENV, ROOT, one_line_error, run_main
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 
-#: Trials slow enough (40 RK4 substeps per control step) to signal a run in its middle.
+#: Trials slow enough (40 RK4 substeps per control step, Python paths) to signal a run midway.
 SLOW = "monoped_leap.substeps=40"
 
 
 def start(*args: str) -> subprocess.Popen:
-    """``python -m study ARGS`` in a new session (its own process group)."""
+    """``python -m study ARGS`` in a new session (its own process group), on the Python
+    reference paths (``ANCHORING_COMPILED=0``): trials as slow as the stops need, however
+    fast the compiled paths get."""
     return subprocess.Popen(
         [sys.executable, "-m", "study", *args],
         cwd=ROOT,
-        env=ENV,
+        env={**ENV, "ANCHORING_COMPILED": "0"},
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -154,7 +156,7 @@ variants = ["improved"]
 [sweep.grid]
 "mismatch.mass" = [-0.2, -0.1, 0.0, 0.1, 0.2, 0.3]
 [base]
-"monoped_leap.substeps" = 100  # slow enough to stop mid-run (compiled RK4 is fast)
+"monoped_leap.substeps" = 100  # slow enough to stop mid-run (on start()'s Python paths)
 """
 
 
