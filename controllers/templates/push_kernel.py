@@ -84,7 +84,9 @@ def _profiles(basis: np.ndarray, j: int, z: np.ndarray, p: np.ndarray, out: np.n
     duration = z[0]
     weight = p[8] * p[6]
     e0, slope = p[4], p[5] / _PITCH  # P_1 = e0 + slope T
-    out[:, :] = 0.0
+    for r in range(4):  # (element loops: array assignments compile shape checks)
+        for c in range(out.shape[1]):
+            out[r, c] = 0.0
     u_c = 0.0
     for i in range(_FORCE + 1):
         u_c += z[1 + i] * basis[j, i]
@@ -153,7 +155,8 @@ def _polar_velocity(
 def _node(x: np.ndarray, dx: np.ndarray, prof: np.ndarray, p: np.ndarray, values: np.ndarray,
           tangent: np.ndarray, tangents: bool) -> None:  # fmt: skip
     """f_x, f_z, tau_s, tau_h, thetadot_s, thetadot_h at one node (leap_planner ``_node``)
-    into values (6,) and their derivatives with respect to z into tangent (6, N)."""
+    into values (6,) and their derivatives with respect to z into tangent (N, 6): row j
+    along z_j (contiguous rows: :func:`_limit_rows` takes them as it takes ``values``)."""
     kappa, inertia, d_x, d_z = p[7], p[9], p[10], p[11]
     rho, rhodot, psi, ell = x[0], x[1], x[2], x[3]
     u_c, e, edot, eddot = prof[0, 0], prof[1, 0], prof[2, 0], prof[3, 0]
@@ -196,10 +199,10 @@ def _node(x: np.ndarray, dx: np.ndarray, prof: np.ndarray, p: np.ndarray, values
         dvz = -(dbz + dedot * hx + edot * dhx)
         dm_s = dlx * vx + lx * dvx + dlz * vz + lz * dvz
         dq_h = dlx * vz + lx * dvz - dlz * vx - lz * dvx
-        tangent[0, j], tangent[1, j] = dfx, dfz
-        tangent[2, j], tangent[3, j] = dtau_s, dtau_h
-        tangent[4, j] = (dm_s - theta_s * dlength) / length
-        tangent[5, j] = dedot - (dq_h - 2.0 * q_h * dlength / length) / (length * length)
+        tangent[j, 0], tangent[j, 1] = dfx, dfz
+        tangent[j, 2], tangent[j, 3] = dtau_s, dtau_h
+        tangent[j, 4] = (dm_s - theta_s * dlength) / length
+        tangent[j, 5] = dedot - (dq_h - 2.0 * q_h * dlength / length) / (length * length)
 
 
 @njit
@@ -207,9 +210,10 @@ def _limit_rows(
     node: np.ndarray, reach: float, p: np.ndarray, speed_line: bool, frictionless: bool,
     out: np.ndarray,
 ) -> None:  # fmt: skip
-    """One node's scaled limit rows (leap_planner ``_solvers``) into ``out``, from its
-    (f_x, f_z, tau_s, tau_h, thetadot_s, thetadot_h) ``node`` and reach row ``reach``: the
-    rows are linear in these, so a tangent in gives the rows' tangent out."""
+    """One node's scaled limit rows (leap_planner ``_solvers``) into ``out`` (a contiguous
+    scratch row: one signature), from its (f_x, f_z, tau_s, tau_h, thetadot_s, thetadot_h)
+    ``node`` (contiguous) and reach row ``reach``: the rows are linear in these, so a
+    tangent in gives the rows' tangent out."""
     weight = p[8] * p[6]
     mu = p[13]
     fx, fz = node[0], node[1]
@@ -296,14 +300,17 @@ def push_rollout(
     dks = np.empty((4, 4, n))
     prof = np.empty((3, 4, 1 + n))  # at s, s + h/2, s + h
     values = np.empty(6)
-    tangent = np.empty((6, n))
+    tangent = np.empty((n, 6))
     scale_s, scale_h = p[18], p[19]
     n_rows = node_rows(speed_line, frictionless)
-    _profiles(basis, 0, z, p, prof[0])
+    limits = np.empty(n_rows)
+    _profiles(basis, np.int64(0), z, p, prof[0])  # (not specialized on the literal 0)
     for k in range(_STEPS + 1):
         _node(x, dx, prof[0], p, values, tangent, tangents)
         base = k * n_rows
-        _limit_rows(values, x[0] / p[20] - 1.0, p, speed_line, frictionless, rows[base:])
+        _limit_rows(values, x[0] / p[20] - 1.0, p, speed_line, frictionless, limits)
+        for i in range(n_rows):
+            rows[base + i] = limits[i]
         weight = math.sqrt((0.5 if k == 0 or k == _STEPS else 1.0) * h * duration)
         residuals[2 * k] = weight * values[2] / scale_s
         residuals[2 * k + 1] = weight * values[3] / scale_h
@@ -312,17 +319,20 @@ def push_rollout(
             nodes[4 + i, k] = values[i]
         if tangents:
             for j in range(n):
-                _limit_rows(tangent[:, j], dx[0, j] / p[20], p, speed_line, frictionless,
-                            drows[base:, j])  # fmt: skip
+                _limit_rows(tangent[j], dx[0, j] / p[20], p, speed_line, frictionless, limits)
+                for i in range(n_rows):
+                    drows[base + i, j] = limits[i]
                 dw = 0.5 * weight / duration if j == 0 else 0.0
-                dresiduals[2 * k, j] = (weight * tangent[2, j] + dw * values[2]) / scale_s
-                dresiduals[2 * k + 1, j] = (weight * tangent[3, j] + dw * values[3]) / scale_h
+                dresiduals[2 * k, j] = (weight * tangent[j, 2] + dw * values[2]) / scale_s
+                dresiduals[2 * k + 1, j] = (weight * tangent[j, 3] + dw * values[3]) / scale_h
         if k == _STEPS:
             break
         _profiles(basis, 2 * k + 1, z, p, prof[1])
         _profiles(basis, 2 * k + 2, z, p, prof[2])
         _rk4_step(x, dx, prof, duration, p, xs, dxs, ks, dks, tangents)
-        prof[0, :, :] = prof[2]
+        for i in range(4):  # prof[0] = prof[2]
+            for j in range(1 + n):
+                prof[0, i, j] = prof[2, i, j]
     # the terminal velocity with edot(1) = -5 q_4 / T
     kappa = p[7]
     rho, rhodot, psi, ell = x[0], x[1], x[2], x[3]
