@@ -40,6 +40,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from plants.contact import CONTACT_TOLERANCE
 from plants.kernels import _KIND_RP, available, leg_forward, njit, rk4_kernel, stance_kernel
 
@@ -237,7 +239,7 @@ def _locate(g, f_lo, f_hi, hi, plant, ctx, sign, y0, yt, st):
     legs, body, toes_s, sub_tau = plant
     tol = ctx[3][4]
     lo = 0.0
-    side = 0
+    side = np.int64(0)  # (a literal 0 would compile _bracket a second time)
     for _ in range(200):
         if hi - lo <= tol:
             break

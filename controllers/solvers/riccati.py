@@ -415,7 +415,7 @@ def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top)
         for i in range(n):
             for j in range(n):
                 pn[i, j] = pm[k + 1, i, j]
-        cnt = 0
+        cnt = np.int64(0)  # (a literal 0 would compile householder_qr a second time)
         for i in range(nc):
             if active[k, i]:
                 if cnt == m:
