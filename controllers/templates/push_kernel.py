@@ -78,7 +78,9 @@ def node_rows(speed_line: bool, frictionless: bool) -> int:
 
 
 @njit
-def _profiles(basis: np.ndarray, j: int, z: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
+def _profiles(
+    basis: np.ndarray, j: int | np.int64, z: np.ndarray, p: np.ndarray, out: np.ndarray
+) -> None:
     """u_c, e, edot, eddot at s = j / (2 STEPS) into out[:, 0] and their derivatives with
     respect to z into out[:, 1:] (out: (4, 1 + N_VARIABLES))."""
     duration = z[0]
