@@ -650,6 +650,8 @@ class PointwiseBackend(AnchoringBackend):
             and toes.dtype == np.float64
         ):
             return None
+        if not force.flags.writeable:  # a frozen default: numba types it apart (a 2nd compile)
+            force = force.copy()
         out = np.empty(self._out_size)
         kernel: Callable[..., None] = kernels.pointwise_kernel
         kernel(

@@ -53,6 +53,11 @@ def plan_arrays(plan: PushPlan) -> tuple[np.ndarray, np.ndarray]:
     return table, np.ascontiguousarray(plan.radial_speeds, dtype=float)
 
 
+#: The plan table's rows (force, pitch error, its rate, its acceleration) as int64 values:
+#: a literal row number would compile :func:`_horner` once per literal.
+_FORCE, _PITCH, _PITCH_RATE, _PITCH_ACCEL = (np.int64(i) for i in range(4))
+
+
 @njit
 def _horner(table: np.ndarray, row: int, s: float) -> float:
     out = 0.0
@@ -82,7 +87,7 @@ def _leap_law(table, speeds, params, t, rho, rhodot, psi, pushing, final, slack)
     if not pushing and t >= switch - slack:
         pushing = True
     release = pushing and (rho >= rho_lo or final)
-    u_plan = _horner(table, 0, _clip_s(t + half, duration))
+    u_plan = _horner(table, _FORCE, _clip_s(t + half, duration))
     k = _clip_s(t, duration) * STEPS
     i = min(int(k), STEPS - 1)
     w = k - i
@@ -91,15 +96,15 @@ def _leap_law(table, speeds, params, t, rho, rhodot, psi, pushing, final, slack)
     period = 2.0 * half
     if pushing and not release and rhodot > 0 and rho + rhodot * period > rho_lo:
         part = (rho_lo - rho) / (rhodot * period)
-        u_plan = _horner(table, 0, _clip_s(t + part * half, duration))
+        u_plan = _horner(table, _FORCE, _clip_s(t + part * half, duration))
         u_c = part * (u_plan + feedback) + (1 - part) * mass * gravity * math.sin(psi)
         final = True
     e = edot = eddot = 0.0
     if t < duration:
         s = _clip_s(t, duration)
-        e, edot = _horner(table, 1, s), _horner(table, 2, s)
+        e, edot = _horner(table, _PITCH, s), _horner(table, _PITCH_RATE, s)
     if t + half < duration:
-        eddot = _horner(table, 3, _clip_s(t + half, duration))
+        eddot = _horner(table, _PITCH_ACCEL, _clip_s(t + half, duration))
     phi_ref = phi_target + e + (inertia * eddot + kd * edot) / kp
     return u_c, u_plan, phi_ref, pushing, release, final
 
