@@ -39,7 +39,7 @@ from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -390,20 +390,27 @@ def scenario_manifest(config: StudyConfig) -> dict[str, Any]:
     return out
 
 
-def submission_order(trials: Sequence[Trial]) -> list[int]:
-    """Plan indices in the order the worker processes get them: each backend's first trial
-    first (horizon backends leading: the MPC's solver kernels are the largest to compile),
-    then the plan's order.
+class Submission(NamedTuple):
+    """The plan indices in the order the worker processes get them
+    (:func:`submission_order`)."""
+
+    #: Trials whose backend is built once ahead, alone (:func:`warm_up`).
+    warm: list[int]
+    #: Every trial, in the order submitted.
+    order: list[int]
+
+
+def submission_order(trials: Sequence[Trial]) -> Submission:
+    """The order of a study on worker processes: first a warm-up of each horizon backend
+    (:func:`warm_up`: the MPC's constructor compiles its Riccati kernels, the largest), then
+    each other backend's first trial, then the rest in the plan's order.
 
     On a cold numba cache the workers then compile *different* kernels at once (the MPC's
-    while another worker compiles the pointwise step's and the push planner's), and a kernel
-    another worker is compiling is waited for and loaded, not compiled twice
-    (:mod:`plants.compile_lock`); with a warm cache the order changes nothing but which
+    while another worker compiles the pointwise step's and the push planner's and runs
+    trials), and a kernel another worker is compiling is waited for and loaded, not compiled
+    twice (:mod:`plants.compile_lock`); with a warm cache the order changes nothing but which
     rows finish first (the summary is in plan order either way).
     """
-    first: dict[str, int] = {}
-    for i, trial in enumerate(trials):
-        first.setdefault(trial.backend, i)
 
     def horizon(name: str) -> bool:
         try:
@@ -411,10 +418,28 @@ def submission_order(trials: Sequence[Trial]) -> list[int]:
         except StudyError:
             return False
 
-    leading = sorted(first, key=lambda name: not horizon(name))  # stable: plan order within
-    heads = [first[name] for name in leading]
-    chosen = set(heads)
-    return heads + [i for i in range(len(trials)) if i not in chosen]
+    warm: dict[tuple[str, str], int] = {}
+    heads: dict[str, int] = {}
+    for i, trial in enumerate(trials):
+        if horizon(trial.backend):
+            warm.setdefault((trial.backend, trial.solver), i)
+        else:
+            heads.setdefault(trial.backend, i)
+    leading = list(heads.values())
+    chosen = set(leading)
+    return Submission(
+        list(warm.values()), leading + [i for i in range(len(trials)) if i not in chosen]
+    )
+
+
+def warm_up(config: StudyConfig, trial: Trial) -> None:
+    """Build ``trial``'s backend and drop it: a backend's constructor loads its solver and
+    compiles (or loads from numba's cache) its kernels. A backend that cannot be built is
+    left to the trial, whose row records why."""
+    try:
+        make_backend(trial.backend, **backend_options(config, trial))
+    except Exception:  # the trial records the same failure with its reason
+        return
 
 
 def _outcomes(
@@ -429,7 +454,10 @@ def _outcomes(
         return
     pool = process_pool(jobs)
     try:
-        futures = {pool.submit(execute, config, trials[i]): i for i in submission_order(trials)}
+        plan = submission_order(trials)
+        for i in plan.warm:
+            pool.submit(warm_up, config, trials[i])
+        futures = {pool.submit(execute, config, trials[i]): i for i in plan.order}
         for future in as_completed(futures):
             yield futures.pop(future), future.result()
     except BaseException:  # an interruption, a write failure of the caller, a dead worker
