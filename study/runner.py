@@ -403,7 +403,8 @@ class Submission(NamedTuple):
 def submission_order(trials: Sequence[Trial]) -> Submission:
     """The order of a study on worker processes: first a warm-up of each horizon backend
     (:func:`warm_up`: the MPC's constructor compiles its Riccati kernels, the largest), then
-    each other backend's first trial, then the rest in the plan's order.
+    each other backend's first trial, the other trials in the plan's order, and the horizon
+    backends' trials last.
 
     On a cold numba cache the workers then compile *different* kernels at once (the MPC's
     while another worker compiles the pointwise step's and the push planner's and runs
@@ -420,16 +421,17 @@ def submission_order(trials: Sequence[Trial]) -> Submission:
 
     warm: dict[tuple[str, str], int] = {}
     heads: dict[str, int] = {}
+    later: list[int] = []
     for i, trial in enumerate(trials):
         if horizon(trial.backend):
             warm.setdefault((trial.backend, trial.solver), i)
+            later.append(i)
         else:
             heads.setdefault(trial.backend, i)
     leading = list(heads.values())
-    chosen = set(leading)
-    return Submission(
-        list(warm.values()), leading + [i for i in range(len(trials)) if i not in chosen]
-    )
+    chosen = {*leading, *later}
+    rest = [i for i in range(len(trials)) if i not in chosen]
+    return Submission(list(warm.values()), leading + rest + later)
 
 
 def warm_up(config: StudyConfig, trial: Trial) -> None:

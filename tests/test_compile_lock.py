@@ -76,13 +76,14 @@ def test_a_process_waits_for_the_compiling_one_and_loads_its_code(tmp_path):
 
 def test_horizon_backends_are_built_first_then_each_other_backends_first_trial():
     """compare's workers first build each horizon backend (its constructor compiles the
-    MPC's kernels) and take one trial of every other backend before the rest
-    (study.runner.submission_order), so on a cold cache they compile different kernels."""
+    MPC's kernels), take one trial of every other backend before the rest and the horizon
+    backends' trials last (study.runner.submission_order), so on a cold cache they compile
+    different kernels and no worker waits for the MPC's."""
     from study.runner import Trial, submission_order
 
     backends = ["decoupled", "decoupled", "traction_qp", "mpc", "oracle", "mpc", "traction_qp"]
     trials = [Trial("monoped_leap", b, "riccati" * (b == "mpc"), "") for b in backends]
     plan = submission_order(trials)
     assert plan.warm == [3]  # the first mpc trial's backend, built alone
-    assert plan.order == [0, 2, 4, 1, 3, 5, 6]
+    assert plan.order == [0, 2, 4, 1, 6, 3, 5]
     assert sorted(plan.order) == list(range(len(trials)))  # every trial once
