@@ -48,6 +48,7 @@ __all__ = [
     "njit",
     "rk4_kernel",
     "stance_kernel",
+    "toe_joints",
     "use_compiled",
     "warm_plant_kernels",
 ]
@@ -162,6 +163,19 @@ def leg_joints(p: np.ndarray, gx: float, gz: float) -> tuple[float, float, float
 
 
 @njit
+def toe_joints(
+    p: np.ndarray, c: float, s: float, rx: float, rz: float
+) -> tuple[float, float, float, float, float]:
+    """(gx, gz, t0, t1, margin) of one leg (a :func:`leg_table` row) whose toe is at
+    (rx, rz) = a_j - p [m] from the CoM, the body at pitch (c, s) = (cos, sin) phi: the
+    body-frame hip-to-toe vector g_j = R^T (a_j - p) - d_j of (1) and :func:`leg_joints`."""
+    gx = c * rx + s * rz - p[4]
+    gz = -s * rx + c * rz - p[5]
+    t0, t1, margin = leg_joints(p, gx, gz)
+    return gx, gz, t0, t1, margin
+
+
+@njit
 def leg_forward(p: np.ndarray, t0: float, t1: float) -> tuple[float, float]:
     """g(theta) [m] of one leg (a :func:`leg_table` row): ``LegKinematics.forward_xy``."""
     if p[0] == _KIND_RP:
@@ -201,10 +215,7 @@ def stance_kernel(
     for j in range(legs.shape[0]):
         p = legs[j]
         rx, rz = toes[j, 0] - px, toes[j, 1] - pz
-        # body-frame hip-to-toe vector g_j = R^T (a_j - p) - d_j, from (1)
-        gx = c * rx + s * rz - p[4]
-        gz = -s * rx + c * rz - p[5]
-        t0, t1, margin = leg_joints(p, gx, gz)
+        gx, gz, t0, t1, margin = toe_joints(p, c, s, rx, rz)
         if not margin > REGULAR_TOL:
             return 1 + j
         d00, d01, d10, d11 = leg_jacobian(p, t0, t1)

@@ -40,9 +40,9 @@ from plants.kernels import (
     REGULAR_TOL,
     available,
     leg_jacobian,
-    leg_joints,
     njit,
     stance_kernel,
+    toe_joints,
 )
 from plants.model import C_PHI_MIN_SQ
 
@@ -371,7 +371,7 @@ def traction_build_kernel(
         return
     rx, rz = ax - px, az - pz  # a - p
     c, s = math.cos(phi), math.sin(phi)
-    t0, t1, margin = leg_joints(p, c * rx + s * rz - p[4], -s * rx + c * rz - p[5])
+    _, _, t0, t1, margin = toe_joints(p, c, s, rx, rz)
     c_sq = rx * rx + rz * rz
     if not margin > REGULAR_TOL or c_sq < C_PHI_MIN_SQ:
         out[0] = 2.0

@@ -46,7 +46,7 @@ from controllers.interface import ProblemSize, Status
 from controllers.plugins import Entry
 from controllers.solvers.daqp_ import BlockRows
 from controllers.tolerances import ACTIVE_ROW_ATOL
-from plants.kernels import REGULAR_TOL, available, leg_jacobian, leg_joints, njit
+from plants.kernels import REGULAR_TOL, available, leg_jacobian, njit, toe_joints
 
 if TYPE_CHECKING:
     from controllers.solvers.riccati import StageQP
@@ -306,9 +306,7 @@ def _effort_knots(y0, toes, body, legs, limits, limited, knots, pred, shift, jac
         for j in range(toes.shape[0]):
             p = legs[j]
             rx, rz = toes[j, 0] - ys[0], toes[j, 1] - ys[1]
-            gx = c * rx + s * rz - p[4]
-            gz = -s * rx + c * rz - p[5]
-            t0, t1, margin = leg_joints(p, gx, gz)
+            _, _, t0, t1, margin = toe_joints(p, c, s, rx, rz)
             if not margin > REGULAR_TOL:
                 return 1 + j
             d00, d01, d10, d11 = leg_jacobian(p, t0, t1)
