@@ -3,7 +3,7 @@
 The readable reference is :meth:`plants.model.FloatingTorsoModel.solve_stance` and
 :meth:`plants.modes.Mode.rk4`; the kernels here repeat the same formulas, in the same
 order, on flat float arrays so that numba (``@njit(cache=True)``, PyPI wheels, no compiler
-needed; compiled code is cached on disk next to this module) can run them without Python
+needed; compiled code is cached on disk in :func:`cache_folder`) can run them without Python
 objects. ``tests/test_compiled.py`` checks both paths equal to 1e-12.
 
 The switch
@@ -26,9 +26,11 @@ reach; the caller then reruns the reference path, which raises the exact error.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
@@ -40,7 +42,9 @@ __all__ = [
     "LEG_FIELDS",
     "NOTE",
     "available",
+    "cache_folder",
     "compiled",
+    "kernel_sources_key",
     "leg_forward",
     "leg_jacobian",
     "leg_joints",
@@ -55,11 +59,51 @@ __all__ = [
 
 F = TypeVar("F", bound=Callable[..., Any])
 
+#: The packages whose modules hold kernels (files mentioning ``njit``), relative to the
+#: project root: what :func:`kernel_sources_key` hashes.
+KERNEL_PACKAGES = ("plants", "controllers")
+
+
+def kernel_sources_key(root: Path) -> str:
+    """A 16-hex-digit hash of every kernel module's path and text under ``root``'s
+    :data:`KERNEL_PACKAGES`.
+
+    numba's disk cache keys a kernel on its own file only (its modification time and
+    size): a kernel that calls a kernel of another file would be loaded stale after that
+    file changed. The cache folder is therefore named after this key (:func:`cache_folder`),
+    so any change of any kernel module starts a fresh cache.
+    """
+    digest = hashlib.sha256()
+    for package in KERNEL_PACKAGES:
+        for path in sorted((root / package).rglob("*.py")):
+            text = path.read_bytes()
+            if b"njit" in text:
+                digest.update(path.relative_to(root).as_posix().encode() + b"\0" + text)
+    return digest.hexdigest()[:16]
+
+
+def cache_folder() -> Path:
+    """Where numba caches the kernels unless ``NUMBA_CACHE_DIR`` says otherwise:
+    ``$XDG_CACHE_HOME`` (default ``~/.cache``) ``/anchoring-study/numba/<key>`` with the key
+    of :func:`kernel_sources_key`."""
+    home = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    root = Path(__file__).resolve().parents[1]
+    return Path(home) / "anchoring-study" / "numba" / kernel_sources_key(root)
+
+
 try:  # numba is the optional 'fast' extra
+    import numba
     from numba import njit as _numba_njit
 
     HAVE_NUMBA = True
     NOTE = ""
+    if not os.environ.get("NUMBA_CACHE_DIR"):  # read when each kernel is decorated
+        try:
+            _folder = cache_folder()
+            _folder.mkdir(parents=True, exist_ok=True)
+            numba.config.CACHE_DIR = str(_folder)  # type: ignore[attr-defined]
+        except OSError:  # no writable home: numba's own __pycache__ cache
+            pass
 except ImportError:  # pragma: no cover - depends on the environment
     HAVE_NUMBA = False
     NOTE = "numba is not installed (pip install .[fast]): the pure-Python reference paths run"

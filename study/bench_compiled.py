@@ -258,8 +258,8 @@ def jit_compile_times(measure: bool = True) -> dict[str, Any]:
         "cold_total_s": sum(cold.values()),
         "warm_total_s": sum(warm.values()),
         "note": "first call of each kernel in a fresh process; cold: empty NUMBA_CACHE_DIR "
-        "(JIT compilation), warm: the cache the cold run wrote (numba's default cache lives "
-        "in __pycache__ next to the modules)",
+        "(JIT compilation), warm: the cache the cold run wrote (the project's cache: "
+        "plants.kernels.cache_folder, keyed by the kernel sources)",
     }
 
 

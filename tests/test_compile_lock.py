@@ -87,3 +87,37 @@ def test_horizon_backends_are_built_first_then_each_other_backends_first_trial()
     assert plan.warm == [3]  # the first mpc trial's backend, built alone
     assert plan.order == [0, 2, 4, 1, 6, 3, 5]
     assert sorted(plan.order) == list(range(len(trials)))  # every trial once
+
+
+def test_the_cache_folder_changes_with_any_kernel_module_and_only_with_them(tmp_path):
+    """numba keys a kernel on its own file only; the project's cache folder is keyed by
+    every kernel module, so changing a callee's file cannot leave a caller stale."""
+    from plants.kernels import kernel_sources_key
+
+    for rel, text in {
+        "plants/a.py": "from plants.kernels import njit\n",
+        "controllers/b.py": "# njit kernels here\n",
+        "controllers/plain.py": "x = 1\n",
+    }.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    key = kernel_sources_key(tmp_path)
+    (tmp_path / "controllers/plain.py").write_text("x = 2\n")  # no kernel: same key
+    assert kernel_sources_key(tmp_path) == key
+    (tmp_path / "controllers/b.py").write_text("# njit kernels here, changed\n")
+    assert kernel_sources_key(tmp_path) != key
+
+
+def test_numba_caches_in_the_keyed_folder_unless_told_otherwise(tmp_path):
+    code = "import numba, plants.kernels as k; print(numba.config.CACHE_DIR, k.cache_folder())"
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path), "PYTHONPATH": str(ROOT)}
+    env.pop("NUMBA_CACHE_DIR", None)
+    used, expected = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert used == expected and expected.startswith(str(tmp_path / "anchoring-study" / "numba"))
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "mine")
+    used = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    ).stdout.split()[0]
+    assert used == str(tmp_path / "mine")
