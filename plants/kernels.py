@@ -50,6 +50,7 @@ __all__ = [
     "leg_joints",
     "leg_table",
     "njit",
+    "njit_with",
     "rk4_kernel",
     "stance_kernel",
     "toe_joints",
@@ -113,13 +114,23 @@ if HAVE_NUMBA and not _enabled:
     NOTE = "ANCHORING_COMPILED=0: the pure-Python reference paths run"
 
 
-def njit(func: F) -> F:
-    """``numba.njit(cache=True)`` when numba imports, compiled by one process of the machine
-    at a time (:func:`plants.compile_lock.locked`), else ``func`` itself."""
-    if HAVE_NUMBA:
-        dispatcher = _numba_njit(cache=True)(func)
+def njit_with(**options: Any) -> Callable[[F], F]:
+    """The decorator ``numba.njit(cache=True, **options)`` when numba imports, compiled by
+    one process of the machine at a time (:func:`plants.compile_lock.locked`) and cached in
+    :func:`cache_folder`; without numba it returns the function itself."""
+
+    def decorate(func: F) -> F:
+        if not HAVE_NUMBA:
+            return func
+        dispatcher = _numba_njit(cache=True, **options)(func)
         return locked(dispatcher, f"{func.__module__}.{func.__qualname__}")  # type: ignore[no-any-return]
-    return func
+
+    return decorate
+
+
+def njit(func: F) -> F:
+    """:func:`njit_with` without options: the decorator of every kernel."""
+    return njit_with()(func)
 
 
 def compiled() -> bool:

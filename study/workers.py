@@ -98,7 +98,7 @@ def stop_pool(pool: ProcessPoolExecutor) -> None:
 def uninterrupted() -> Iterator[None]:
     """Hold SIGINT and SIGTERM while the block runs (in the main thread, where Python runs
     signal handlers); one that arrives meanwhile is raised again when the block ends, to the
-    handler that was in place.
+    handler that was in place (SIGTERM before SIGINT when both came).
 
     The hold is at Python's level, not ``pthread_sigmask``: a mask covers only the calling
     thread, and the kernel hands a signal sent to the process to any thread that does not
@@ -122,5 +122,7 @@ def uninterrupted() -> Iterator[None]:
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler if handler is not None else signal.SIG_DFL)
-        for signum in dict.fromkeys(caught):
+        # SIGTERM first: a handler that raises (SIGINT's KeyboardInterrupt) ends the loop,
+        # and a termination request must not be dropped for an interruption
+        for signum in sorted(set(caught), key=lambda s: s != signal.SIGTERM):
             signal.raise_signal(signum)

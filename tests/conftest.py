@@ -32,7 +32,8 @@ def record_property(record_property):
     xdist sends a test's properties to the controller, and its serializer takes no numpy."""
 
     def record(name: str, value: object) -> None:
-        record_property(name, json.loads(json.dumps(value, default=lambda v: v.tolist())))
+        plain = json.dumps(value, default=lambda v: getattr(v, "tolist", lambda: str(v))())
+        record_property(name, json.loads(plain))
 
     return record
 

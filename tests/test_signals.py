@@ -250,3 +250,34 @@ def test_a_signal_to_the_process_waits_for_the_held_block_with_other_threads_run
     os.kill(proc.pid, signal.SIGTERM)
     out, _ = proc.communicate(timeout=30)
     assert out.split() == ["recorded", "handled"] and proc.returncode == 3
+
+
+_BOTH = """
+import os, signal, sys
+from study.workers import uninterrupted
+
+def interrupted(signum, frame):
+    print("int", flush=True)
+    raise KeyboardInterrupt
+
+def terminated(signum, frame):
+    print("term", flush=True)
+    sys.exit(3)
+
+signal.signal(signal.SIGINT, interrupted)
+signal.signal(signal.SIGTERM, terminated)
+with uninterrupted():
+    os.kill(os.getpid(), signal.SIGINT)
+    os.kill(os.getpid(), signal.SIGTERM)
+    print("recorded", flush=True)
+"""
+
+
+def test_a_sigterm_held_with_a_sigint_is_not_dropped():
+    """Both held in one block: SIGTERM's handler runs (first), not only SIGINT's, whose
+    KeyboardInterrupt would end the re-raising."""
+    proc = subprocess.run(
+        [sys.executable, "-c", _BOTH], cwd=ROOT, env=ENV, capture_output=True, text=True,
+        timeout=30,
+    )  # fmt: skip
+    assert proc.stdout.split() == ["recorded", "term"] and proc.returncode == 3, proc.stderr

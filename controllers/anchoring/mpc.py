@@ -152,7 +152,7 @@ from controllers.tolerances import (
     REPLAN_DUE_RTOL,
 )
 from plants import FloatingTorsoModel, HybridState
-from plants.kernels import compiled
+from plants.kernels import HAVE_NUMBA, compiled
 
 __all__ = [
     "GEOMETRY_STRIDE",
@@ -437,6 +437,8 @@ class MPCBackend(AnchoringBackend):
             RICCATI.load("solver").prepare()  # and the compiled kernels
         else:
             solver_class(opts.solver)
+        if HAVE_NUMBA:  # the per-step re-map's kernel, before any timed step
+            Remapper.warm_up()
         self._solver_settings = {"max_iter": opts.max_iter} if opts.max_iter else {}
         # the condensed QP's solver (the fast path hands the re-plans it cannot take, those
         # with a passive joint's equality row, to daqp)
@@ -532,7 +534,6 @@ class MPCBackend(AnchoringBackend):
         self.remapper: Remapper | None = None
         if compiled() and legs_table is not None and not self.passive:
             self.remapper = Remapper(legs_table, self.limits, self.mu if self.friction else None)
-            Remapper.warm_up()  # compiled or loaded before the stance's first (timed) step
         if self.fast_path and compiled() and legs_table is not None:
             mu = self.mu if self.friction else None
             body = (*self.params, self.dt)
@@ -1059,7 +1060,7 @@ class MPCBackend(AnchoringBackend):
             y = np.concatenate((state.x, state.xdot))
             code, change = remapper.remap(y, toes, np.ascontiguousarray(row))
             if not code:  # no drift: Upsilon = v
-                return remapper.forces.copy(), remapper.tau, change
+                return remapper.forces.copy(), remapper.tau.copy(), change
         v, drift, tau, change = self._realizable(row, state, toes)
         return v + drift, tau, change
 

@@ -41,9 +41,9 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
-from numba import njit
 
 from controllers.errors import ControllerError
+from plants.kernels import njit_with
 
 __all__ = [
     "EQP_DEPENDENT_ROWS",
@@ -281,7 +281,7 @@ class Workspace(NamedTuple):
         )
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit_with(fastmath=FASTMATH, error_model="numpy")
 def householder_qr(mat, count, qfull, rfac, work, v):
     """QR of the m x count matrix ``mat`` (D_k^T) by Householder reflections: ``qfull``
     (m x m, orthogonal: first ``count`` columns span the rows of D_k, the rest its null
@@ -329,7 +329,7 @@ def householder_qr(mat, count, qfull, rfac, work, v):
     return True
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit_with(fastmath=FASTMATH, error_model="numpy")
 def _cholesky_solve(hmat, size, rhs, ncols):
     """In place: factor the leading size x size block of ``hmat`` (lower Cholesky, in its
     lower triangle) and overwrite the first ``ncols`` columns of ``rhs`` (size x ncols) with
@@ -361,7 +361,7 @@ def _cholesky_solve(hmat, size, rhs, ncols):
     return True
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit_with(fastmath=FASTMATH, error_model="numpy")
 def _nonzeros(a):
     """(rows, columns, values, count) of the nonzeros of E = A - I: the products with A
     run as the identity plus E (App. D's A = I + E has 3 of 36 at Upsilon0 = 0, 5 else)."""
@@ -379,7 +379,7 @@ def _nonzeros(a):
     return rows, cols, vals, nnz
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit_with(fastmath=FASTMATH, error_model="numpy")
 def eqp_kernel(a, b, c, qs, qt, rw, q, r, y0, g, h, active, work, u, y, nu, top):
     """Compiled EQP (module docstring): fills u, y and nu; returns the code.
 

@@ -42,7 +42,6 @@ import time
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from controllers.interface import Status
 from controllers.solvers.riccati import (
@@ -58,6 +57,7 @@ from controllers.solvers.riccati import (
     stage_flops,
 )
 from controllers.tolerances import DAQP_PRIMAL_TOL
+from plants.kernels import njit_with
 
 __all__ = [
     "AS_ANCHOR_INFEASIBLE",
@@ -270,7 +270,7 @@ class RiccatiActiveSet:
         )
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit_with(fastmath=FASTMATH, error_model="numpy")
 def _stage_feasible(g, h, k, x, tol):
     """Whether input x (m) meets every row of stage k to ``tol``."""
     nc, m = g.shape[1], g.shape[2]
@@ -283,7 +283,7 @@ def _stage_feasible(g, h, k, x, tol):
     return True
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit_with(fastmath=FASTMATH, error_model="numpy")
 def _try_add(g, k, i, active, work):
     """Add row i of stage k to the working set if the stage has room (fewer than m rows)
     and the row is independent of the stage's working rows (their QR); returns whether."""
@@ -305,7 +305,7 @@ def _try_add(g, k, i, active, work):
     return False
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit_with(fastmath=FASTMATH, error_model="numpy")
 def _start_stage(g, h, k, target, base, active, work, tol, x):
     """Step 3 for stage k: the point of the segment base -> target furthest along that
     meets the rows (base meets them) into x (m), with the active rows there (an
@@ -331,7 +331,7 @@ def _start_stage(g, h, k, target, base, active, work, tol, x):
             _try_add(g, k, i, active, work)
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit_with(fastmath=FASTMATH, error_model="numpy")
 def _guess(g, h, active, work, u, nu):
     """One primal-dual guess (step 2) at the EQP solution u with multipliers nu: drop every
     working row with a negative multiplier, add each stage's most violated row (if it fits,
@@ -366,7 +366,7 @@ def _guess(g, h, active, work, u, nu):
     return -2 if top < 0 and stuck else top
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit_with(fastmath=FASTMATH, error_model="numpy")
 def _count(counts, stats, top):
     """Tally one EQP pass over stages top..0: passes and the recomputed stages by free
     inputs (for the flop count)."""
@@ -376,7 +376,7 @@ def _count(counts, stats, top):
         stats[STATS_HEAD + m - counts[k]] += 1
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit_with(fastmath=FASTMATH, error_model="numpy")
 def _warm_start(active, previous, shift):
     """Shift the previous working set and solution by ``shift`` stages in place (the new
     tail repeats the last stage); no warm start (empty set, no solution: NaN) when shift < 0
@@ -392,7 +392,7 @@ def _warm_start(active, previous, shift):
             previous[k, j] = np.nan if cold else previous[src, j]
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit_with(fastmath=FASTMATH, error_model="numpy")
 def _feasible_start(g, h, u, x, start, anchor, active, work):
     """Step 3 into x; returns the highest stage whose working rows changed (-1: none), or
     -2 when a stage's anchor violates its rows."""
@@ -412,7 +412,7 @@ def _feasible_start(g, h, u, x, start, anchor, active, work):
     return top
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit_with(fastmath=FASTMATH, error_model="numpy")
 def _primal_step(g, h, active, u, x, nu):
     """Step 4 after an EQP solve (u, nu): the ratio test from x toward u, x moved. Returns
     (stage, row, add): the blocking row to add (add True), the row with the most negative
@@ -457,7 +457,7 @@ def _primal_step(g, h, active, u, x, nu):
     return wk, wi, False
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit_with(fastmath=FASTMATH, error_model="numpy")
 def active_set_kernel(
     a, b, c, qs, qt, rw, q, r, y0, g, h, active, previous, shift, anchor, limit, work, u, y,
     nu, stats
