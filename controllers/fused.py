@@ -242,13 +242,15 @@ class FusedStep:
         out = np.empty(self.size)
         clock = time.perf_counter
         start = clock()
-        qp = self._qp
+        qp, params, i = self._qp, self.params, self._template_slice.start
+        memory = params[i], params[i + 1]
         try:
             if qp is None:
-                fused_step(self.params, x, xdot, toes, t, out)
+                fused_step(params, x, xdot, toes, t, out)
             else:
-                fused_qp_build(self.params, x, xdot, toes, t, out, qp[2], qp[3])
-        except Exception:  # inputs of a type numba cannot take: the composed path says why
+                fused_qp_build(params, x, xdot, toes, t, out, qp[2], qp[3])
+        except Exception:  # inputs numba cannot take, or a kernel that raised: the composed
+            params[i], params[i + 1] = memory  # path runs the step from the memory before it
             return None
         if qp is None:
             values = out.tolist()

@@ -459,6 +459,39 @@ def test_fused_step_defers_to_the_composed_path_with_the_same_error(spoil):
         close_diagnostics(got.diagnostics, want.diagnostics, f"t = {state.t}")
 
 
+def test_a_kernel_that_raises_leaves_the_template_memory_as_before_the_step(monkeypatch):
+    """The fused kernel raises after advancing the template's memory (as numba's checks
+    could): the step is the composed path's from the memory before it, equal to Python."""
+    import controllers.fused as fused
+
+    spec = get_scenario("monoped_leap")
+    cfg = spec.default_config()
+    model, states = recorded_stance("monoped_leap", "improved")
+    stacks = {}
+    for flag in (False, True):
+        stacks[flag] = spec.control_stack(cfg, spec.variant("improved"), model, "decoupled", {})
+    late = len(states) // 2
+    for state in states[:late]:
+        for flag, stack in stacks.items():
+            with switch(flag):
+                stack(state)
+    step = stacks[True].fused_step
+    assert step is not None
+    start = step._template_slice.start
+    before = step.params[start : start + 2].copy()
+
+    def advance_then_raise(params, *args):
+        params[start : start + 2] = 1.0 - params[start : start + 2]  # flip the push flags
+        raise ZeroDivisionError("division by zero")
+
+    monkeypatch.setattr(fused, "fused_step", advance_then_raise)
+    got, want = stacks[True](states[late]), stacks[False](states[late])
+    assert_allclose(step.params[start : start + 2], before, rtol=0, atol=0)
+    close(got.tau, want.tau, "tau of the deferred step")
+    memory = [(s.template.pushing, s.template.final) for s in stacks.values()]  # type: ignore[attr-defined]
+    assert memory[0] == memory[1]
+
+
 def test_the_fused_step_needs_both_parts():
     """A template or a backend without a part keeps the composed path (the wait/push
     template (35); the MPC)."""
