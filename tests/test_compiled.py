@@ -426,22 +426,31 @@ def _singular(model, state):
     return state._replace(toes=hip.reshape(1, 2)), plants.SingularConfiguration
 
 
+def stacks_into_the_stance(fraction: float):
+    """The improved monoped leap's decoupled stacks on the Python path (False) and the
+    compiled one (True), run through the first ``fraction`` of a recorded stance; returns
+    (model, states, stacks, index of the next state)."""
+    spec = get_scenario("monoped_leap")
+    cfg = spec.default_config()
+    model, states = recorded_stance("monoped_leap", "improved")
+    stacks = {
+        flag: spec.control_stack(cfg, spec.variant("improved"), model, "decoupled", {})
+        for flag in (False, True)
+    }
+    late = int(fraction * len(states))
+    for state in states[:late]:
+        for flag, stack in stacks.items():
+            with switch(flag):  # components read the switch at reset and touchdown
+                stack(state)
+    return model, states, stacks, late
+
+
 @pytest.mark.parametrize("spoil", [_non_finite, _singular])
 def test_fused_step_defers_to_the_composed_path_with_the_same_error(spoil):
     """A bad state late in the stance: the fused kernel defers (its template memory left as
     before the step), the composed path raises what the Python path raises, and the stance
     goes on on the composed path, equal to Python."""
-    spec = get_scenario("monoped_leap")
-    cfg = spec.default_config()
-    model, states = recorded_stance("monoped_leap", "improved")
-    stacks = {}
-    for flag in (False, True):
-        stacks[flag] = spec.control_stack(cfg, spec.variant("improved"), model, "decoupled", {})
-    late = 3 * len(states) // 4  # pushing
-    for state in states[:late]:
-        for flag, stack in stacks.items():
-            with switch(flag):  # components read the switch at reset and touchdown
-                stack(state)
+    model, states, stacks, late = stacks_into_the_stance(0.75)  # pushing
     assert stacks[False].fused_step is None and stacks[True].fused_step is not None
     bad, error = spoil(model, states[late])
     errors = {}
@@ -464,17 +473,7 @@ def test_a_kernel_that_raises_leaves_the_template_memory_as_before_the_step(monk
     could): the step is the composed path's from the memory before it, equal to Python."""
     import controllers.fused as fused
 
-    spec = get_scenario("monoped_leap")
-    cfg = spec.default_config()
-    model, states = recorded_stance("monoped_leap", "improved")
-    stacks = {}
-    for flag in (False, True):
-        stacks[flag] = spec.control_stack(cfg, spec.variant("improved"), model, "decoupled", {})
-    late = len(states) // 2
-    for state in states[:late]:
-        for flag, stack in stacks.items():
-            with switch(flag):
-                stack(state)
+    _, states, stacks, late = stacks_into_the_stance(0.5)
     step = stacks[True].fused_step
     assert step is not None
     start = step._template_slice.start
