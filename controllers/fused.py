@@ -76,7 +76,6 @@ __all__ = ["HEAD", "FusedStep", "fused_qp_build", "fused_qp_finish", "fused_step
 HEAD = 6
 #: Entries of ``out`` before the diagnostics: status, release, F_T.
 _OUT_DIAG = 4
-#: A template block starts with two memory entries, restored when the backend defers.
 _STATUS_CODES = {s: float(i) for i, s in enumerate(Status)}
 _new = tuple.__new__
 
@@ -84,11 +83,10 @@ _new = tuple.__new__
 @njit
 def _prologue(params, x, xdot, toes_all, t, out):
     """Finite inputs of the right sizes, the stance toes, the template part (``out``'s
-    release, F_T and template diagnostics) with its memory saved; returns (stance toes
-    (k, 2), pitch target of (15) [rad], the two saved memory entries) or sets the status."""
+    release, F_T and template diagnostics); returns (stance toes (k, 2), pitch target of
+    (15) [rad]) or sets the status."""
     k = int(params[5])
     o = HEAD + k
-    memory0, memory1 = params[o], params[o + 1]
     toes = np.empty((k, 2))
     ok = x.shape[0] == 3 and xdot.shape[0] == 3 and toes_all.shape[1] == 2 and math.isfinite(t)
     for i in range(3):
@@ -101,7 +99,7 @@ def _prologue(params, x, xdot, toes_all, t, out):
             ok = math.isfinite(toes[j, 0] + toes[j, 1])
     if not ok:
         out[0] = 1.0
-        return toes, math.nan, memory0, memory1
+        return toes, math.nan
     block = params[o : int(params[2])]
     force, diag = out[2:4], out[_OUT_DIAG : _OUT_DIAG + int(params[3])]
     code = params[0]
@@ -115,23 +113,14 @@ def _prologue(params, x, xdot, toes_all, t, out):
         release, phi_ref = False, math.nan
     out[0] = 0.0 if math.isfinite(phi_ref) else 2.0
     out[1] = 1.0 if release else 0.0
-    return toes, phi_ref, memory0, memory1
-
-
-@njit
-def _defer(params, memory0: float, memory1: float, out, status: float) -> None:
-    """Set the status and restore the template's memory (the composed path runs the step)."""
-    o = HEAD + int(params[5])
-    params[o], params[o + 1] = memory0, memory1
-    out[0] = status
+    return toes, phi_ref
 
 
 @njit
 def fused_step(params, x, xdot, toes_all, t: float, out) -> None:
     """One fused control step of a pointwise backend (module docstring) into ``out``."""
-    toes, phi_ref, memory0, memory1 = _prologue(params, x, xdot, toes_all, t, out)
+    toes, phi_ref = _prologue(params, x, xdot, toes_all, t, out)
     if out[0] != 0.0:
-        _defer(params, memory0, memory1, out, out[0])
         return
     nt, nb, b = int(params[3]), int(params[4]), int(params[2])
     d = _OUT_DIAG + nt
@@ -142,16 +131,15 @@ def fused_step(params, x, xdot, toes_all, t: float, out) -> None:
             params[b:], x, xdot, toes, out[2:4], phi_ref, out[d : d + nb], out[d + nb : d + nb + m]
         )
     if status != 10.0:
-        _defer(params, memory0, memory1, out, status)
+        out[0] = status
 
 
 @njit
 def fused_qp_build(params, x, xdot, toes_all, t: float, out, f, a) -> None:
     """The first kernel of a solver-based fused step: the template part and the QP's f
     and A in place (module docstring)."""
-    toes, phi_ref, memory0, memory1 = _prologue(params, x, xdot, toes_all, t, out)
+    toes, phi_ref = _prologue(params, x, xdot, toes_all, t, out)
     if out[0] != 0.0:
-        _defer(params, memory0, memory1, out, out[0])
         return
     scratch = out[out.shape[0] - TRACTION_SCRATCH :]
     status = 3.0
@@ -161,7 +149,7 @@ def fused_qp_build(params, x, xdot, toes_all, t: float, out, f, a) -> None:
             params[b:], x, xdot, toes, out[2:4], phi_ref, f, a, scratch
         )
     if status != 10.0:
-        _defer(params, memory0, memory1, out, status)
+        out[0] = status
 
 
 @njit
@@ -243,24 +231,22 @@ class FusedStep:
         clock = time.perf_counter
         start = clock()
         qp, params, i = self._qp, self.params, self._template_slice.start
-        memory = params[i], params[i + 1]
+        memory = params[i], params[i + 1]  # the template's memory before the step
         try:
             if qp is None:
                 fused_step(params, x, xdot, toes, t, out)
             else:
                 fused_qp_build(params, x, xdot, toes, t, out, qp[2], qp[3])
-        except Exception:  # inputs numba cannot take, or a kernel that raised: the composed
-            params[i], params[i + 1] = memory  # path runs the step from the memory before it
+        except Exception:  # inputs numba cannot take, or a kernel that raised
+            out[0] = 1.0
+        if out[0]:  # deferred: the composed path runs the step from the memory before it
+            params[i], params[i + 1] = memory
             return None
         if qp is None:
             values = out.tolist()
-            if values[0]:
-                return None
             diag = self.base.copy()
             diag["backend_time_s"] = clock() - start
         else:
-            if out[0]:
-                return None
             build = clock() - start
             qp[0]()  # the solver's update of f and A
             sol = qp[1]()
