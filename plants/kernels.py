@@ -55,7 +55,6 @@ __all__ = [
     "stance_kernel",
     "toe_joints",
     "use_compiled",
-    "warm_plant_kernels",
 ]
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -345,13 +344,3 @@ def rk4_kernel(legs, body, y, toes, tau, h: float, y1: np.ndarray, out: np.ndarr
     if legs.shape[0] == 0:
         return 0
     return stance_kernel(legs, body, y1, toes, tau, out)
-
-
-def warm_plant_kernels() -> None:
-    """Call each plant kernel once on a one-leg RP stance (compiles or loads them)."""
-    legs = np.array([[0.0, 0, 0, 0, 0, 0, 0, 1, 0, 0.3, 0, 0]])
-    y = np.array([0.0, 0.3, 0.0, 0.0, 0.0, 0.0])
-    toes, tau, out = np.zeros((1, 2)), np.zeros(2), np.empty(13)
-    body = np.array([1.0, 1.0, 9.81])
-    stance_kernel(legs, body, y, toes, tau, out)
-    rk4_kernel(legs, body, y, toes, tau, 1e-3, np.empty(6), out)
